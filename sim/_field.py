@@ -1,0 +1,180 @@
+"""The mission area: a convex polygon with optional polygon obstacles removed from it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+__all__ = ["Field"]
+
+Vertices = tuple[tuple[float, float], ...]
+
+
+def _as_vertices(points: object, what: str) -> Vertices:
+    try:
+        arr = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what}: vertices must be a sequence of (x, y) numbers") from exc
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{what}: vertices must have shape (V, 2), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what}: vertices contain NaN or infinity")
+    if len(arr) > 1 and np.array_equal(arr[0], arr[-1]):
+        arr = arr[:-1]  # accept an explicitly closed ring
+    if len(arr) < 3:
+        raise ValueError(f"{what}: a polygon needs at least 3 distinct vertices, got {len(arr)}")
+    return tuple((float(x), float(y)) for x, y in arr)
+
+
+def _signed_area(v: np.ndarray) -> float:
+    x, y = v[:, 0], v[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _ccw(v: Vertices) -> Vertices:
+    return v if _signed_area(np.asarray(v)) > 0 else v[::-1]
+
+
+@dataclass(frozen=True)
+class Field:
+    """A convex polygonal field with polygon obstacles removed from it.
+
+    Parameters
+    ----------
+    polygon:
+        Outer boundary vertices ``(V, 2)`` in metres, either orientation (stored
+        counter-clockwise). Must be convex, simple, with at least 3 vertices.
+    obstacles:
+        Obstacle polygons ``[(V_k, 2), ...]`` in metres, each simple (not necessarily
+        convex), strictly inside the field and pairwise disjoint. They carry no density
+        and no agent may stand inside one.
+
+    The value is immutable and hashable, so caches keyed on a field are safe.
+    """
+
+    polygon: Vertices
+    obstacles: tuple[Vertices, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        outer = _ccw(_as_vertices(self.polygon, "field polygon"))
+        v = np.asarray(outer)
+        if abs(_signed_area(v)) <= 1e-12 * max(1.0, float(np.ptp(v, axis=0).max()) ** 2):
+            raise ValueError("field polygon: zero area (degenerate or collinear vertices)")
+        if not Polygon(v).is_valid:
+            raise ValueError("field polygon: self-intersecting boundary")
+        # Convexity: every turn has the same sign (collinear vertices allowed).
+        e = np.roll(v, -1, axis=0) - v
+        cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+        scale = float(np.max(np.hypot(e[:, 0], e[:, 1]))) ** 2
+        if np.any(cross < -1e-12 * scale):
+            raise ValueError("field polygon: the outer boundary must be convex")
+        object.__setattr__(self, "polygon", outer)
+
+        outer_poly = Polygon(v)
+        obstacles: list[Vertices] = []
+        for k, ob in enumerate(self.obstacles):
+            ov = _ccw(_as_vertices(ob, f"obstacle {k}"))
+            p = Polygon(ov)
+            if not p.is_valid or p.area <= 0:
+                raise ValueError(f"obstacle {k}: self-intersecting or zero-area polygon")
+            if not outer_poly.contains(p):
+                raise ValueError(f"obstacle {k}: must lie inside the field")
+            for j, other in enumerate(obstacles):
+                if Polygon(other).intersects(p):
+                    raise ValueError(f"obstacle {k}: overlaps obstacle {j}")
+            obstacles.append(ov)
+        object.__setattr__(self, "obstacles", tuple(obstacles))
+
+    @classmethod
+    def rectangle(cls, x0: float, y0: float, x1: float, y1: float,
+                  obstacles: tuple | list = ()) -> Field:
+        """Axis-aligned rectangle ``[x0, x1] x [y0, y1]`` (metres)."""
+        vals = np.array([x0, y0, x1, y1], dtype=np.float64)
+        if not np.all(np.isfinite(vals)):
+            raise ValueError("field rectangle: bounds contain NaN or infinity")
+        if not (x1 > x0 and y1 > y0):
+            raise ValueError("field rectangle: need x1 > x0 and y1 > y0")
+        return cls(polygon=((x0, y0), (x1, y0), (x1, y1), (x0, y1)), obstacles=tuple(obstacles))
+
+    # --- geometry -------------------------------------------------------------
+    @property
+    def vertices(self) -> np.ndarray:
+        """Outer boundary ``(V, 2)``, counter-clockwise (a fresh array)."""
+        return np.array(self.polygon, dtype=np.float64)
+
+    @property
+    def obstacle_vertices(self) -> list[np.ndarray]:
+        """Obstacle polygons ``[(V_k, 2)]``, counter-clockwise (fresh arrays)."""
+        return [np.array(o, dtype=np.float64) for o in self.obstacles]
+
+    @cached_property
+    def outer_shape(self) -> Polygon:
+        """The outer polygon as a shapely geometry (obstacles not removed)."""
+        return Polygon(self.polygon)
+
+    @cached_property
+    def shape(self) -> Polygon:
+        """The free area (outer polygon minus obstacles) as a shapely geometry."""
+        return Polygon(self.polygon, holes=list(self.obstacles))
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(x0, y0, x1, y1)`` of the outer polygon, metres."""
+        return tuple(float(b) for b in self.outer_shape.bounds)  # type: ignore[return-value]
+
+    @property
+    def area(self) -> float:
+        """Free area in square metres (obstacles removed)."""
+        return float(self.shape.area)
+
+    @property
+    def diameter(self) -> float:
+        """Largest distance between two vertices of the outer polygon, metres."""
+        v = self.vertices
+        return float(np.max(np.linalg.norm(v[:, None, :] - v[None, :, :], axis=-1)))
+
+    @property
+    def has_obstacles(self) -> bool:
+        return bool(self.obstacles)
+
+    @cached_property
+    def _prepared(self) -> Polygon:
+        shape = self.shape
+        shapely.prepare(shape)
+        return shape
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point ``(M, 2)`` lies in the free area (boundary counts as inside)."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        return shapely.intersects_xy(self._prepared, pts[:, 0], pts[:, 1])
+
+    def in_obstacle(self, points: np.ndarray) -> np.ndarray:
+        """Index of the obstacle containing each point ``(M, 2)`` (interior), else -1."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        out = np.full(len(pts), -1, dtype=np.int64)
+        for k, ob in enumerate(self.obstacles):
+            inside = shapely.contains_xy(Polygon(ob), pts[:, 0], pts[:, 1])
+            out[inside & (out < 0)] = k
+        return out
+
+    def validate_positions(self, positions: np.ndarray, what: str = "positions") -> None:
+        """Raise ``ValueError`` naming the first agent outside the field or inside an obstacle."""
+        pts = np.asarray(positions, dtype=np.float64)
+        tol = 1e-9 * max(1.0, self.diameter)
+        outer = self.outer_shape
+        d = shapely.distance(outer, shapely.points(pts)) if len(pts) else np.zeros(0)
+        bad = np.flatnonzero(d > tol)
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(f"{what}[{i}] = {pts[i].tolist()} lies outside the field")
+        if self.obstacles:
+            ob = self.in_obstacle(pts)
+            bad = np.flatnonzero(ob >= 0)
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(
+                    f"{what}[{i}] = {pts[i].tolist()} lies inside obstacle {int(ob[i])}")

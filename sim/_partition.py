@@ -1,0 +1,209 @@
+"""Partition of the field among agents: Voronoi [2.1], MW-Voronoi [3.3], guaranteed Voronoi
+[4.3] and guaranteed MW-Voronoi [4.9] (the definition, SPEC A4), optionally r-limited (A5).
+
+Two implementations share one entry point, :func:`partition`:
+
+- **exact**: plain Voronoi of a convex field without obstacles under a Uniform or Gaussian
+  mixture density. Cells are the field polygon cut by the bisectors of each agent's
+  Delaunay neighbours (compiled clipping), moments are closed form per polygon.
+- **raster**: everything else (curved mw / gv / gmw boundaries, obstacles, grid densities,
+  r-limited cells). Pixel centres are assigned exactly by the partition's rule with
+  tile culling; each pixel carries its exact density integral and moments, so the only
+  error is that a pixel straddling a boundary goes wholly to one side.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import Delaunay, QhullError
+
+from . import _kernels
+from ._cells import Cells, PartitionKind
+from ._density import Density, GaussianMixture, Uniform
+from ._field import Field
+from ._grid import RasterGrid
+
+__all__ = ["DEFAULT_RESOLUTION", "partition"]
+
+DEFAULT_RESOLUTION = 512
+"""Raster pixels along the field's longer side when ``resolution`` is not given."""
+
+KINDS: tuple[str, ...] = ("voronoi", "mw", "gv", "gmw")
+MAX_AGENTS = 100_000
+
+
+def _vector(values: object, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contain NaN or infinity")
+    return arr
+
+
+def _check(positions: object, field: Field, density: Density, kind: str, weights: object,
+           radii: object, comm_range: float | None
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {', '.join(KINDS)}; got {kind!r}")
+    if not isinstance(field, Field):
+        raise TypeError(f"field must be a sim.Field, got {type(field).__name__}")
+    if not isinstance(density, Density):
+        raise TypeError(f"density must be a sim density, got {type(density).__name__}")
+    p = np.array(positions, dtype=np.float64, copy=True)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"positions must have shape (N, 2), got {p.shape}")
+    n = len(p)
+    if n == 0:
+        raise ValueError("positions: need at least one agent")
+    if n > MAX_AGENTS:
+        raise ValueError(f"positions: at most {MAX_AGENTS} agents, got {n}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("positions contain NaN or infinity")
+    field.validate_positions(p)
+
+    if weights is not None and kind not in ("mw", "gmw"):
+        raise ValueError(f"weights apply to kinds 'mw' and 'gmw', not {kind!r}")
+    w = np.ones(n) if weights is None else _vector(weights, n, "weights")
+    if np.any(w <= 0):
+        i = int(np.flatnonzero(w <= 0)[0])
+        raise ValueError(f"weights[{i}] = {w[i]} must be > 0 (an agent with health 0 leaves "
+                         f"the partition: drop it before partitioning)")
+    if radii is not None and kind not in ("gv", "gmw"):
+        raise ValueError(f"radii apply to kinds 'gv' and 'gmw', not {kind!r}")
+    r = np.zeros(n) if radii is None else _vector(radii, n, "radii")
+    if np.any(r < 0):
+        i = int(np.flatnonzero(r < 0)[0])
+        raise ValueError(f"radii[{i}] = {r[i]} must be >= 0")
+    if comm_range is None:
+        clip = np.inf
+    else:
+        clip = float(comm_range)
+        if not (np.isfinite(clip) and clip > 0):
+            raise ValueError(f"comm_range must be finite and > 0, got {comm_range!r}")
+    return p, w, r, clip
+
+
+def partition(positions: np.ndarray, field: Field, density: Density,
+              kind: PartitionKind = "voronoi", weights: np.ndarray | None = None,
+              radii: np.ndarray | None = None, comm_range: float | None = None,
+              resolution: int | None = None) -> Cells:
+    """Partition ``field`` among agents at ``positions`` and integrate ``density`` over cells.
+
+    Parameters
+    ----------
+    positions: ``(N, 2)`` agent positions p_i, m; inside the field, outside obstacles.
+    field: the mission area.
+    density: priority phi (``Uniform``, ``GaussianMixture``, ``GridDensity``).
+    kind: "voronoi" [2.1]; "mw" [3.3] with d_i = ||q - p_i|| / w_i; "gv" [4.3] with discs
+        (p_i, r_i); "gmw" [4.9]: q in W_i iff (||q - p_i|| + r_i) / w_i <= (||q - p_j|| -
+        r_j) / w_j for all j != i (the definition, not the printed boundary; SPEC A4).
+    weights: ``(N,)`` w_i > 0 for mw / gmw (alpha_i = 1 / w_i^2 in [3.2]; health h_i gives
+        w_i = sqrt(h_i) in [4.8]). Default all 1.
+    radii: ``(N,)`` r_i >= 0 for gv / gmw (r = v_max * age of the information). Default 0.
+    comm_range: r-limited cells W_i cap B(p_i, r/2) (SPEC A5); points outside every
+        agent's disc are neutral.
+    resolution: raster pixels along the longer side. ``None`` uses the exact path where it
+        applies (voronoi, no obstacles, no comm_range, Uniform or GaussianMixture) and
+        ``DEFAULT_RESOLUTION`` otherwise; an integer always uses the raster.
+
+    Returns
+    -------
+    Cells. Ties (e.g. coincident agents) go to the lowest index; the others get an empty
+    region with mass 0 and centroid at their own position. Inputs are never modified.
+    """
+    p, w, r, clip = _check(positions, field, density, kind, weights, radii, comm_range)
+    exact_ok = (kind == "voronoi" and clip == np.inf and not field.has_obstacles
+                and isinstance(density, (Uniform, GaussianMixture)))
+    if resolution is None and exact_ok:
+        return _exact_voronoi(p, field, density)
+    grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
+    return _raster(p, w, r, clip, field, density, kind, grid)
+
+
+def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Field,
+            density: Density, kind: str, grid: RasterGrid) -> Cells:
+    n = len(p)
+    pm = density.pixel_moments(field, grid)
+    inv_w = 1.0 / w if kind in ("mw", "gmw") else np.ones(n)
+    rr = r if kind in ("gv", "gmw") else np.zeros(n)
+    clip2 = np.full(n, (clip / 2.0) ** 2 if np.isfinite(clip) else np.inf)
+    labels = np.empty(grid.shape, dtype=np.int32)
+    acc = np.zeros((_kernels.N_CHUNKS, n, 4))
+    neutral = np.zeros(_kernels.N_CHUNKS)
+    _kernels.raster_assign(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
+                           inv_w, rr, clip2, pm.mass, pm.cx, pm.cy, pm.inertia, pm.inside,
+                           grid.x0, grid.y0, grid.dx, bool(np.any(rr > 0)), labels, acc,
+                           neutral)
+    tot = acc.sum(axis=0)
+    mass = tot[:, 0]
+    centroid = _centroids(p, mass, tot[:, 1:3] - mass[:, None] * p)
+    total = float(pm.mass.sum())
+    return Cells(kind=kind, method="raster", positions=p, mass=mass, centroid=centroid,
+                 second_moment=tot[:, 3], neutral_mass=float(neutral.sum()), total_mass=total,
+                 labels=labels, grid=grid)
+
+
+def _centroids(p: np.ndarray, mass: np.ndarray, first_about_p: np.ndarray) -> np.ndarray:
+    """C_i = p_i + int (q - p_i) phi / M_i; C_i = p_i for an empty region (never NaN)."""
+    safe = np.where(mass > 0, mass, 1.0)
+    c = p + first_about_p / safe[:, None]
+    return np.where((mass > 0)[:, None] & np.isfinite(c), c, p)
+
+
+def _neighbours(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour lists (CSR) that include every Voronoi neighbour of the distinct sites q."""
+    m = len(q)
+    if m == 1:
+        return np.zeros(2, np.int64), np.zeros(0, np.int64)
+    if m >= 3:
+        try:
+            ptr, idx = Delaunay(q).vertex_neighbor_vertices
+            return ptr.astype(np.int64), idx.astype(np.int64)
+        except QhullError:
+            pass  # collinear (or numerically so): handled below
+    centred = q - q.mean(axis=0)
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    if len(s) < 2 or s[1] <= 1e-9 * max(s[0], 1e-300):
+        # Collinear sites: the Voronoi neighbours are the adjacent sites along the line.
+        order = np.argsort(centred @ vt[0], kind="stable")
+        rank = np.empty(m, np.int64)
+        rank[order] = np.arange(m)
+        lists = [[order[k] for k in (rank[i] - 1, rank[i] + 1) if 0 <= k < m]
+                 for i in range(m)]
+    else:
+        lists = [[j for j in range(m) if j != i] for i in range(m)]  # tiny/odd sets only
+    ptr = np.cumsum([0] + [len(x) for x in lists]).astype(np.int64)
+    idx = np.array([j for x in lists for j in x], dtype=np.int64)
+    return ptr, idx
+
+
+def _exact_voronoi(p: np.ndarray, field: Field, density: Uniform | GaussianMixture) -> Cells:
+    n = len(p)
+    _, first = np.unique(p, axis=0, return_index=True)
+    keep = np.sort(first)  # the lowest index of each distinct position owns its cell
+    q = p[keep]
+    ptr, idx = _neighbours(q)
+    poly = field.vertices
+    deg = int(np.max(np.diff(ptr))) if len(q) > 1 else 0
+    maxv = len(poly) + deg + 2
+    out = np.zeros((len(q), maxv, 2))
+    counts = np.zeros(len(q), np.int64)
+    _kernels.clip_cells(np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1]), poly,
+                        ptr, idx, out, counts)
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    verts = out[np.arange(maxv)[None, :] < counts[:, None]]
+    mass_q, first_q, second_q = density.polygon_moments(verts, offsets, q)
+
+    mass = np.zeros(n)
+    first_about = np.zeros((n, 2))
+    second = np.zeros(n)
+    mass[keep], first_about[keep], second[keep] = mass_q, first_q, second_q
+    polys: list[np.ndarray] = [np.zeros((0, 2))] * n
+    for i, poly_i in zip(keep, np.split(verts, offsets[1:-1]), strict=True):
+        polys[i] = poly_i
+    return Cells(kind="voronoi", method="exact", positions=p, mass=mass,
+                 centroid=_centroids(p, mass, first_about), second_moment=second,
+                 neutral_mass=0.0, total_mass=density.integrate(field), polygons=tuple(polys))
