@@ -36,7 +36,10 @@ def _signed_area(v: np.ndarray) -> float:
 
 
 def _ccw(v: Vertices) -> Vertices:
-    return v if _signed_area(np.asarray(v)) > 0 else v[::-1]
+    """Counter-clockwise, starting at the lowest (x, y) vertex, so equal rings compare equal."""
+    v = v if _signed_area(np.asarray(v)) > 0 else v[::-1]
+    k = min(range(len(v)), key=v.__getitem__)
+    return v[k:] + v[:k]
 
 
 @dataclass(frozen=True)
@@ -60,12 +63,15 @@ class Field:
     obstacles: tuple[Vertices, ...] = field(default=())
 
     def __post_init__(self) -> None:
-        outer = _ccw(_as_vertices(self.polygon, "field polygon"))
-        v = np.asarray(outer)
-        if abs(_signed_area(v)) <= 1e-12 * max(1.0, float(np.ptp(v, axis=0).max()) ** 2):
+        raw = _as_vertices(self.polygon, "field polygon")
+        v = np.asarray(raw)
+        sv = np.linalg.svd(v - v.mean(axis=0), compute_uv=False)
+        if sv[1] <= 1e-12 * sv[0]:
             raise ValueError("field polygon: zero area (degenerate or collinear vertices)")
         if not Polygon(v).is_valid:
             raise ValueError("field polygon: self-intersecting boundary")
+        outer = _ccw(raw)
+        v = np.asarray(outer)
         # Convexity: every turn has the same sign (collinear vertices allowed).
         e = np.roll(v, -1, axis=0) - v
         cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)

@@ -100,12 +100,11 @@ def field_coverage(field: Field, grid: RasterGrid) -> tuple[np.ndarray, np.ndarr
             boxes = shapely.box(bx - half, by - half, bx + half, by + half)
             parts = shapely.intersection(boxes, shape)
             area = shapely.area(parts) / grid.dx**2
-            cent = shapely.centroid(parts)
-            gx, gy = shapely.get_x(cent), shapely.get_y(cent)
             has = area > 0
+            cent = shapely.get_coordinates(shapely.centroid(parts[has]))
             frac.ravel()[near] = np.clip(area, 0.0, 1.0)
-            cx.ravel()[near[has]] = gx[has]
-            cy.ravel()[near[has]] = gy[has]
+            cx.ravel()[near[has]] = cent[:, 0]
+            cy.ravel()[near[has]] = cent[:, 1]
     for a in (frac, cx, cy):
         a.setflags(write=False)
     return frac, cx, cy
