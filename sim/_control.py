@@ -1,0 +1,82 @@
+"""Coverage control laws (pure functions, vectorised over agents).
+
+Each law maps positions, velocities and the agents' own cells to the planar command of
+the vehicle model (velocity, acceleration or unicycle (v, w)); the models integrate it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "acceleration_law",
+    "navigation_gradient",
+    "navigation_value",
+    "velocity_law",
+]
+
+
+def velocity_law(p: np.ndarray, C: np.ndarray, k1: np.ndarray) -> np.ndarray:
+    """Single integrator towards the centroid, u = k1 (C - p) [4.10, 4.11].
+
+    p, C: ``(N, 2)`` m; k1: ``(N,)`` 1/s. Returns ``(N, 2)`` m/s.
+    """
+    return k1[:, None] * (C - p)
+
+
+def acceleration_law(p: np.ndarray, v: np.ndarray, C: np.ndarray, M: np.ndarray,
+                     k1: np.ndarray, k2: np.ndarray, grad_scale: np.ndarray) -> np.ndarray:
+    """Double-integrator coverage law u = k1 g M (C - p) - k2 p'.
+
+    ``g = grad_scale`` is the factor of dH_i/dp_i = g M_i (p_i - C_i): 1 for f = 1/2||.||^2
+    ([2.16] planar part, [4.5], [6.8]) and 2 alpha_i for f = alpha_i ||.||^2 [3.11, 3.13].
+    p, v, C: ``(N, 2)``; M, k1, k2, grad_scale: ``(N,)``. Returns ``(N, 2)`` m/s^2.
+    """
+    return (k1 * grad_scale * M)[:, None] * (C - p) - k2[:, None] * v
+
+
+def _sigmoid_terms(d: np.ndarray, r_col: float) -> tuple[np.ndarray, np.ndarray]:
+    """beta_il [5.6] and d ln(beta_il) / d d for distances d."""
+    s = (d - r_col / 2.0) * (12.0 / r_col)
+    beta = 1.0 / (1.0 + np.exp(-s))
+    return beta, (1.0 - beta) * (12.0 / r_col)
+
+
+def navigation_value(gamma: np.ndarray, beta: np.ndarray, k: float) -> np.ndarray:
+    """phi_i = gamma_i / (gamma_i^k + beta_i)^(1/k) [5.3]."""
+    return gamma / (gamma**k + beta) ** (1.0 / k)
+
+
+def navigation_gradient(p: np.ndarray, C: np.ndarray, owner: np.ndarray, points: np.ndarray,
+                        r_col: float, k: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gradient of the navigation function [5.3-5.9] for each agent.
+
+    Parameters
+    ----------
+    p, C: ``(N, 2)`` positions and goals (centroids; gamma_i = ||p_i - C_i||^2 [5.4]).
+    owner, points: the collision sets [5.1] as pairs: ``points (P, 2)`` is in the set of
+        agent ``owner (P,)``: other agents and the nearest points of obstacles within R_col.
+    r_col: collision-set radius R_col, m. k: the exponent of [5.3].
+
+    Returns ``grad (N, 2)``, ``phi (N,)`` and ``beta (N,)``; the law is u = -alpha grad [5.7].
+    The goal C is held fixed while differentiating, as in [5.9].
+    """
+    n = len(p)
+    diff = p[owner] - points
+    d = np.maximum(np.linalg.norm(diff, axis=1), 1e-12)
+    b, slope = _sigmoid_terms(d, r_col)
+    beta = np.exp(np.bincount(owner, np.log(np.maximum(b, 1e-300)), n))  # [5.5]
+    g = (slope / d)[:, None] * diff
+    dlogb = np.stack([np.bincount(owner, g[:, 0], n), np.bincount(owner, g[:, 1], n)], axis=1)
+    e = p - C
+    gamma = np.sum(e * e, axis=1)
+    dgamma = 2.0 * e
+    dbeta = beta[:, None] * dlogb
+    s = gamma**k + beta
+    root = s ** (1.0 / k)
+    # d/dp [gamma s^(-1/k)] = dgamma s^(-1/k) - gamma/k s^(-1/k-1) (k gamma^(k-1) dgamma + dbeta)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gk1 = np.where(gamma > 0, gamma ** (k - 1.0), 0.0)
+    grad = dgamma / root[:, None] - (gamma / (k * s * root))[:, None] * (
+        k * gk1[:, None] * dgamma + dbeta)
+    return grad, gamma / root, beta

@@ -1,0 +1,762 @@
+"""The coverage engine: a pure, deterministic step over frozen state and parameters.
+
+``step(state, inputs, params, rng) -> state`` performs one synchronous round of the
+source's distributed algorithm (Algorithms 1 and 2, section 4): every agent
+
+1. receives the others' positions over its links, each with that link's delay
+   (tau = d dt, A4.1-A4.2), and updates its information vector D^i = [p_i, (p_j^i, r_j^i)]
+   with r_j^i = v_max,j * tau_j^i (its own position exact);
+2. builds its own cell from D^i (Voronoi, MW, guaranteed or guaranteed-MW, optionally
+   r-limited) and takes its mass and centroid;
+3. applies its coverage law (or the navigation-function law of chapter 5);
+
+then every vehicle model integrates its command over dt. Agents that see the same
+information share one partition, so a fault-free team costs one partition per step.
+
+Operators change a run *between* steps by replacing ``params`` (see the ``with_*``
+helpers) or with :func:`add_agent` / :func:`remove_agent`; nothing here mutates.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+from typing import Literal
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+
+from . import _vehicles as veh
+from ._cells import Cells, PartitionKind
+from ._control import acceleration_law, navigation_gradient, velocity_law
+from ._density import Density
+from ._field import Field
+from ._partition import partition
+
+__all__ = [
+    "AgentParams",
+    "Gains",
+    "Inputs",
+    "Observation",
+    "Params",
+    "Pose",
+    "SimState",
+    "add_agent",
+    "initial_state",
+    "observe",
+    "remove_agent",
+    "step",
+]
+
+Mode = Literal["track", "hold"]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Controller gains of one agent."""
+
+    k1: float = 1.0  #: position gain k1 [2.16, 3.11, 4.5, 4.11, 6.8]
+    k2: float = 1.0  #: damping gain k2, 1/s
+    kv: float = 3.0  #: unicycle speed gain k_v, 1/s [2.21]
+    kw: float = 6.0  #: unicycle turn gain k_w, 1/s [2.21]
+    nav: float = 1.0  #: navigation-function gain alpha [5.7]
+
+    def __post_init__(self) -> None:
+        for name in ("k1", "kv", "kw", "nav"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"gains.{name} must be finite and > 0, got {v!r}")
+        if not (math.isfinite(self.k2) and self.k2 >= 0):
+            raise ValueError(f"gains.k2 must be finite and >= 0, got {self.k2!r}")
+
+
+@dataclass(frozen=True)
+class AgentParams:
+    """What an operator can set for one agent (all SI units)."""
+
+    id: str
+    model: veh.VehicleModel
+    alpha: float = 1.0  #: operating-cost coefficient alpha_i [3.2]
+    health: float = 1.0  #: health factor h_i in [0, 1] [4.8]; 0: out of the partition, holds
+    body_radius: float = 0.0  #: collision radius, m
+    v_max: float = 2.0  #: speed bound used for uncertainty radii r = v_max * age (A4.3), m/s
+    gains: Gains = field(default_factory=Gains)
+    faulty: bool = False  #: every link of this agent is delayed by ``delay``, both ways
+    delay: float = 0.0  #: s
+    external: bool = False  #: pose supplied by the caller each step (a real vehicle)
+    mode: Mode = "track"  #: "hold": stays put and leaves the partition
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.alpha) and self.alpha > 0):
+            raise ValueError(f"agent {self.id}: alpha must be finite and > 0")
+        if not (math.isfinite(self.health) and 0 <= self.health <= 1):
+            raise ValueError(f"agent {self.id}: health must be in [0, 1]")
+        for name in ("body_radius", "delay"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"agent {self.id}: {name} must be finite and >= 0")
+        if not (math.isfinite(self.v_max) and self.v_max > 0):
+            raise ValueError(f"agent {self.id}: v_max must be finite and > 0")
+        if self.mode not in ("track", "hold"):
+            raise ValueError(f"agent {self.id}: mode must be 'track' or 'hold'")
+
+    @property
+    def active(self) -> bool:
+        """Takes part in the partition (tracking, health > 0)."""
+        return self.mode == "track" and self.health > 0
+
+
+@dataclass(frozen=True)
+class Params:
+    """Everything the step needs besides the state; replace it to apply operator edits.
+
+    links: extra delayed directed links ``((source_id, target_id), delay_s)``: ``target``
+    hears ``source`` with that age. Delays round to whole steps (A4.2).
+    cost: "half" (f = 1/2 ||q - p||^2 [2.3]) or "weighted" (f = alpha_i / h_i ||q - p||^2
+    [3.2, 4.8]).
+    """
+
+    field: Field
+    density: Density
+    agents: tuple[AgentParams, ...]
+    dt: float
+    kind: PartitionKind = "voronoi"
+    comm_range: float | None = None
+    limited: Literal["clip", "neighbours"] = "clip"
+    uncertainty: bool = True
+    resolution: int | None = None
+    controller: Literal["coverage", "navigation"] = "coverage"
+    r_col: float = 0.8
+    nav_k: float = 1.0
+    cost: Literal["half", "weighted"] = "half"
+    links: tuple[tuple[tuple[str, str], float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError("dt must be finite and > 0")
+        ids = [a.id for a in self.agents]
+        if len(set(ids)) != len(ids):
+            raise ValueError("agent ids must be unique")
+        known = set(ids)
+        for (src, dst), delay in self.links:
+            if src not in known or dst not in known:
+                raise ValueError(f"link {src}->{dst}: unknown agent")
+            if not (math.isfinite(delay) and delay >= 0):
+                raise ValueError(f"link {src}->{dst}: delay must be finite and >= 0")
+        if self.comm_range is not None and not (math.isfinite(self.comm_range)
+                                                and self.comm_range > 0):
+            raise ValueError("comm_range must be finite and > 0")
+        if self.controller == "navigation":
+            bad = [a.id for a in self.agents if a.model.command == "unicycle"]
+            if bad:
+                raise ValueError(f"the navigation law needs holonomic models; {bad[0]} is a "
+                                 f"unicycle")
+
+    # --- derived, cached per (immutable) instance ---------------------------------------
+    @cached_property
+    def index(self) -> dict[str, int]:
+        return {a.id: i for i, a in enumerate(self.agents)}
+
+    @cached_property
+    def delay_steps(self) -> np.ndarray | None:
+        """``(N, N)`` int: d[i, j] = steps of age with which agent i hears j; None if all 0."""
+        n = len(self.agents)
+        sec = np.zeros((n, n))
+        for j, a in enumerate(self.agents):
+            if a.faulty and a.delay > 0:
+                sec[:, j] = np.maximum(sec[:, j], a.delay)
+                sec[j, :] = np.maximum(sec[j, :], a.delay)
+        for (src, dst), delay in self.links:
+            sec[self.index[dst], self.index[src]] = delay
+        np.fill_diagonal(sec, 0.0)
+        if not sec.any():
+            return None
+        return np.rint(sec / self.dt).astype(np.int64)
+
+    @cached_property
+    def arrays(self) -> dict[str, np.ndarray]:
+        a = self.agents
+        return {
+            "alpha": np.array([x.alpha for x in a]),
+            "health": np.array([x.health for x in a]),
+            "v_max": np.array([x.v_max for x in a]),
+            "radius": np.array([x.body_radius for x in a]),
+            "k1": np.array([x.gains.k1 for x in a]),
+            "k2": np.array([x.gains.k2 for x in a]),
+            "kv": np.array([x.gains.kv for x in a]),
+            "kw": np.array([x.gains.kw for x in a]),
+            "nav": np.array([x.gains.nav for x in a]),
+            "active": np.array([x.active for x in a], dtype=bool),
+        }
+
+    @property
+    def cost_coefficient(self) -> np.ndarray:
+        """a_i with f_i = a_i ||q - p_i||^2 in H."""
+        if self.cost == "half":
+            return np.full(len(self.agents), 0.5)
+        ar = self.arrays
+        with np.errstate(divide="ignore"):
+            return ar["alpha"] / ar["health"]
+
+    # --- edits ----------------------------------------------------------------------------
+    def with_agent(self, agent_id: str, **changes: object) -> Params:
+        """A copy with one agent's fields changed (``health=0.5``, ``gains=Gains(...)``)."""
+        i = self._require(agent_id)
+        agents = list(self.agents)
+        agents[i] = replace(agents[i], **changes)
+        return replace(self, agents=tuple(agents))
+
+    def with_link(self, source: str, target: str, delay: float | None) -> Params:
+        """A copy with the directed link's delay set (``None`` clears the override)."""
+        self._require(source)
+        self._require(target)
+        links = tuple(x for x in self.links if x[0] != (source, target))
+        if delay is not None:
+            links = (*links, ((source, target), float(delay)))
+        return replace(self, links=links)
+
+    def _require(self, agent_id: str) -> int:
+        try:
+            return self.index[agent_id]
+        except KeyError:
+            raise KeyError(f"unknown agent {agent_id!r}") from None
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A pose supplied by the caller for an external agent."""
+
+    p: tuple[float, float]  #: planar position, m
+    yaw: float | None = None  #: heading, rad
+    v: tuple[float, float] | None = None  #: planar velocity, m/s
+    z: float | None = None  #: altitude, m
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """Per-step inputs from outside the engine: poses of external agents by id."""
+
+    poses: Mapping[str, Pose] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What the engine computed at one instant (arrays are ``(N, ...)`` in agent order).
+
+    centroid, mass: each agent's own cell from its own information (C_i = p_i, M_i = 0 for
+    held or zero-health agents); radius ``(N, N)``: r_j^i of agent i's view of j (None when
+    no link is delayed); command ``(N, 2)``: the planar command of each agent's model.
+    metrics: name -> float (see :data:`METRICS`).
+    """
+
+    t: float
+    positions: np.ndarray
+    centroid: np.ndarray
+    mass: np.ndarray
+    command: np.ndarray
+    metrics: Mapping[str, float]
+    cells: Cells | None = None
+    radius: np.ndarray | None = None
+
+
+METRICS = (
+    "H", "mean_centroid_error", "max_centroid_error", "min_pairwise_distance", "collisions",
+    "obstacle_intrusions", "neutral_mass", "kinetic_energy", "lyapunov",
+)
+"""Per-step metrics: H on the conventional (MW-)Voronoi of the true positions with the
+scenario's cost (Figs. 4.8, 4.10); centroid errors ||p_i - C_i|| over tracking agents; the
+smallest distance between agents; colliding pairs (distance < r_i + r_j of body radii);
+agents whose body overlaps an obstacle; the mass no agent covers (total - sum M_i, >= 0);
+sum of kinetic energies; and sum_i [k1_i H_i + 1/2 |v_i|^2] over the agents' own cells
+([3.12]; k_v,i H_i for unicycles [2.23], k1_i H_i for single integrators)."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Group:
+    model: veh.VehicleModel
+    index: np.ndarray  # (n_g,) agent indices into params.agents
+    state: veh.AgentBatch
+
+
+@dataclass(frozen=True, eq=False)
+class SimState:
+    """The engine's state at time ``t`` (step ``k``).
+
+    groups: the vehicles, batched per model; history ``(D + 1, N, 2)``: true planar
+    positions at t_k, t_k-1, ... (newest first), long enough for the largest link delay;
+    last: the observation the previous step acted on (None before the first step).
+    """
+
+    t: float
+    k: int
+    ids: tuple[str, ...]
+    groups: tuple[_Group, ...]
+    history: np.ndarray
+    last: Observation | None = None
+
+    def _column(self, getter: str) -> np.ndarray:
+        n = len(self.ids)
+        first = getattr(self.groups[0].model, getter)(self.groups[0].state)
+        out = np.zeros((n, *first.shape[1:]))
+        for g in self.groups:
+            out[g.index] = getattr(g.model, getter)(g.state)
+        return out
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Planar positions ``(N, 2)``, m."""
+        return self._column("position")
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Planar velocities ``(N, 2)``, m/s."""
+        return self._column("velocity")
+
+    @property
+    def altitudes(self) -> np.ndarray:
+        """Altitudes ``(N,)``, m."""
+        return self._column("altitude")
+
+    @property
+    def headings(self) -> np.ndarray:
+        """Headings ``(N,)``, rad."""
+        return self._column("heading")
+
+    @property
+    def kinetic_energy(self) -> np.ndarray:
+        """Per-agent kinetic energy ``(N,)``, J."""
+        return self._column("kinetic_energy")
+
+
+def _model_key(model: veh.VehicleModel) -> object:
+    return model  # frozen dataclasses: equal parameters batch together
+
+
+def _regroup(agents: tuple[AgentParams, ...], batches: list[tuple[int, veh.AgentBatch]]
+             ) -> tuple[_Group, ...]:
+    """Batch single-agent states by model (stable agent order inside each batch)."""
+    by: dict[object, list[int]] = {}
+    for i, a in enumerate(agents):
+        by.setdefault(_model_key(a.model), []).append(i)
+    lookup = dict(batches)
+    groups = []
+    for idx in by.values():
+        model = agents[idx[0]].model
+        state = veh.concat_states(*[lookup[i] for i in idx])
+        groups.append(_Group(model=model, index=np.array(idx, dtype=np.int64), state=state))
+    return tuple(groups)
+
+
+def _split(state: SimState) -> list[tuple[int, veh.AgentBatch]]:
+    out = []
+    for g in state.groups:
+        for r, i in enumerate(g.index):
+            out.append((int(i), veh.with_agents(g.state, [r])))
+    return out
+
+
+def initial_state(params: Params, positions: np.ndarray, altitudes: np.ndarray | None = None,
+                  headings: np.ndarray | None = None, altitude_refs: np.ndarray | None = None,
+                  t0: float = 0.0) -> SimState:
+    """The state at ``t0`` with agents at ``positions (N, 2)`` (validated against the field).
+
+    altitudes, headings, altitude_refs ``(N,)``: initial z (m), yaw (rad) and, for UAVs,
+    the altitude set-point (default: the initial altitude, i.e. hovering).
+    """
+    p = np.array(positions, dtype=np.float64)
+    n = len(params.agents)
+    if p.shape != (n, 2):
+        raise ValueError(f"positions must have shape ({n}, 2), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("positions contain NaN or infinity")
+    params.field.validate_positions(p)
+    z = np.zeros(n) if altitudes is None else np.asarray(altitudes, dtype=np.float64)
+    yaw = np.zeros(n) if headings is None else np.asarray(headings, dtype=np.float64)
+    zr = z if altitude_refs is None else np.asarray(altitude_refs, dtype=np.float64)
+    batches = [(i, _initial(a.model, p[i:i + 1], z[i:i + 1], yaw[i:i + 1], zr[i:i + 1]))
+               for i, a in enumerate(params.agents)]
+    return SimState(t=float(t0), k=0, ids=tuple(a.id for a in params.agents),
+                    groups=_regroup(params.agents, batches), history=p[None].copy())
+
+
+def _initial(model: veh.VehicleModel, p: np.ndarray, z: np.ndarray, yaw: np.ndarray,
+             z_ref: np.ndarray) -> veh.AgentBatch:
+    if isinstance(model, veh.Quadrotor | veh.QballX4):  # UAVs hold an altitude set-point
+        return model.initial_state(p, z=z, yaw=yaw, z_ref=z_ref)
+    return model.initial_state(p, z=z, yaw=yaw)
+
+
+# --- one step ------------------------------------------------------------------------------
+
+def _apply_poses(state: SimState, params: Params, inputs: Inputs) -> SimState:
+    if not inputs.poses:
+        return state
+    groups = list(state.groups)
+    for agent_id, pose in inputs.poses.items():
+        i = params._require(agent_id)
+        if not params.agents[i].external:
+            raise ValueError(f"agent {agent_id!r} is not external; its pose is simulated")
+        vals = [*pose.p, *(pose.v or (0.0, 0.0)), pose.yaw or 0.0, pose.z or 0.0]
+        if not all(math.isfinite(x) for x in vals):
+            raise ValueError(f"pose of {agent_id!r} contains NaN or infinity")
+        params.field.validate_positions(np.array([pose.p]), what=f"pose of {agent_id}")
+        for gi, g in enumerate(groups):
+            rows = np.flatnonzero(g.index == i)
+            if rows.size:
+                groups[gi] = replace(g, state=_set_pose(g.state, int(rows[0]), pose))
+                break
+    return replace(state, groups=tuple(groups))
+
+
+def _set_pose(batch: veh.AgentBatch, row: int, pose: Pose) -> veh.AgentBatch:
+    """A copy of ``batch`` with one agent's pose replaced (fields the model has)."""
+    changes: dict[str, np.ndarray] = {}
+    p = np.array(batch.p)
+    p[row] = pose.p
+    changes["p"] = p
+    names = {f for f in batch.__dataclass_fields__}
+    if pose.yaw is not None:
+        key = "theta" if "theta" in names else "yaw" if "yaw" in names else None
+        if key:
+            a = np.array(getattr(batch, key))
+            a[row] = pose.yaw
+            changes[key] = a
+    if pose.v is not None and "v" in names and np.ndim(batch.v) == 2:
+        v = np.array(batch.v)
+        v[row] = pose.v
+        changes["v"] = v
+    if pose.z is not None and "z" in names:
+        z = np.array(batch.z)
+        z[row] = pose.z
+        changes["z"] = z
+    return replace(batch, **changes)
+
+
+def _weights(params: Params, kind: str) -> np.ndarray | None:
+    if kind not in ("mw", "gmw"):
+        return None
+    ar = params.arrays
+    return np.sqrt(ar["health"] / ar["alpha"])  # w_i = 1/sqrt(alpha_i/h_i) [3.3, 4.9]
+
+
+@dataclass(frozen=True, eq=False)
+class _Views:
+    """Each agent's own cell: centroid (N, 2), mass (N,), second moment about p_i (N,);
+    radius (N, N) r_j^i or None; the largest view group's cells (for drawing); the mass no
+    agent covers."""
+
+    centroid: np.ndarray
+    mass: np.ndarray
+    second: np.ndarray
+    radius: np.ndarray | None
+    team: Cells | None
+    neutral: float
+
+
+def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Views:
+    """Each active agent's own cell from its information vector (Algorithms 1 and 2)."""
+    n = len(p)
+    ar = params.arrays
+    active = np.flatnonzero(ar["active"])
+    centroid = p.copy()
+    mass = np.zeros(n)
+    second = np.zeros(n)
+    if active.size == 0:
+        return _Views(centroid, mass, second, None, None, 0.0)
+    kind = params.kind
+    if not params.uncertainty:
+        kind = {"gv": "voronoi", "gmw": "mw"}.get(kind, kind)
+    w_all = _weights(params, kind)
+    d = params.delay_steps
+    clip = params.comm_range if params.limited == "clip" else None
+    radius_all = None
+    if d is not None:
+        d = np.minimum(d, len(history) - 1)  # before enough history: the initial positions
+        radius_all = d * params.dt * ar["v_max"][None, :]
+
+    # Agents with identical incoming delays (and, for 'neighbours', identical visibility)
+    # have identical information vectors: one partition serves them all.
+    sub_d = d[np.ix_(active, active)] if d is not None else np.zeros((active.size, 0), int)
+    vis = None
+    if params.comm_range is not None and params.limited == "neighbours":
+        pa = p[active]
+        vis = np.linalg.norm(pa[:, None] - pa[None], axis=-1) <= params.comm_range
+    keys = sub_d if vis is None else np.concatenate([sub_d, vis.astype(np.int64)], axis=1)
+    if keys.shape[1] == 0:
+        groups = [np.arange(active.size)]
+    else:
+        _, inv = np.unique(keys, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        groups = [np.flatnonzero(inv == g) for g in range(inv.max() + 1)]
+
+    team: Cells | None = None
+    team_size = 0
+    covered = 0.0
+    for members in groups:
+        row = members[0]
+        if d is not None:
+            drow = sub_d[row]
+            view = history[drow, active]
+            r = radius_all[active[row], active] if kind in ("gv", "gmw") else None
+        else:
+            view = p[active]
+            r = None
+        sel = np.arange(active.size) if vis is None else np.flatnonzero(vis[row])
+        w = None if w_all is None else w_all[active][sel]
+        pos = view[sel].copy()
+        rad = None if r is None else r[sel].copy()
+        # each member knows its own position exactly (r = 0); members share the rest
+        own = np.searchsorted(sel, members)
+        pos[own] = p[active[members]]
+        if rad is not None:
+            rad[own] = 0.0
+        cells = partition(pos, params.field, params.density, kind=kind, weights=w, radii=rad,
+                          comm_range=clip, resolution=params.resolution)
+        idx = active[members]
+        centroid[idx] = cells.centroid[own]
+        mass[idx] = cells.mass[own]
+        second[idx] = cells.second_moment[own]
+        if members.size > team_size:
+            team, team_size = cells, members.size
+        covered += cells.mass[own].sum()
+    total = team.total_mass if team is not None else 0.0
+    return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0))
+
+
+def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
+    """H on the conventional (MW-)Voronoi of the true positions (Figs. 4.8, 4.10)."""
+    ar = params.arrays
+    act = np.flatnonzero(ar["health"] > 0)
+    if act.size == 0:
+        return 0.0
+    coef = params.cost_coefficient[act]
+    kind = "mw" if params.cost == "weighted" else "voronoi"
+    fresh = (params.delay_steps is None and params.comm_range is None
+             and np.all(ar["active"]) and own is not None and own.kind == kind
+             and params.kind in ("voronoi", "mw"))
+    if fresh:
+        return own.cost(coef)
+    w = 1.0 / np.sqrt(coef) if kind == "mw" else None
+    cells = partition(p[act], params.field, params.density, kind=kind, weights=w,
+                      resolution=params.resolution)
+    return cells.cost(coef)
+
+
+def _collision_sets(params: Params, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """[5.1]: other agents and nearest obstacle points within R_col, as (owner, point)."""
+    tree = cKDTree(p)
+    pairs = tree.query_pairs(params.r_col, output_type="ndarray")
+    owner = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    pts = np.concatenate([p[pairs[:, 1]], p[pairs[:, 0]]])
+    if params.field.has_obstacles:
+        geoms = shapely.points(p)
+        for ob in params.field.obstacles:
+            poly = shapely.Polygon(ob)
+            dist = shapely.distance(poly.boundary, geoms)
+            near = np.flatnonzero(dist <= params.r_col)
+            if near.size:
+                lines = shapely.shortest_line(poly.boundary, geoms[near])
+                q = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 0]
+                owner = np.concatenate([owner, near])
+                pts = np.concatenate([pts, q])
+    return owner.astype(np.int64), pts.reshape(-1, 2)
+
+
+def _commands(params: Params, state: SimState, p: np.ndarray, v: np.ndarray,
+              centroid: np.ndarray, mass: np.ndarray) -> np.ndarray:
+    ar = params.arrays
+    n = len(p)
+    u = np.zeros((n, 2))
+    coef = params.cost_coefficient
+    grad_scale = np.where(params.cost == "weighted", 2.0 * coef, 1.0)
+    nav_v = None
+    if params.controller == "navigation":
+        owner, pts = _collision_sets(params, p)
+        grad, _, _ = navigation_gradient(p, centroid, owner, pts, params.r_col, params.nav_k)
+        nav_v = -ar["nav"][:, None] * grad  # [5.7]
+    for g in state.groups:
+        idx = g.index
+        kind = g.model.command
+        if kind == "velocity":
+            u[idx] = nav_v[idx] if nav_v is not None else velocity_law(
+                p[idx], centroid[idx], ar["k1"][idx])
+        elif kind == "acceleration":
+            if nav_v is not None:  # track the navigation velocity
+                u[idx] = np.maximum(ar["k2"][idx], 1.0)[:, None] * (nav_v[idx] - v[idx])
+            else:
+                u[idx] = acceleration_law(p[idx], v[idx], centroid[idx], mass[idx],
+                                          ar["k1"][idx], ar["k2"][idx], grad_scale[idx])
+        else:
+            theta = g.model.heading(g.state)
+            vv, ww = veh.unicycle_law(p[idx], theta, centroid[idx], ar["kv"][idx],
+                                      ar["kw"][idx])
+            u[idx] = np.stack([vv, ww], axis=1)
+    # Held or zero-health agents stop: no velocity, braking acceleration, no unicycle motion.
+    for g in state.groups:
+        hold = ~ar["active"][g.index]
+        if hold.any():
+            idx = g.index[hold]
+            u[idx] = -np.maximum(ar["k2"][idx], 1.0)[:, None] * v[idx] \
+                if g.model.command == "acceleration" else 0.0
+    return u
+
+
+def _metrics(params: Params, state: SimState, p: np.ndarray, views: _Views
+             ) -> dict[str, float]:
+    ar = params.arrays
+    act = ar["active"]
+    err = np.linalg.norm(p - views.centroid, axis=1)
+    n = len(p)
+    if n > 1:
+        dist, _ = cKDTree(p).query(p, k=2)
+        min_d = float(dist[:, 1].min())
+        rad = ar["radius"]
+        collisions = 0
+        if rad.max() > 0:
+            pairs = cKDTree(p).query_pairs(2 * rad.max(), output_type="ndarray")
+            if len(pairs):
+                dd = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+                collisions = int(np.sum(dd < rad[pairs[:, 0]] + rad[pairs[:, 1]]))
+    else:
+        min_d, collisions = math.inf, 0
+    intrusions = 0
+    if params.field.has_obstacles:
+        geoms = shapely.points(p)
+        inside = np.zeros(n, bool)
+        for ob in params.field.obstacles:
+            poly = shapely.Polygon(ob)
+            inside |= shapely.distance(poly, geoms) < np.maximum(ar["radius"], 1e-12)
+        intrusions = int(inside.sum())
+    ke = state.kinetic_energy
+    # Lyapunov value from the agents' own cells: H_i = a_i int ||q - p_i||^2 phi on W_i.
+    h_own = params.cost_coefficient * views.second
+    lyap = 0.0
+    for g in state.groups:
+        idx = g.index
+        if g.model.command == "unicycle":
+            lyap += float(np.sum(ar["kv"][idx] * h_own[idx]))
+        else:
+            lyap += float(np.sum(ar["k1"][idx] * h_own[idx]))
+            if g.model.command == "acceleration":
+                vel = g.model.velocity(g.state)
+                lyap += 0.5 * float(np.sum(vel * vel))
+    return {
+        "H": _true_cost(params, p, views.team if params.delay_steps is None else None),
+        "mean_centroid_error": float(err[act].mean()) if act.any() else 0.0,
+        "max_centroid_error": float(err[act].max()) if act.any() else 0.0,
+        "min_pairwise_distance": min_d,
+        "collisions": float(collisions),
+        "obstacle_intrusions": float(intrusions),
+        "neutral_mass": float(views.neutral),
+        "kinetic_energy": float(ke.sum()),
+        "lyapunov": lyap,
+    }
+
+
+def observe(state: SimState, params: Params, inputs: Inputs | None = None) -> Observation:
+    """Cells, commands and metrics at the state's time (pure; nothing is integrated)."""
+    _check_ids(state, params)
+    if inputs is not None:
+        state = _apply_poses(state, params, inputs)
+    p = state.positions
+    history = state.history
+    if len(history) == 0 or not np.array_equal(history[0], p):
+        history = _push(history, p, params)
+    return _observe(state, params, p, history)
+
+
+def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray
+             ) -> Observation:
+    views = _cells_for_views(params, p, history)
+    u = _commands(params, state, p, state.velocities, views.centroid, views.mass)
+    return Observation(t=state.t, positions=p, centroid=views.centroid, mass=views.mass,
+                       command=u, metrics=_metrics(params, state, p, views), cells=views.team,
+                       radius=views.radius)
+
+
+def _push(history: np.ndarray, p: np.ndarray, params: Params) -> np.ndarray:
+    d = params.delay_steps
+    depth = 1 + (int(d.max()) if d is not None else 0)
+    if history.shape[1] != len(p):
+        history = p[None]
+    return np.concatenate([p[None], history[: depth - 1]], axis=0)
+
+
+def _check_ids(state: SimState, params: Params) -> None:
+    if state.ids != tuple(a.id for a in params.agents):
+        raise ValueError("state and params disagree on the agents (use add_agent / "
+                         "remove_agent to change the team)")
+
+
+def step(state: SimState, inputs: Inputs | None, params: Params,
+         rng: np.random.Generator | None = None) -> SimState:
+    """Advance one step of dt: observe at t_k, apply the commands, integrate to t_k+1.
+
+    External agents take their poses from ``inputs`` and are not integrated (their command
+    is in ``result.last.command`` for the caller to send). ``rng`` is accepted for models
+    with noise; the coverage step itself draws nothing, so it is deterministic.
+    """
+    del rng
+    _check_ids(state, params)
+    if inputs is not None:
+        state = _apply_poses(state, params, inputs)
+    p = state.positions
+    history = _push(state.history, p, params)
+    obs = _observe(state, params, p, history)
+    groups = []
+    ext = np.array([a.external for a in params.agents], dtype=bool)
+    for g in state.groups:
+        u = obs.command[g.index]
+        new = g.model.step(g.state, u, params.dt)
+        if ext[g.index].any():  # external vehicles move by themselves
+            keep = np.flatnonzero(ext[g.index])
+            new = _merge_rows(new, g.state, keep)
+        groups.append(replace(g, state=new))
+    return SimState(t=state.t + params.dt, k=state.k + 1, ids=state.ids, groups=tuple(groups),
+                    history=history, last=obs)
+
+
+def _merge_rows(new: veh.AgentBatch, old: veh.AgentBatch, rows: np.ndarray) -> veh.AgentBatch:
+    changes = {}
+    for name in new.__dataclass_fields__:
+        a = np.array(getattr(new, name))
+        a[rows] = getattr(old, name)[rows]
+        changes[name] = a
+    return replace(new, **changes)
+
+
+# --- changing the team ---------------------------------------------------------------------
+
+def add_agent(state: SimState, params: Params, agent: AgentParams, p: tuple[float, float],
+              z: float = 0.0, yaw: float = 0.0) -> tuple[SimState, Params]:
+    """A new agent at ``p``; returns the new (state, params)."""
+    if agent.id in params.index:
+        raise ValueError(f"agent id {agent.id!r} already exists")
+    pt = np.array([p], dtype=np.float64)
+    if not np.all(np.isfinite(pt)):
+        raise ValueError("position contains NaN or infinity")
+    params.field.validate_positions(pt, what=f"position of {agent.id}")
+    new_params = replace(params, agents=(*params.agents, agent))
+    batches = _split(state)
+    batches.append((len(params.agents), _initial(agent.model, pt, np.array([z]),
+                                                 np.array([yaw]), np.array([z]))))
+    hist = np.concatenate([state.history, np.repeat(pt[None], len(state.history), 0)], axis=1)
+    return (replace(state, ids=(*state.ids, agent.id), groups=_regroup(new_params.agents,
+                    batches), history=hist, last=None), new_params)
+
+
+def remove_agent(state: SimState, params: Params, agent_id: str) -> tuple[SimState, Params]:
+    """Drop an agent (and links naming it); returns the new (state, params)."""
+    i = params._require(agent_id)
+    agents = params.agents[:i] + params.agents[i + 1:]
+    if not agents:
+        raise ValueError("cannot remove the last agent")
+    links = tuple(x for x in params.links if agent_id not in x[0])
+    new_params = replace(params, agents=agents, links=links)
+    batches = [(j if j < i else j - 1, b) for j, b in _split(state) if j != i]
+    hist = np.delete(state.history, i, axis=1)
+    return (replace(state, ids=tuple(a.id for a in agents),
+                    groups=_regroup(agents, batches), history=hist, last=None), new_params)

@@ -1,0 +1,367 @@
+"""Scenario files: the schema (pydantic), loading JSON / YAML with clear errors, presets.
+
+A scenario is pure data (every field has units in its description); :func:`sim.build`
+turns it into the engine's parameters and initial state.
+"""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+__all__ = [
+    "AgentSpec",
+    "ControllerSpec",
+    "DensitySpec",
+    "EventSpec",
+    "FieldSpec",
+    "GainsSpec",
+    "LinkSpec",
+    "PartitionSpec",
+    "PeakSpec",
+    "PlacementSpec",
+    "Scenario",
+    "ScenarioError",
+    "list_presets",
+    "load_preset",
+    "load_scenario",
+    "parse_scenario",
+]
+
+MAX_AGENTS = 5000
+MAX_PEAKS = 64
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Point = tuple[Finite, Finite]
+ModelName = Literal["single", "double", "unicycle", "quadrotor", "qball", "ugv_fbl"]
+
+
+class ScenarioError(ValueError):
+    """A scenario that does not validate; the message names the field and the reason."""
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FieldSpec(_Spec):
+    """The mission area: ``rectangle`` or ``polygon`` (convex), plus obstacles (m)."""
+
+    rectangle: tuple[Finite, Finite, Finite, Finite] | None = Field(
+        None, description="(x0, y0, x1, y1), m")
+    polygon: list[Point] | None = Field(None, description="convex outer boundary, m")
+    obstacles: list[list[Point]] = Field(default_factory=list,
+                                         description="obstacle polygons inside the field, m")
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> FieldSpec:
+        if (self.rectangle is None) == (self.polygon is None):
+            raise ValueError("give exactly one of rectangle or polygon")
+        return self
+
+
+class PeakSpec(_Spec):
+    """One Gaussian priority peak."""
+
+    mean: Point = Field(description="centre, m")
+    sigma: Positive = Field(description="spread, m")
+    weight: NonNeg = Field(1.0, description="weight (dimensionless)")
+
+
+class DensitySpec(_Spec):
+    """Priority phi: uniform, or a Gaussian mixture [3.14, 3.15] (SPEC 1)."""
+
+    kind: Literal["uniform", "gaussian"] = "gaussian"
+    peaks: list[PeakSpec] = Field(default_factory=list, max_length=MAX_PEAKS)
+    normalisation: Literal["source", "pdf"] = Field(
+        "source", description="'source': the 1-D factor 1/(sigma sqrt(2 pi)) (SPEC A1)")
+
+    @model_validator(mode="after")
+    def _peaks(self) -> DensitySpec:
+        if self.kind == "gaussian" and not self.peaks:
+            raise ValueError("a gaussian density needs at least one peak")
+        if self.kind == "gaussian" and not any(p.weight > 0 for p in self.peaks):
+            raise ValueError("at least one peak needs a weight > 0")
+        return self
+
+
+class GainsSpec(_Spec):
+    """Controller gains; each law uses the ones it names."""
+
+    k1: Positive = Field(1.0, description="position gain k1 [2.16, 3.11, 4.5, 4.11, 6.8]")
+    k2: NonNeg = Field(1.0, description="damping gain k2, 1/s [2.16, 3.11, 4.5, 6.8]")
+    kv: Positive = Field(3.0, description="unicycle speed gain k_v, 1/s [2.21]")
+    kw: Positive = Field(6.0, description="unicycle turn gain k_w, 1/s [2.21]")
+    nav: Positive = Field(1.0, description="navigation-function gain alpha [5.7]")
+
+
+class AgentSpec(_Spec):
+    """One vehicle. Unset fields take the scenario's defaults."""
+
+    id: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$",
+                           description="unique name (default: its index)")
+    model: ModelName = "double"
+    p: Point | None = Field(None, description="initial planar position, m (default: placement)")
+    z: NonNeg | None = Field(None, description="altitude set-point for UAVs, m (default: "
+                             "distinct levels 1, 1.5, 2, ... m, section 2.6)")
+    z0: NonNeg | None = Field(None, description="initial altitude, m (default: z, hovering)")
+    yaw: Finite = Field(0.0, description="initial heading, rad")
+    alpha: Positive = Field(1.0, description="operating-cost coefficient alpha_i [3.2]")
+    health: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
+        1.0, description="health factor h_i in [0, 1] [4.8]; 0 leaves the partition")
+    body_radius: NonNeg = Field(0.0, description="collision radius, m")
+    v_max: Positive | None = Field(None, description="speed limit, m/s")
+    gains: GainsSpec | None = None
+    faulty: bool = Field(False, description="all links of this agent delayed both ways")
+    delay: NonNeg = Field(0.0, description="link delay of a faulty agent, s")
+    source: Literal["simulated", "external"] = "simulated"
+    dynamics: bool = Field(False, description="unicycle: include the dynamics [2.15]")
+
+
+class PlacementSpec(_Spec):
+    """Where agents without ``p`` start: drawn from the seed."""
+
+    kind: Literal["random", "border", "corner"] = "random"
+    region: tuple[Finite, Finite, Finite, Finite] | None = Field(
+        None, description="(x0, y0, x1, y1) to draw from, m (default: the field's box)")
+    corner: Literal["sw", "se", "nw", "ne"] = "nw"
+    spread: Positive = Field(1.0, description="corner: side of the start square, m")
+    margin: NonNeg = Field(0.2, description="border / random: distance kept from the edge, m")
+    min_separation: NonNeg = Field(0.0, description="minimum distance between starts, m")
+
+
+class LinkSpec(_Spec):
+    """A delayed directed link: ``to`` hears ``from`` with ``delay`` seconds of age."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    source: int | str = Field(alias="from", description="sending agent (index or id)")
+    target: int | str = Field(alias="to", description="receiving agent (index or id)")
+    delay: NonNeg = Field(description="s; rounded to whole steps (A4.2)")
+
+
+class PartitionSpec(_Spec):
+    """How each agent builds its cell."""
+
+    kind: Literal["voronoi", "mw", "gv", "gmw"] = "voronoi"
+    comm_range: Positive | None = Field(None, description="communication range r, m (A5)")
+    limited: Literal["clip", "neighbours"] = Field(
+        "clip", description="'clip': V_i cap B(p_i, r/2); 'neighbours': cell from the agents "
+        "in range only, unclipped (A5)")
+    resolution: Annotated[int, Field(ge=16, le=4096)] | None = Field(
+        None, description="raster pixels along the longer side (default: engine's)")
+    uncertainty: bool = Field(
+        True, description="false: conventional cells from the same stale positions (the "
+        "baseline of Figs. 4.5-4.7)")
+
+
+class ControllerSpec(_Spec):
+    """The coverage law, or the navigation-function law of chapter 5."""
+
+    kind: Literal["coverage", "navigation"] = "coverage"
+    r_col: Positive = Field(0.8, description="collision-set radius R_col, m [5.1]")
+    k: Positive = Field(1.0, description="navigation-function exponent k [5.3]")
+
+
+class EventSpec(_Spec):
+    """A scheduled operator edit, applied at the first step with t >= ``t``."""
+
+    t: NonNeg = Field(description="s")
+    density: DensitySpec | None = None
+    alpha: list[Positive] | None = Field(None, description="new alpha per agent")
+    health: list[Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]] | None = None
+    partition: PartitionSpec | None = None
+    label: str = ""
+
+
+class Scenario(_Spec):
+    """A complete mission: field, priority, team, links, partition, law and timing."""
+
+    name: str = Field("scenario", max_length=128)
+    description: str = ""
+    source: str = Field("", description="where in the dissertation it comes from")
+    choices: str = Field("", description="choices made where the source only shows figures")
+    field: FieldSpec
+    density: DensitySpec = Field(default_factory=lambda: DensitySpec(kind="uniform"))
+    agents: list[AgentSpec] = Field(min_length=1, max_length=MAX_AGENTS)
+    placement: PlacementSpec = Field(default_factory=PlacementSpec)
+    gains: GainsSpec = Field(default_factory=GainsSpec, description="defaults for agents")
+    v_max: Positive = Field(2.0, description="default speed limit, m/s (A4.3)")
+    links: list[LinkSpec] = Field(default_factory=list)
+    partition: PartitionSpec = Field(default_factory=PartitionSpec)
+    controller: ControllerSpec = Field(default_factory=ControllerSpec)
+    cost: Literal["auto", "half", "weighted"] = Field(
+        "auto", description="H's f_i: 'half' = 1/2 ||q-p||^2 [2.3], 'weighted' = "
+        "alpha_i/h_i ||q-p||^2 [3.2, 4.8]; 'auto': weighted for mw / gmw, else half")
+    dt: Positive = Field(0.05, le=10.0, description="step, s")
+    t_final: Positive = Field(30.0, description="s")
+    stop_threshold: NonNeg | None = Field(
+        None, description="stop when |H(t_k) - H(t_k-1)| falls below this (Algorithm 1)")
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    report_times: list[NonNeg] = Field(default_factory=list, description="s")
+    events: list[EventSpec] = Field(default_factory=list, max_length=1000)
+    monte_carlo: int | None = Field(None, ge=1, le=10_000,
+                                    description="seeds a sweep of this preset runs by default")
+
+    @field_validator("agents")
+    @classmethod
+    def _unique_ids(cls, agents: list[AgentSpec]) -> list[AgentSpec]:
+        seen: set[str] = set()
+        for i, a in enumerate(agents):
+            name = a.id if a.id is not None else str(i)
+            if name in seen:
+                raise ValueError(f"agent id {name!r} appears twice")
+            seen.add(name)
+        return agents
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        n = len(self.agents)
+        ids = self.agent_ids()
+        for k, link in enumerate(self.links):
+            for end in (link.source, link.target):
+                if isinstance(end, int) and not 0 <= end < n:
+                    raise ValueError(f"links[{k}]: agent index {end} out of range 0..{n - 1}")
+                if isinstance(end, str) and end not in ids:
+                    raise ValueError(f"links[{k}]: unknown agent id {end!r}")
+        for k, ev in enumerate(self.events):
+            for name in ("alpha", "health"):
+                vals = getattr(ev, name)
+                if vals is not None and len(vals) != n:
+                    raise ValueError(f"events[{k}].{name}: need {n} values, got {len(vals)}")
+        if self.t_final / self.dt > 10_000_000:
+            raise ValueError("t_final / dt: more than 10 million steps")
+        return self
+
+    def agent_ids(self) -> list[str]:
+        return [a.id if a.id is not None else str(i) for i, a in enumerate(self.agents)]
+
+    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
+        """A copy with dotted-path overrides applied (``{"partition.kind": "gv"}``)."""
+        data = self.model_dump(mode="json", by_alias=True)
+        for path, value in overrides.items():
+            _set_path(data, path, value)
+        return parse_scenario(data)
+
+
+def _set_path(data: dict, path: str, value: Any) -> None:
+    parts = path.split(".")
+    node: Any = data
+    for i, part in enumerate(parts[:-1]):
+        key: Any = int(part) if isinstance(node, list) else part
+        try:
+            node = node[key]
+        except (KeyError, IndexError, TypeError):
+            raise ScenarioError(f"{'.'.join(parts[:i + 1])}: no such field") from None
+        if node is None:
+            raise ScenarioError(f"{'.'.join(parts[:i + 1])}: is unset, set the whole object")
+    last = parts[-1]
+    if isinstance(node, list):
+        try:
+            node[int(last)] = value
+        except (ValueError, IndexError):
+            raise ScenarioError(f"{path}: no such list index") from None
+    elif isinstance(node, dict):
+        if last not in node:
+            raise ScenarioError(f"{path}: no such field")
+        node[last] = value
+    else:
+        raise ScenarioError(f"{path}: no such field")
+
+
+def _format(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors()[:5]:
+        loc = ".".join(str(x) for x in err["loc"]) or "scenario"
+        parts.append(f"{loc}: {err['msg']}")
+    more = len(exc.errors()) - 5
+    return "; ".join(parts) + (f" (and {more} more)" if more > 0 else "")
+
+
+def parse_scenario(data: Any) -> Scenario:
+    """Validate a mapping into a Scenario; raise ScenarioError naming the bad field."""
+    if isinstance(data, Scenario):
+        return data
+    if not isinstance(data, dict):
+        raise ScenarioError("scenario: expected a mapping at the top level")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(_format(exc)) from None
+
+
+def _parse_text(text: str, name: str) -> Any:
+    if name.endswith((".yaml", ".yml")):
+        import yaml
+
+        try:
+            return yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ScenarioError(f"{name}: not valid YAML ({exc})".replace("\n", " ")) from None
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(f"{name}: not valid JSON ({exc})") from None
+
+
+def _reject_constant(name: str) -> float:
+    raise ScenarioError(f"{name} is not allowed in a scenario")
+
+
+def load_scenario(source: str | Path | dict) -> Scenario:
+    """A Scenario from a mapping, a JSON / YAML file path, or a preset name."""
+    if isinstance(source, dict):
+        return parse_scenario(source)
+    path = Path(source)
+    if not path.exists():
+        if str(source) in list_presets():
+            return load_preset(str(source))
+        raise ScenarioError(f"{source}: no such file or preset (see `covcon presets`)")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{source}: cannot read ({exc})") from None
+    return parse_scenario(_parse_text(text, path.name))
+
+
+def _preset_dir() -> Any:
+    return resources.files("sim") / "presets"
+
+
+def list_presets() -> list[str]:
+    """Names of the built-in presets (one YAML file each in ``sim/presets``)."""
+    names = [p.name[:-5] for p in _preset_dir().iterdir() if p.name.endswith(".yaml")]
+    return sorted(names, key=_natural)
+
+
+def _natural(name: str) -> tuple:
+    import re
+
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name))
+
+
+def load_preset(name: str) -> Scenario:
+    """The built-in preset ``name``; ScenarioError if there is none."""
+    if name not in list_presets():
+        raise ScenarioError(f"unknown preset {name!r}; known: {', '.join(list_presets())}")
+    text = (_preset_dir() / f"{name}.yaml").read_text()
+    data = _parse_text(text, f"{name}.yaml")
+    base = data.pop("extends", None) if isinstance(data, dict) else None
+    if base is not None:
+        merged = load_preset(base).model_dump(mode="json", by_alias=True)
+        merged.update(data)
+        data = merged
+    return parse_scenario(data)
+
