@@ -6,9 +6,12 @@ Bad input gets one line on stderr and exit code 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -47,6 +50,118 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Progress:
+    """A one-line progress bar on a terminal's stderr; silent otherwise."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.on = sys.stderr.isatty()
+        self.last = -1
+
+    def __call__(self, done: float, total: float) -> None:
+        if not self.on or total <= 0:
+            return
+        pct = int(100 * min(done / total, 1.0))
+        if pct != self.last:
+            self.last = pct
+            bar = "#" * (pct // 4)
+            sys.stderr.write(f"\r{self.label} [{bar:<25}] {pct:3d}%")
+            if pct == 100:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _parse_sets(items: Sequence[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r}: expected path=value")
+        path, raw = item.split("=", 1)
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw  # a bare string such as --set partition.kind=gv
+        out[path.strip()] = value
+    return out
+
+
+def _scenario(args: argparse.Namespace) -> sim.Scenario:
+    sc = sim.load_scenario(args.scenario)
+    sets = _parse_sets(args.set or [])
+    return sc.with_overrides(sets) if sets else sc
+
+
+def _presets(args: argparse.Namespace) -> int:
+    del args
+    for name in sim.list_presets():
+        sc = sim.load_preset(name)
+        models = sorted({a.model for a in sc.agents})
+        print(f"{name:<22} {len(sc.agents):>4} agents ({', '.join(models)}), "
+              f"{sc.partition.kind}, {sc.controller.kind}, t_final {sc.t_final:g} s  "
+              f"{sc.description.splitlines()[0] if sc.description else ''}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from sim._report import plot_run, write_run
+
+    sc = _scenario(args)
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    res = sim.simulate(sc, seed=args.seed, t_final=args.t_final,
+                       progress=_Progress(f"run {sc.name}"))
+    wall = time.perf_counter() - t0
+    summary = write_run(res, out)
+    if args.plot:
+        plot_run(res, out)
+    print(f"{sc.name} seed {res.seed}: {summary['steps']} steps to t = "
+          f"{summary['t_final']:.3g} s in {wall:.2f} s; H {summary['H_initial']:.5g} -> "
+          f"{summary['H_final']:.5g}, max |p - C| {summary['max_centroid_error_final']:.3g} m,"
+          f" min distance {summary['min_pairwise_distance'] or float('nan'):.3g} m; "
+          f"wrote {out}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from sim._report import plot_sweep, write_json
+    from sim._sweep import sweep
+
+    sc = _scenario(args)
+    count = args.seeds if args.seeds is not None else (sc.monte_carlo or 10)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    res = sweep(sc, range(count), jobs=args.jobs, t_final=args.t_final,
+                progress=_Progress(f"sweep {sc.name}"))
+    wall = time.perf_counter() - t0
+    write_json(out / "summaries.json", list(res.summaries))
+    keys = list(res.summaries[0])
+    with (out / "summaries.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(keys)
+        for s in res.summaries:
+            w.writerow([json.dumps(s[k]) if isinstance(s.get(k), dict) else s.get(k)
+                        for k in keys])
+    with (out / "mean_H.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", "mean_H", "std_H", "runs"])
+        for k, t in enumerate(res.t):
+            w.writerow([f"{t:.6g}", f"{res.mean_H[k]:.10g}", f"{res.std_H[k]:.10g}",
+                        len(res.seeds)])
+    finals = np.array([s["H_final"] for s in res.summaries])
+    write_json(out / "sweep.json", {
+        "preset": sc.name, "seeds": list(res.seeds), "wall_s": wall,
+        "H_initial_mean": float(res.H[:, 0].mean()), "H_final_mean": float(finals.mean()),
+        "H_final_std": float(finals.std()),
+    })
+    if args.plot:
+        plot_sweep(res.t, res.mean_H, res.std_H, f"{sc.name}: mean H over {count} runs",
+                   out / "mean_H.png")
+    print(f"{sc.name}: {count} seeds in {wall:.1f} s; mean H {res.H[:, 0].mean():.5g} -> "
+          f"{finals.mean():.5g} (std {finals.std():.3g}); wrote {out}")
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
@@ -54,6 +169,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
     return v
 
 
@@ -69,6 +194,29 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--resolution", type=_positive_int, default=None,
                       help="raster pixels along the longer side (default: exact where possible)")
     demo.set_defaults(func=_demo)
+
+    pre = sub.add_parser("presets", help="list the built-in scenarios")
+    pre.set_defaults(func=_presets)
+
+    for name, func, text in (("run", _run, "run a preset or scenario file headless"),
+                             ("sweep", _sweep, "run a preset over many seeds in parallel")):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("scenario", metavar="PRESET_OR_FILE",
+                       help="a preset name (covcon presets) or a JSON / YAML scenario file")
+        p.add_argument("--t-final", type=_positive_float, default=None, help="s")
+        p.add_argument("--set", action="append", metavar="PATH=VALUE",
+                       help="override a scenario field, e.g. --set partition.kind=gv "
+                            "--set agents.0.health=0.5 (values are JSON)")
+        p.add_argument("--out", required=True, help="output directory")
+        p.add_argument("--plot", action="store_true", help="also write PNG figures")
+        p.set_defaults(func=func)
+        if name == "run":
+            p.add_argument("--seed", type=int, default=None)
+        else:
+            p.add_argument("--seeds", type=_positive_int, default=None,
+                           help="number of seeds 0..K-1 (default: the preset's monte_carlo)")
+            p.add_argument("--jobs", type=_positive_int, default=None,
+                           help="worker processes (default: all cores)")
     return parser
 
 
@@ -76,9 +224,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, TypeError, OSError) as exc:
+    except (ValueError, TypeError, KeyError, OSError) as exc:
         print(f"covcon: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("covcon: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

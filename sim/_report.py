@@ -1,0 +1,158 @@
+"""Run outputs: summary.json, metrics.csv, trajectory.csv and figures like the source's."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ._engine import METRICS
+from ._simulate import Result
+
+__all__ = ["plot_run", "plot_sweep", "write_run"]
+
+
+def _json_default(x: object) -> object:
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def _clean(value: object) -> object:
+    """JSON has no NaN or infinity: write them as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_clean(v) for v in value]
+    return value
+
+
+def write_json(path: Path, data: object) -> None:
+    path.write_text(json.dumps(_clean(data), indent=2, default=_json_default) + "\n")
+
+
+def write_run(result: Result, out: Path) -> dict:
+    """Write summary.json, metrics.csv (a row per step) and trajectory.csv into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    summary = result.summary()
+    write_json(out / "summary.json", summary)
+    with (out / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", *METRICS])
+        cols = [result.metrics[k] for k in METRICS]
+        for k, t in enumerate(result.t):
+            w.writerow([f"{t:.6g}", *(f"{c[k]:.10g}" for c in cols)])
+    with (out / "trajectory.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", "agent", "model", "x", "y", "z", "yaw", "vx", "vy"])
+        for k, t in enumerate(result.t):
+            p, v = result.positions[k], result.velocities[k]
+            z, yaw = result.altitudes[k], result.headings[k]
+            for i, agent in enumerate(result.ids):
+                w.writerow([f"{t:.6g}", agent, result.models[i], f"{p[i, 0]:.8g}",
+                            f"{p[i, 1]:.8g}", f"{z[i]:.6g}", f"{yaw[i]:.6g}",
+                            f"{v[i, 0]:.6g}", f"{v[i, 1]:.6g}"])
+    return summary
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_run(result: Result, out: Path) -> list[Path]:
+    """PNG figures: trajectories over the final cells (Figs. 3.3, 4.5, 5.4), H(t) (Fig. 3.5)
+    and pairwise distances (Figs. 4.6, 4.7, 5.6). Returns the files written."""
+    from ._engine import observe
+
+    plt = _plt()
+    out.mkdir(parents=True, exist_ok=True)
+    params, state = result.final_params, result.final_state
+    obs = observe(state, params)
+    files = []
+
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    x0, y0, x1, y1 = params.field.bounds
+    n = 200
+    xs, ys = np.linspace(x0, x1, n), np.linspace(y0, y1, n)
+    X, Y = np.meshgrid(xs, ys)
+    phi = params.density(np.column_stack([X.ravel(), Y.ravel()])).reshape(n, n)
+    ax.imshow(phi, origin="lower", extent=(x0, x1, y0, y1), cmap="Greys", alpha=0.6)
+    fv = params.field.vertices
+    ax.plot(*np.vstack([fv, fv[:1]]).T, "k-", lw=1.5)
+    for ob in params.field.obstacle_vertices:
+        ax.fill(*ob.T, color="0.3")
+    cells = obs.cells
+    if cells is not None:
+        segs = cells.boundary_segments()
+        if len(segs):
+            from matplotlib.collections import LineCollection
+
+            ax.add_collection(LineCollection(segs, colors="tab:blue", linewidths=0.8))
+    colors = plt.cm.tab10(np.arange(len(result.ids)) % 10)
+    for i in range(len(result.ids)):
+        tr = result.positions[:, i]
+        ax.plot(tr[:, 0], tr[:, 1], "-", color=colors[i], lw=1)
+        ax.plot(*tr[0], "x", color=colors[i])
+        ax.plot(*tr[-1], "o", color=colors[i], mfc="none")
+    ax.plot(*result.centroids[-1].T, "k*", ms=6, label="centroids")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_title(f"{result.scenario.name}: trajectories and final cells")
+    files.append(out / "trajectories.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.plot(result.t, result.metrics["H"], "b-")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("H")
+    ax.set_title("coverage cost")
+    ax.grid(alpha=0.3)
+    files.append(out / "cost.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    p = result.positions
+    nagents = p.shape[1]
+    if nagents > 1:
+        iu = np.triu_indices(nagents, 1)
+        d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)[:, iu[0], iu[1]]
+        if d.shape[1] <= 60:
+            ax.plot(result.t, d, lw=0.6, color="0.6")
+        ax.plot(result.t, d.min(axis=1), "r-", lw=1.5, label="minimum")
+        ax.legend()
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("pairwise distance (m)")
+    ax.grid(alpha=0.3)
+    files.append(out / "distances.png")
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return files
+
+
+def plot_sweep(t: np.ndarray, mean: np.ndarray, std: np.ndarray, title: str, path: Path
+               ) -> Path:
+    """Mean H(t) with a +- one standard deviation band (Fig. 3.6)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.fill_between(t, mean - std, mean + std, color="tab:blue", alpha=0.2)
+    ax.plot(t, mean, "b-")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("mean H")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
