@@ -492,10 +492,12 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
         inv = inv.ravel()
         groups = [np.flatnonzero(inv == g) for g in range(inv.max() + 1)]
 
+    # The largest group's partition is computed in full (the team's cells, for drawing);
+    # lone agents with views of their own only need their own cell.
+    groups.sort(key=lambda m: -m.size)
     team: Cells | None = None
-    team_size = 0
     covered = 0.0
-    for members in groups:
+    for gi, members in enumerate(groups):
         row = members[0]
         if d is not None:
             drow = sub_d[row]
@@ -513,14 +515,16 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
         pos[own] = p[active[members]]
         if rad is not None:
             rad[own] = 0.0
+        # a lone agent with its own view needs only its own cell
+        focus = int(own[0]) if members.size == 1 and gi > 0 else None
         cells = partition(pos, params.field, params.density, kind=kind, weights=w, radii=rad,
-                          comm_range=clip, resolution=params.resolution)
+                          comm_range=clip, resolution=params.resolution, focus=focus)
         idx = active[members]
         centroid[idx] = cells.centroid[own]
         mass[idx] = cells.mass[own]
         second[idx] = cells.second_moment[own]
-        if members.size > team_size:
-            team, team_size = cells, members.size
+        if gi == 0:
+            team = cells
         covered += cells.mass[own].sum()
     total = team.total_mass if team is not None else 0.0
     return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0))

@@ -56,11 +56,19 @@ def _cull(cand_in: np.ndarray, n_in: int, px: np.ndarray, py: np.ndarray, inv_w:
     return k
 
 
+@nb.njit(cache=True, inline="always")
+def _has(cand: np.ndarray, k: int, i: int) -> bool:
+    for c in range(k):
+        if cand[c] == i:
+            return True
+    return False
+
+
 @nb.njit(cache=True, parallel=True)
 def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarray,
                   clip2: np.ndarray, mass: np.ndarray, cx: np.ndarray, cy: np.ndarray,
                   inertia: np.ndarray, inside: np.ndarray, x0: float, y0: float, dx: float,
-                  guaranteed: bool, labels: np.ndarray, acc: np.ndarray,
+                  guaranteed: bool, focus: int, labels: np.ndarray, acc: np.ndarray,
                   neutral: np.ndarray) -> None:
     """Assign every pixel centre to at most one agent and accumulate cell moments.
 
@@ -74,6 +82,10 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     (ny, nx) bool from the density's pixel moments. Outputs: labels (ny, nx) int32
     (agent, -1 neutral, -2 outside the free area); acc (N_CHUNKS, N, 4) gets per agent
     [mass, int x phi, int y phi, int |q - p_i|^2 phi]; neutral (N_CHUNKS,) the neutral mass.
+
+    focus >= 0 computes only that agent's cell: tiles where it cannot own a point are
+    skipped (their labels are left as -3) and only its moments are accumulated, so an
+    agent with its own information vector pays for its own cell, not the whole field.
     """
     ny, nx = labels.shape
     n = px.shape[0]
@@ -97,6 +109,11 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
             sya = y0 + (ty0 * TILE + 0.5) * dx
             syb = y0 + (min(ty1 * TILE, ny) - 0.5) * dx
             ks = _cull(every, n, px, py, inv_w, r, sxa, sxb, sya, syb, cand_s)
+            if focus >= 0 and not _has(cand_s, ks, focus):
+                for iy in range(ty0 * TILE, min(ty1 * TILE, ny)):
+                    for ix in range(tx0 * TILE, min(tx1 * TILE, nx)):
+                        labels[iy, ix] = -3
+                continue
             for ty in range(ty0, ty1):
                 for tx in range(tx0, tx1):
                     ix0, iy0 = tx * TILE, ty * TILE
@@ -104,6 +121,11 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                     k = _cull(cand_s, ks, px, py, inv_w, r,
                               x0 + (ix0 + 0.5) * dx, x0 + (ix1 - 0.5) * dx,
                               y0 + (iy0 + 0.5) * dx, y0 + (iy1 - 0.5) * dx, cand_t)
+                    if focus >= 0 and not _has(cand_t, k, focus):
+                        for iy in range(iy0, iy1):
+                            for ix in range(ix0, ix1):
+                                labels[iy, ix] = -3
+                        continue
                     for iy in range(iy0, iy1):
                         qy = y0 + (iy + 0.5) * dx
                         for ix in range(ix0, ix1):

@@ -89,7 +89,7 @@ def _check(positions: object, field: Field, density: Density, kind: str, weights
 def partition(positions: np.ndarray, field: Field, density: Density,
               kind: PartitionKind = "voronoi", weights: np.ndarray | None = None,
               radii: np.ndarray | None = None, comm_range: float | None = None,
-              resolution: int | None = None) -> Cells:
+              resolution: int | None = None, focus: int | None = None) -> Cells:
     """Partition ``field`` among agents at ``positions`` and integrate ``density`` over cells.
 
     Parameters
@@ -108,6 +108,10 @@ def partition(positions: np.ndarray, field: Field, density: Density,
     resolution: raster pixels along the longer side. ``None`` uses the exact path where it
         applies (voronoi, no obstacles, no comm_range, Uniform or GaussianMixture) and
         ``DEFAULT_RESOLUTION`` otherwise; an integer always uses the raster.
+    focus: compute only this agent's cell (raster path; the others get mass 0, the neutral
+        mass is not computed (0) and pixels not examined are labelled -3). For an agent that
+        builds its own cell from its own information vector, this costs about its cell's
+        area instead of the field's.
 
     Returns
     -------
@@ -115,16 +119,19 @@ def partition(positions: np.ndarray, field: Field, density: Density,
     region with mass 0 and centroid at their own position. Inputs are never modified.
     """
     p, w, r, clip = _check(positions, field, density, kind, weights, radii, comm_range)
+    if focus is not None and not (0 <= int(focus) < len(p)):
+        raise ValueError(f"focus must be an agent index in 0..{len(p) - 1}, got {focus!r}")
     exact_ok = (kind == "voronoi" and clip == np.inf and not field.has_obstacles
                 and isinstance(density, (Uniform, GaussianMixture)))
-    if resolution is None and exact_ok:
+    if resolution is None and exact_ok and focus is None:
         return _exact_voronoi(p, field, density)
     grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
-    return _raster(p, w, r, clip, field, density, kind, grid)
+    return _raster(p, w, r, clip, field, density, kind, grid,
+                   -1 if focus is None else int(focus))
 
 
 def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Field,
-            density: Density, kind: str, grid: RasterGrid) -> Cells:
+            density: Density, kind: str, grid: RasterGrid, focus: int = -1) -> Cells:
     n = len(p)
     pm = density.pixel_moments(field, grid)
     inv_w = 1.0 / w if kind in ("mw", "gmw") else np.ones(n)
@@ -135,14 +142,20 @@ def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Fie
     neutral = np.zeros(_kernels.N_CHUNKS)
     _kernels.raster_assign(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
                            inv_w, rr, clip2, pm.mass, pm.cx, pm.cy, pm.inertia, pm.inside,
-                           grid.x0, grid.y0, grid.dx, bool(np.any(rr > 0)), labels, acc,
-                           neutral)
+                           grid.x0, grid.y0, grid.dx, bool(np.any(rr > 0)), focus, labels,
+                           acc, neutral)
     tot = acc.sum(axis=0)
+    neutral_mass = float(neutral.sum())
+    if focus >= 0:  # the others were seen only near the focus agent: drop their partials
+        keep = tot[focus].copy()
+        tot[:] = 0.0
+        tot[focus] = keep
+        neutral_mass = 0.0
     mass = tot[:, 0]
     centroid = _centroids(p, mass, tot[:, 1:3] - mass[:, None] * p)
     total = float(pm.mass.sum())
     return Cells(kind=kind, method="raster", positions=p, mass=mass, centroid=centroid,
-                 second_moment=tot[:, 3], neutral_mass=float(neutral.sum()), total_mass=total,
+                 second_moment=tot[:, 3], neutral_mass=neutral_mass, total_mass=total,
                  labels=labels, grid=grid)
 
 

@@ -383,3 +383,20 @@ def test_cost_and_boundary_segments():
     # the only owner change is the bisector x = 0.5, drawn as pixel edges of total length 1
     np.testing.assert_allclose(segs[:, :, 0], 0.5)
     assert np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1).sum() == pytest.approx(1.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(positions, kinds, st.integers(0, 2**31 - 1))
+def test_focus_computes_one_cell_exactly_like_the_full_partition(p, kind, seed):
+    rng = np.random.default_rng(seed)
+    kw = kind_args(kind, len(p), rng)
+    i = int(rng.integers(len(p)))
+    full = partition(p, SQUARE, MIX, kind=kind, resolution=RES, **kw)
+    one = partition(p, SQUARE, MIX, kind=kind, resolution=RES, focus=i, **kw)
+    assert one.mass[i] == pytest.approx(full.mass[i], rel=1e-12, abs=1e-15)
+    np.testing.assert_allclose(one.centroid[i], full.centroid[i], rtol=1e-12, atol=1e-12)
+    assert one.second_moment[i] == pytest.approx(full.second_moment[i], rel=1e-12, abs=1e-15)
+    assert np.all(one.mass[np.arange(len(p)) != i] == 0)
+    seen = one.labels != -3
+    np.testing.assert_array_equal(one.labels[seen], full.labels[seen])
+    assert np.all(full.labels[~seen] != i)
