@@ -1,0 +1,180 @@
+"""The pure step: information vectors, shared views, operator edits, external agents."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import sim
+from sim import AgentParams, Gains, Inputs, Params, Pose, initial_state, observe, step
+
+FIELD = sim.Field.rectangle(0, 0, 10, 10)
+MIX = sim.GaussianMixture([(2, 2), (8, 8)], sigma=1.0)
+
+
+def make(n=6, model="double", kind="voronoi", faulty=(), delay=0.3, seed=0, **kw):
+    rng = np.random.default_rng(seed)
+    m = sim.make_model(model, v_max=2.0)
+    agents = tuple(AgentParams(id=f"a{i}", model=m, faulty=i in faulty,
+                               delay=delay if i in faulty else 0.0, gains=Gains(k1=3, k2=2))
+                   for i in range(n))
+    params = Params(field=FIELD, density=MIX, agents=agents, dt=0.1, kind=kind, **kw)
+    return params, initial_state(params, rng.uniform(1, 9, (n, 2)))
+
+
+def run(params, state, k):
+    for _ in range(k):
+        state = step(state, None, params)
+    return state
+
+
+def test_step_is_pure_and_deterministic():
+    params, s0 = make()
+    p0 = s0.positions.copy()
+    a = run(params, s0, 20)
+    b = run(params, s0, 20)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(s0.positions, p0)  # the input state is untouched
+    assert a.t == pytest.approx(2.0) and a.k == 20
+
+
+def test_coverage_moves_agents_towards_their_centroids_and_lowers_h():
+    params, s = make(n=8)
+    params = replace(params, density=sim.Uniform(0.05))
+    h0 = observe(s, params).metrics["H"]
+    s = run(params, s, 150)
+    obs = observe(s, params)
+    assert obs.metrics["H"] < 0.8 * h0
+    assert obs.metrics["max_centroid_error"] < 0.3
+
+
+def test_views_match_a_per_agent_brute_force():
+    """Each agent's cell equals the gv partition of its own information vector D^i."""
+    params, s = make(n=7, kind="gv", faulty=(2, 5), delay=0.3)
+    s = run(params, s, 6)  # history deep enough for the delays (3 steps)
+    obs = s.last
+    hist = s.history  # the history the last step used
+    d = params.delay_steps
+    assert d is not None and d[0, 2] == 3 and d[2, 0] == 3 and d[0, 1] == 0
+    p = obs.positions
+    for i in range(7):
+        view = hist[d[i], np.arange(7)]
+        view[i] = p[i]
+        r = d[i] * params.dt * 2.0
+        r[i] = 0.0
+        ref = sim.partition(view, FIELD, MIX, kind="gv", radii=r)
+        assert obs.mass[i] == pytest.approx(ref.mass[i], rel=1e-9)
+        np.testing.assert_allclose(obs.centroid[i], ref.centroid[i], atol=1e-9)
+    assert obs.radius[0, 2] == pytest.approx(0.6) and obs.radius[2, 0] == pytest.approx(0.6)
+
+
+def test_conventional_baseline_ignores_the_uncertainty():
+    params, s = make(n=5, kind="gv", faulty=(1,), uncertainty=False)
+    s = run(params, s, 5)
+    assert s.last.metrics["neutral_mass"] < 1e-9  # plain Voronoi of stale positions
+
+
+def test_operator_edits_between_steps_take_effect_at_once():
+    params, s = make(n=5)
+    s = run(params, s, 3)
+    before = observe(s, params)
+    moved = replace(params, density=sim.GaussianMixture([(5, 5)], sigma=0.5))
+    after = observe(s, moved)
+    assert not np.allclose(before.centroid, after.centroid)
+    held = params.with_agent("a1", mode="hold")
+    s2 = run(held, s, 10)
+    assert np.linalg.norm(s2.velocities[1]) < np.linalg.norm(s.velocities[1]) + 1e-12
+    assert s2.last.mass[1] == 0.0  # out of the partition
+    sick = params.with_agent("a2", health=0.0)
+    assert observe(s, sick).mass[2] == 0.0
+    faulty = params.with_link("a0", "a3", 0.5)
+    assert faulty.delay_steps[3, 0] == 5 and faulty.delay_steps[0, 3] == 0
+    assert faulty.with_link("a0", "a3", None).delay_steps is None
+
+
+def test_add_and_remove_agents():
+    params, s = make(n=4)
+    s = run(params, s, 3)
+    new = AgentParams(id="late", model=sim.make_model("single", v_max=1.0))
+    s2, p2 = sim.add_agent(s, params, new, (5.0, 5.0))
+    assert s2.ids[-1] == "late" and len(s2.positions) == 5
+    s2 = run(p2, s2, 3)
+    s3, p3 = sim.remove_agent(s2, p2, "a1")
+    assert s3.ids == ("a0", "a2", "a3", "late")
+    np.testing.assert_array_equal(s3.positions, s2.positions[[0, 2, 3, 4]])
+    run(p3, s3, 2)
+    with pytest.raises(ValueError, match="already exists"):
+        sim.add_agent(s3, p3, new, (1.0, 1.0))
+    with pytest.raises(ValueError, match="outside"):
+        sim.add_agent(s3, p3, replace(new, id="x"), (11.0, 1.0))
+    with pytest.raises(ValueError, match="disagree"):
+        step(s3, None, params)
+
+
+def test_external_agents_take_their_pose_from_inputs():
+    params, s = make(n=4)
+    params = params.with_agent("a0", external=True)
+    s = step(s, Inputs(poses={"a0": Pose(p=(3.0, 4.0), v=(0.1, 0.0))}), params)
+    np.testing.assert_allclose(s.positions[0], [3.0, 4.0])  # not integrated
+    assert np.any(s.last.command[0] != 0)  # the command for the vehicle is computed
+    with pytest.raises(ValueError, match="NaN"):
+        step(s, Inputs(poses={"a0": Pose(p=(float("nan"), 4.0))}), params)
+    with pytest.raises(ValueError, match="outside"):
+        step(s, Inputs(poses={"a0": Pose(p=(30.0, 4.0))}), params)
+    with pytest.raises(ValueError, match="not external"):
+        step(s, Inputs(poses={"a1": Pose(p=(3.0, 4.0))}), params)
+    with pytest.raises(KeyError):
+        step(s, Inputs(poses={"nobody": Pose(p=(3.0, 4.0))}), params)
+
+
+@pytest.mark.parametrize("model", ["single", "double", "unicycle", "quadrotor", "ugv_fbl"])
+def test_every_model_covers(model):
+    params, s = make(n=4, model=model)
+    h0 = observe(s, params).metrics["H"]
+    s = run(params, s, 100)
+    assert np.all(np.isfinite(s.positions))
+    assert observe(s, params).metrics["H"] < h0
+
+
+def test_navigation_law_keeps_agents_apart_around_an_obstacle():
+    field = sim.Field.rectangle(0, 0, 10, 10, obstacles=[[(4, 4), (6, 4), (6, 6), (4, 6)]])
+    m = sim.make_model("single", v_max=1.0)
+    agents = tuple(AgentParams(id=str(i), model=m, body_radius=0.1, gains=Gains(nav=2.0))
+                   for i in range(4))
+    params = Params(field=field, density=sim.GaussianMixture([(5, 7)], sigma=0.8),
+                    agents=agents, dt=0.05, controller="navigation", r_col=0.8)
+    s = initial_state(params, np.array([[1, 1], [1.7, 1], [1, 1.7], [8, 2]]))
+    h0 = observe(s, params).metrics["H"]
+    dmin = np.inf
+    for _ in range(300):
+        s = step(s, None, params)
+        dmin = min(dmin, s.last.metrics["min_pairwise_distance"])
+        assert s.last.metrics["obstacle_intrusions"] == 0
+    assert dmin > 0.4
+    assert s.last.metrics["H"] < 0.9 * h0
+
+
+def test_metrics_are_finite_and_count_collisions():
+    m = sim.make_model("single")
+    agents = tuple(AgentParams(id=str(i), model=m, body_radius=0.3) for i in range(3))
+    params = Params(field=FIELD, density=MIX, agents=agents, dt=0.1)
+    s = initial_state(params, np.array([[1.0, 1.0], [1.5, 1.0], [8.0, 8.0]]))
+    met = observe(s, params).metrics
+    assert met["collisions"] == 1 and met["min_pairwise_distance"] == pytest.approx(0.5)
+    assert all(np.isfinite(v) for v in met.values())
+    assert set(met) == set(sim.METRICS)
+
+
+def test_bad_params_are_rejected():
+    m = sim.make_model("single")
+    with pytest.raises(ValueError, match="health"):
+        AgentParams(id="x", model=m, health=1.5)
+    with pytest.raises(ValueError, match="alpha"):
+        AgentParams(id="x", model=m, alpha=0.0)
+    with pytest.raises(ValueError, match="unique"):
+        Params(field=FIELD, density=MIX, agents=(AgentParams(id="x", model=m),) * 2, dt=0.1)
+    with pytest.raises(ValueError, match="k1"):
+        Gains(k1=float("nan"))
+    with pytest.raises(ValueError, match="unicycle"):
+        Params(field=FIELD, density=MIX, controller="navigation", dt=0.1,
+               agents=(AgentParams(id="u", model=sim.make_model("unicycle")),))
