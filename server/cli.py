@@ -162,6 +162,35 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from ._app import create_app
+    from ._settings import Settings
+
+    overrides = {k: v for k, v in {
+        "host": args.host, "port": args.port, "db": args.db, "viser_port": args.viser_port,
+        "zenoh_listen": args.zenoh_listen, "zenoh_config": args.zenoh_config,
+        "default_preset": args.preset}.items() if v is not None}
+    if args.no_viser:
+        overrides["viser"] = False
+    if args.no_zenoh:
+        overrides["zenoh"] = False
+    if args.no_default_run:
+        overrides["default_preset"] = None
+    try:
+        settings = Settings(**overrides)
+    except Exception as exc:  # pydantic's message names the setting
+        raise ValueError(str(exc).replace("\n", " ")) from None
+    if settings.default_preset and settings.default_preset not in sim.list_presets():
+        raise ValueError(f"--preset {settings.default_preset}: unknown preset")
+    app = create_app(settings)
+    print(f"CovCon console: http://{settings.host}:{settings.port}/   (API docs at /docs, "
+          f"database {settings.db})", flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="warning")
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
@@ -194,6 +223,21 @@ def _build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--resolution", type=_positive_int, default=None,
                       help="raster pixels along the longer side (default: exact where possible)")
     demo.set_defaults(func=_demo)
+
+    srv = sub.add_parser("serve", help="start the mission console server")
+    srv.add_argument("--host", default=None, help="default 127.0.0.1 (others need "
+                     "COVCON_TOKEN)")
+    srv.add_argument("--port", type=int, default=None, help="default 8000")
+    srv.add_argument("--db", default=None, help="SQLite file (default ./covcon.sqlite)")
+    srv.add_argument("--preset", default=None, help="run created at start (default ch3-s1)")
+    srv.add_argument("--no-default-run", action="store_true")
+    srv.add_argument("--no-viser", action="store_true", help="no 3D view")
+    srv.add_argument("--no-zenoh", action="store_true", help="no Zenoh bridge")
+    srv.add_argument("--zenoh-listen", default=None, metavar="ENDPOINT",
+                     help="default tcp/127.0.0.1:7447")
+    srv.add_argument("--zenoh-config", default=None, metavar="FILE")
+    srv.add_argument("--viser-port", type=int, default=None, metavar="N", help="default 8080")
+    srv.set_defaults(func=_serve)
 
     pre = sub.add_parser("presets", help="list the built-in scenarios")
     pre.set_defaults(func=_presets)

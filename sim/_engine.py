@@ -696,12 +696,16 @@ def _check_ids(state: SimState, params: Params) -> None:
 
 
 def step(state: SimState, inputs: Inputs | None, params: Params,
-         rng: np.random.Generator | None = None) -> SimState:
+         rng: np.random.Generator | None = None,
+         observation: Observation | None = None) -> SimState:
     """Advance one step of dt: observe at t_k, apply the commands, integrate to t_k+1.
 
     External agents take their poses from ``inputs`` and are not integrated (their command
     is in ``result.last.command`` for the caller to send). ``rng`` is accepted for models
     with noise; the coverage step itself draws nothing, so it is deterministic.
+    ``observation``: ``observe(state, params, inputs)`` if the caller already has it (a live
+    loop that publishes every state), so it is not computed twice; it is used only if it
+    is of this very instant and positions.
     """
     del rng
     _check_ids(state, params)
@@ -709,7 +713,11 @@ def step(state: SimState, inputs: Inputs | None, params: Params,
         state = _apply_poses(state, params, inputs)
     p = state.positions
     history = _push(state.history, p, params)
-    obs = _observe(state, params, p, history)
+    if (observation is not None and observation.t == state.t
+            and np.array_equal(observation.positions, p)):
+        obs = observation
+    else:
+        obs = _observe(state, params, p, history)
     groups = []
     ext = np.array([a.external for a in params.agents], dtype=bool)
     for g in state.groups:
@@ -718,9 +726,55 @@ def step(state: SimState, inputs: Inputs | None, params: Params,
         if ext[g.index].any():  # external vehicles move by themselves
             keep = np.flatnonzero(ext[g.index])
             new = _merge_rows(new, g.state, keep)
+        new = _confine(new, g.state, params.field, np.flatnonzero(~ext[g.index]))
         groups.append(replace(g, state=new))
     return SimState(t=state.t + params.dt, k=state.k + 1, ids=state.ids, groups=tuple(groups),
                     history=history, last=obs)
+
+
+def _confine(new: veh.AgentBatch, old: veh.AgentBatch, field: Field, rows: np.ndarray
+             ) -> veh.AgentBatch:
+    """Keep simulated vehicles in the free area (obstacles are solid, see :class:`Field`).
+
+    A vehicle whose step ends outside the field or inside an obstacle (a law without
+    avoidance, or a double integrator overshooting a wall) is stopped on the nearest free
+    point, and its velocity into the wall is removed (planar velocity: the normal
+    component; scalar forward speed: zeroed). Without this the next partition would reject
+    the position and the run would abort.
+    """
+    p = np.asarray(new.p)
+    if rows.size == 0:
+        return new
+    bad = rows[~field.contains(p[rows])]
+    if bad.size == 0:
+        return new
+    raw = p[bad]
+    lines = shapely.shortest_line(field.shape, shapely.points(raw))
+    proj = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 0]
+    step = proj - raw
+    norm = np.linalg.norm(step, axis=1, keepdims=True)
+    nrm = np.where(norm > 0, step / np.maximum(norm, 1e-300), 0.0)  # into the free area
+    q = proj + 1e-9 * max(1.0, field.diameter) * nrm
+    still = ~field.contains(q)
+    q[still] = np.asarray(old.p)[bad[still]]  # degenerate corner: stay where it was
+    changes: dict[str, np.ndarray] = {}
+    p1 = np.array(p)
+    p1[bad] = q
+    changes["p"] = p1
+    names = set(new.__dataclass_fields__)
+    if "v" in names:
+        v = np.array(new.v)
+        if v.ndim == 2:
+            vn = np.minimum(np.einsum("ij,ij->i", v[bad], nrm), 0.0)
+            v[bad] -= vn[:, None] * nrm
+        else:
+            v[bad] = 0.0
+        changes["v"] = v
+    if "xi" in names:
+        xi = np.array(new.xi)
+        xi[bad] = 0.0
+        changes["xi"] = xi
+    return replace(new, **changes)
 
 
 def _merge_rows(new: veh.AgentBatch, old: veh.AgentBatch, rows: np.ndarray) -> veh.AgentBatch:

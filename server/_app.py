@@ -1,0 +1,440 @@
+"""The FastAPI application: ``create_app(settings)``, its lifespan and the REST routes."""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import hmac
+import io
+import json
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib import metadata
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, WebSocket
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse, Response
+from starlette.websockets import WebSocketDisconnect
+
+import sim
+
+from . import _schemas as S
+from ._runs import Conflict, FieldError, LiveRun, NotFound, RunManager, new_id
+from ._settings import Settings
+from ._store import Store
+from ._sweeps import SweepManager
+
+__all__ = ["create_app"]
+
+WEB = Path(__file__).resolve().parent.parent / "web_assets"
+
+
+def _version() -> str:
+    try:
+        return metadata.version("covcon")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+class _State:
+    """What the routes share; one per app."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.store: Store | None = None
+        self.runs: RunManager | None = None
+        self.sweeps: SweepManager | None = None
+        self.api_url = f"http://{settings.host}:{settings.port}"
+        self.viser_url: str | None = None
+        self.zenoh_info: dict[str, Any] = {"enabled": False}
+        self.extensions: list[Any] = []
+
+
+def _ctx(request: Request) -> _State:
+    return request.app.state.covcon
+
+
+Ctx = Annotated[_State, Depends(_ctx)]
+
+
+def _auth(request: Request) -> None:
+    """Mutating routes need ``Authorization: Bearer <COVCON_TOKEN>`` when a token is set."""
+    token = request.app.state.covcon.settings.token
+    if not token:
+        return
+    header = request.headers.get("authorization", "")
+    scheme, _, given = header.partition(" ")
+    if scheme.lower() != "bearer" or not hmac.compare_digest(given.encode(), token.encode()):
+        raise HTTPException(401, "missing or wrong bearer token",
+                            headers={"WWW-Authenticate": "Bearer"})
+
+
+Auth = Depends(_auth)
+
+
+def _run(ctx: _State, run_id: str) -> LiveRun:
+    try:
+        return ctx.runs.get(run_id)
+    except NotFound:
+        if ctx.store.run(run_id) is None:
+            raise HTTPException(404, f"unknown run {run_id!r}") from None
+        raise HTTPException(409, f"run {run_id!r} is not live (it was stored by an earlier "
+                                 f"server); it can be read, not changed") from None
+
+
+async def _submit(run: LiveRun, fn) -> Any:
+    """Apply a command on the run's worker thread and map engine errors to HTTP."""
+    try:
+        return await asyncio.to_thread(run.submit, fn)
+    except NotFound as exc:
+        raise HTTPException(404, str(exc)) from None
+    except Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+    except FieldError as exc:
+        raise RequestValidationError([{"loc": tuple(exc.loc), "msg": exc.msg,
+                                       "type": "value_error"}]) from None
+
+
+def _lifespan(ctx: _State):
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        ctx.store = Store(ctx.settings.db)
+        ctx.store.mark_interrupted()
+        ctx.store.mark_sweeps_interrupted()
+        ctx.runs = RunManager(ctx.store)
+        ctx.sweeps = SweepManager(ctx.store)
+        for ext in ctx.extensions:
+            await ext.start(ctx)
+        if ctx.settings.default_preset:
+            sc = sim.load_preset(ctx.settings.default_preset)
+            ctx.runs.create(sc, seed=None, fleet=None, speed=1.0,
+                            preset=ctx.settings.default_preset)
+        try:
+            yield
+        finally:
+            for ext in reversed(ctx.extensions):
+                await ext.stop(ctx)
+            await asyncio.to_thread(ctx.runs.close)
+            ctx.sweeps.close()
+            ctx.store.close()
+    return lifespan
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The CovCon server application (start it with uvicorn, one process, one worker)."""
+    settings = settings or Settings()
+    settings.check()
+    ctx = _State(settings)
+    app = FastAPI(title="CovCon", version=_version(), lifespan=_lifespan(ctx),
+                  description="Cooperative coverage mission console: scenarios, live runs, "
+                              "operator edits, metrics and sweeps.")
+    app.state.covcon = ctx
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
+                           allow_methods=["*"], allow_headers=["*"])
+
+    @app.middleware("http")
+    async def body_limit(request: Request, call_next):
+        length = request.headers.get("content-length")
+        if length is not None and length.isdigit() and int(length) > settings.max_body_bytes:
+            return JSONResponse({"detail": f"request body over {settings.max_body_bytes} "
+                                           f"bytes"}, status_code=413)
+        return await call_next(request)
+
+    app.include_router(_api_router())
+
+    @app.get("/", include_in_schema=False)
+    async def console() -> Response:
+        index = WEB / "index.html"
+        if index.exists():
+            return HTMLResponse(index.read_text())
+        return HTMLResponse("<!doctype html><title>CovCon</title><h1>CovCon</h1>"
+                            "<p>API docs: <a href='/docs'>/docs</a></p>")
+    return app
+
+
+def _api_router() -> APIRouter:
+    r = APIRouter(prefix="/api")
+
+    @r.get("/health", response_model=S.HealthOut, operation_id="health")
+    async def health() -> dict:
+        return {"status": "ok", "version": _version()}
+
+    @r.get("/config", response_model=S.ConfigOut, operation_id="config")
+    async def config(ctx: Ctx) -> dict:
+        vers = {}
+        for p in ("covcon", "numpy", "scipy", "numba", "fastapi", "viser", "eclipse-zenoh"):
+            try:
+                vers[p] = metadata.version(p)
+            except metadata.PackageNotFoundError:
+                continue
+        return {"version": _version(), "versions": vers, "api_url": ctx.api_url,
+                "console_url": ctx.api_url + "/", "viser_url": ctx.viser_url,
+                "zenoh": ctx.zenoh_info, "db": str(ctx.settings.db),
+                "auth": bool(ctx.settings.token)}
+
+    # --- presets and scenarios ----------------------------------------------------------
+    @r.get("/presets", response_model=list[S.PresetOut], operation_id="list_presets")
+    async def presets() -> list[dict]:
+        out = []
+        for name in sim.list_presets():
+            sc = sim.load_preset(name)
+            out.append({"id": name, "name": sc.name, "description": sc.description,
+                        "agents": len(sc.agents), "kind": sc.partition.kind,
+                        "t_final": sc.t_final})
+        return out
+
+    @r.get("/presets/{preset_id}", operation_id="get_preset")
+    async def preset(preset_id: str) -> dict:
+        if preset_id not in sim.list_presets():
+            raise HTTPException(404, f"unknown preset {preset_id!r}")
+        return sim.load_preset(preset_id).model_dump(mode="json", by_alias=True)
+
+    @r.post("/scenarios", status_code=201, response_model=S.ScenarioOut,
+            operation_id="create_scenario", dependencies=[Auth])
+    async def create_scenario(body: S.ScenarioUpload, ctx: Ctx) -> dict:
+        if body.scenario is not None:
+            sc = body.scenario
+        else:
+            try:
+                data = sim._scenario._parse_text(body.content, f"upload.{body.format}")
+                sc = sim.parse_scenario(data)
+            except sim.ScenarioError as exc:
+                raise RequestValidationError([{"loc": ("body", "content"), "msg": str(exc),
+                                               "type": "value_error"}]) from None
+        try:
+            sim.build(sc)  # catches what only a built scenario can tell (placement, field)
+        except (sim.ScenarioError, ValueError) as exc:
+            raise RequestValidationError([{"loc": ("body", "scenario"), "msg": str(exc),
+                                           "type": "value_error"}]) from None
+        sid = new_id()
+        data = sc.model_dump(mode="json", by_alias=True)
+        name = body.name or sc.name
+        ctx.store.add_scenario(sid, name, data)
+        row = ctx.store.scenario(sid)
+        return {"id": sid, "name": name, "created": row["created"], "scenario": data}
+
+    @r.get("/scenarios", response_model=list[S.ScenarioOut], operation_id="list_scenarios")
+    async def scenarios(ctx: Ctx) -> list[dict]:
+        return ctx.store.scenarios()
+
+    @r.get("/scenarios/{scenario_id}", response_model=S.ScenarioOut,
+           operation_id="get_scenario")
+    async def scenario(scenario_id: str, ctx: Ctx) -> dict:
+        row = ctx.store.scenario(scenario_id)
+        if row is None:
+            raise HTTPException(404, f"unknown scenario {scenario_id!r}")
+        return {"id": row["id"], "name": row["name"], "created": row["created"],
+                "scenario": row["body"]}
+
+    # --- runs ---------------------------------------------------------------------------
+    @r.post("/runs", status_code=201, response_model=S.RunOut, operation_id="create_run",
+            dependencies=[Auth])
+    async def create_run(body: S.RunCreate, ctx: Ctx) -> dict:
+        if body.preset is not None:
+            if body.preset not in sim.list_presets():
+                raise HTTPException(404, f"unknown preset {body.preset!r}")
+            sc = sim.load_preset(body.preset)
+        elif body.scenario_id is not None:
+            row = ctx.store.scenario(body.scenario_id)
+            if row is None:
+                raise HTTPException(404, f"unknown scenario {body.scenario_id!r}")
+            sc = sim.parse_scenario(row["body"])
+        else:
+            sc = body.scenario
+        if sum(r.status in ("created", "running", "paused")
+               for r in ctx.runs.live.values()) >= ctx.settings.max_live_runs:
+            raise HTTPException(409, f"at most {ctx.settings.max_live_runs} live runs; stop one")
+        try:
+            run = await asyncio.to_thread(
+                ctx.runs.create, sc, seed=body.seed, fleet=body.fleet, speed=body.speed,
+                preset=body.preset, scenario_id=body.scenario_id)
+        except Conflict as exc:
+            raise HTTPException(409, str(exc)) from None
+        except (sim.ScenarioError, ValueError) as exc:
+            raise RequestValidationError([{"loc": ("body", "scenario"), "msg": str(exc),
+                                           "type": "value_error"}]) from None
+        if body.start:
+            await _submit(run, run.cmd_start)
+        return ctx.runs.record(run.id)
+
+    @r.get("/runs", response_model=list[S.RunOut], operation_id="list_runs")
+    async def runs(ctx: Ctx) -> list[dict]:
+        out = []
+        for row in ctx.store.runs():
+            live = ctx.runs.live.get(row["id"])
+            if live is not None:
+                row["status"] = live.status
+                row["t"], row["steps"] = live.snapshot["t"], live.snapshot["step"]
+            out.append(row)
+        return out
+
+    @r.get("/runs/{run_id}", response_model=S.RunOut, operation_id="get_run")
+    async def get_run(run_id: str, ctx: Ctx) -> dict:
+        try:
+            return ctx.runs.record(run_id)
+        except NotFound as exc:
+            raise HTTPException(404, str(exc)) from None
+
+    def _control(name: str, method: str):
+        async def control(run_id: str, ctx: Ctx) -> dict:
+            run = _run(ctx, run_id)
+            await _submit(run, getattr(run, method))
+            return ctx.runs.record(run_id)
+        control.__name__ = f"{name}_run"
+        r.add_api_route(f"/runs/{{run_id}}/{name}", control, methods=["POST"],
+                        response_model=S.RunOut, operation_id=f"{name}_run",
+                        dependencies=[Auth])
+
+    for name in ("start", "pause", "stop", "reset"):
+        _control(name, f"cmd_{name}")
+
+    @r.post("/runs/{run_id}/step", response_model=S.RunOut, operation_id="step_run",
+            dependencies=[Auth])
+    async def step_run(run_id: str, body: S.StepRequest, ctx: Ctx) -> dict:
+        run = _run(ctx, run_id)
+        await _submit(run, lambda: run.cmd_step(body.steps))
+        return ctx.runs.record(run_id)
+
+    @r.get("/runs/{run_id}/state", response_model=S.StateOut, operation_id="get_run_state")
+    async def state(run_id: str, ctx: Ctx) -> Any:
+        run = ctx.runs.live.get(run_id)
+        if run is not None:
+            return JSONResponse(run.snapshot)
+        row = ctx.store.run(run_id)
+        if row is None:
+            raise HTTPException(404, f"unknown run {run_id!r}")
+        if row.get("snapshot") is None:
+            raise HTTPException(409, f"run {run_id!r} left no stored state")
+        return JSONResponse({**row["snapshot"], "status": row["status"]})
+
+    @r.patch("/runs/{run_id}/agents/{agent_id}", response_model=S.StateOut,
+             operation_id="patch_agent", dependencies=[Auth])
+    async def patch_agent(run_id: str, agent_id: str, body: S.AgentPatch, ctx: Ctx) -> Any:
+        run = _run(ctx, run_id)
+        patch = body.model_dump(exclude_none=True)
+        return JSONResponse(await _submit(run, lambda: run.cmd_agent(agent_id, patch)))
+
+    for mode, path in (("hold", "hold"), ("track", "resume")):
+        def _mode(mode=mode, path=path):
+            async def set_mode(run_id: str, agent_id: str, ctx: Ctx) -> Any:
+                run = _run(ctx, run_id)
+                return JSONResponse(await _submit(run, lambda: run.cmd_mode(agent_id, mode)))
+            r.add_api_route(f"/runs/{{run_id}}/agents/{{agent_id}}/{path}", set_mode,
+                            methods=["POST"], response_model=S.StateOut,
+                            operation_id=f"{path}_agent", dependencies=[Auth])
+        _mode()
+
+    @r.put("/runs/{run_id}/links/{source}/{target}", response_model=S.StateOut,
+           operation_id="put_link", dependencies=[Auth])
+    async def put_link(run_id: str, source: str, target: str, body: S.LinkPut,
+                       ctx: Ctx) -> Any:
+        run = _run(ctx, run_id)
+        return JSONResponse(await _submit(run, lambda: run.cmd_link(source, target,
+                                                                    body.delay)))
+
+    @r.put("/runs/{run_id}/density", response_model=S.StateOut, operation_id="put_density",
+           dependencies=[Auth])
+    async def put_density(run_id: str, body: S.DensityPut, ctx: Ctx) -> Any:
+        run = _run(ctx, run_id)
+        peaks = [p.model_dump() for p in body.peaks]
+        return JSONResponse(await _submit(run, lambda: run.cmd_density(peaks)))
+
+    @r.put("/runs/{run_id}/partition", response_model=S.StateOut,
+           operation_id="put_partition", dependencies=[Auth])
+    async def put_partition(run_id: str, body: S.PartitionPut, ctx: Ctx) -> Any:
+        run = _run(ctx, run_id)
+        data = body.model_dump(exclude_none=True)
+        return JSONResponse(await _submit(run, lambda: run.cmd_partition(data)))
+
+    def _epoch(ctx: _State, run_id: str, epoch: int | None) -> int:
+        row = ctx.store.run(run_id)
+        if row is None:
+            raise HTTPException(404, f"unknown run {run_id!r}")
+        return row["epoch"] if epoch is None else epoch
+
+    @r.get("/runs/{run_id}/metrics", operation_id="get_run_metrics")
+    async def metrics(run_id: str, ctx: Ctx, format: Literal["json", "csv"] = "json",
+                      epoch: Annotated[int | None, Query(ge=0)] = None) -> Response:
+        rows = await asyncio.to_thread(ctx.store.metrics, run_id, _epoch(ctx, run_id, epoch))
+        return _table(rows, format, f"{run_id}-metrics.csv")
+
+    @r.get("/runs/{run_id}/trajectory", operation_id="get_run_trajectory")
+    async def trajectory(run_id: str, ctx: Ctx, format: Literal["json", "csv"] = "json",
+                         epoch: Annotated[int | None, Query(ge=0)] = None) -> Response:
+        rows = await asyncio.to_thread(ctx.store.trajectory, run_id,
+                                       _epoch(ctx, run_id, epoch))
+        return _table(rows, format, f"{run_id}-trajectory.csv")
+
+    @r.get("/runs/{run_id}/events", response_model=list[S.EventOut],
+           operation_id="get_run_events")
+    async def events(run_id: str, ctx: Ctx) -> list[dict]:
+        if ctx.store.run(run_id) is None:
+            raise HTTPException(404, f"unknown run {run_id!r}")
+        return ctx.store.events(run_id)
+
+    @r.websocket("/runs/{run_id}/stream")
+    async def stream(ws: WebSocket, run_id: str) -> None:
+        """The run's state as JSON text frames, latest value wins for each client."""
+        ctx: _State = ws.app.state.covcon
+        run = ctx.runs.live.get(run_id) if ctx.runs else None
+        if run is None:
+            await ws.close(code=4404, reason="unknown or stored-only run")
+            return
+        await ws.accept()
+        seen = -1
+        try:
+            while True:
+                version = run.version
+                if version != seen:
+                    seen = version
+                    await ws.send_text(json.dumps(run.snapshot, separators=(",", ":")))
+                await asyncio.sleep(0.01)
+        except (WebSocketDisconnect, RuntimeError):
+            return
+
+    # --- sweeps -------------------------------------------------------------------------
+    @r.post("/sweeps", status_code=201, response_model=S.SweepOut,
+            operation_id="create_sweep", dependencies=[Auth])
+    async def create_sweep(body: S.SweepCreate, ctx: Ctx) -> dict:
+        if body.preset not in sim.list_presets():
+            raise HTTPException(404, f"unknown preset {body.preset!r}")
+        sc = sim.load_preset(body.preset)
+        try:
+            sc = sc.with_overrides(body.overrides) if body.overrides else sc
+        except sim.ScenarioError as exc:
+            raise RequestValidationError([{"loc": ("body", "overrides"), "msg": str(exc),
+                                           "type": "value_error"}]) from None
+        seeds = body.seeds if body.seeds is not None else list(range(body.count))
+        sid = ctx.sweeps.start(body.preset, sc, seeds, body.t_final, body.jobs,
+                               body.model_dump(mode="json"))
+        return ctx.sweeps.get(sid)
+
+    @r.get("/sweeps/{sweep_id}", response_model=S.SweepOut, operation_id="get_sweep")
+    async def get_sweep(sweep_id: str, ctx: Ctx) -> dict:
+        out = ctx.sweeps.get(sweep_id)
+        if out is None:
+            raise HTTPException(404, f"unknown sweep {sweep_id!r}")
+        return out
+
+    @r.get("/sweeps", response_model=list[S.SweepOut], operation_id="list_sweeps")
+    async def list_sweeps(ctx: Ctx) -> list[dict]:
+        return [ctx.sweeps.get(s["id"]) for s in ctx.store.sweeps()]
+
+    return r
+
+
+def _table(rows: list[dict], fmt: str, filename: str) -> Response:
+    if fmt == "json":
+        return JSONResponse(rows)
+    buf = io.StringIO()
+    if rows:
+        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return PlainTextResponse(buf.getvalue(), media_type="text/csv", headers={
+        "Content-Disposition": f'attachment; filename="{filename}"'})
+

@@ -1,0 +1,449 @@
+"""Live runs: one engine loop per run in its own worker thread.
+
+Commands (REST edits, start/pause/step/...) are queued and applied by the worker *between*
+steps, each building complete new parameters before they replace the old ones, so a run is
+never left half-edited. Each step is stored (metrics every step, trajectory decimated)
+before it is published; readers get the latest snapshot and never wait for the engine.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+import sim
+from sim._simulate import apply_event, build_density
+
+from ._store import LIVE, Store, trajectory_stride
+
+__all__ = ["Conflict", "FieldError", "LiveRun", "NotFound", "RunManager"]
+
+
+class NotFound(LookupError):
+    """An unknown id (HTTP 404)."""
+
+
+class Conflict(RuntimeError):
+    """An operation the run's status does not allow (HTTP 409)."""
+
+
+class FieldError(ValueError):
+    """A value that passed the schema but not the run's own rules (HTTP 422)."""
+
+    def __init__(self, loc: list[str | int], msg: str) -> None:
+        super().__init__(msg)
+        self.loc = loc
+        self.msg = msg
+
+
+def new_id() -> str:
+    return uuid.uuid4().hex[:12]
+
+
+def _f(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+class LiveRun:
+    """A run with its engine loop. All engine state is touched by the worker thread only."""
+
+    def __init__(self, record: dict, scenario: sim.Scenario, store: Store) -> None:
+        self.id: str = record["id"]
+        self.record = record
+        self.scenario = scenario
+        self.store = store
+        self.speed: float | str = record["speed"]
+        self.status: str = record.get("status", "created")
+        self.epoch: int = record.get("epoch", 0)
+        self.listeners: list[Callable[[LiveRun], None]] = []
+        self._cmds: queue.Queue[tuple[Callable[[], Any], Future]] = queue.Queue()
+        self._closing = False
+        self._build()
+        self.snapshot: dict = self._snapshot(self.obs)
+        self.version = 0
+        self.thread = threading.Thread(target=self._loop, name=f"run-{self.id}", daemon=True)
+
+    def _build(self) -> None:
+        self.params, self.state, self.rng = sim.build(self.scenario, self.record["seed"])
+        self.events = sorted(self.scenario.events, key=lambda e: e.t)
+        self.next_event = 0
+        self.stride = trajectory_stride(self.params.dt)
+        self.poses: dict[str, sim.Pose] = {}
+        self.last_seen: dict[str, float] = {}
+        self._observe()
+
+    def _observe(self) -> sim.Observation:
+        """The observation of the current state under the current params (cached)."""
+        self.obs = sim.observe(self.state, self.params, self._inputs())
+        self.obs_params = self.params
+        return self.obs
+
+    def _inputs(self) -> sim.Inputs | None:
+        return sim.Inputs(poses=dict(self.poses)) if self.poses else None
+
+    # --- called from other threads -----------------------------------------------------
+    def start_thread(self) -> None:
+        self._store_initial()
+        self.thread.start()
+
+    def _store_initial(self) -> None:
+        """Step 0 of an epoch: stored before anyone can read it."""
+        obs = self.obs
+        self.store.append_steps(
+            self.id, self.epoch, [(0, obs.t, {m: _f(v) for m, v in obs.metrics.items()})],
+            [(0, obs.t, self.state.ids, self._traj_rows(obs))], t=obs.t, steps=0,
+            snapshot=self.snapshot)
+
+    def submit(self, fn: Callable[[], Any], timeout: float = 30.0) -> Any:
+        """Run ``fn`` on the worker between steps and return its result (or raise)."""
+        if not self.thread.is_alive():
+            return fn()
+        fut: Future = Future()
+        self._cmds.put((fn, fut))
+        return fut.result(timeout=timeout)
+
+    def close(self, status: str | None = None) -> None:
+        def _close() -> None:
+            self._closing = True
+            if status is not None and self.status in LIVE:
+                self._set_status(status)
+        try:
+            self.submit(_close, timeout=10.0)
+        except Exception:  # the worker is gone or stuck: leave it to die with the process
+            self._closing = True
+        self.thread.join(timeout=10.0)
+
+    # --- worker --------------------------------------------------------------------------
+    def _loop(self) -> None:
+        next_tick = time.monotonic()
+        while not self._closing:
+            if self.status == "running":
+                budget_end = time.monotonic() + 0.02
+                if self.speed == "max":
+                    batch: list = []
+                    while self.status == "running" and time.monotonic() < budget_end:
+                        batch.append(self._advance())
+                        if batch[-1][2]:
+                            break
+                        self._drain(block=False)
+                    self._commit(batch)
+                    continue
+                self._commit([self._advance()])
+                next_tick += self.params.dt / float(self.speed)
+                now = time.monotonic()
+                if next_tick < now - 1.0:  # fell far behind: do not try to catch up
+                    next_tick = now
+                self._drain(block=True, until=next_tick)
+            else:
+                next_tick = time.monotonic()
+                self._drain(block=True, until=next_tick + 0.5)
+
+    def _drain(self, block: bool, until: float = 0.0) -> None:
+        while True:
+            try:
+                if block:
+                    wait = until - time.monotonic()
+                    if wait <= 0:
+                        return
+                    fn, fut = self._cmds.get(timeout=wait)
+                else:
+                    fn, fut = self._cmds.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                fut.set_result(fn())
+            except BaseException as exc:  # the caller gets the error; the run goes on
+                fut.set_exception(exc)
+            if self._closing:
+                return
+
+    def _advance(self) -> tuple:
+        """One engine step; returns what to store and publish."""
+        while (self.next_event < len(self.events)
+               and self.events[self.next_event].t <= self.state.t + 1e-9):
+            ev = self.events[self.next_event]
+            self.params = apply_event(self.params, ev)
+            self.next_event += 1
+            self._event("schedule", "scheduled", {"label": ev.label, "t": ev.t})
+        inputs = self._inputs()
+        reuse = self.obs if self.obs_params is self.params else None
+        self.state = sim.step(self.state, inputs, self.params, self.rng, observation=reuse)
+        obs = self._observe()
+        done = self.state.t >= self.scenario.t_final - 1e-9
+        return self.state.k, obs, done, self._traj_rows(obs)
+
+    def _commit(self, batch: list) -> None:
+        """Store a batch of steps in one transaction, then publish the newest."""
+        if not batch:
+            return
+        metrics, traj = [], []
+        for k, obs, _, rows in batch:
+            metrics.append((k, obs.t, {m: _f(v) for m, v in obs.metrics.items()}))
+            if k % self.stride == 0:
+                traj.append((k, obs.t, self.state.ids, rows))
+        k, obs, done, rows = batch[-1]
+        if k % self.stride != 0:  # the newest state is always stored: it gets published
+            traj.append((k, obs.t, self.state.ids, rows))
+        snap = self._snapshot(obs)
+        self.store.append_steps(self.id, self.epoch, metrics, traj, t=snap["t"],
+                                steps=snap["step"], snapshot=snap if done else None)
+        self._publish(snap)
+        if done:
+            self._set_status("finished")
+
+    def _traj_rows(self, obs: sim.Observation) -> np.ndarray:
+        s = self.state
+        return np.column_stack([obs.positions, s.altitudes, s.headings, s.velocities])
+
+    def _publish(self, snap: dict) -> None:
+        self.snapshot = snap
+        self.version += 1
+        for fn in list(self.listeners):
+            try:
+                fn(self)
+            except Exception:  # a broken listener must not stop the run
+                pass
+
+    def _set_status(self, status: str) -> None:
+        self.status = status
+        self.snapshot = {**self.snapshot, "status": status}
+        self.version += 1
+        self.store.update_run(self.id, status=status, snapshot=self.snapshot)
+        for fn in list(self.listeners):
+            try:
+                fn(self)
+            except Exception:
+                pass
+
+    def _event(self, source: str, kind: str, body: dict) -> None:
+        self.store.add_event(self.id, self.state.t, source, kind, body)
+
+    # --- snapshot ------------------------------------------------------------------------
+    def _snapshot(self, obs: sim.Observation) -> dict:
+        params, state = self.params, self.state
+        n = len(params.agents)
+        z, yaw, v = state.altitudes, state.headings, state.velocities
+        unc = np.zeros(n) if obs.radius is None else obs.radius.max(axis=0)
+        agents = []
+        for i, a in enumerate(params.agents):
+            g = a.gains
+            agents.append({
+                "id": a.id, "model": a.model.name, "p": obs.positions[i].tolist(),
+                "z": float(z[i]), "yaw": float(yaw[i]), "v": v[i].tolist(),
+                "centroid": obs.centroid[i].tolist(), "mass": float(obs.mass[i]),
+                "alpha": a.alpha, "health": a.health, "delay": a.delay, "faulty": a.faulty,
+                "source": "external" if a.external else "simulated", "mode": a.mode,
+                "last_seen": self.last_seen.get(a.id), "body_radius": a.body_radius,
+                "uncertainty": float(unc[i]), "command": obs.command[i].tolist(),
+                "gains": {"k1": g.k1, "k2": g.k2, "kv": g.kv, "kw": g.kw, "nav": g.nav}})
+        dens = params.density
+        peaks = []
+        if isinstance(dens, sim.GaussianMixture):
+            peaks = [{"mean": list(m), "sigma": float(s), "weight": float(w)}
+                     for m, s, w in zip(dens.means, dens.sigma_k, dens.weight_k, strict=True)]
+        links = [{"source": s, "target": t, "delay": d} for (s, t), d in params.links]
+        m = {k: _f(val) for k, val in obs.metrics.items()}
+        return {
+            "run_id": self.id, "status": self.status, "t": float(obs.t),
+            "step": int(state.k), "H": m.get("H"),
+            "neutral_mass": m.get("neutral_mass"), "metrics": m, "agents": agents,
+            "peaks": peaks, "links": links,
+            "partition": {"kind": params.kind, "comm_range": params.comm_range,
+                          "limited": params.limited, "uncertainty": params.uncertainty},
+            "field": {"polygon": [list(p) for p in params.field.polygon],
+                      "obstacles": [[list(p) for p in ob] for ob in params.field.obstacles]},
+        }
+
+    def refresh(self, source: str, kind: str, body: dict) -> dict:
+        """After an edit (on the worker): record it and publish the re-observed state."""
+        self._event(source, kind, body)
+        snap = self._snapshot(self._observe())
+        self._publish(snap)
+        return snap
+
+    # --- operator commands (run on the worker via submit) -----------------------------------
+    def cmd_start(self) -> None:
+        if self.status not in ("created", "paused"):
+            raise Conflict(f"cannot start a run that is {self.status}")
+        self._set_status("running")
+        self._event("rest", "start", {})
+
+    def cmd_pause(self) -> None:
+        if self.status != "running":
+            raise Conflict(f"cannot pause a run that is {self.status}")
+        self._set_status("paused")
+        self._event("rest", "pause", {})
+
+    def cmd_stop(self) -> None:
+        if self.status not in LIVE:
+            raise Conflict(f"cannot stop a run that is {self.status}")
+        self._set_status("stopped")
+        self._event("rest", "stop", {})
+
+    def cmd_step(self, steps: int) -> None:
+        if self.status not in ("created", "paused"):
+            raise Conflict(f"step needs a paused run; this one is {self.status}")
+        if self.status == "created":
+            self._set_status("paused")
+        batch = []
+        for _ in range(steps):
+            batch.append(self._advance())
+            if batch[-1][2]:
+                break
+            if len(batch) >= 200:
+                self._commit(batch)
+                batch = []
+        self._commit(batch)
+
+    def cmd_reset(self) -> None:
+        if self.status == "running":
+            raise Conflict("pause or stop the run before resetting it")
+        self.epoch += 1
+        self._build()
+        self.store.update_run(self.id, epoch=self.epoch, t=0.0, steps=0)
+        self._store_initial()
+        self._set_status("paused")
+        self.refresh("rest", "reset", {"epoch": self.epoch})
+
+    def _require_live(self) -> None:
+        if self.status not in LIVE:
+            raise Conflict(f"the run is {self.status}; edits need a live run")
+
+    def cmd_agent(self, agent_id: str, patch: dict, source: str = "rest") -> dict:
+        self._require_live()
+        if agent_id not in self.params.index:
+            raise NotFound(f"unknown agent {agent_id!r}")
+        a = self.params.agents[self.params.index[agent_id]]
+        changes: dict[str, Any] = {}
+        for key in ("health", "alpha", "delay", "faulty", "body_radius"):
+            if patch.get(key) is not None:
+                changes[key] = patch[key]
+        if patch.get("source") is not None:
+            changes["external"] = patch["source"] == "external"
+        if patch.get("gains"):
+            gains = {k: v for k, v in patch["gains"].items() if v is not None}
+            try:
+                changes["gains"] = replace(a.gains, **gains)
+            except ValueError as exc:
+                raise FieldError(["body", "gains"], str(exc)) from None
+        try:
+            self.params = self.params.with_agent(agent_id, **changes)
+        except ValueError as exc:
+            raise FieldError(["body"], str(exc)) from None
+        if changes.get("external") is False:
+            self.poses.pop(agent_id, None)
+        return self.refresh(source, "agent", {"agent": agent_id, **patch})
+
+    def cmd_mode(self, agent_id: str, mode: str, source: str = "rest") -> dict:
+        self._require_live()
+        if agent_id not in self.params.index:
+            raise NotFound(f"unknown agent {agent_id!r}")
+        self.params = self.params.with_agent(agent_id, mode=mode)
+        return self.refresh(source, mode, {"agent": agent_id})
+
+    def cmd_link(self, src: str, dst: str, delay: float | None, source: str = "rest") -> dict:
+        self._require_live()
+        for end in (src, dst):
+            if end not in self.params.index:
+                raise NotFound(f"unknown agent {end!r}")
+        if src == dst:
+            raise FieldError(["path"], "a link joins two different agents")
+        self.params = self.params.with_link(src, dst, delay)
+        return self.refresh(source, "link", {"source": src, "target": dst, "delay": delay})
+
+    def cmd_density(self, peaks: list[dict], source: str = "rest") -> dict:
+        self._require_live()
+        f = self.params.field
+        for k, pk in enumerate(peaks):
+            if not f.outer_shape.covers(_point(pk["mean"])):
+                raise FieldError(["body", "peaks", k, "mean"], "peak lies outside the field")
+        spec = sim._scenario.DensitySpec(kind="gaussian", peaks=peaks,
+                                         normalisation=self._normalisation())
+        try:
+            density = build_density(spec)
+        except ValueError as exc:
+            raise FieldError(["body", "peaks"], str(exc)) from None
+        self.params = replace(self.params, density=density)
+        return self.refresh(source, "density", {"peaks": peaks})
+
+    def _normalisation(self) -> str:
+        d = self.params.density
+        return d.normalisation if isinstance(d, sim.GaussianMixture) else "source"
+
+    def cmd_partition(self, body: dict, source: str = "rest") -> dict:
+        self._require_live()
+        changes: dict[str, Any] = {}
+        for key in ("kind", "limited", "uncertainty", "comm_range"):
+            if body.get(key) is not None:
+                changes[key] = body[key]
+        if body.get("clear_comm_range"):
+            changes["comm_range"] = None
+        self.params = replace(self.params, **changes)
+        return self.refresh(source, "partition", body)
+
+
+def _point(p: Any) -> Any:
+    from shapely.geometry import Point
+
+    return Point(float(p[0]), float(p[1]))
+
+
+class RunManager:
+    """Every run the server knows: live ones in memory, all of them in the store."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+        self.live: dict[str, LiveRun] = {}
+        self._lock = threading.Lock()
+        self.on_new_run: list[Callable[[LiveRun], None]] = []
+
+    def create(self, scenario: sim.Scenario, *, seed: int | None, fleet: str | None,
+               speed: float | str, preset: str | None = None,
+               scenario_id: str | None = None) -> LiveRun:
+        rid = new_id()
+        fleet = fleet or rid
+        with self._lock:
+            if any(r.record["fleet"] == fleet and r.status in LIVE for r in self.live.values()):
+                raise Conflict(f"fleet {fleet!r} is used by another live run")
+            record = {"id": rid, "name": scenario.name, "preset": preset,
+                      "scenario_id": scenario_id,
+                      "scenario": scenario.model_dump(mode="json", by_alias=True),
+                      "seed": int(scenario.seed if seed is None else seed), "fleet": fleet,
+                      "speed": speed, "status": "created"}
+            run = LiveRun(record, scenario, self.store)  # builds first: bad input stores nothing
+            self.store.add_run(record)
+            self.live[rid] = run
+        run.start_thread()
+        for fn in self.on_new_run:
+            fn(run)
+        return run
+
+    def get(self, rid: str) -> LiveRun:
+        run = self.live.get(rid)
+        if run is None:
+            raise NotFound(f"unknown or stored-only run {rid!r}")
+        return run
+
+    def record(self, rid: str) -> dict:
+        row = self.store.run(rid)
+        if row is None:
+            raise NotFound(f"unknown run {rid!r}")
+        run = self.live.get(rid)
+        if run is not None:
+            row["status"] = run.status
+            snap = run.snapshot
+            row["t"], row["steps"] = snap["t"], snap["step"]
+        return row
+
+    def close(self) -> None:
+        for run in list(self.live.values()):
+            run.close(status="interrupted")

@@ -1,0 +1,284 @@
+"""The wire schema: pydantic models behind REST, OpenAPI, the WebSocket stream (and Zenoh).
+
+Requests forbid unknown fields and reject NaN / infinity; every numeric field states its
+unit. Responses mirror the engine's state.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from sim import Scenario
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Unit = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+Point = tuple[Finite, Finite]
+Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
+RunStatus = Literal["created", "running", "paused", "finished", "stopped", "interrupted"]
+Kind = Literal["voronoi", "mw", "gv", "gmw"]
+
+MAX_STEPS_PER_REQUEST = 100_000
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+
+
+# --- requests ----------------------------------------------------------------------------
+
+class RunCreate(_In):
+    """Create a run from exactly one of a preset, an inline scenario or a stored scenario."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"preset": "ch4-s1", "seed": 0, "speed": 1.0}]})
+    preset: str | None = Field(None, max_length=64)
+    scenario: Scenario | None = None
+    scenario_id: str | None = Field(None, max_length=64)
+    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="default: the scenario's")
+    fleet: Name | None = Field(None, description="Zenoh key prefix covcon/<fleet> (default: "
+                               "the run id)")
+    speed: Positive | Literal["max"] = Field(
+        1.0, description="simulated seconds per wall second; 'max': as fast as possible")
+    start: bool = Field(False, description="start running at once")
+
+    @model_validator(mode="after")
+    def _one_source(self) -> RunCreate:
+        given = [k for k in ("preset", "scenario", "scenario_id") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of preset, scenario or scenario_id")
+        if isinstance(self.speed, float) and self.speed > 1000:
+            raise ValueError("speed must be <= 1000")
+        return self
+
+
+class ScenarioUpload(_In):
+    """A scenario to validate and store: the object itself, or a file's text."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"name": "my-field", "content": "field: {rectangle: [0, 0, 10, 10]}\n"
+                      "agents: [{model: single}, {model: single}]\n", "format": "yaml"}]})
+    name: str | None = Field(None, max_length=128)
+    scenario: Scenario | None = None
+    content: str | None = Field(None, max_length=2_000_000, description="JSON or YAML text")
+    format: Literal["json", "yaml"] = "yaml"
+
+    @model_validator(mode="after")
+    def _one(self) -> ScenarioUpload:
+        if (self.scenario is None) == (self.content is None):
+            raise ValueError("give exactly one of scenario or content")
+        return self
+
+
+class GainsPatch(_In):
+    k1: Positive | None = None
+    k2: NonNeg | None = None
+    kv: Positive | None = None
+    kw: Positive | None = None
+    nav: Positive | None = None
+
+
+class AgentPatch(_In):
+    """Operator edits of one agent (only the fields given change)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"health": 0.5}, {"faulty": True, "delay": 0.5}]})
+    health: Unit | None = Field(None, description="h in [0, 1]; 0 leaves the partition")
+    alpha: Positive | None = Field(None, description="operating-cost coefficient")
+    delay: NonNeg | None = Field(None, le=60.0, description="link delay of a faulty agent, s")
+    faulty: bool | None = None
+    source: Literal["simulated", "external"] | None = None
+    body_radius: NonNeg | None = Field(None, le=1000.0, description="m")
+    gains: GainsPatch | None = None
+
+
+class LinkPut(_In):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"delay": 0.4}]})
+    delay: NonNeg | None = Field(..., le=60.0, description="s; null clears the override")
+
+
+class PeakIn(_In):
+    mean: Point = Field(description="m")
+    sigma: Positive = Field(description="m")
+    weight: NonNeg = Field(1.0)
+
+
+class DensityPut(_In):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"peaks": [{"mean": [2, 2], "sigma": 1.0, "weight": 1.0}]}]})
+    peaks: list[PeakIn] = Field(min_length=1, max_length=64)
+
+
+class PartitionPut(_In):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"kind": "gv"}, {"comm_range": 3.0}]})
+    kind: Kind | None = None
+    comm_range: Positive | None = Field(None, description="m; send clear_comm_range to drop")
+    clear_comm_range: bool = False
+    limited: Literal["clip", "neighbours"] | None = None
+    uncertainty: bool | None = None
+
+
+class StepRequest(_In):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"steps": 10}]})
+    steps: int = Field(1, ge=1, le=MAX_STEPS_PER_REQUEST)
+
+
+class SweepCreate(_In):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"preset": "ch3-s1", "count": 4, "overrides": {"t_final": 5}}]})
+    preset: str = Field(max_length=64)
+    seeds: list[Annotated[int, Field(ge=0, le=2**31)]] | None = Field(None, max_length=1000)
+    count: int | None = Field(None, ge=1, le=1000)
+    overrides: dict[str, Any] = Field(default_factory=dict,
+                                      description="dotted scenario paths -> values")
+    t_final: Positive | None = Field(None, le=1e6, description="s")
+    jobs: int | None = Field(None, ge=1, le=64)
+
+    @model_validator(mode="after")
+    def _seeds(self) -> SweepCreate:
+        if (self.seeds is None) == (self.count is None):
+            raise ValueError("give exactly one of seeds or count")
+        return self
+
+
+# --- responses ---------------------------------------------------------------------------
+
+class RunOut(_Out):
+    id: str
+    name: str
+    preset: str | None = None
+    scenario_id: str | None = None
+    seed: int
+    fleet: str
+    speed: str
+    status: RunStatus
+    epoch: int = 0
+    t: float = Field(description="s")
+    steps: int
+    created: float = Field(description="unix time, s")
+    updated: float
+
+
+class GainsOut(_Out):
+    k1: float
+    k2: float
+    kv: float
+    kw: float
+    nav: float
+
+
+class AgentOut(_Out):
+    id: str
+    model: str
+    p: tuple[float, float] = Field(description="m")
+    z: float = Field(description="m")
+    yaw: float = Field(description="rad")
+    v: tuple[float, float] = Field(description="m/s")
+    centroid: tuple[float, float] = Field(description="m")
+    mass: float
+    alpha: float
+    health: float
+    delay: float = Field(description="s")
+    faulty: bool
+    source: Literal["simulated", "external"]
+    mode: Literal["track", "hold"]
+    last_seen: float | None = Field(None, description="unix time of the last external pose")
+    body_radius: float
+    uncertainty: float = Field(description="largest r_j^i others hold for this agent, m")
+    command: tuple[float, float]
+    gains: GainsOut
+
+
+class PeakOut(_Out):
+    mean: tuple[float, float]
+    sigma: float
+    weight: float
+
+
+class LinkOut(_Out):
+    source: str
+    target: str
+    delay: float = Field(description="s")
+
+
+class PartitionOut(_Out):
+    kind: Kind
+    comm_range: float | None
+    limited: str
+    uncertainty: bool
+
+
+class StateOut(_Out):
+    run_id: str
+    status: RunStatus
+    t: float = Field(description="s")
+    step: int
+    H: float | None
+    neutral_mass: float | None
+    metrics: dict[str, float | None]
+    agents: list[AgentOut]
+    peaks: list[PeakOut]
+    links: list[LinkOut]
+    partition: PartitionOut
+    field: dict[str, Any]
+
+
+class EventOut(_Out):
+    seq: int
+    wall: float = Field(description="unix time, s")
+    t: float = Field(description="run time, s")
+    source: str
+    kind: str
+    body: dict[str, Any]
+
+
+class ScenarioOut(_Out):
+    id: str
+    name: str
+    created: float
+    scenario: dict[str, Any] | None = None
+
+
+class PresetOut(_Out):
+    id: str
+    name: str
+    description: str
+    agents: int
+    kind: str
+    t_final: float
+
+
+class SweepOut(_Out):
+    id: str
+    preset: str
+    status: Literal["running", "finished", "failed", "interrupted"]
+    total: int
+    done: int
+    progress: float
+    results: list[dict[str, Any]] = Field(default_factory=list)
+    mean: dict[str, list[float]] | None = None
+    error: str | None = None
+
+
+class HealthOut(_Out):
+    status: Literal["ok"]
+    version: str
+
+
+class ConfigOut(_Out):
+    version: str
+    versions: dict[str, str]
+    api_url: str
+    console_url: str
+    viser_url: str | None
+    zenoh: dict[str, Any]
+    db: str
+    auth: bool

@@ -1,0 +1,275 @@
+"""The SQLite store: scenarios, runs, events, per-step metrics, trajectories, sweeps.
+
+One file, WAL journal, one connection shared by the server's threads behind a lock
+(SQLite serialises writers anyway). The schema is versioned in ``schema_version``;
+``_MIGRATIONS[k]`` upgrades version k to k + 1, so an old file opens on a new server.
+
+Trajectories are stored at most every ``trajectory_every`` steps (decimation, default
+every step up to 20 Hz, see :func:`trajectory_stride`); metrics are stored every step.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SCHEMA_VERSION", "Store", "trajectory_stride"]
+
+SCHEMA_VERSION = 1
+
+_MIGRATIONS: dict[int, str] = {
+    0: """
+    CREATE TABLE scenarios (
+        id TEXT PRIMARY KEY, name TEXT NOT NULL, created REAL NOT NULL, body TEXT NOT NULL);
+    CREATE TABLE runs (
+        id TEXT PRIMARY KEY, name TEXT NOT NULL, preset TEXT, scenario_id TEXT,
+        scenario TEXT NOT NULL, seed INTEGER NOT NULL, fleet TEXT NOT NULL,
+        speed TEXT NOT NULL, status TEXT NOT NULL, epoch INTEGER NOT NULL DEFAULT 0,
+        t REAL NOT NULL DEFAULT 0, steps INTEGER NOT NULL DEFAULT 0,
+        created REAL NOT NULL, updated REAL NOT NULL, snapshot TEXT, summary TEXT);
+    CREATE TABLE events (
+        run_id TEXT NOT NULL, seq INTEGER NOT NULL, wall REAL NOT NULL, t REAL NOT NULL,
+        source TEXT NOT NULL, kind TEXT NOT NULL, body TEXT NOT NULL,
+        PRIMARY KEY (run_id, seq));
+    CREATE TABLE metrics (
+        run_id TEXT NOT NULL, epoch INTEGER NOT NULL, step INTEGER NOT NULL, t REAL NOT NULL,
+        body TEXT NOT NULL, PRIMARY KEY (run_id, epoch, step));
+    CREATE TABLE trajectory (
+        run_id TEXT NOT NULL, epoch INTEGER NOT NULL, step INTEGER NOT NULL, t REAL NOT NULL,
+        ids TEXT NOT NULL, data BLOB NOT NULL, PRIMARY KEY (run_id, epoch, step));
+    CREATE TABLE sweeps (
+        id TEXT PRIMARY KEY, preset TEXT NOT NULL, created REAL NOT NULL,
+        status TEXT NOT NULL, request TEXT NOT NULL, total INTEGER NOT NULL,
+        done INTEGER NOT NULL DEFAULT 0, results TEXT NOT NULL DEFAULT '[]',
+        mean TEXT, error TEXT);
+    """,
+}
+
+LIVE = ("created", "running", "paused")
+TRAJ_FIELDS = ("x", "y", "z", "yaw", "vx", "vy")
+
+
+def trajectory_stride(dt: float, max_rate_hz: float = 20.0) -> int:
+    """Store every k-th step so stored trajectories are at most ``max_rate_hz``."""
+    return max(1, math.ceil(1.0 / (dt * max_rate_hz) - 1e-9))
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def dumps(value: Any) -> str:
+    """JSON without NaN / infinity (written as null)."""
+    return json.dumps(_clean(value), separators=(",", ":"))
+
+
+class Store:
+    """Thread-safe access to the CovCon database file."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = str(path)
+        if self.path != ":memory:":
+            Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.RLock()
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.execute("PRAGMA foreign_keys=ON")
+        self._migrate()
+
+    # --- schema ----------------------------------------------------------------------------
+    def _migrate(self) -> None:
+        with self._lock:
+            self._db.execute("CREATE TABLE IF NOT EXISTS schema_version (version INTEGER)")
+            row = self._db.execute("SELECT version FROM schema_version").fetchone()
+            version = row[0] if row else 0
+            if version > SCHEMA_VERSION:
+                raise RuntimeError(f"{self.path}: schema version {version} is newer than this "
+                                   f"server's {SCHEMA_VERSION}")
+            while version < SCHEMA_VERSION:
+                self._db.execute("BEGIN")
+                for stmt in _MIGRATIONS[version].split(";"):
+                    if stmt.strip():
+                        self._db.execute(stmt)
+                version += 1
+                self._db.execute("DELETE FROM schema_version")
+                self._db.execute("INSERT INTO schema_version VALUES (?)", (version,))
+                self._db.execute("COMMIT")
+
+    def schema_version(self) -> int:
+        with self._lock:
+            return int(self._db.execute("SELECT version FROM schema_version").fetchone()[0])
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    def _tx(self, statements: Iterable[tuple[str, Sequence[Any]]]) -> None:
+        with self._lock:
+            self._db.execute("BEGIN")
+            try:
+                for sql, args in statements:
+                    self._db.execute(sql, args)
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+
+    def _rows(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
+        with self._lock:
+            cur = self._db.execute(sql, args)
+            cols = [c[0] for c in cur.description]
+            return [dict(zip(cols, r, strict=True)) for r in cur.fetchall()]
+
+    # --- scenarios -------------------------------------------------------------------------
+    def add_scenario(self, sid: str, name: str, body: dict) -> None:
+        self._tx([("INSERT INTO scenarios VALUES (?, ?, ?, ?)",
+                   (sid, name, time.time(), dumps(body)))])
+
+    def scenarios(self) -> list[dict]:
+        return self._rows("SELECT id, name, created FROM scenarios ORDER BY created")
+
+    def scenario(self, sid: str) -> dict | None:
+        rows = self._rows("SELECT * FROM scenarios WHERE id = ?", (sid,))
+        if not rows:
+            return None
+        row = rows[0]
+        row["body"] = json.loads(row["body"])
+        return row
+
+    # --- runs ------------------------------------------------------------------------------
+    def add_run(self, run: dict) -> None:
+        now = time.time()
+        self._tx([("INSERT INTO runs (id, name, preset, scenario_id, scenario, seed, fleet, "
+                   "speed, status, created, updated) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                   (run["id"], run["name"], run.get("preset"), run.get("scenario_id"),
+                    dumps(run["scenario"]), run["seed"], run["fleet"], str(run["speed"]),
+                    run["status"], now, now))])
+
+    def update_run(self, rid: str, **fields: Any) -> None:
+        cols = []
+        args: list[Any] = []
+        for k, v in fields.items():
+            cols.append(f"{k} = ?")
+            args.append(dumps(v) if k in ("snapshot", "summary") else v)
+        cols.append("updated = ?")
+        args.append(time.time())
+        self._tx([(f"UPDATE runs SET {', '.join(cols)} WHERE id = ?", (*args, rid))])
+
+    def runs(self) -> list[dict]:
+        return self._rows("SELECT id, name, preset, scenario_id, seed, fleet, speed, status, "
+                          "epoch, t, steps, created, updated FROM runs ORDER BY created")
+
+    def run(self, rid: str) -> dict | None:
+        rows = self._rows("SELECT * FROM runs WHERE id = ?", (rid,))
+        if not rows:
+            return None
+        row = rows[0]
+        for k in ("scenario", "snapshot", "summary"):
+            if row.get(k) is not None:
+                row[k] = json.loads(row[k])
+        return row
+
+    def mark_interrupted(self) -> int:
+        """Runs left live by a server that died: ``interrupted``. Returns how many."""
+        with self._lock:
+            cur = self._db.execute(
+                f"UPDATE runs SET status = 'interrupted', updated = ? WHERE status IN "
+                f"({', '.join('?' * len(LIVE))})", (time.time(), *LIVE))
+            return cur.rowcount
+
+    # --- per-step data ---------------------------------------------------------------------
+    def append_steps(self, rid: str, epoch: int, metrics: list[tuple[int, float, dict]],
+                     trajectory: list[tuple[int, float, Sequence[str], np.ndarray]],
+                     t: float, steps: int, snapshot: dict | None = None) -> None:
+        """One transaction: metrics rows, trajectory rows and the run's progress."""
+        stmts: list[tuple[str, Sequence[Any]]] = [
+            ("INSERT OR REPLACE INTO metrics VALUES (?, ?, ?, ?, ?)",
+             (rid, epoch, k, tk, dumps(m))) for k, tk, m in metrics]
+        stmts += [("INSERT OR REPLACE INTO trajectory VALUES (?, ?, ?, ?, ?, ?)",
+                   (rid, epoch, k, tk, dumps(list(ids)),
+                    np.ascontiguousarray(arr, dtype=np.float32).tobytes()))
+                  for k, tk, ids, arr in trajectory]
+        upd = "UPDATE runs SET t = ?, steps = ?, updated = ?"
+        args: list[Any] = [t, steps, time.time()]
+        if snapshot is not None:
+            upd += ", snapshot = ?"
+            args.append(dumps(snapshot))
+        stmts.append((upd + " WHERE id = ?", (*args, rid)))
+        self._tx(stmts)
+
+    def metrics(self, rid: str, epoch: int) -> list[dict]:
+        rows = self._rows("SELECT step, t, body FROM metrics WHERE run_id = ? AND epoch = ? "
+                          "ORDER BY step", (rid, epoch))
+        return [{"step": r["step"], "t": r["t"], **json.loads(r["body"])} for r in rows]
+
+    def trajectory(self, rid: str, epoch: int) -> list[dict]:
+        out = []
+        for r in self._rows("SELECT step, t, ids, data FROM trajectory WHERE run_id = ? AND "
+                            "epoch = ? ORDER BY step", (rid, epoch)):
+            ids = json.loads(r["ids"])
+            arr = np.frombuffer(r["data"], dtype=np.float32).reshape(len(ids), len(TRAJ_FIELDS))
+            for agent, vals in zip(ids, arr.tolist(), strict=True):
+                out.append({"step": r["step"], "t": r["t"], "agent": agent,
+                            **dict(zip(TRAJ_FIELDS, vals, strict=True))})
+        return out
+
+    # --- events ----------------------------------------------------------------------------
+    def add_event(self, rid: str, t: float, source: str, kind: str, body: dict) -> int:
+        with self._lock:
+            seq = self._db.execute("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE "
+                                   "run_id = ?", (rid,)).fetchone()[0]
+            self._tx([("INSERT INTO events VALUES (?, ?, ?, ?, ?, ?, ?)",
+                       (rid, seq, time.time(), t, source, kind, dumps(body)))])
+            return int(seq)
+
+    def events(self, rid: str) -> list[dict]:
+        rows = self._rows("SELECT seq, wall, t, source, kind, body FROM events WHERE run_id = ? "
+                          "ORDER BY seq", (rid,))
+        for r in rows:
+            r["body"] = json.loads(r["body"])
+        return rows
+
+    # --- sweeps ----------------------------------------------------------------------------
+    def add_sweep(self, sid: str, preset: str, request: dict, total: int) -> None:
+        self._tx([("INSERT INTO sweeps (id, preset, created, status, request, total) VALUES "
+                   "(?, ?, ?, 'running', ?, ?)", (sid, preset, time.time(), dumps(request),
+                                                  total))])
+
+    def update_sweep(self, sid: str, **fields: Any) -> None:
+        cols, args = [], []
+        for k, v in fields.items():
+            cols.append(f"{k} = ?")
+            args.append(dumps(v) if k in ("results", "mean") else v)
+        self._tx([(f"UPDATE sweeps SET {', '.join(cols)} WHERE id = ?", (*args, sid))])
+
+    def sweep(self, sid: str) -> dict | None:
+        rows = self._rows("SELECT * FROM sweeps WHERE id = ?", (sid,))
+        if not rows:
+            return None
+        row = rows[0]
+        for k in ("request", "results", "mean"):
+            if row.get(k) is not None:
+                row[k] = json.loads(row[k])
+        return row
+
+    def sweeps(self) -> list[dict]:
+        return self._rows("SELECT id, preset, created, status, total, done FROM sweeps "
+                          "ORDER BY created")
+
+    def mark_sweeps_interrupted(self) -> None:
+        self._tx([("UPDATE sweeps SET status = 'interrupted' WHERE status = 'running'", ())])
