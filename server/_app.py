@@ -7,6 +7,7 @@ import csv
 import hmac
 import io
 import json
+import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib import metadata
@@ -143,6 +144,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return JSONResponse({"detail": f"request body over {settings.max_body_bytes} "
                                            f"bytes"}, status_code=413)
         return await call_next(request)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # 422 naming each field; the offending input is echoed only when JSON can hold it
+        detail = []
+        for err in exc.errors():
+            item = {"type": err.get("type", "value_error"), "loc": list(err.get("loc", ())),
+                    "msg": err.get("msg", "")}
+            value = err.get("input")
+            if isinstance(value, str | int | bool) or (
+                    isinstance(value, float) and math.isfinite(value)):
+                item["input"] = value
+            detail.append(item)
+        return JSONResponse({"detail": detail}, status_code=422)
 
     app.include_router(_api_router())
 
@@ -385,16 +400,20 @@ def _api_router() -> APIRouter:
             await ws.close(code=4404, reason="unknown or stored-only run")
             return
         await ws.accept()
+        # Reading runs beside the sending loop so a client's close is noticed at once.
+        closed = asyncio.create_task(ws.receive())
         seen = -1
         try:
-            while True:
+            while not closed.done():
                 version = run.version
                 if version != seen:
                     seen = version
                     await ws.send_text(json.dumps(run.snapshot, separators=(",", ":")))
                 await asyncio.sleep(0.01)
         except (WebSocketDisconnect, RuntimeError):
-            return
+            pass
+        finally:
+            closed.cancel()
 
     # --- sweeps -------------------------------------------------------------------------
     @r.post("/sweeps", status_code=201, response_model=S.SweepOut,

@@ -366,12 +366,12 @@ class LiveRun:
         for k, pk in enumerate(peaks):
             if not f.outer_shape.covers(_point(pk["mean"])):
                 raise FieldError(["body", "peaks", k, "mean"], "peak lies outside the field")
-        spec = sim._scenario.DensitySpec(kind="gaussian", peaks=peaks,
-                                         normalisation=self._normalisation())
         try:
+            spec = sim._scenario.DensitySpec(kind="gaussian", peaks=peaks,
+                                             normalisation=self._normalisation())
             density = build_density(spec)
-        except ValueError as exc:
-            raise FieldError(["body", "peaks"], str(exc)) from None
+        except ValueError as exc:  # pydantic's ValidationError is a ValueError too
+            raise FieldError(["body", "peaks"], str(exc).splitlines()[-1].strip()) from None
         self.params = replace(self.params, density=density)
         return self.refresh(source, "density", {"peaks": peaks})
 

@@ -211,8 +211,8 @@ class GaussianMixture:
              else np.asarray(self.sigmas, dtype=np.float64).reshape(-1))
         if s.shape != (k,):
             raise ValueError(f"GaussianMixture.sigmas must have shape ({k},), got {s.shape}")
-        if not np.all(np.isfinite(s)) or np.any(s <= 0):
-            raise ValueError("GaussianMixture.sigma must be finite and > 0")
+        if not np.all(np.isfinite(s)) or np.any(s < 1e-9):
+            raise ValueError("GaussianMixture.sigma must be finite and >= 1e-9 m")
         w = (np.ones(k) if self.weights is None
              else np.asarray(self.weights, dtype=np.float64).reshape(-1))
         if w.shape != (k,):

@@ -1,0 +1,266 @@
+"""REST routes through the app with its lifespan (TestClient)."""
+
+import math
+import threading
+
+import pytest
+from fastapi.testclient import TestClient
+
+from server._app import create_app
+
+from .conftest import SMALL, settings, wait_for
+
+
+def make_run(client, **kw):
+    body = {"scenario": SMALL, "speed": "max", **kw}
+    r = client.post("/api/runs", json=body)
+    assert r.status_code == 201, r.text
+    return r.json()
+
+
+def test_health_config_and_presets(client):
+    assert client.get("/api/health").json()["status"] == "ok"
+    cfg = client.get("/api/config").json()
+    assert cfg["viser_url"] is None and cfg["auth"] is False and "numpy" in cfg["versions"]
+    presets = client.get("/api/presets").json()
+    ids = {p["id"] for p in presets}
+    assert {"ch3-s1", "ch4-s1"} <= ids
+    full = client.get("/api/presets/ch4-s1").json()
+    assert full["partition"]["kind"] == "gv"
+    assert client.get("/api/presets/nope").status_code == 404
+
+
+def test_scenarios_are_validated_and_stored(client):
+    r = client.post("/api/scenarios", json={"scenario": SMALL, "name": "mine"})
+    assert r.status_code == 201
+    sid = r.json()["id"]
+    assert client.get(f"/api/scenarios/{sid}").json()["scenario"]["name"] == "small"
+    yaml_text = "field: {rectangle: [0, 0, 5, 5]}\nagents: [{model: single}, {model: single}]\n"
+    assert client.post("/api/scenarios", json={"content": yaml_text}).status_code == 201
+    bad = client.post("/api/scenarios", json={"content": "field: [", "format": "yaml"})
+    assert bad.status_code == 422 and "not valid YAML" in bad.text
+    bad = client.post("/api/scenarios", json={"scenario": {**SMALL, "dt": -1}})
+    assert bad.status_code == 422
+    assert bad.json()["detail"][0]["loc"][-1] == "dt"
+    assert len(client.get("/api/scenarios").json()) == 2
+    run = client.post("/api/runs", json={"scenario_id": sid}).json()
+    assert run["name"] == "small"
+
+
+def test_run_lifecycle_step_pause_stop_reset(client):
+    run = make_run(client)
+    rid = run["id"]
+    assert run["status"] == "created" and run["fleet"] == rid
+    r = client.post(f"/api/runs/{rid}/step", json={"steps": 10})
+    assert r.json()["status"] == "paused" and r.json()["steps"] == 10
+    st = client.get(f"/api/runs/{rid}/state").json()
+    assert st["step"] == 10 and st["t"] == pytest.approx(0.5)
+    assert client.post(f"/api/runs/{rid}/start").json()["status"] == "running"
+    assert client.post(f"/api/runs/{rid}/step", json={"steps": 1}).status_code == 409
+    assert client.post(f"/api/runs/{rid}/start").status_code == 409
+    wait_for(lambda: client.get(f"/api/runs/{rid}").json()["steps"] > 30)
+    assert client.post(f"/api/runs/{rid}/pause").json()["status"] == "paused"
+    steps = client.get(f"/api/runs/{rid}").json()["steps"]
+    metrics = client.get(f"/api/runs/{rid}/metrics").json()
+    assert [m["step"] for m in metrics] == list(range(steps + 1))  # every step stored
+    assert client.post(f"/api/runs/{rid}/reset").json()["steps"] == 0
+    assert client.get(f"/api/runs/{rid}/metrics").json()[-1]["step"] == 0
+    assert len(client.get(f"/api/runs/{rid}/metrics?epoch=0").json()) == steps + 1
+    assert client.post(f"/api/runs/{rid}/stop").json()["status"] == "stopped"
+    assert client.patch(f"/api/runs/{rid}/agents/a0", json={"health": 0.5}).status_code == 409
+    kinds = [e["kind"] for e in client.get(f"/api/runs/{rid}/events").json()]
+    assert kinds == ["start", "pause", "reset", "stop"]
+
+
+def test_run_finishes_at_t_final(client):
+    rid = make_run(client, scenario={**SMALL, "t_final": 1.0}, start=True)["id"]
+    wait_for(lambda: client.get(f"/api/runs/{rid}").json()["status"] == "finished")
+    run = client.get(f"/api/runs/{rid}").json()
+    assert run["steps"] == 20 and run["t"] == pytest.approx(1.0)
+    assert len(client.get(f"/api/runs/{rid}/metrics").json()) == 21
+
+
+def test_operator_edits_change_the_state_and_are_recorded(client):
+    rid = make_run(client)["id"]
+    client.post(f"/api/runs/{rid}/step", json={"steps": 5})
+    before = client.get(f"/api/runs/{rid}/state").json()
+    st = client.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.3, "alpha": 2.0,
+                                                           "gains": {"k1": 4.0}}).json()
+    a1 = next(a for a in st["agents"] if a["id"] == "a1")
+    assert a1["health"] == 0.3 and a1["alpha"] == 2.0 and a1["gains"]["k1"] == 4.0
+    st = client.put(f"/api/runs/{rid}/density",
+                    json={"peaks": [{"mean": [5, 5], "sigma": 0.8, "weight": 2}]}).json()
+    assert st["peaks"] == [{"mean": [5.0, 5.0], "sigma": 0.8, "weight": 2.0}]
+    assert st["agents"][0]["centroid"] != before["agents"][0]["centroid"]
+    st = client.put(f"/api/runs/{rid}/partition", json={"kind": "gv"}).json()
+    assert st["partition"]["kind"] == "gv"
+    st = client.put(f"/api/runs/{rid}/links/a0/a2", json={"delay": 0.5}).json()
+    assert st["links"] == [{"source": "a0", "target": "a2", "delay": 0.5}]
+    st = client.post(f"/api/runs/{rid}/agents/a3/hold").json()
+    assert next(a for a in st["agents"] if a["id"] == "a3")["mode"] == "hold"
+    st = client.post(f"/api/runs/{rid}/agents/a3/resume").json()
+    assert next(a for a in st["agents"] if a["id"] == "a3")["mode"] == "track"
+    st = client.patch(f"/api/runs/{rid}/agents/a2", json={"faulty": True, "delay": 0.3}).json()
+    a2 = next(a for a in st["agents"] if a["id"] == "a2")
+    assert a2["faulty"] and a2["delay"] == 0.3
+    client.post(f"/api/runs/{rid}/step", json={"steps": 8})
+    st = client.get(f"/api/runs/{rid}/state").json()
+    assert next(a for a in st["agents"] if a["id"] == "a2")["uncertainty"] > 0
+    events = client.get(f"/api/runs/{rid}/events").json()
+    assert [e["kind"] for e in events] == ["agent", "density", "partition", "link", "hold",
+                                           "track", "agent"]
+    assert all(e["source"] == "rest" for e in events)
+
+
+@pytest.mark.parametrize(("method", "path", "body", "loc"), [
+    ("patch", "agents/a0", {"health": 1.5}, "health"),
+    ("patch", "agents/a0", {"alpha": 0}, "alpha"),
+    ("patch", "agents/a0", {"delay": -1}, "delay"),
+    ("patch", "agents/a0", {"bogus": 1}, "bogus"),
+    ("patch", "agents/a0", {"gains": {"k1": -1}}, "k1"),
+    ("put", "density", {"peaks": [{"mean": [5, 5], "sigma": 0}]}, "sigma"),
+    ("put", "density", {"peaks": [{"mean": [50, 5], "sigma": 1}]}, "mean"),
+    ("put", "density", {"peaks": []}, "peaks"),
+    ("put", "links/a0/a1", {"delay": -0.1}, "delay"),
+    ("put", "partition", {"kind": "nope"}, "kind"),
+    ("post", "step", {"steps": 0}, "steps"),
+])
+def test_bad_edits_get_422_naming_the_field_and_change_nothing(client, method, path, body,
+                                                              loc):
+    rid = make_run(client)["id"]
+    before = client.get(f"/api/runs/{rid}/state").json()
+    r = getattr(client, method)(f"/api/runs/{rid}/{path}", json=body)
+    assert r.status_code == 422, r.text
+    assert loc in [str(x) for x in r.json()["detail"][0]["loc"]]
+    assert client.get(f"/api/runs/{rid}/state").json() == before
+    assert client.get(f"/api/runs/{rid}/events").json() == []
+
+
+def test_nan_malformed_json_and_unknown_fields(client):
+    rid = make_run(client)["id"]
+    url = f"/api/runs/{rid}/agents/a0"
+    for raw in ('{"health": NaN}', '{"health": Infinity}', '{"health": 0.5', "[]", ""):
+        r = client.patch(url, content=raw, headers={"content-type": "application/json"})
+        assert r.status_code == 422, raw
+    r = client.post("/api/runs", json={"preset": "ch3-s1", "extra": 1})
+    assert r.status_code == 422
+    r = client.post("/api/runs", json={"preset": "ch3-s1", "scenario": SMALL})
+    assert r.status_code == 422
+    bad = {**SMALL, "agents": [{"model": "double", "p": [20, 1]}]}
+    r = client.post("/api/runs", json={"scenario": bad})
+    assert r.status_code == 422 and "outside the field" in r.text
+    state = client.get(f"/api/runs/{rid}/state").json()
+    assert all(math.isfinite(a["p"][0]) for a in state["agents"])
+
+
+def test_unknown_ids_and_sizes(client):
+    assert client.get("/api/runs/nope").status_code == 404
+    assert client.get("/api/runs/nope/state").status_code == 404
+    assert client.post("/api/runs/nope/start").status_code == 404
+    assert client.post("/api/runs", json={"preset": "nope"}).status_code == 404
+    rid = make_run(client)["id"]
+    assert client.patch(f"/api/runs/{rid}/agents/zz", json={"health": 1}).status_code == 404
+    assert client.put(f"/api/runs/{rid}/links/a0/zz", json={"delay": 1}).status_code == 404
+    big = {**SMALL, "agents": [{"model": "single"}] * 6000}
+    assert client.post("/api/runs", json={"scenario": big}).status_code == 422
+    huge = "x" * 5_000_000
+    r = client.post("/api/scenarios", content=huge, headers={"content-type": "application/json"})
+    assert r.status_code == 413
+
+
+def test_fleet_conflict(client):
+    make_run(client, fleet="lab")
+    r = client.post("/api/runs", json={"scenario": SMALL, "fleet": "lab"})
+    assert r.status_code == 409
+
+
+def test_exports_json_and_csv(client):
+    rid = make_run(client)["id"]
+    client.post(f"/api/runs/{rid}/step", json={"steps": 3})
+    csv_text = client.get(f"/api/runs/{rid}/metrics?format=csv").text
+    assert csv_text.splitlines()[0].startswith("step,t,H")
+    assert len(csv_text.strip().splitlines()) == 5
+    traj = client.get(f"/api/runs/{rid}/trajectory").json()
+    assert len(traj) == 4 * 4 and {"agent", "x", "y", "z", "yaw", "vx", "vy"} <= set(traj[0])
+    assert client.get(f"/api/runs/{rid}/trajectory?format=xml").status_code == 422
+
+
+def test_stream_sends_the_latest_state_and_edits_show_up(client):
+    rid = make_run(client)["id"]
+    with client.websocket_connect(f"/api/runs/{rid}/stream") as ws:
+        first = ws.receive_json()
+        assert first["run_id"] == rid and first["step"] == 0
+        client.put(f"/api/runs/{rid}/density",
+                   json={"peaks": [{"mean": [8, 2], "sigma": 1.0, "weight": 1}]})
+        msg = ws.receive_json()
+        assert msg["peaks"][0]["mean"] == [8.0, 2.0]
+
+
+def test_many_clients_poll_and_stream_while_edits_arrive(client):
+    rid = make_run(client, speed=5.0, start=True)["id"]
+    errors: list = []
+    stop = threading.Event()
+
+    def poll():
+        while not stop.is_set():
+            r = client.get(f"/api/runs/{rid}/state")
+            if r.status_code != 200:
+                errors.append(r.status_code)
+
+    threads = [threading.Thread(target=poll) for _ in range(4)]
+    for t in threads:
+        t.start()
+    frames = 0
+    with client.websocket_connect(f"/api/runs/{rid}/stream") as ws:
+        for k in range(20):
+            client.patch(f"/api/runs/{rid}/agents/a{k % 4}", json={"health": 0.5 + k / 50})
+            frames += 1 if ws.receive_json()["run_id"] == rid else 0
+    stop.set()
+    for t in threads:
+        t.join()
+    assert not errors and frames == 20
+    assert len(client.get(f"/api/runs/{rid}/events").json()) == 21
+
+
+def test_sweep_runs_in_the_background(client):
+    r = client.post("/api/sweeps", json={"preset": "ch3-s1", "count": 2, "t_final": 0.5,
+                                         "jobs": 1})
+    assert r.status_code == 201
+    sid = r.json()["id"]
+    out = wait_for(lambda: (s := client.get(f"/api/sweeps/{sid}").json())["status"]
+                   == "finished" and s, timeout=60)
+    assert out["done"] == 2 and len(out["results"]) == 2 and len(out["mean"]["t"]) == 11
+    assert client.post("/api/sweeps", json={"preset": "ch3-s1"}).status_code == 422
+    assert client.post("/api/sweeps", json={"preset": "ch3-s1", "count": 1,
+                                            "overrides": {"nope": 1}}).status_code == 422
+
+
+def test_token_rule(tmp_path):
+    with pytest.raises(ValueError, match="COVCON_TOKEN"):
+        create_app(settings(tmp_path, host="0.0.0.0"))
+    token = "s3cret-token-0123456789"
+    app = create_app(settings(tmp_path, host="0.0.0.0", token=token))
+    with TestClient(app) as c:
+        assert c.get("/api/runs").status_code == 200  # reads stay open
+        assert c.post("/api/runs", json={"scenario": SMALL}).status_code == 401
+        bad = {"Authorization": "Bearer wrong-token-0123456789"}
+        assert c.post("/api/runs", json={"scenario": SMALL}, headers=bad).status_code == 401
+        ok = {"Authorization": f"Bearer {token}"}
+        assert c.post("/api/runs", json={"scenario": SMALL}, headers=ok).status_code == 201
+
+
+def test_cors_is_closed_unless_listed(tmp_path):
+    with TestClient(create_app(settings(tmp_path))) as c:
+        r = c.options("/api/runs", headers={"Origin": "http://evil.example",
+                                             "Access-Control-Request-Method": "POST"})
+        assert "access-control-allow-origin" not in r.headers
+    app = create_app(settings(tmp_path, cors_origins=["http://lab.local"]))
+    with TestClient(app) as c:
+        r = c.get("/api/health", headers={"Origin": "http://lab.local"})
+        assert r.headers["access-control-allow-origin"] == "http://lab.local"
+
+
+def test_default_run_at_startup(tmp_path):
+    with TestClient(create_app(settings(tmp_path, default_preset="ch3-s1"))) as c:
+        runs = c.get("/api/runs").json()
+        assert len(runs) == 1 and runs[0]["preset"] == "ch3-s1"
