@@ -6,7 +6,6 @@ import asyncio
 import csv
 import hmac
 import io
-import json
 import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -318,7 +317,7 @@ def _api_router() -> APIRouter:
     async def state(run_id: str, ctx: Ctx) -> Any:
         run = ctx.runs.live.get(run_id)
         if run is not None:
-            return JSONResponse(run.snapshot)
+            return Response(run.snapshot_text()[1], media_type="application/json")
         row = ctx.store.run(run_id)
         if row is None:
             raise HTTPException(404, f"unknown run {run_id!r}")
@@ -405,10 +404,9 @@ def _api_router() -> APIRouter:
         seen = -1
         try:
             while not closed.done():
-                version = run.version
-                if version != seen:
-                    seen = version
-                    await ws.send_text(json.dumps(run.snapshot, separators=(",", ":")))
+                if run.version != seen:
+                    seen, text = run.snapshot_text()
+                    await ws.send_text(text)
                 await asyncio.sleep(0.01)
         except (WebSocketDisconnect, RuntimeError):
             pass

@@ -8,6 +8,7 @@ before it is published; readers get the latest snapshot and never wait for the e
 
 from __future__ import annotations
 
+import json
 import math
 import queue
 import threading
@@ -70,6 +71,7 @@ class LiveRun:
         self._build()
         self.snapshot: dict = self._snapshot(self.obs)
         self.version = 0
+        self._text: tuple[int, str] | None = None
         self.thread = threading.Thread(target=self._loop, name=f"run-{self.id}", daemon=True)
 
     def _build(self) -> None:
@@ -203,6 +205,15 @@ class LiveRun:
     def _traj_rows(self, obs: sim.Observation) -> np.ndarray:
         s = self.state
         return np.column_stack([obs.positions, s.altitudes, s.headings, s.velocities])
+
+    def snapshot_text(self) -> tuple[int, str]:
+        """``(version, JSON text)`` of the latest snapshot, encoded once per version."""
+        cached = self._text
+        version, snap = self.version, self.snapshot
+        if cached is not None and cached[0] == version:
+            return cached
+        self._text = (version, json.dumps(snap, separators=(",", ":")))
+        return self._text
 
     def _publish(self, snap: dict) -> None:
         self.snapshot = snap

@@ -1,0 +1,210 @@
+"""Server benchmark: ``python -m bench.server``.
+
+Starts ``covcon serve`` on a free loopback port with a 100-agent run stepping at 50 Hz
+(dt = 0.02 s, speed 1), then measures:
+- ``GET /state`` latency (p50 / p99) against ``GET /health`` measured in the same run;
+- 10 WebSocket clients: frames per second each, and the run's achieved step rate;
+- an edit (density, then health) until the next streamed state shows it;
+- store ingest of 100-agent steps (metrics + trajectory), against bare SQLite inserts
+  of the same bytes in one transaction per step.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import sqlite3
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from bench._util import machine_header
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+SCENARIO = {
+    "name": "bench-100",
+    "field": {"rectangle": [0, 0, 20, 20]},
+    "density": {"peaks": [{"mean": [5, 5], "sigma": 2.0}, {"mean": [15, 12], "sigma": 2.5}]},
+    "agents": [{"model": "double"}] * 100,
+    "placement": {"kind": "random", "min_separation": 0.3},
+    "gains": {"k1": 3.0, "k2": 2.0},
+    "dt": 0.02,
+    "t_final": 3600,
+}
+
+
+def pct(values: list[float], q: float) -> float:
+    return float(np.percentile(np.array(values), q))
+
+
+async def streams(port: int, rid: str, seconds: float = 5.0) -> list[int]:
+    import websockets
+
+    url = f"ws://127.0.0.1:{port}/api/runs/{rid}/stream"
+    conns = [await websockets.connect(url, max_size=None) for _ in range(10)]
+    counts = [0] * 10
+
+    async def reader(k: int) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                await asyncio.wait_for(conns[k].recv(), 0.2)
+                counts[k] += 1
+            except TimeoutError:
+                pass
+
+    await asyncio.gather(*(reader(k) for k in range(10)))
+    for c in conns:
+        await c.close()
+    return counts
+
+
+async def edit_latency(port: int, base: str, rid: str, trials: int = 20
+                       ) -> tuple[list[float], list[float]]:
+    """Per edit (alternately density and health): ms from sending it to its reply, and ms
+    from the reply to the first streamed state that shows it."""
+    import websockets
+
+    url = f"ws://127.0.0.1:{port}/api/runs/{rid}/stream"
+    reply, shown_after = [], []
+    async with websockets.connect(url, max_size=None) as ws, httpx.AsyncClient() as client:
+        for k in range(trials):
+            x = 4.0 + k * 0.25
+            t0 = time.perf_counter()
+            if k % 2:
+                await client.put(f"{base}/api/runs/{rid}/density",
+                                 json={"peaks": [{"mean": [x, 6.0], "sigma": 2.0}]})
+            else:
+                await client.patch(f"{base}/api/runs/{rid}/agents/3", json={"health": x / 10})
+            t1 = time.perf_counter()
+            reply.append((t1 - t0) * 1e3)
+            while True:
+                msg = json.loads(await ws.recv())
+                if (msg["peaks"][0]["mean"][0] == x if k % 2
+                        else msg["agents"][3]["health"] == x / 10):
+                    shown_after.append(max(0.0, (time.perf_counter() - t1) * 1e3))
+                    break
+    return reply, shown_after
+
+
+def ingest(tmp: Path, steps: int = 3000) -> tuple[float, float]:
+    from server._store import Store
+
+    store = Store(tmp / "ingest.sqlite")
+    ids = [str(i) for i in range(100)]
+    store.add_run({"id": "r", "name": "x", "scenario": {}, "seed": 0, "fleet": "r",
+                   "speed": 1, "status": "running"})
+    metrics = {k: 0.123456789 for k in ("H", "mean_centroid_error", "max_centroid_error",
+                                        "min_pairwise_distance", "collisions",
+                                        "obstacle_intrusions", "neutral_mass",
+                                        "kinetic_energy", "lyapunov")}
+    arr = np.random.default_rng(0).random((100, 6))
+    t0 = time.perf_counter()
+    for k in range(steps):
+        store.append_steps("r", 0, [(k, k * 0.02, metrics)], [(k, k * 0.02, ids, arr)],
+                           t=k * 0.02, steps=k)
+    ours = steps / (time.perf_counter() - t0)
+    stored = len(store.metrics("r", 0))
+    assert stored == steps, f"lost steps: {stored} of {steps}"
+    db = sqlite3.connect(tmp / "bare.sqlite", isolation_level=None)
+    db.execute("PRAGMA journal_mode=WAL")
+    db.execute("PRAGMA synchronous=NORMAL")
+    db.execute("CREATE TABLE m (k INTEGER, body TEXT)")
+    db.execute("CREATE TABLE tr (k INTEGER, data BLOB)")
+    body = json.dumps(metrics)
+    blob = arr.astype(np.float32).tobytes()
+    t0 = time.perf_counter()
+    for k in range(steps):
+        db.execute("BEGIN")
+        db.execute("INSERT INTO m VALUES (?, ?)", (k, body))
+        db.execute("INSERT INTO tr VALUES (?, ?)", (k, blob))
+        db.execute("COMMIT")
+    bare = steps / (time.perf_counter() - t0)
+    return ours, bare
+
+
+def main() -> int:
+    print(machine_header(("numpy", "fastapi", "uvicorn", "starlette")))
+    tmp = Path(tempfile.mkdtemp(prefix="covcon-bench-"))
+    port = _port()
+    base = f"http://127.0.0.1:{port}"
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
+                             "--db", str(tmp / "bench.sqlite"), "--no-default-run",
+                             "--no-viser", "--no-zenoh"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.STDOUT, env=dict(os.environ))
+    checks = []
+    try:
+        for _ in range(300):
+            try:
+                if httpx.get(base + "/api/health", timeout=0.5).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        rid = httpx.post(base + "/api/runs", json={"scenario": SCENARIO, "start": True},
+                         timeout=30).json()["id"]
+        time.sleep(1.0)
+        with httpx.Client() as c:
+            lat_state, lat_health = [], []
+            steps0, t0 = c.get(f"{base}/api/runs/{rid}").json()["steps"], time.monotonic()
+            for _ in range(400):
+                a = time.perf_counter()
+                c.get(f"{base}/api/runs/{rid}/state")
+                lat_state.append((time.perf_counter() - a) * 1e3)
+                a = time.perf_counter()
+                c.get(f"{base}/api/health")
+                lat_health.append((time.perf_counter() - a) * 1e3)
+            rate_polled = (c.get(f"{base}/api/runs/{rid}").json()["steps"] - steps0) / (
+                time.monotonic() - t0)
+        print(f"\nGET state: p50 {pct(lat_state, 50):.2f} ms, p99 {pct(lat_state, 99):.2f} ms;"
+              f" GET health p99 {pct(lat_health, 99):.2f} ms (ratio "
+              f"{pct(lat_state, 99) / pct(lat_health, 99):.1f}); run rate while polled "
+              f"{rate_polled:.1f} steps/s (target 50)")
+        checks.append(("GET state p99 <= 20 ms", pct(lat_state, 99) <= 20))
+
+        s0 = httpx.get(f"{base}/api/runs/{rid}").json()["steps"]
+        w0 = time.monotonic()
+        counts = asyncio.run(streams(port, rid))
+        rate = (httpx.get(f"{base}/api/runs/{rid}").json()["steps"] - s0) / (
+            time.monotonic() - w0)
+        fps = [c / 5.0 for c in counts]
+        print(f"10 WebSocket clients: {min(fps):.1f}..{max(fps):.1f} frames/s each; run at "
+              f"{rate:.1f} steps/s (target 50)")
+        checks.append(("10 WS clients keep the run at >= 95% of 50 Hz", rate >= 47.5))
+
+        reply, after = asyncio.run(edit_latency(port, base, rid))
+        print(f"edits (density / health): reply in median {statistics.median(reply):.1f} ms "
+              f"(max {max(reply):.1f}); then shown by the stream within median "
+              f"{statistics.median(after):.1f} ms, max {max(after):.1f} ms (a frame: 20 ms)")
+        checks.append(("edit visible in the next streamed state (<= 1 frame after reply)",
+                       max(after) <= 20))
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+
+    ours, bare = ingest(tmp)
+    print(f"store ingest: {ours:.0f} steps/s of 100-agent metrics + trajectory, no loss; "
+          f"bare SQLite {bare:.0f} steps/s (ratio {ours / bare:.2f})")
+    checks.append(("store ingest >= 1000 steps/s", ours >= 1000))
+    print()
+    for name, ok in checks:
+        print(f"{'PASS' if ok else 'FAIL'}  {name}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
