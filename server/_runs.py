@@ -126,6 +126,14 @@ class LiveRun:
 
     # --- worker --------------------------------------------------------------------------
     def _loop(self) -> None:
+        while not self._closing:
+            try:
+                self._run_loop()
+            except Exception as exc:  # an engine failure stops this run, not the server
+                self._event("engine", "error", {"error": f"{type(exc).__name__}: {exc}"})
+                self._set_status("stopped")
+
+    def _run_loop(self) -> None:
         next_tick = time.monotonic()
         while not self._closing:
             if self.status == "running":
@@ -274,10 +282,22 @@ class LiveRun:
                       "obstacles": [[list(p) for p in ob] for ob in params.field.obstacles]},
         }
 
+    def apply(self, params: sim.Params, source: str, kind: str, body: dict) -> dict:
+        """Swap in edited params (on the worker) only once the engine accepts them, then
+        record the edit and publish the re-observed state."""
+        try:
+            obs = sim.observe(self.state, params, self._inputs())
+        except (ValueError, KeyError) as exc:
+            raise FieldError(["body"], f"the engine rejects this edit: {exc}") from None
+        self.params, self.obs, self.obs_params = params, obs, params
+        return self.refresh(source, kind, body)
+
     def refresh(self, source: str, kind: str, body: dict) -> dict:
-        """After an edit (on the worker): record it and publish the re-observed state."""
+        """Record an edit and publish the state as now observed."""
         self._event(source, kind, body)
-        snap = self._snapshot(self._observe())
+        if self.obs_params is not self.params:
+            self._observe()
+        snap = self._snapshot(self.obs)
         self._publish(snap)
         return snap
 
@@ -347,19 +367,19 @@ class LiveRun:
             except ValueError as exc:
                 raise FieldError(["body", "gains"], str(exc)) from None
         try:
-            self.params = self.params.with_agent(agent_id, **changes)
+            params = self.params.with_agent(agent_id, **changes)
         except ValueError as exc:
             raise FieldError(["body"], str(exc)) from None
         if changes.get("external") is False:
             self.poses.pop(agent_id, None)
-        return self.refresh(source, "agent", {"agent": agent_id, **patch})
+        return self.apply(params, source, "agent", {"agent": agent_id, **patch})
 
     def cmd_mode(self, agent_id: str, mode: str, source: str = "rest") -> dict:
         self._require_live()
         if agent_id not in self.params.index:
             raise NotFound(f"unknown agent {agent_id!r}")
-        self.params = self.params.with_agent(agent_id, mode=mode)
-        return self.refresh(source, mode, {"agent": agent_id})
+        return self.apply(self.params.with_agent(agent_id, mode=mode), source, mode,
+                          {"agent": agent_id})
 
     def cmd_link(self, src: str, dst: str, delay: float | None, source: str = "rest") -> dict:
         self._require_live()
@@ -368,8 +388,8 @@ class LiveRun:
                 raise NotFound(f"unknown agent {end!r}")
         if src == dst:
             raise FieldError(["path"], "a link joins two different agents")
-        self.params = self.params.with_link(src, dst, delay)
-        return self.refresh(source, "link", {"source": src, "target": dst, "delay": delay})
+        return self.apply(self.params.with_link(src, dst, delay), source, "link",
+                          {"source": src, "target": dst, "delay": delay})
 
     def cmd_density(self, peaks: list[dict], source: str = "rest") -> dict:
         self._require_live()
@@ -383,8 +403,8 @@ class LiveRun:
             density = build_density(spec)
         except ValueError as exc:  # pydantic's ValidationError is a ValueError too
             raise FieldError(["body", "peaks"], str(exc).splitlines()[-1].strip()) from None
-        self.params = replace(self.params, density=density)
-        return self.refresh(source, "density", {"peaks": peaks})
+        return self.apply(replace(self.params, density=density), source, "density",
+                          {"peaks": peaks})
 
     def _normalisation(self) -> str:
         d = self.params.density
@@ -398,8 +418,11 @@ class LiveRun:
                 changes[key] = body[key]
         if body.get("clear_comm_range"):
             changes["comm_range"] = None
-        self.params = replace(self.params, **changes)
-        return self.refresh(source, "partition", body)
+        try:
+            params = replace(self.params, **changes)
+        except ValueError as exc:
+            raise FieldError(["body"], str(exc)) from None
+        return self.apply(params, source, "partition", body)
 
 
 def _point(p: Any) -> Any:

@@ -119,6 +119,8 @@ def partition(positions: np.ndarray, field: Field, density: Density,
     region with mass 0 and centroid at their own position. Inputs are never modified.
     """
     p, w, r, clip = _check(positions, field, density, kind, weights, radii, comm_range)
+    if clip >= 2.0 * field.diameter:  # discs of radius r/2 cover the field: no limit
+        clip = np.inf
     if focus is not None and not (0 <= int(focus) < len(p)):
         raise ValueError(f"focus must be an agent index in 0..{len(p) - 1}, got {focus!r}")
     exact_ok = (kind == "voronoi" and clip == np.inf and not field.has_obstacles

@@ -264,3 +264,31 @@ def test_default_run_at_startup(tmp_path):
     with TestClient(create_app(settings(tmp_path, default_preset="ch3-s1"))) as c:
         runs = c.get("/api/runs").json()
         assert len(runs) == 1 and runs[0]["preset"] == "ch3-s1"
+
+
+def test_extreme_but_valid_values_do_not_break_the_run(client):
+    rid = make_run(client)["id"]
+    r = client.put(f"/api/runs/{rid}/partition", json={"comm_range": 5.6e307})
+    assert r.status_code == 200
+    r = client.put(f"/api/runs/{rid}/density", json={"peaks": [{"mean": [5, 5],
+                                                                 "sigma": 5e-324}]})
+    assert r.status_code == 422
+    assert client.post(f"/api/runs/{rid}/step", json={"steps": 3}).json()["steps"] == 3
+
+
+def test_an_engine_failure_stops_that_run_only(client, monkeypatch):
+    import sim
+
+    rid = make_run(client)["id"]
+    other = make_run(client)["id"]
+
+    def broken(*a, **k):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(sim, "step", broken)
+    client.post(f"/api/runs/{rid}/start")
+    wait_for(lambda: client.get(f"/api/runs/{rid}").json()["status"] == "stopped")
+    events = client.get(f"/api/runs/{rid}/events").json()
+    assert events[-1]["kind"] == "error" and "boom" in events[-1]["body"]["error"]
+    monkeypatch.undo()
+    assert client.post(f"/api/runs/{other}/step", json={"steps": 2}).json()["steps"] == 2
