@@ -1,0 +1,187 @@
+"""Built-in presets: every one loads, builds and runs headless; runs are deterministic;
+bad scenarios are rejected with a ScenarioError that names the field."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numba
+import numpy as np
+import pytest
+
+import sim
+from sim import ScenarioError, parse_scenario
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_numba_thread():
+    """Run the partition kernels on one thread here: on a small shared machine numba's
+    parallel kernels slow down several-fold when other jobs hold the cores (seen: ch4-s1
+    3 s on one thread, 21 s on two busy cores), and these runs are small."""
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(old)
+
+#: One preset per scenario of SPEC section 7, chapters 2-5 (plus baselines / variants).
+EXPECTED = {
+    "ch2-uav-ugv", "ch3-s1", "ch3-s2", "ch3-mc50", "lab3-1", "lab3-2", "lab3-3", "lab3-4",
+    "lab3-all", "ch4-s1", "ch4-s1-conventional", "ch4-s2", "ch4-s2-conventional",
+    "ch5-s1", "ch5-s2", "ch5-s2-plain",
+}
+PRESETS = sim.list_presets()
+SHORT = 2.0  # s of simulated time per smoke run (covers the largest delay ramp, 0.8 s)
+
+
+def test_every_scenario_of_the_source_has_a_preset():
+    assert EXPECTED <= set(PRESETS), sorted(EXPECTED - set(PRESETS))
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_preset_documents_itself(name):
+    sc = sim.load_preset(name)
+    assert sc.name == name
+    assert sc.description.strip() and sc.source.strip() and sc.choices.strip()
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_preset_builds_and_runs_headless(name):
+    sc = sim.load_preset(name)
+    params, state, _ = sim.build(sc)
+    n = len(sc.agents)
+    assert len(params.agents) == n and state.positions.shape == (n, 2)
+    assert params.field.contains(state.positions).all()
+
+    r = sim.simulate(sc, t_final=min(SHORT, sc.t_final))
+    k = len(r.t)
+    assert k == int(round(min(SHORT, sc.t_final) / sc.dt)) + 1
+    for arr in (r.positions, r.velocities, r.centroids):
+        assert arr.shape == (k, n, 2) and np.isfinite(arr).all()
+    for arr in (r.altitudes, r.headings, r.masses):
+        assert arr.shape == (k, n) and np.isfinite(arr).all()
+    for key, values in r.metrics.items():
+        assert values.shape == (k,), key
+        assert not np.isnan(values).any(), key
+        if key != "min_pairwise_distance":  # inf for a lone agent only
+            assert np.isfinite(values).all(), key
+    assert r.metrics["H"][0] > 0
+    summary = r.summary()
+    assert summary["preset"] == name and summary["agents"] == n
+
+
+def test_extends_starts_from_the_base_preset():
+    base, mc = sim.load_preset("ch3-s1"), sim.load_preset("ch3-mc50")
+    assert mc.monte_carlo == 50 and base.monte_carlo is None
+    assert mc.agents == base.agents and mc.density == base.density
+    assert mc.gains == base.gains and mc.placement == base.placement
+    conv = sim.load_preset("ch4-s1-conventional")
+    assert conv.partition.uncertainty is False and sim.load_preset("ch4-s1").partition.uncertainty
+    assert conv.agents == sim.load_preset("ch4-s1").agents
+
+
+def test_faulty_agents_follow_the_source_numbering():
+    # source agents 3 and 5 (ch4-s1), 3 and 7 (ch4-s2) are 0-based indices 2, 4 and 2, 6
+    s1 = sim.load_preset("ch4-s1")
+    assert [(i, a.id, a.delay) for i, a in enumerate(s1.agents) if a.faulty] == [
+        (2, "a3", 0.5), (4, "a5", 0.8)]
+    s2 = sim.load_preset("ch4-s2")
+    assert [(i, a.id, a.delay) for i, a in enumerate(s2.agents) if a.faulty] == [
+        (2, "a3", 0.5), (6, "a7", 0.25)]
+    assert [a.health for a in s2.agents] == [1, 0.25, 0.2, 0.66, 0.33, 0.1, 1, 0.66]
+    alphas = [a.alpha for a in sim.load_preset("ch3-s1").agents]
+    assert np.allclose(alphas, [25 / 9] * 3 + [25 / 16] * 2 + [1] * 4 + [25 / 49])
+
+
+def test_lab3_all_switches_scenarios_at_the_phase_boundaries():
+    sc = sim.load_preset("lab3-all")
+    assert [e.t for e in sc.events] == [12.0, 24.0, 36.0]
+    assert sc.t_final == 48.0
+    assert sc.events[1].alpha == [0.25, 0.25, 1.0, 0.04]
+    assert sc.events[1].density.kind == "uniform"
+    assert [pk.mean for pk in sc.events[2].density.peaks] == [(0.3, 1.0), (1.6, 0.3)]
+
+
+# --- determinism ------------------------------------------------------------------------
+
+def _arrays(r: sim.Result) -> list[np.ndarray]:
+    return [r.t, r.positions, r.velocities, r.altitudes, r.headings, r.centroids, r.masses,
+            *r.metrics.values()]
+
+
+@pytest.mark.parametrize("name", ["ch3-s1", "ch4-s1", "ch2-uav-ugv"])
+def test_same_seed_gives_identical_runs(name):
+    a = sim.simulate(name, seed=3, t_final=1.0)
+    b = sim.simulate(name, seed=3, t_final=1.0)
+    for x, y in zip(_arrays(a), _arrays(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("name", ["ch3-s1", "ch4-s2", "ch5-s2", "ch2-uav-ugv"])
+def test_different_seeds_differ_for_random_placements(name):
+    sc = sim.load_preset(name)
+    assert any(a.p is None for a in sc.agents)
+    a = sim.simulate(sc, seed=0, t_final=0.2)
+    b = sim.simulate(sc, seed=1, t_final=0.2)
+    assert not np.array_equal(a.positions[0], b.positions[0])
+    assert a.metrics["H"][0] != b.metrics["H"][0]
+
+
+def test_fixed_starts_do_not_depend_on_the_seed():
+    a = sim.simulate("ch3-s2", seed=0, t_final=0.2)
+    b = sim.simulate("ch3-s2", seed=7, t_final=0.2)
+    np.testing.assert_array_equal(a.positions, b.positions)
+
+
+# --- bad scenarios ----------------------------------------------------------------------
+
+GOOD = {
+    "field": {"rectangle": [0, 0, 10, 10]},
+    "agents": [{"model": "single", "p": [1, 1]}, {"model": "single", "p": [2, 2]}],
+}
+
+
+def _bad(path: str, value) -> dict:
+    d = copy.deepcopy(GOOD)
+    node = d
+    parts = path.split(".")
+    for part in parts[:-1]:
+        node = node[int(part)] if isinstance(node, list) else node[part]
+    node[parts[-1]] = value
+    return d
+
+
+def test_the_good_scenario_parses():
+    assert len(parse_scenario(GOOD).agents) == 2
+
+
+@pytest.mark.parametrize(("path", "value", "names"), [
+    ("bogus", 1, "bogus"),
+    ("agents.0.wheels", 4, "agents.0.wheels"),
+    ("agents.0.p", [math.nan, 1.0], "agents.0.p"),
+    ("dt", math.inf, "dt"),
+    ("agents.1.health", 1.5, "agents.1.health"),
+    ("agents.0.delay", -0.5, "agents.0.delay"),
+    ("links", [{"from": 0, "to": 1, "delay": -1.0}], "links.0.delay"),
+    ("links", [{"from": 0, "to": 5, "delay": 0.5}], "links[0]"),
+    ("links", [{"from": "nobody", "to": 1, "delay": 0.5}], "links[0]"),
+    ("agents.0.model", "hovercraft", "agents.0.model"),
+    ("partition", {"kind": "delaunay"}, "partition.kind"),
+])
+def test_bad_scenario_names_the_field(path, value, names):
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario(_bad(path, value))
+    assert names in str(exc.value)
+
+
+def test_nan_in_a_json_file_is_rejected(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text('{"field": {"rectangle": [0, 0, 10, 10]}, '
+                    '"agents": [{"p": [NaN, 1]}]}')
+    with pytest.raises(ScenarioError, match="NaN"):
+        sim.load_scenario(path)
+
+
+def test_unknown_preset_is_a_scenario_error():
+    with pytest.raises(ScenarioError, match="unknown preset"):
+        sim.load_preset("ch9-nothing")
