@@ -39,3 +39,20 @@ def machine_header(packages: tuple[str, ...]) -> str:
             vers.append(f"{p} (absent)")
     lines.append(", ".join(vers))
     return "\n".join(lines)
+
+
+def report(checks: list[tuple[str, bool]]) -> None:
+    """Print each target as PASS / FAIL."""
+    print()
+    for name, ok in checks:
+        print(f"{'PASS' if ok else 'FAIL'}  {name}")
+
+
+def run_main(main: Callable[[], int]) -> None:
+    """Run a benchmark's main, print its wall time and exit with its code."""
+    import sys
+
+    t0 = time.perf_counter()
+    code = main()
+    print(f"(bench took {time.perf_counter() - t0:.0f} s)")
+    sys.exit(code)

@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 
 import numpy as np
 
 import sim
-from bench._util import machine_header, time_ms
+from bench._util import machine_header, report, run_main, time_ms
 
 
 def team(n: int, kind: str, controller: str, faulty_share: float = 0.1,
@@ -100,14 +99,9 @@ def main(argv: list[str] | None = None) -> int:
             wall = time.perf_counter() - t0
             print(f"{name:<22} {res.steps:>6} {wall:7.2f}")
             checks.append((f"preset {name} <= 10 s", wall <= 10.0))
-    print()
-    for name, ok in checks:
-        print(f"{'PASS' if ok else 'FAIL'}  {name}")
+    report(checks)
     return 0
 
 
 if __name__ == "__main__":
-    t0 = time.perf_counter()
-    code = main()
-    print(f"(bench took {time.perf_counter() - t0:.0f} s)")
-    sys.exit(code)
+    run_main(main)

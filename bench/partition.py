@@ -18,13 +18,12 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 import sim
-from bench._util import machine_header, time_ms
+from bench._util import machine_header, report, run_main, time_ms
 
 FIELD = sim.Field.rectangle(0.0, 0.0, 1.0, 1.0)
 MIX = sim.GaussianMixture([(0.25, 0.3), (0.8, 0.7), (0.4, 0.85)], sigma=0.15)
@@ -191,13 +190,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         checks.append(("n=10000 exact voronoi <= 300 ms",
                        get(10000, "voronoi", "exact")[3] <= 300))
-    for name, ok in checks:
-        print(f"{'PASS' if ok else 'FAIL'}  {name}")
+    report(checks)
     return 0
 
 
 if __name__ == "__main__":
-    t0 = time.perf_counter()
-    code = main()
-    print(f"(bench took {time.perf_counter() - t0:.0f} s)")
-    sys.exit(code)
+    run_main(main)

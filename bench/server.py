@@ -27,7 +27,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from bench._util import machine_header
+from bench._util import machine_header, report, run_main
 
 
 def _port() -> int:
@@ -200,11 +200,9 @@ def main() -> int:
     print(f"store ingest: {ours:.0f} steps/s of 100-agent metrics + trajectory, no loss; "
           f"bare SQLite {bare:.0f} steps/s (ratio {ours / bare:.2f})")
     checks.append(("store ingest >= 1000 steps/s", ours >= 1000))
-    print()
-    for name, ok in checks:
-        print(f"{'PASS' if ok else 'FAIL'}  {name}")
+    report(checks)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_main(main)

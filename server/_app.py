@@ -104,7 +104,7 @@ def _lifespan(ctx: _State):
         ctx.store = Store(ctx.settings.db)
         ctx.store.mark_interrupted()
         ctx.store.mark_sweeps_interrupted()
-        ctx.runs = RunManager(ctx.store)
+        ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
         ctx.sweeps = SweepManager(ctx.store)
         for ext in ctx.extensions:
             await ext.start(ctx)

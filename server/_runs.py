@@ -57,7 +57,9 @@ def _f(x: float) -> float | None:
 class LiveRun:
     """A run with its engine loop. All engine state is touched by the worker thread only."""
 
-    def __init__(self, record: dict, scenario: sim.Scenario, store: Store) -> None:
+    def __init__(self, record: dict, scenario: sim.Scenario, store: Store,
+                 threads: int = 1) -> None:
+        self.threads = threads
         self.id: str = record["id"]
         self.record = record
         self.scenario = scenario
@@ -126,6 +128,10 @@ class LiveRun:
 
     # --- worker --------------------------------------------------------------------------
     def _loop(self) -> None:
+        import numba
+
+        # Thread-local in numba: this run's kernels use this many cores.
+        numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         while not self._closing:
             try:
                 self._run_loop()
@@ -434,8 +440,9 @@ def _point(p: Any) -> Any:
 class RunManager:
     """Every run the server knows: live ones in memory, all of them in the store."""
 
-    def __init__(self, store: Store) -> None:
+    def __init__(self, store: Store, threads: int = 1) -> None:
         self.store = store
+        self.threads = threads
         self.live: dict[str, LiveRun] = {}
         self._lock = threading.Lock()
         self.on_new_run: list[Callable[[LiveRun], None]] = []
@@ -453,7 +460,8 @@ class RunManager:
                       "scenario": scenario.model_dump(mode="json", by_alias=True),
                       "seed": int(scenario.seed if seed is None else seed), "fleet": fleet,
                       "speed": speed, "status": "created"}
-            run = LiveRun(record, scenario, self.store)  # builds first: bad input stores nothing
+            # built first: bad input stores nothing
+            run = LiveRun(record, scenario, self.store, self.threads)
             self.store.add_run(record)
             self.live[rid] = run
         run.start_thread()

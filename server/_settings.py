@@ -40,6 +40,8 @@ class Settings(BaseSettings):
     zenoh_config: Path | None = None
     max_body_bytes: int = Field(4_000_000, ge=1024, description="request body limit")
     max_live_runs: int = Field(32, ge=1)
+    engine_threads: int = Field(1, ge=1, le=256, description="numba threads per run's "
+                                "worker (1: runs share the cores instead of fighting over them)")
 
     @field_validator("token")
     @classmethod

@@ -57,6 +57,18 @@ def _cull(cand_in: np.ndarray, n_in: int, px: np.ndarray, py: np.ndarray, inv_w:
 
 
 @nb.njit(cache=True, inline="always")
+def _add(a: np.ndarray, i: int, m: float, x: float, y: float, inertia: float, px: float,
+         py: float) -> None:
+    """Accumulate a pixel (mass m, centroid (x, y), own inertia) into agent i's moments."""
+    a[i, 0] += m
+    a[i, 1] += m * x
+    a[i, 2] += m * y
+    ex = x - px
+    ey = y - py
+    a[i, 3] += m * (ex * ex + ey * ey) + inertia
+
+
+@nb.njit(cache=True, inline="always")
 def _has(cand: np.ndarray, k: int, i: int) -> bool:
     for c in range(k):
         if cand[c] == i:
@@ -75,8 +87,9 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     Pixel q goes to i = argmin_i (|q - p_i| + r_i) / w_i when that upper distance is <= the
     lower distance (|q - p_j| - r_j) / w_j of every other agent j (the guaranteed
     (MW-)Voronoi condition [4.3, 4.9]; with r = 0 it is the (MW-)Voronoi rule [2.1, 3.3]) and
-    |q - p_i|^2 <= clip2[i] (r-limited cells, SPEC A5); otherwise it is neutral. Ties go to
-    the lowest index.
+    |q - p_i|^2 <= clip2[i] (r-limited cells, SPEC A5); otherwise it is neutral. A centre
+    exactly tied between two agents is labelled with the lower index and its mass split
+    between both (so the moments do not depend on the agents' order).
 
     Arrays: px, py, inv_w, r, clip2 (N,); mass, cx, cy, inertia (ny, nx) float64 and inside
     (ny, nx) bool from the density's pixel moments. Outputs: labels (ny, nx) int32
@@ -134,6 +147,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                 continue
                             qx = x0 + (ix + 0.5) * dx
                             own = -1
+                            tie = -1
                             ok = True
                             if not guaranteed:
                                 best = np.inf
@@ -145,6 +159,9 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                     if d2 < best:
                                         best = d2
                                         own = i
+                                        tie = -1
+                                    elif d2 == best:
+                                        tie = i
                             else:
                                 best = np.inf
                                 l1 = np.inf
@@ -160,6 +177,9 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                     if u < best:
                                         best = u
                                         own = i
+                                        tie = -1
+                                    elif u == best:
+                                        tie = i
                                     if lo < l1:
                                         l2 = l1
                                         l1 = lo
@@ -175,12 +195,16 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                 ok = ex * ex + ey * ey <= clip2[own]
                             if own >= 0 and ok:
                                 labels[iy, ix] = own
-                                a[own, 0] += m
-                                a[own, 1] += m * cx[iy, ix]
-                                a[own, 2] += m * cy[iy, ix]
-                                ex = cx[iy, ix] - px[own]
-                                ey = cy[iy, ix] - py[own]
-                                a[own, 3] += m * (ex * ex + ey * ey) + inertia[iy, ix]
+                                if tie >= 0 and (focus < 0 or focus == own or focus == tie):
+                                    # a centre exactly on a boundary (grid-aligned input):
+                                    # split the pixel so relabelling agents relabels cells
+                                    _add(a, own, 0.5 * m, cx[iy, ix], cy[iy, ix],
+                                         0.5 * inertia[iy, ix], px[own], py[own])
+                                    _add(a, tie, 0.5 * m, cx[iy, ix], cy[iy, ix],
+                                         0.5 * inertia[iy, ix], px[tie], py[tie])
+                                else:
+                                    _add(a, own, m, cx[iy, ix], cy[iy, ix], inertia[iy, ix],
+                                         px[own], py[own])
                             else:
                                 labels[iy, ix] = -1
                                 neutral[chunk] += m

@@ -115,14 +115,57 @@ def partition(positions: np.ndarray, field: Field, density: Density,
 
     Returns
     -------
-    Cells. Ties (e.g. coincident agents) go to the lowest index; the others get an empty
-    region with mass 0 and centroid at their own position. Inputs are never modified.
+    Cells. Agents that coincide (same position, weight and zero radius) share one region
+    equally: each gets its full shape and centroid and an equal share of its mass and
+    second moment, so the result does not depend on their order; raster labels name the
+    lowest of their indices. (Coincident agents with radii > 0 contest every point, so
+    their guaranteed cells are empty, as [4.3] says.) Inputs are never modified.
     """
     p, w, r, clip = _check(positions, field, density, kind, weights, radii, comm_range)
     if clip >= 2.0 * field.diameter:  # discs of radius r/2 cover the field: no limit
         clip = np.inf
     if focus is not None and not (0 <= int(focus) < len(p)):
         raise ValueError(f"focus must be an agent index in 0..{len(p) - 1}, got {focus!r}")
+    wk = w if kind in ("mw", "gmw") else np.ones(len(p))
+    rk = r if kind in ("gv", "gmw") else np.zeros(len(p))
+    # Coincident zero-radius agents: partition the distinct ones, then share.
+    key = np.column_stack([p, wk, np.where(rk > 0, np.arange(len(p)), -1.0)])
+    _, first, inverse, counts = np.unique(key, axis=0, return_index=True,
+                                          return_inverse=True, return_counts=True)
+    if len(first) < len(p):
+        return _shared(p, w, r, clip, field, density, kind, resolution, focus,
+                       first, inverse.ravel(), counts)
+    return _partition_distinct(p, w, r, clip, field, density, kind, resolution, focus)
+
+
+def _shared(p, w, r, clip, field, density, kind, resolution, focus, first, inverse, counts
+            ) -> Cells:
+    """Partition distinct agents and give coincident ones equal shares of their region."""
+    order = np.argsort(first)  # unique rows in order of their lowest original index
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    keep = first[order]
+    u_of = rank[inverse]  # original agent -> index among the distinct agents
+    sub_focus = None if focus is None else int(u_of[int(focus)])
+    sub = _partition_distinct(p[keep], w[keep], r[keep], clip, field, density, kind,
+                              resolution, sub_focus)
+    share = 1.0 / counts[order][u_of]
+    labels = None
+    if sub.labels is not None:
+        labels = np.where(sub.labels >= 0, keep[np.maximum(sub.labels, 0)], sub.labels)
+        labels = labels.astype(np.int32)
+    mass = sub.mass[u_of] * share
+    if focus is not None:
+        mass = np.where(u_of == sub_focus, mass, 0.0)
+    polygons = None if sub.polygons is None else tuple(sub.polygons[j] for j in u_of)
+    return Cells(kind=sub.kind, method=sub.method, positions=p, mass=mass,
+                 centroid=np.where((mass > 0)[:, None], sub.centroid[u_of], p),
+                 second_moment=np.where(mass > 0, sub.second_moment[u_of] * share, 0.0),
+                 neutral_mass=sub.neutral_mass, total_mass=sub.total_mass, polygons=polygons,
+                 labels=labels, grid=sub.grid)
+
+
+def _partition_distinct(p, w, r, clip, field, density, kind, resolution, focus) -> Cells:
     exact_ok = (kind == "voronoi" and clip == np.inf and not field.has_obstacles
                 and isinstance(density, (Uniform, GaussianMixture)))
     if resolution is None and exact_ok and focus is None:

@@ -8,23 +8,13 @@ from __future__ import annotations
 
 import functools
 
-import numba
 import numpy as np
 import pytest
 import shapely
 
 import sim
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_numba_thread():
-    """Run the partition kernels on one thread here: on a small shared machine numba's
-    parallel kernels slow down several-fold when other jobs hold the cores (seen: ch4-s1
-    3 s on one thread, 21 s on two busy cores), and these runs are small."""
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 
 @functools.cache

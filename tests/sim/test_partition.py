@@ -89,7 +89,9 @@ def test_relabelling_agents_permutes_the_cells(p, kind, seed):
     np.testing.assert_allclose(b.mass[inv], a.mass, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(b.centroid[inv], a.centroid, rtol=1e-9, atol=1e-12)
     relabelled = np.where(b.labels >= 0, perm[np.maximum(b.labels, 0)], b.labels)
-    assert np.mean(relabelled != a.labels) <= 2.0 / a.labels.size
+    # labels may differ only on pixel centres exactly tied between agents (a grid-aligned
+    # boundary: at most a row or column of pixels per boundary)
+    assert np.sum(relabelled != a.labels) <= max(a.labels.shape) * len(p)
 
 
 @settings(max_examples=30, deadline=None)
@@ -277,13 +279,20 @@ def test_grid_density_and_obstacles_use_the_raster():
 
 # --- degenerate input -------------------------------------------------------------------
 
-def test_coincident_agents_tie_break_to_the_lowest_index():
-    p = np.array([[0.3, 0.3], [0.7, 0.7], [0.3, 0.3]])
+def test_coincident_agents_share_their_region_equally():
+    p = np.array([[0.3, 0.3], [0.7, 0.7], [0.3, 0.3], [0.3, 0.3]])
+    alone = partition(p[:2], SQUARE, MIX)
     for res in (None, 128):
         c = partition(p, SQUARE, MIX, resolution=res)
-        assert c.mass[2] == 0.0 and c.mass[0] > 0
-        np.testing.assert_array_equal(c.centroid[2], p[2])
-        assert c.mass.sum() == pytest.approx(c.total_mass, rel=2e-3)
+        ref = alone if res is None else partition(p[:2], SQUARE, MIX, resolution=res)
+        np.testing.assert_allclose(c.mass[[0, 2, 3]], ref.mass[0] / 3, rtol=1e-12)
+        np.testing.assert_allclose(c.centroid[2], ref.centroid[0], rtol=1e-12)
+        assert c.mass.sum() == pytest.approx(ref.mass.sum(), rel=1e-12)
+        if c.labels is not None:
+            assert set(np.unique(c.labels)) <= {0, 1}
+    # with uncertainty radii coincident agents contest every point: empty guaranteed cells
+    g = partition(p, SQUARE, MIX, kind="gv", radii=[0.05, 0.0, 0.05, 0.05], resolution=128)
+    assert g.mass[0] == g.mass[2] == g.mass[3] == 0.0 and g.mass[1] > 0
 
 
 def test_collinear_agents_and_a_single_agent():
@@ -396,7 +405,10 @@ def test_focus_computes_one_cell_exactly_like_the_full_partition(p, kind, seed):
     assert one.mass[i] == pytest.approx(full.mass[i], rel=1e-12, abs=1e-15)
     np.testing.assert_allclose(one.centroid[i], full.centroid[i], rtol=1e-12, atol=1e-12)
     assert one.second_moment[i] == pytest.approx(full.second_moment[i], rel=1e-12, abs=1e-15)
-    assert np.all(one.mass[np.arange(len(p)) != i] == 0)
+    # only the focus agent's region is computed (an agent coinciding with it shares it)
+    elsewhere = ~np.all(p == p[i], axis=1) | (kind in ("gv", "gmw"))
+    elsewhere[i] = False
+    assert np.all(one.mass[elsewhere] == 0)
     seen = one.labels != -3
     np.testing.assert_array_equal(one.labels[seen], full.labels[seen])
     assert np.all(full.labels[~seen] != i)
