@@ -197,7 +197,7 @@ def test_stream_sends_the_latest_state_and_edits_show_up(client):
 
 
 def test_many_clients_poll_and_stream_while_edits_arrive(client):
-    rid = make_run(client, speed=5.0, start=True)["id"]
+    rid = make_run(client, scenario={**SMALL, "t_final": 600}, speed=5.0, start=True)["id"]
     errors: list = []
     stop = threading.Event()
 
@@ -211,13 +211,17 @@ def test_many_clients_poll_and_stream_while_edits_arrive(client):
     for t in threads:
         t.start()
     frames = 0
-    with client.websocket_connect(f"/api/runs/{rid}/stream") as ws:
-        for k in range(20):
-            client.patch(f"/api/runs/{rid}/agents/a{k % 4}", json={"health": 0.5 + k / 50})
-            frames += 1 if ws.receive_json()["run_id"] == rid else 0
-    stop.set()
-    for t in threads:
-        t.join()
+    try:
+        with client.websocket_connect(f"/api/runs/{rid}/stream") as ws:
+            for k in range(20):
+                r = client.patch(f"/api/runs/{rid}/agents/a{k % 4}",
+                                 json={"health": 0.5 + k / 50})
+                assert r.status_code == 200, r.text
+                frames += 1 if ws.receive_json()["run_id"] == rid else 0
+    finally:
+        stop.set()
+        for t in threads:
+            t.join()
     assert not errors and frames == 20
     assert len(client.get(f"/api/runs/{rid}/events").json()) == 21
 
