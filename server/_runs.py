@@ -146,12 +146,12 @@ class LiveRun:
                 budget_end = time.monotonic() + 0.02
                 if self.speed == "max":
                     batch: list = []
-                    while self.status == "running" and time.monotonic() < budget_end:
+                    while time.monotonic() < budget_end:
                         batch.append(self._advance())
                         if batch[-1][2]:
                             break
-                        self._drain(block=False)
-                    self._commit(batch)
+                    self._commit(batch)  # commands wait for the batch: no step lands after
+                    self._drain(block=False)  # a pause has been answered
                     continue
                 self._commit([self._advance()])
                 next_tick += self.params.dt / float(self.speed)

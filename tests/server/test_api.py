@@ -167,6 +167,14 @@ def test_unknown_ids_and_sizes(client):
     r = client.post("/api/scenarios", content=huge, headers={"content-type": "application/json"})
     assert r.status_code == 413
 
+    def chunks():  # no content-length: the limit still holds while streaming
+        for _ in range(50):
+            yield b"x" * 100_000
+
+    r = client.post("/api/scenarios", content=chunks(),
+                    headers={"content-type": "application/json"})
+    assert r.status_code == 413
+
 
 def test_fleet_conflict(client):
     make_run(client, fleet="lab")
