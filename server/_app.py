@@ -17,6 +17,7 @@ from fastapi import APIRouter, Depends, FastAPI, HTTPException, Query, Request, 
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse, Response
+from fastapi.staticfiles import StaticFiles
 from starlette.websockets import WebSocketDisconnect
 
 import sim
@@ -156,11 +157,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/", include_in_schema=False)
     async def console() -> Response:
-        index = WEB / "index.html"
-        if index.exists():
-            return HTMLResponse(index.read_text())
-        return HTMLResponse("<!doctype html><title>CovCon</title><h1>CovCon</h1>"
-                            "<p>API docs: <a href='/docs'>/docs</a></p>")
+        return HTMLResponse((WEB / "index.html").read_text())
+
+    app.mount("/assets", StaticFiles(directory=WEB), name="assets")
     return app
 
 
@@ -372,6 +371,29 @@ def _api_router() -> APIRouter:
         if row.get("snapshot") is None:
             raise HTTPException(409, f"run {run_id!r} left no stored state")
         return JSONResponse({**row["snapshot"], "status": row["status"]})
+
+    @r.get("/runs/{run_id}/cells", operation_id="get_run_cells")
+    async def cells(run_id: str, ctx: Ctx,
+                    max_pixels: Annotated[int, Query(ge=16, le=1024)] = 160) -> dict:
+        """The team's cells for drawing: exact polygons, or the label raster (each pixel: the
+        owning agent's index, -1 neutral, -2 outside), down-sampled to ``max_pixels``."""
+        run = _run(ctx, run_id)
+        obs = run.obs
+        c = obs.cells
+        if c is None:
+            return {"kind": None, "polygons": None, "labels": None}
+        ids = list(run.state.ids)
+        active = [ids[i] for i, a in enumerate(run.params.agents) if a.active]
+        out: dict[str, Any] = {"kind": c.kind, "method": c.method, "agents": active}
+        if c.polygons is not None:
+            out["polygons"] = [p.tolist() for p in c.polygons]
+        if c.labels is not None:
+            g = c.grid
+            step = max(1, -(-max(g.nx, g.ny) // max_pixels))
+            lab = c.labels[step // 2::step, step // 2::step]
+            out["labels"] = lab.tolist()
+            out["extent"] = list(g.extent)
+        return out
 
     @r.patch("/runs/{run_id}/agents/{agent_id}", response_model=S.StateOut,
              operation_id="patch_agent", dependencies=[Auth])

@@ -257,7 +257,8 @@ class LiveRun:
         params, state = self.params, self.state
         n = len(params.agents)
         z, yaw, v = state.altitudes, state.headings, state.velocities
-        unc = np.zeros(n) if obs.radius is None else obs.radius.max(axis=0)
+        # the radius most agents hold for each agent (0 for fresh ones, v_max * age for stale)
+        unc = np.zeros(n) if obs.radius is None else np.median(obs.radius, axis=0)
         agents = []
         for i, a in enumerate(params.agents):
             g = a.gains

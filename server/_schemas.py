@@ -192,7 +192,8 @@ class AgentOut(_Out):
     mode: Literal["track", "hold"]
     last_seen: float | None = Field(None, description="unix time of the last external pose")
     body_radius: float
-    uncertainty: float = Field(description="largest r_j^i others hold for this agent, m")
+    uncertainty: float = Field(description="median over the agents i of the radius r_j^i "
+                               "they hold for this agent j, m")
     command: tuple[float, float]
     gains: GainsOut
 
