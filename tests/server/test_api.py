@@ -304,3 +304,19 @@ def test_an_engine_failure_stops_that_run_only(client, monkeypatch):
     assert events[-1]["kind"] == "error" and "boom" in events[-1]["body"]["error"]
     monkeypatch.undo()
     assert client.post(f"/api/runs/{other}/step", json={"steps": 2}).json()["steps"] == 2
+
+
+def test_console_page_assets_and_cells(client):
+    page = client.get("/")
+    assert page.status_code == 200 and "/assets/console.js" in page.text
+    js = client.get("/assets/console.js")
+    assert js.status_code == 200 and "WebSocket" in js.text
+    assert "http://" not in js.text and "https://" not in js.text  # no CDN, nothing remote
+    rid = make_run(client)["id"]
+    exact = client.get(f"/api/runs/{rid}/cells").json()
+    assert exact["method"] == "exact" and len(exact["polygons"]) == 4
+    client.put(f"/api/runs/{rid}/partition", json={"kind": "gv"})
+    raster = client.get(f"/api/runs/{rid}/cells?max_pixels=32").json()
+    labels = raster["labels"]
+    assert raster["method"] == "raster" and len(labels) <= 32 and len(labels[0]) <= 32
+    assert {v for row in labels for v in row} <= {-2, -1, 0, 1, 2, 3}
