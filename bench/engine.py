@@ -19,14 +19,14 @@ import sim
 from bench._util import machine_header, report, run_main, time_ms
 
 
-def team(n: int, kind: str, controller: str, faulty_share: float = 0.1,
+def team(n: int, kind: str, controller: str, faulty_share: float = 0.0,
          seed: int = 0) -> tuple[sim.Params, sim.SimState]:
     """n agents in a 10 m square with three peaks; gv / gmw runs get faulty links."""
     rng = np.random.default_rng(seed)
     field = sim.Field.rectangle(0, 0, 10, 10)
     density = sim.GaussianMixture([(2, 2), (8, 7), (4, 8)], sigma=1.2)
     model = sim.make_model("single" if controller == "navigation" else "double", v_max=2.0)
-    faulty = rng.random(n) < (faulty_share if kind in ("gv", "gmw") else 0.0)
+    faulty = rng.random(n) < faulty_share
     agents = tuple(
         sim.AgentParams(id=str(i), model=model, alpha=float(rng.uniform(0.5, 2.0)),
                         health=float(rng.uniform(0.3, 1.0)) if kind == "gmw" else 1.0,
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         params, state, _ = sim.build(sc)
         ms = step_ms(params, state)
         print(f"ch3-s1: {ms:.2f} ms/step ({1e3 / ms:.0f} steps/s)")
-    hdr = f"{'n':>5} {'kind':>8} {'law':>10} {'ms/step':>9} {'steps/s':>8} " \
+    hdr = f"{'n':>5} {'kind':>8} {'law':>10} {'faulty':>6} {'ms/step':>9} {'steps/s':>8} " \
           f"{'partition ms':>12} {'x partition':>11}"
     print(hdr)
     print("-" * len(hdr))
@@ -83,13 +83,16 @@ def main(argv: list[str] | None = None) -> int:
     for n in (100,) if args.quick else (100, 1000):
         for controller in ("coverage", "navigation"):
             for kind in ("voronoi", "mw", "gv", "gmw"):
-                params, state = team(n, kind, controller)
-                ms = step_ms(params, state, steps=10 if n >= 1000 else 20)
-                pms = partition_ms(params, state)
-                print(f"{n:>5} {kind:>8} {controller:>10} {ms:9.2f} {1e3 / ms:8.0f} "
-                      f"{pms:12.2f} {ms / pms:11.1f}")
-                limit = 5.0 if n == 100 else 60.0
-                checks.append((f"n={n} {kind} {controller} step <= {limit:g} ms", ms <= limit))
+                # gv / gmw also with 10 % faulty agents: each needs its own (focused) cell
+                for share in (0.0, 0.1) if kind in ("gv", "gmw") else (0.0,):
+                    params, state = team(n, kind, controller, faulty_share=share)
+                    ms = step_ms(params, state, steps=10 if n >= 1000 else 20)
+                    pms = partition_ms(params, state)
+                    print(f"{n:>5} {kind:>8} {controller:>10} {share:>6.0%} {ms:9.2f} "
+                          f"{1e3 / ms:8.0f} {pms:12.2f} {ms / pms:11.1f}")
+                    limit = 5.0 if n == 100 else 60.0
+                    checks.append((f"n={n} {kind} {controller} faulty {share:.0%} step <= "
+                                   f"{limit:g} ms", ms <= limit))
     if not args.quick:
         print()
         print(f"{'preset':<22} {'steps':>6} {'wall s':>7}  (target <= 10 s)")
