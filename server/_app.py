@@ -51,7 +51,6 @@ class _State:
         self.api_url = f"http://{settings.host}:{settings.port}"
         self.viser_url: str | None = None
         self.zenoh_info: dict[str, Any] = {"enabled": False}
-        self.extensions: list[Any] = []
 
 
 def _ctx(request: Request) -> _State:
@@ -107,8 +106,6 @@ def _lifespan(ctx: _State):
         ctx.store.mark_sweeps_interrupted()
         ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
         ctx.sweeps = SweepManager(ctx.store)
-        for ext in ctx.extensions:
-            await ext.start(ctx)
         if ctx.settings.default_preset:
             sc = sim.load_preset(ctx.settings.default_preset)
             ctx.runs.create(sc, seed=None, fleet=None, speed=1.0,
@@ -116,8 +113,6 @@ def _lifespan(ctx: _State):
         try:
             yield
         finally:
-            for ext in reversed(ctx.extensions):
-                await ext.stop(ctx)
             await asyncio.to_thread(ctx.runs.close)
             ctx.sweeps.close()
             ctx.store.close()

@@ -67,7 +67,6 @@ class LiveRun:
         self.speed: float | str = record["speed"]
         self.status: str = record.get("status", "created")
         self.epoch: int = record.get("epoch", 0)
-        self.listeners: list[Callable[[LiveRun], None]] = []
         self._cmds: queue.Queue[tuple[Callable[[], Any], Future]] = queue.Queue()
         self._closing = False
         self._build()
@@ -232,22 +231,11 @@ class LiveRun:
     def _publish(self, snap: dict) -> None:
         self.snapshot = snap
         self.version += 1
-        for fn in list(self.listeners):
-            try:
-                fn(self)
-            except Exception:  # a broken listener must not stop the run
-                pass
 
     def _set_status(self, status: str) -> None:
         self.status = status
-        self.snapshot = {**self.snapshot, "status": status}
-        self.version += 1
+        self._publish({**self.snapshot, "status": status})
         self.store.update_run(self.id, status=status, snapshot=self.snapshot)
-        for fn in list(self.listeners):
-            try:
-                fn(self)
-            except Exception:
-                pass
 
     def _event(self, source: str, kind: str, body: dict) -> None:
         self.store.add_event(self.id, self.state.t, source, kind, body)
@@ -446,7 +434,6 @@ class RunManager:
         self.threads = threads
         self.live: dict[str, LiveRun] = {}
         self._lock = threading.Lock()
-        self.on_new_run: list[Callable[[LiveRun], None]] = []
 
     def create(self, scenario: sim.Scenario, *, seed: int | None, fleet: str | None,
                speed: float | str, preset: str | None = None,
@@ -466,8 +453,6 @@ class RunManager:
             self.store.add_run(record)
             self.live[rid] = run
         run.start_thread()
-        for fn in self.on_new_run:
-            fn(run)
         return run
 
     def get(self, rid: str) -> LiveRun:
