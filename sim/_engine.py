@@ -117,6 +117,11 @@ class Params:
     hears ``source`` with that age. Delays round to whole steps (A4.2).
     cost: "half" (f = 1/2 ||q - p||^2 [2.3]) or "weighted" (f = alpha_i / h_i ||q - p||^2
     [3.2, 4.8]).
+    densities: optional per-agent priorities ``(N,)`` (chapter 6: each service vehicle
+    covers with the priority of the newest probability maps it has heard). Agent i builds
+    its cell with ``densities[i]``; agents holding the same density *object* share one
+    partition. ``density`` stays the reference priority the metric H is measured with.
+    None: every agent uses ``density``.
     """
 
     field: Field
@@ -133,10 +138,14 @@ class Params:
     nav_k: float = 1.0
     cost: Literal["half", "weighted"] = "half"
     links: tuple[tuple[tuple[str, str], float], ...] = ()
+    densities: tuple[Density, ...] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ValueError("dt must be finite and > 0")
+        if self.densities is not None and len(self.densities) != len(self.agents):
+            raise ValueError(f"densities: need one per agent ({len(self.agents)}), got "
+                             f"{len(self.densities)}")
         ids = [a.id for a in self.agents]
         if len(set(ids)) != len(ids):
             raise ValueError("agent ids must be unique")
@@ -485,6 +494,12 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
         pa = p[active]
         vis = np.linalg.norm(pa[:, None] - pa[None], axis=-1) <= params.comm_range
     keys = sub_d if vis is None else np.concatenate([sub_d, vis.astype(np.int64)], axis=1)
+    if params.densities is not None:
+        # agents holding the same density object share one partition
+        slot: dict[int, int] = {}
+        dk = np.array([slot.setdefault(id(params.densities[i]), len(slot)) for i in active],
+                      dtype=np.int64)
+        keys = np.concatenate([keys, dk[:, None]], axis=1)
     if keys.shape[1] == 0:
         groups = [np.arange(active.size)]
     else:
@@ -517,7 +532,8 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
             rad[own] = 0.0
         # a lone agent with its own view needs only its own cell
         focus = int(own[0]) if members.size == 1 and gi > 0 else None
-        cells = partition(pos, params.field, params.density, kind=kind, weights=w, radii=rad,
+        dens = params.density if params.densities is None else params.densities[active[row]]
+        cells = partition(pos, params.field, dens, kind=kind, weights=w, radii=rad,
                           comm_range=clip, resolution=params.resolution, focus=focus)
         idx = active[members]
         centroid[idx] = cells.centroid[own]
@@ -539,7 +555,8 @@ def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
     coef = params.cost_coefficient[act]
     kind = "mw" if params.cost == "weighted" else "voronoi"
     fresh = (params.delay_steps is None and params.comm_range is None
-             and np.all(ar["active"]) and own is not None and own.kind == kind
+             and params.densities is None and np.all(ar["active"]) and own is not None
+             and own.kind == kind
              and params.kind in ("voronoi", "mw"))
     if fresh:
         return own.cost(coef)
@@ -797,7 +814,8 @@ def add_agent(state: SimState, params: Params, agent: AgentParams, p: tuple[floa
     if not np.all(np.isfinite(pt)):
         raise ValueError("position contains NaN or infinity")
     params.field.validate_positions(pt, what=f"position of {agent.id}")
-    new_params = replace(params, agents=(*params.agents, agent))
+    dens = None if params.densities is None else (*params.densities, params.density)
+    new_params = replace(params, agents=(*params.agents, agent), densities=dens)
     batches = _split(state)
     batches.append((len(params.agents), _initial(agent.model, pt, np.array([z]),
                                                  np.array([yaw]), np.array([z]))))
@@ -813,7 +831,8 @@ def remove_agent(state: SimState, params: Params, agent_id: str) -> tuple[SimSta
     if not agents:
         raise ValueError("cannot remove the last agent")
     links = tuple(x for x in params.links if agent_id not in x[0])
-    new_params = replace(params, agents=agents, links=links)
+    dens = None if params.densities is None else params.densities[:i] + params.densities[i + 1:]
+    new_params = replace(params, agents=agents, links=links, densities=dens)
     batches = [(j if j < i else j - 1, b) for j, b in _split(state) if j != i]
     hist = np.delete(state.history, i, axis=1)
     return (replace(state, ids=tuple(a.id for a in agents),

@@ -33,6 +33,9 @@ __all__ = [
     "PlacementSpec",
     "Scenario",
     "ScenarioError",
+    "SearchSpec",
+    "SearchVehiclesSpec",
+    "TargetsSpec",
     "list_presets",
     "load_preset",
     "load_scenario",
@@ -186,6 +189,105 @@ class EventSpec(_Spec):
     label: str = ""
 
 
+class TargetsSpec(_Spec):
+    """The targets of chapter 6: explicit positions and uncertainty regions, or drawn.
+
+    Without ``positions`` / ``regions`` each of the ``count`` targets gets a square
+    uncertainty region of side ``region_size`` placed uniformly inside the field's box and
+    lies uniformly inside it, drawn from the run's seed (Fig. 6.5)."""
+
+    count: Annotated[int, Field(ge=0, le=16)] = Field(3, description="real targets")
+    region_size: Positive = Field(200.0, description="side of a drawn square region, m")
+    positions: list[Point] | None = Field(None, description="true target positions, m")
+    regions: list[tuple[Finite, Finite, Finite, Finite]] | None = Field(
+        None, description="a-priori uncertainty rectangles (x0, y0, x1, y1), m")
+    virtual: bool = Field(True, description="add the virtual target (uniform over the "
+                          "terrain; pushes search into unexplored areas)")
+
+    @model_validator(mode="after")
+    def _explicit(self) -> TargetsSpec:
+        if (self.positions is None) != (self.regions is None):
+            raise ValueError("give both positions and regions, or neither")
+        if self.positions is not None:
+            if len(self.positions) != len(self.regions) or len(self.positions) != self.count:
+                raise ValueError("positions and regions need `count` entries each")
+            for k, (pt, r) in enumerate(zip(self.positions, self.regions, strict=True)):
+                if not (r[0] <= pt[0] <= r[2] and r[1] <= pt[1] <= r[3]):
+                    raise ValueError(f"target {k} lies outside its region")
+        if self.count == 0 and not self.virtual:
+            raise ValueError("need at least one target or the virtual target")
+        return self
+
+
+class SearchVehiclesSpec(_Spec):
+    """The search vehicles: constant speed, one turn per decision step (6.3)."""
+
+    count: Annotated[int, Field(ge=1, le=64)] = Field(3, description="search vehicles")
+    positions: list[Point] | None = Field(
+        None, description="start positions, m (default: a line from the south-west corner, "
+        "`spacing` apart, `margin` in)")
+    margin: NonNeg = Field(50.0, description="default starts: distance from the corner, m")
+    spacing: NonNeg = Field(30.0, description="default starts: distance between them, m")
+    heading: Finite = Field(0.7853981633974483, description="start heading, rad (from +x, "
+                            "counter-clockwise)")
+    speed: Positive = Field(description="constant speed, m/s")
+    decision_period: Positive | None = Field(
+        None, description="s between decisions: a whole number of dt, or dt divided by a "
+        "whole number (default dt)")
+    step_length: Positive | None = Field(
+        None, description="m flown per decision (alternative to decision_period)")
+
+    @model_validator(mode="after")
+    def _starts(self) -> SearchVehiclesSpec:
+        if self.positions is not None and len(self.positions) != self.count:
+            raise ValueError(f"positions: need {self.count} starts")
+        if self.decision_period is not None and self.step_length is not None:
+            raise ValueError("give decision_period or step_length, not both")
+        return self
+
+
+class SearchSpec(_Spec):
+    """Chapter 6: search vehicles update probability maps that set the service vehicles'
+    priority [6.6]-[6.7]; the scenario's agents are the service vehicles (law [6.8]).
+
+    With a search section the scenario's ``density`` is not used: the service vehicles
+    cover with the priority of their maps, and H is measured with the exact priority (a
+    Gaussian of spread ``sigma`` at each true target). Run by :mod:`sim._mission`."""
+
+    nx: Annotated[int, Field(ge=2, le=1024)] = Field(100, description="grid columns")
+    ny: Annotated[int, Field(ge=2, le=1024)] = Field(100, description="grid rows")
+    targets: TargetsSpec = Field(default_factory=TargetsSpec)
+    vehicles: SearchVehiclesSpec
+    horizon: Annotated[int, Field(ge=1, le=8)] = Field(5, description="DP look-ahead T, "
+                                                      "decision steps [6.2]")
+    discount: Annotated[float, Field(ge=0, le=1)] = Field(0.9, description="lambda [6.3]")
+    survival: Annotated[float, Field(ge=0, le=1)] = Field(
+        1.0, description="per-step operational probability, delta_k = survival^k [6.3]")
+    gamma: Annotated[float, Field(gt=0, lt=1)] = Field(0.9, description="P(D | E), true "
+                                                       "positive rate")
+    eps: Annotated[float, Field(gt=0, lt=1)] = Field(0.1, description="P(D | not E), false "
+                                                     "positive rate")
+    turn_angles_deg: list[Finite] = Field(default_factory=lambda: [0.0, 15.0, -15.0],
+                                          min_length=1, max_length=9,
+                                          description="actions: heading changes, degrees")
+    cooperation: bool = Field(True, description="interference discount rho [6.4]")
+    terminal_weight: NonNeg = Field(
+        0.0, description="cost-to-go weight (not in the source; see sim._search)")
+    start_delay: NonNeg = Field(0.0, description="s; search starts after it")
+    push_period: Positive = Field(1.0, description="T_push: s between map pushes to the "
+                                  "service vehicles")
+    receive_radius: Positive = Field(150.0, description="R_r: a service vehicle hears the "
+                                     "search vehicles within it, m (A6.3)")
+    sigma: Positive = Field(description="kernel spread of the priority [6.9], m")
+    normalisation: Literal["source", "pdf"] = Field(
+        "source", description="kernel factor: 'source' 1/(sigma sqrt(2 pi)) (SPEC A1)")
+    comm_range: Positive | list[Positive] | None = Field(
+        None, description="service vehicles' communication range for relaying maps, m: one "
+        "for all or one per agent (a link needs both ends in range); None: no limit (A8)")
+    enabled: bool = Field(True, description="false: no search; the service vehicles keep "
+                          "the a-priori maps")
+
+
 class Scenario(_Spec):
     """A complete mission: field, priority, team, links, partition, law and timing."""
 
@@ -214,6 +316,8 @@ class Scenario(_Spec):
     events: list[EventSpec] = Field(default_factory=list, max_length=1000)
     monte_carlo: int | None = Field(None, ge=1, le=10_000,
                                     description="seeds a sweep of this preset runs by default")
+    search: SearchSpec | None = Field(None, description="chapter 6 search mission (the "
+                                      "agents are its service vehicles)")
 
     @field_validator("agents")
     @classmethod
@@ -241,6 +345,9 @@ class Scenario(_Spec):
                 vals = getattr(ev, name)
                 if vals is not None and len(vals) != n:
                     raise ValueError(f"events[{k}].{name}: need {n} values, got {len(vals)}")
+        sr = self.search
+        if sr is not None and isinstance(sr.comm_range, list) and len(sr.comm_range) != n:
+            raise ValueError(f"search.comm_range: need {n} ranges, got {len(sr.comm_range)}")
         if self.t_final / self.dt > 10_000_000:
             raise ValueError("t_final / dt: more than 10 million steps")
         return self
@@ -359,9 +466,13 @@ def load_preset(name: str) -> Scenario:
     text = (_preset_dir() / f"{name}.yaml").read_text()
     data = _parse_text(text, f"{name}.yaml")
     base = data.pop("extends", None) if isinstance(data, dict) else None
+    overrides = data.pop("overrides", None) if isinstance(data, dict) else None
     if base is not None:
         merged = load_preset(base).model_dump(mode="json", by_alias=True)
         merged.update(data)
         data = merged
-    return parse_scenario(data)
+    sc = parse_scenario(data)
+    # ``overrides``: dotted-path edits of the merged scenario (a variant's few changes
+    # inside a nested section, e.g. {"search.comm_range": 100})
+    return sc.with_overrides(overrides) if overrides else sc
 

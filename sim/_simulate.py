@@ -196,7 +196,11 @@ class Result:
 
     t ``(K,)`` s; positions, velocities, centroids ``(K, N, 2)``; altitudes, headings,
     masses ``(K, N)``; metrics: name -> ``(K,)`` (see ``sim.METRICS``); the final state and
-    params; ``stopped``: "t_final" or "threshold".
+    params; ``stopped``: "t_final" or "threshold". ``search``: for a scenario with a
+    ``search`` section (chapter 6), the search vehicles' positions ``(K, V, 2)`` and
+    headings ``(K, V)``, the service vehicles' map versions ``(K, N)``, the true targets,
+    their a-priori regions and ``found_step``; metrics then also hold
+    ``sim._mission.MISSION_METRICS`` (``H`` is H with the exact priority). None otherwise.
     """
 
     scenario: Scenario
@@ -214,6 +218,7 @@ class Result:
     final_state: SimState
     final_params: Params
     stopped: str
+    search: dict | None = None
 
     @property
     def steps(self) -> int:
@@ -244,6 +249,12 @@ class Result:
         if times:
             out["H_at_times"] = {f"{t:g}": float(np.interp(t, self.t, m["H"])) for t in times
                                  if t <= self.t[-1] + 1e-9}
+        if "H_exact" in m:  # a search mission: H is H with the exact priority
+            out["detected_targets"] = int(m["detected_targets"][-1])
+            out["H_believed_final"] = float(m["H_believed"][-1])
+            if times:
+                out["H_at_times"] = {f"{t:g}": float(np.interp(t, self.t, m["H_exact"]))
+                                     for t in times if t <= self.t[-1] + 1e-9}
         return out
 
 
@@ -256,6 +267,10 @@ def simulate(scenario: Scenario | str | dict, seed: int | None = None,
     t_final)`` is called now and then for a progress bar.
     """
     sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    if sc.search is not None:  # chapter 6: search vehicles and maps drive the priority
+        from ._mission import simulate_mission
+
+        return simulate_mission(sc, seed, t_final, progress)
     run_seed = sc.seed if seed is None else int(seed)
     params, state, rng = build(sc, run_seed)
     t_end = sc.t_final if t_final is None else float(t_final)

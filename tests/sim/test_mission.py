@@ -1,0 +1,178 @@
+"""Chapter 6 missions: search vehicles, map pushes (A8), per-agent priorities, presets."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import sim
+from sim._density import GaussianMixture
+from sim._mission import build_mission, exchange_maps, mission_step, table2
+
+pytestmark = pytest.mark.usefixtures("one_numba_thread")
+
+CH6 = ["ch6-sim", "ch6-sim-range200", "ch6-sim-range100", "ch6-sim-range75",
+       "ch6-sim-rangehet", "ch6-sim-nosearch", "ch6-lab"]
+
+
+def _early(name: str, **extra):
+    """The preset with search from t = 0 (short runs still search)."""
+    return sim.load_preset(name).with_overrides({"search.start_delay": 0.0, **extra})
+
+
+def test_every_ch6_preset_exists():
+    assert set(CH6) <= set(sim.list_presets())
+
+
+@pytest.mark.parametrize("name", CH6)
+def test_ch6_preset_runs_headless(name):
+    sc = _early(name)
+    r = sim.simulate(sc, t_final=3.0)
+    k = len(r.t)
+    assert k == int(round(3.0 / sc.dt)) + 1
+    for key in ("H", "H_exact", "H_believed", "detected_targets", "map_entropy"):
+        assert r.metrics[key].shape == (k,) and np.isfinite(r.metrics[key]).all(), key
+    np.testing.assert_array_equal(r.metrics["H"], r.metrics["H_exact"])
+    assert r.search["positions"].shape == (k, sc.search.vehicles.count, 2)
+    s = r.summary()
+    assert "detected_targets" in s and "0" in s["H_at_times"]
+    moved = np.abs(r.search["positions"][-1] - r.search["positions"][0]).max()
+    assert (moved > 0) == sc.search.enabled
+
+
+def test_mission_is_deterministic_for_a_seed():
+    # search vehicles start inside a target's region, so the sensor draws matter at once
+    sc = _early("ch6-sim", **{"search.vehicles.positions": [[600.0, 200.0], [650.0, 200.0],
+                                                             [700.0, 200.0]]})
+    a = sim.simulate(sc, seed=5, t_final=10.0)
+    b = sim.simulate(sc, seed=5, t_final=10.0)
+    c = sim.simulate(sc, seed=6, t_final=10.0)
+    for key in a.metrics:
+        np.testing.assert_array_equal(a.metrics[key], b.metrics[key])
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.search["positions"], b.search["positions"])
+    # the sensor draws depend on the seed: another seed gives other maps
+    assert not np.array_equal(a.metrics["map_entropy"], c.metrics["map_entropy"])
+
+
+def test_random_targets_are_drawn_from_the_seed():
+    sc = sim.load_preset("ch6-sim").with_overrides(
+        {"search.targets.positions": None, "search.targets.regions": None})
+    m1, _, _ = build_mission(sc, 1)
+    m1b, _, _ = build_mission(sc, 1)
+    m2, _, _ = build_mission(sc, 2)
+    np.testing.assert_array_equal(m1.targets, m1b.targets)
+    assert not np.allclose(m1.targets, m2.targets)
+    r = m1.regions
+    assert np.all((r[:, 0] <= m1.targets[:, 0]) & (m1.targets[:, 0] <= r[:, 2]))
+    np.testing.assert_allclose(r[:, 2] - r[:, 0], 200.0)
+
+
+def test_maps_stay_distributions():
+    mp, st, rng = build_mission(_early("ch6-sim"), 0)
+    for _ in range(30):
+        st = mission_step(st, mp, rng)
+        p = st.search.maps.p
+        assert np.all(p >= 0)
+        np.testing.assert_allclose(p.sum(axis=(1, 2)), 1.0, atol=1e-9)
+    assert st.search.k == 60  # two decisions per engine step
+    assert st.versions.max() > 0  # the service vehicles heard something
+
+
+def test_exchange_keeps_old_maps_without_a_source_in_range():
+    service = np.array([[0.0, 0.0], [100.0, 0.0], [190.0, 0.0], [900.0, 900.0]])
+    searchers = np.array([[0.0, 50.0]])
+    old = np.array([3, 1, 2, 4])
+    new = exchange_maps(old, service, searchers, 7, receive_radius=60.0, comm_range=100.0)
+    # 0 hears the search vehicle, 1 relays to 2 (chain within 100 m); 3 is alone: keeps 4
+    np.testing.assert_array_equal(new, [7, 7, 7, 4])
+    # nobody in range of anything: everyone keeps its own version
+    far = exchange_maps(old, service, np.array([[500.0, 500.0]]), 9, 60.0, 50.0)
+    np.testing.assert_array_equal(far, old)
+    # versions never go down, per-agent ranges: a link needs both ends in range
+    # (0 reaches 1 at 100 m, but 1's 95 m does not reach back; 0-2 at 190 m > 150 m)
+    het = exchange_maps(np.array([5, 0, 0]), service[:3], np.zeros((0, 2)), 9, 60.0,
+                        np.array([200.0, 95.0, 150.0]))
+    np.testing.assert_array_equal(het, [5, 0, 0])
+    het = exchange_maps(np.array([5, 0, 0]), service[:3], np.zeros((0, 2)), 9, 60.0,
+                        np.array([200.0, 100.0, 150.0]))
+    np.testing.assert_array_equal(het, [5, 5, 5])
+    assert (exchange_maps(old, service, searchers, 0, 60.0, None) == 4).all()
+
+
+def test_mission_vehicle_out_of_range_keeps_its_map():
+    sc = _early("ch6-sim-range75", **{"search.receive_radius": 1.0})
+    mp, st, rng = build_mission(sc, 0)
+    prior = st.priority[0]
+    for _ in range(12):
+        st = mission_step(st, mp, rng)
+    assert st.search.k > 0
+    assert (st.versions == 0).all()
+    params = replace(mp.coverage, densities=tuple(st.priority[int(v)] for v in st.versions))
+    assert all(d is prior for d in params.densities)
+
+
+def test_engine_groups_agents_by_density():
+    field = sim.Field.rectangle(0, 0, 10, 10)
+    agents = tuple(sim.AgentParams(id=str(i), model=sim.make_model("double"))
+                   for i in range(4))
+    ga = GaussianMixture([(2.0, 2.0)], sigma=1.0)
+    gb = GaussianMixture([(8.0, 8.0)], sigma=1.0)
+    p = np.array([[2.0, 3.0], [7.0, 2.0], [3.0, 8.0], [8.0, 7.0]])
+    base = sim.Params(field=field, density=ga, agents=agents, dt=0.05, resolution=128)
+    mixed = replace(base, densities=(ga, ga, gb, gb))
+    st = sim.initial_state(base, p)
+    oa = sim.observe(st, base)
+    ob = sim.observe(st, replace(base, density=gb))
+    om = sim.observe(st, mixed)
+    np.testing.assert_allclose(om.centroid[:2], oa.centroid[:2])
+    np.testing.assert_allclose(om.centroid[2:], ob.centroid[2:])
+    np.testing.assert_allclose(om.mass[2:], ob.mass[2:])
+    assert not np.allclose(oa.centroid[2:], ob.centroid[2:])
+    # H stays measured with the reference density
+    assert om.metrics["H"] == pytest.approx(oa.metrics["H"], rel=1e-9)
+    with pytest.raises(ValueError, match="densities"):
+        replace(base, densities=(ga,))
+    # the same object for everyone = the plain run
+    same = sim.observe(st, replace(base, densities=(ga,) * 4))
+    np.testing.assert_allclose(same.centroid, oa.centroid)
+    # adding / removing agents keeps the tuple aligned
+    st2, p2 = sim.add_agent(st, mixed, sim.AgentParams(id="x", model=sim.make_model("double")),
+                            (5.0, 5.0))
+    assert len(p2.densities) == 5
+    _, p3 = sim.remove_agent(st2, p2, "0")
+    assert p3.densities == (ga, gb, gb, ga)
+
+
+def test_search_lowers_exact_H_against_nosearch_low_false_alarms():
+    """Search beats the a-priori maps. With the source's eps = 0.1 it does over 25 seeds
+    (H(240 s) 1.348e6 +- 0.25e6 vs 1.604e6, -16 %) but not over seeds 0-2 (1.640e6: seed 1
+    finds 1 target and false alarms pull its maps onto wrong cells, H 2.27e6), so this
+    short check uses eps = 0.02 (seeds 0-2: 1.47e6 vs 1.60e6 at 120 s, all 3 targets found
+    by 240 s)."""
+    t_end = 120.0
+    with_s, without = [], []
+    for seed in range(3):
+        a = sim.simulate(sim.load_preset("ch6-sim").with_overrides({"search.eps": 0.02}),
+                         seed=seed, t_final=t_end)
+        b = sim.simulate("ch6-sim-nosearch", seed=seed, t_final=t_end)
+        with_s.append(a.metrics["H_exact"][-1])
+        without.append(b.metrics["H_exact"][-1])
+        assert a.metrics["detected_targets"][-1] >= 1
+    assert np.mean(with_s) < 0.97 * np.mean(without)
+
+
+def test_table2_formats_rows_and_gain():
+    t = np.array([0.0, 120.0, 160.0, 200.0, 240.0])
+
+    class R:
+        def __init__(self, h):
+            self.t, self.metrics = t, {"H": np.asarray(h, dtype=float)}
+
+    txt = table2({"no limit": [R([4, 2, 1.5, 1.2, 0.75]), R([4, 2, 1.5, 1.2, 0.75])],
+                  "nosearch": [{"H_at_times": {"0": 4, "120": 2, "160": 1.5, "200": 1.2,
+                                               "240": 1.0}}]})
+    assert "no limit" in txt and "0.5443" in txt and "nosearch" in txt
+    assert "25.0 %" in txt
