@@ -159,6 +159,14 @@ def _sweep(args: argparse.Namespace) -> int:
                    out / "mean_H.png")
     print(f"{sc.name}: {count} seeds in {wall:.1f} s; mean H {res.H[:, 0].mean():.5g} -> "
           f"{finals.mean():.5g} (std {finals.std():.3g}); wrote {out}")
+    if args.scenario == "ch6-sim" and not args.set and args.t_final is None:
+        # Fig. 6.5 / Table 2: every range variant and the no-search baseline, same seeds
+        from sim._mission import sweep_table2
+
+        text, _ = sweep_table2(range(count), jobs=args.jobs,
+                               progress=lambda label, d, t: _Progress(f"table 2 {label}")(d, t))
+        (out / "table2.txt").write_text(text + "\n")
+        print(text)
     return 0
 
 
