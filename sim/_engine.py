@@ -554,10 +554,12 @@ def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
         return 0.0
     coef = params.cost_coefficient[act]
     kind = "mw" if params.cost == "weighted" else "voronoi"
+    # Without delays the agents' own cells are the conventional ones (gv / gmw with r = 0
+    # are voronoi / mw), so they serve for H too (on the raster when the kind is gv / gmw).
+    same = {"voronoi": ("voronoi", "gv"), "mw": ("mw", "gmw")}[kind]
     fresh = (params.delay_steps is None and params.comm_range is None
              and params.densities is None and np.all(ar["active"]) and own is not None
-             and own.kind == kind
-             and params.kind in ("voronoi", "mw"))
+             and own.kind in same and params.kind in same)
     if fresh:
         return own.cost(coef)
     w = 1.0 / np.sqrt(coef) if kind == "mw" else None
