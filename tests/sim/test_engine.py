@@ -178,3 +178,16 @@ def test_bad_params_are_rejected():
     with pytest.raises(ValueError, match="unicycle"):
         Params(field=FIELD, density=MIX, controller="navigation", dt=0.1,
                agents=(AgentParams(id="u", model=sim.make_model("unicycle")),))
+
+
+def test_run_stops_when_h_settles_below_the_threshold():
+    """Algorithm 1's termination: stop once |H(t_k) - H(t_k-1)| < threshold."""
+    sc = {"field": {"rectangle": [0, 0, 4, 4]}, "density": {"kind": "uniform"},
+          "agents": [{"model": "single", "p": [0.5 + i, 0.5]} for i in range(3)],
+          "gains": {"k1": 2.0}, "dt": 0.1, "t_final": 100.0}
+    full = sim.simulate(sc, t_final=30.0)
+    stopped = sim.simulate({**sc, "stop_threshold": 1e-4})
+    assert stopped.stopped == "threshold" and full.stopped == "t_final"
+    h = stopped.metrics["H"]
+    assert abs(h[-2] - h[-3]) < 1e-4 <= abs(h[-3] - h[-4])  # the first step below it
+    assert stopped.t[-1] < 30.0
