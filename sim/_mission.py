@@ -362,7 +362,7 @@ def simulate_mission(sc: Scenario, seed: int | None = None, t_final: float | Non
     and headings ``(K, V)``, the targets, the regions and the service vehicles' map
     versions ``(K, N)``. Deterministic for a (scenario, seed).
     """
-    from ._simulate import Result, apply_event
+    from ._simulate import _Recorder, apply_event
 
     run_seed = sc.seed if seed is None else int(seed)
     mp, state, rng = build_mission(sc, run_seed)
@@ -373,26 +373,14 @@ def simulate_mission(sc: Scenario, seed: int | None = None, t_final: float | Non
     n_steps = int(math.floor(t_end / dt + 1e-9))
     events = sorted(sc.events, key=lambda e: e.t)
     cov_params = mp.coverage
-    rec: dict[str, list] = {k: [] for k in ("t", "p", "v", "z", "yaw", "c", "m", "sp", "sh",
-                                            "ver")}
-    metrics: dict[str, list[float]] = {k: [] for k in (*METRICS, *MISSION_METRICS)}
+    rec = _Recorder((*METRICS, *MISSION_METRICS))
+    tracks: dict[str, list] = {"sp": [], "sh": [], "ver": []}
 
     def record(s: MissionState, obs: Observation, mm: Mapping[str, float]) -> None:
-        c = s.coverage
-        rec["t"].append(c.t)
-        rec["p"].append(obs.positions)
-        rec["v"].append(c.velocities)
-        rec["z"].append(c.altitudes)
-        rec["yaw"].append(c.headings)
-        rec["c"].append(obs.centroid)
-        rec["m"].append(obs.mass)
-        rec["sp"].append(s.search.positions)
-        rec["sh"].append(s.search.headings)
-        rec["ver"].append(s.versions)
-        for key in METRICS:
-            metrics[key].append(obs.metrics[key])
-        for key in MISSION_METRICS:
-            metrics[key].append(mm[key])
+        rec.add(s.coverage, obs, mm)
+        tracks["sp"].append(s.search.positions)
+        tracks["sh"].append(s.search.headings)
+        tracks["ver"].append(s.versions)
 
     def final(s: MissionState) -> None:
         params = replace(cov_params, density=mp.exact,
@@ -413,9 +401,7 @@ def simulate_mission(sc: Scenario, seed: int | None = None, t_final: float | Non
         # the observation at t_k, with the search and maps as they were used in that step
         record(replace(new, coverage=state.coverage), new.coverage.last, new.last_metrics)
         state = new
-        h = metrics["H"]
-        if (sc.stop_threshold is not None and len(h) > 1
-                and abs(h[-1] - h[-2]) < sc.stop_threshold):
+        if rec.settled(sc.stop_threshold):
             stopped = "threshold"
             final(state)
             break
@@ -425,17 +411,10 @@ def simulate_mission(sc: Scenario, seed: int | None = None, t_final: float | Non
         progress(state.t, t_end)
     final_params = replace(cov_params, density=mp.exact,
                            densities=tuple(state.priority[int(v)] for v in state.versions))
-    return Result(
-        scenario=sc, seed=run_seed, ids=state.coverage.ids,
-        models=tuple(a.model.name for a in final_params.agents), t=np.array(rec["t"]),
-        positions=np.array(rec["p"]), velocities=np.array(rec["v"]),
-        altitudes=np.array(rec["z"]), headings=np.array(rec["yaw"]),
-        centroids=np.array(rec["c"]), masses=np.array(rec["m"]),
-        metrics={k: np.array(v) for k, v in metrics.items()}, final_state=state.coverage,
-        final_params=final_params, stopped=stopped,
-        search={"positions": np.array(rec["sp"]), "headings": np.array(rec["sh"]),
-                "versions": np.array(rec["ver"]), "targets": mp.targets.copy(),
-                "regions": mp.regions.copy(), "found_step": state.search.found_step.copy()})
+    return rec.result(sc, run_seed, state.coverage, final_params, stopped, search={
+        "positions": np.array(tracks["sp"]), "headings": np.array(tracks["sh"]),
+        "versions": np.array(tracks["ver"]), "targets": mp.targets.copy(),
+        "regions": mp.regions.copy(), "found_step": state.search.found_step.copy()})
 
 
 # --------------------------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -14,6 +14,7 @@ from ._engine import (
     METRICS,
     AgentParams,
     Gains,
+    Observation,
     Params,
     SimState,
     initial_state,
@@ -258,6 +259,42 @@ class Result:
         return out
 
 
+class _Recorder:
+    """Per-step history of a run: the coverage team's state and observation (and any
+    extra metrics), turned into a :class:`Result` at the end."""
+
+    FIELDS = ("t", "p", "v", "z", "yaw", "c", "m")
+
+    def __init__(self, metric_names: tuple[str, ...]) -> None:
+        self.rec: dict[str, list] = {k: [] for k in self.FIELDS}
+        self.metrics: dict[str, list[float]] = {k: [] for k in metric_names}
+
+    def add(self, s: SimState, obs: Observation, extra: Mapping[str, float] | None = None
+            ) -> None:
+        for key, value in zip(self.FIELDS, (s.t, obs.positions, s.velocities, s.altitudes,
+                                            s.headings, obs.centroid, obs.mass), strict=True):
+            self.rec[key].append(value)
+        for key, values in self.metrics.items():
+            values.append(obs.metrics[key] if key in obs.metrics else extra[key])
+
+    def settled(self, threshold: float | None) -> bool:
+        """|H(t_k) - H(t_k-1)| below the scenario's stop threshold (Algorithm 1)."""
+        h = self.metrics["H"]
+        return threshold is not None and len(h) > 1 and abs(h[-1] - h[-2]) < threshold
+
+    def result(self, sc: Scenario, seed: int, state: SimState, params: Params, stopped: str,
+               search: dict | None = None) -> Result:
+        r = self.rec
+        return Result(
+            scenario=sc, seed=seed, ids=state.ids,
+            models=tuple(a.model.name for a in params.agents), t=np.array(r["t"]),
+            positions=np.array(r["p"]), velocities=np.array(r["v"]),
+            altitudes=np.array(r["z"]), headings=np.array(r["yaw"]),
+            centroids=np.array(r["c"]), masses=np.array(r["m"]),
+            metrics={k: np.array(v) for k, v in self.metrics.items()}, final_state=state,
+            final_params=params, stopped=stopped, search=search)
+
+
 def simulate(scenario: Scenario | str | dict, seed: int | None = None,
              t_final: float | None = None,
              progress: Callable[[float, float], None] | None = None) -> Result:
@@ -278,20 +315,7 @@ def simulate(scenario: Scenario | str | dict, seed: int | None = None,
         raise ScenarioError(f"t_final must be finite and > 0, got {t_final!r}")
     n_steps = int(math.floor(t_end / params.dt + 1e-9))
     events = sorted(sc.events, key=lambda e: e.t)
-    rec: dict[str, list] = {k: [] for k in ("t", "p", "v", "z", "yaw", "c", "m")}
-    metrics: dict[str, list[float]] = {k: [] for k in METRICS}
-
-    def record(s: SimState, obs) -> None:
-        rec["t"].append(s.t)
-        rec["p"].append(obs.positions)
-        rec["v"].append(s.velocities)
-        rec["z"].append(s.altitudes)
-        rec["yaw"].append(s.headings)
-        rec["c"].append(obs.centroid)
-        rec["m"].append(obs.mass)
-        for k in METRICS:
-            metrics[k].append(obs.metrics[k])
-
+    rec = _Recorder(METRICS)
     stopped = "t_final"
     ev = 0
     for k in range(n_steps + 1):
@@ -299,26 +323,17 @@ def simulate(scenario: Scenario | str | dict, seed: int | None = None,
             params = apply_event(params, events[ev])
             ev += 1
         if k == n_steps:
-            record(state, observe(state, params))
+            rec.add(state, observe(state, params))
             break
         prev = state
         state = step(state, None, params, rng)
-        record(prev, state.last)
-        h = metrics["H"]
-        if (sc.stop_threshold is not None and len(h) > 1
-                and abs(h[-1] - h[-2]) < sc.stop_threshold):
+        rec.add(prev, state.last)
+        if rec.settled(sc.stop_threshold):
             stopped = "threshold"
-            record(state, observe(state, params))
+            rec.add(state, observe(state, params))
             break
         if progress is not None and k % 50 == 0:
             progress(state.t, t_end)
     if progress is not None:
         progress(state.t, t_end)
-    return Result(
-        scenario=sc, seed=run_seed, ids=state.ids,
-        models=tuple(a.model.name for a in params.agents), t=np.array(rec["t"]),
-        positions=np.array(rec["p"]), velocities=np.array(rec["v"]),
-        altitudes=np.array(rec["z"]), headings=np.array(rec["yaw"]),
-        centroids=np.array(rec["c"]), masses=np.array(rec["m"]),
-        metrics={k: np.array(v) for k, v in metrics.items()}, final_state=state,
-        final_params=params, stopped=stopped)
+    return rec.result(sc, run_seed, state, params, stopped)
