@@ -122,6 +122,36 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _table2(res, count: int, args: argparse.Namespace, out: Path) -> None:
+    """Fig. 6.5 / Table 2: every range variant and the no-search baseline on the same seeds
+    (``res`` is the ch6-sim sweep just run: the "no limit" row)."""
+    from sim._mission import TABLE2_VARIANTS, sweep_table2
+    from sim._report import plot_variants, write_json
+
+    text, results = sweep_table2(
+        range(count), jobs=args.jobs, t_final=args.t_final, done={"no limit": res},
+        progress=lambda label, d, t: _Progress(f"table 2 {label}")(d, t))
+    (out / "table2.txt").write_text(text + "\n")
+    t = res.t
+    with (out / "table2_mean_H.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", *(f"mean_H[{lab}]" for lab in results),
+                    *(f"std_H[{lab}]" for lab in results)])
+        cols = [np.interp(t, r.t, r.mean_H) for r in results.values()]
+        cols += [np.interp(t, r.t, r.std_H) for r in results.values()]
+        for k, tk in enumerate(t):
+            w.writerow([f"{tk:.6g}", *(f"{c[k]:.10g}" for c in cols)])
+    write_json(out / "table2.json", {
+        label: {"preset": TABLE2_VARIANTS[label], "seeds": list(r.seeds),
+                "H_at_times": [s.get("H_at_times") for s in r.summaries],
+                "detected_targets": [s.get("detected_targets") for s in r.summaries]}
+        for label, r in results.items()})
+    if args.plot:
+        plot_variants({lab: (r.t, r.mean_H) for lab, r in results.items()},
+                      f"ch6-sim: mean H_exact over {count} seeds", out / "table2_mean_H.png")
+    print(text)
+
+
 def _sweep(args: argparse.Namespace) -> int:
     from sim._report import plot_sweep, write_json
     from sim._sweep import sweep
@@ -159,14 +189,8 @@ def _sweep(args: argparse.Namespace) -> int:
                    out / "mean_H.png")
     print(f"{sc.name}: {count} seeds in {wall:.1f} s; mean H {res.H[:, 0].mean():.5g} -> "
           f"{finals.mean():.5g} (std {finals.std():.3g}); wrote {out}")
-    if args.scenario == "ch6-sim" and not args.set and args.t_final is None:
-        # Fig. 6.5 / Table 2: every range variant and the no-search baseline, same seeds
-        from sim._mission import sweep_table2
-
-        text, _ = sweep_table2(range(count), jobs=args.jobs,
-                               progress=lambda label, d, t: _Progress(f"table 2 {label}")(d, t))
-        (out / "table2.txt").write_text(text + "\n")
-        print(text)
+    if args.scenario == "ch6-sim" and not args.set:
+        _table2(res, count, args, out)
     return 0
 
 

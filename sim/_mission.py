@@ -492,17 +492,24 @@ TABLE2_VARIANTS: dict[str, str] = {
 
 def sweep_table2(seeds: Sequence[int], jobs: int | None = None,
                  variants: Mapping[str, str] | None = None,
-                 progress: Callable[[str, int, int], None] | None = None
+                 progress: Callable[[str, int, int], None] | None = None,
+                 t_final: float | None = None, done: Mapping[str, object] | None = None
                  ) -> tuple[str, dict]:
     """Run every Table 2 variant over ``seeds`` (:func:`sim._sweep.sweep`) and format it.
 
-    Returns ``(table2(...) text, {label: SweepResult})``. ``progress(label, done, total)``.
+    Returns ``(table2(...) text, {label: SweepResult})``. ``progress(label, done, total)``;
+    ``t_final`` s: shorter runs (the table keeps the report times up to it); ``done``:
+    label -> a SweepResult already run over the same seeds (not run again).
     """
     from ._scenario import load_preset
     from ._sweep import sweep
 
     out: dict = {}
     for label, name in (TABLE2_VARIANTS if variants is None else variants).items():
+        if done is not None and label in done:
+            out[label] = done[label]
+            continue
         cb = None if progress is None else (lambda d, n, lab=label: progress(lab, d, n))
-        out[label] = sweep(load_preset(name), seeds, jobs=jobs, progress=cb)
-    return table2(out), out
+        out[label] = sweep(load_preset(name), seeds, jobs=jobs, t_final=t_final, progress=cb)
+    times = [t for t in SOURCE_TIMES if t_final is None or t <= t_final + 1e-9]
+    return table2(out, times=times), out

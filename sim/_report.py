@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -153,6 +154,23 @@ def plot_sweep(t: np.ndarray, mean: np.ndarray, std: np.ndarray, title: str, pat
     ax.set_ylabel("mean H")
     ax.set_title(title)
     ax.grid(alpha=0.3)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_variants(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str,
+                  path: Path) -> Path:
+    """Several mean H(t) curves, label -> ``(t (K,), H (K,))`` (Fig. 6.5 / Table 2)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for label, (t, h) in curves.items():
+        ax.plot(t, h, label=label)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("mean H")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path

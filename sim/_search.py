@@ -122,6 +122,7 @@ __all__ = [
     "footprint_cells",
     "initial_search_state",
     "localised",
+    "lookahead_paths",
     "map_priority",
     "move",
     "observe_targets",
@@ -1088,6 +1089,25 @@ def decide(state: SearchState, params: SearchParams, table: PresenceTable | None
     tree = _path_tree(params.step_length, params.turn_angles_deg, params.horizon,
                       params.samples(state.maps.grid))
     return tree.first[np.argmax(scores, axis=1)]
+
+
+def lookahead_paths(state: SearchState, params: SearchParams,
+                    table: PresenceTable | None = None,
+                    cache_dir: str | os.PathLike | None = None) -> np.ndarray:
+    """Each vehicle's best look-ahead path [6.2]: ``(V, T + 1, 2)`` metres, the vehicle's
+    position then the end of each of the T steps of the path whose first action
+    :func:`decide` takes (for drawing; the rolling horizon re-plans every step)."""
+    scores = path_scores(state, params, table, cache_dir)
+    T = params.horizon
+    tree = _path_tree(params.step_length, params.turn_angles_deg, T,
+                      params.samples(state.maps.grid))
+    best = np.argmax(scores, axis=1)                                         # (V,)
+    # step k of path P ends at its node at depth k: that node's last footprint sample
+    rel = tree.node_rel[tree.path_nodes[best], -1]                          # (V, T, 2)
+    c, s = np.cos(state.headings)[:, None], np.sin(state.headings)[:, None]
+    pts = np.stack([c * rel[..., 0] - s * rel[..., 1], s * rel[..., 0] + c * rel[..., 1]],
+                   axis=-1) + state.positions[:, None, :]
+    return np.concatenate([state.positions[:, None, :], pts], axis=1)
 
 
 def move(state: SearchState, params: SearchParams, actions: np.ndarray

@@ -14,10 +14,11 @@ choices: |-
     (SPEC A1), a sensor footprint of about one cell (the cells swept in the last step),
     report times 0, 120, 160, 200, 240 s, t_final = 240 s. No limit on the service
     vehicles' communication (Table 2, first row).
-  - Targets and regions (shown only in Fig. 6.2): 200 m x 200 m squares [150, 550, 350,
-    750], [550, 150, 750, 350], [600, 650, 800, 850] with the targets at (290, 610),
-    (600, 300), (720, 780). Seeds change only the sensor draws here (random regions and
-    targets as in Fig. 6.5: drop search.targets.positions / regions).
+  - Targets and regions come from the seed, as in Fig. 6.5's averages: each region a
+    200 m x 200 m square placed uniformly in the field, its target uniform inside it (drawn
+    after the service vehicles' starts). Fig. 6.2's single layout, for a fixed demo: set
+    search.targets.regions to [[150, 550, 350, 750], [550, 150, 750, 350], [600, 650, 800,
+    850]] and positions to [[290, 610], [600, 300], [720, 780]].
   - Search UAVs (speed not in the source): 40 m/s, a decision every 0.25 s (10 m = one cell
     per step, two decisions per engine step); at 20 m/s they found on average 1 of the 3
     targets by 240 s in 3 seeds, at 40 m/s 2; start on a 30 m line across heading 45 deg centred at (50, 50); lambda = 0.9,
@@ -75,8 +76,8 @@ search:
   targets:
     count: 3
     region_size: 200.0
-    positions: [[290.0, 610.0], [600.0, 300.0], [720.0, 780.0]]
-    regions: [[150.0, 550.0, 350.0, 750.0], [550.0, 150.0, 750.0, 350.0], [600.0, 650.0, 800.0, 850.0]]
+    positions: null
+    regions: null
     virtual: true
   vehicles:
     count: 3

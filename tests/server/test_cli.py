@@ -110,3 +110,24 @@ def test_bad_scenario_file_names_the_field(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "server.cli", "run", str(path), "--out",
                            str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 2 and "not valid YAML" in proc.stderr
+
+
+def test_sweep_ch6_sim_writes_the_table2_comparison(tmp_path):
+    """`covcon sweep ch6-sim` also runs every Table 2 variant and the no-search baseline on
+    the same seeds (short runs here: the table keeps the report times up to t_final)."""
+    out = tmp_path / "t2"
+    assert main(["sweep", "ch6-sim", "--seeds", "2", "--jobs", "1", "--t-final", "40",
+                 "--out", str(out)]) == 0
+    text = (out / "table2.txt").read_text()
+    for label in ("no limit", "200 m", "100 m", "75 m", "heterogeneous", "nosearch"):
+        assert label in text
+    assert "relative gain of search" in text and "t=240 s" not in text
+    data = json.loads((out / "table2.json").read_text())
+    assert data["75 m"]["preset"] == "ch6-sim-range75" and data["75 m"]["seeds"] == [0, 1]
+    # the "no limit" row is the ch6-sim sweep itself, not a second run
+    summaries = json.loads((out / "summaries.json").read_text())
+    assert data["no limit"]["H_at_times"] == [s["H_at_times"] for s in summaries]
+    with (out / "table2_mean_H.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][1] == "mean_H[no limit]" and len(rows[0]) == 1 + 2 * 6
+    assert float(rows[-1][0]) == pytest.approx(40.0)

@@ -248,6 +248,24 @@ def test_dp_turns_left_twice_for_a_cell_only_that_path_reaches():
     assert decide(state, prm).tolist() == [2]
 
 
+def test_lookahead_path_is_the_dp_best_path_in_the_world_frame():
+    g = MapGrid((0.0, 0.0, 100.0, 100.0), nx=100, ny=100)
+    end = np.array([50.5 + 4 * (math.cos(math.radians(15)) + math.cos(math.radians(30))),
+                    50.5 + 4 * (math.sin(math.radians(15)) + math.sin(math.radians(30)))])
+    state, prm = toy({int(g.flat_index(end)[0]): 1.0})
+    path = search.lookahead_paths(state, prm)
+    assert path.shape == (1, 3, 2)
+    np.testing.assert_allclose(path[0, 0], [50.5, 50.5])
+    np.testing.assert_allclose(path[0, 2], end, atol=1e-12)
+    # rotating the vehicle (and nothing in reach) rotates the path about it
+    turned = search.initial_search_state(state.maps, state.positions, math.pi / 2)
+    p2 = search.lookahead_paths(turned, prm)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(p2[0], axis=0), axis=1), 4.0)
+    # the first step is where the vehicle goes next
+    nxt, _, _ = search.move(state, prm, decide(state, prm))
+    np.testing.assert_allclose(path[:, 1], nxt, atol=1e-12)
+
+
 def test_dp_discount_trades_a_near_cell_against_a_richer_far_one():
     near = 50 * 100 + 54      # straight ahead, swept at step 1 by (straight, *)
     far = 53 * 100 + 57       # swept at step 2 by (left, left) only
