@@ -22,6 +22,15 @@ from typing import Any
 import numpy as np
 
 import sim
+from sim._mission import (
+    MissionParams,
+    MissionState,
+    build_mission,
+    engine_params,
+    mission_metrics,
+    mission_step,
+)
+from sim._search import lookahead_paths
 from sim._simulate import apply_event, build_density
 
 from ._store import LIVE, Store, trajectory_stride
@@ -76,7 +85,16 @@ class LiveRun:
         self.thread = threading.Thread(target=self._loop, name=f"run-{self.id}", daemon=True)
 
     def _build(self) -> None:
-        self.params, self.state, self.rng = sim.build(self.scenario, self.record["seed"])
+        # a chapter 6 mission: self.params are the service vehicles' operator-editable params;
+        # the engine runs them with the maps' priorities (engine_params)
+        self.mp: MissionParams | None = None
+        self.mission: MissionState | None = None
+        self._plan: tuple[int, list] = (-1, [])
+        if self.scenario.search is not None:
+            self.mp, self.mission, self.rng = build_mission(self.scenario, self.record["seed"])
+            self.params, self.state = self.mp.coverage, self.mission.coverage
+        else:
+            self.params, self.state, self.rng = sim.build(self.scenario, self.record["seed"])
         self.events = sorted(self.scenario.events, key=lambda e: e.t)
         self.next_event = 0
         self.stride = trajectory_stride(self.params.dt)
@@ -86,9 +104,32 @@ class LiveRun:
 
     def _observe(self) -> sim.Observation:
         """The observation of the current state under the current params (cached)."""
-        self.obs = sim.observe(self.state, self.params, self._inputs())
-        self.obs_params = self.params
+        self._set_obs(sim.observe(self.state, self._engine_params(), self._inputs()))
         return self.obs
+
+    def _set_obs(self, obs: sim.Observation, params: sim.Params | None = None) -> None:
+        self.obs, self.obs_params = obs, self.params if params is None else params
+        self.metrics = dict(obs.metrics)
+        if self.mission is not None:
+            self.metrics.update(mission_metrics(self.mission, self.mp,
+                                                self._engine_params(), obs))
+
+    def _engine_params(self, params: sim.Params | None = None) -> sim.Params:
+        """What the engine steps with: ``params`` (default the run's), for a mission with the
+        maps' priorities."""
+        params = self.params if params is None else params
+        if self.mission is None:
+            return params
+        return engine_params(self.mission, self.mp, params)
+
+    def map_layer(self) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
+        """A mission's newest probability maps summed over the real targets ``(ny, nx)``,
+        with their extent ``(x0, y0, x1, y1)`` m; None for other runs. Any thread."""
+        mission = self.mission
+        if mission is None:
+            return None
+        maps = mission.search.maps
+        return maps.p[:maps.n_targets].sum(axis=0), tuple(maps.grid.bounds)
 
     def _inputs(self) -> sim.Inputs | None:
         return sim.Inputs(poses=dict(self.poses)) if self.poses else None
@@ -102,7 +143,7 @@ class LiveRun:
         """Step 0 of an epoch: stored before anyone can read it."""
         obs = self.obs
         self.store.append_steps(
-            self.id, self.epoch, [(0, obs.t, {m: _f(v) for m, v in obs.metrics.items()})],
+            self.id, self.epoch, [(0, obs.t, {m: _f(v) for m, v in self.metrics.items()})],
             [(0, obs.t, self.state.ids, self._traj_rows(obs))], t=obs.t, steps=0,
             snapshot=self.snapshot)
 
@@ -190,22 +231,26 @@ class LiveRun:
             self.next_event += 1
             self._event("schedule", "scheduled", {"label": ev.label, "t": ev.t})
         inputs = self._inputs()
-        reuse = self.obs if self.obs_params is self.params else None
-        self.state = sim.step(self.state, inputs, self.params, self.rng, observation=reuse)
+        if self.mission is not None:
+            self.mission = mission_step(self.mission, self.mp, self.rng, self.params, inputs)
+            self.state = self.mission.coverage
+        else:
+            reuse = self.obs if self.obs_params is self.params else None
+            self.state = sim.step(self.state, inputs, self.params, self.rng, observation=reuse)
         obs = self._observe()
         done = self.state.t >= self.scenario.t_final - 1e-9
-        return self.state.k, obs, done, self._traj_rows(obs)
+        return self.state.k, obs, done, self._traj_rows(obs), self.metrics
 
     def _commit(self, batch: list) -> None:
         """Store a batch of steps in one transaction, then publish the newest."""
         if not batch:
             return
         metrics, traj = [], []
-        for k, obs, _, rows in batch:
-            metrics.append((k, obs.t, {m: _f(v) for m, v in obs.metrics.items()}))
+        for k, obs, _, rows, mets in batch:
+            metrics.append((k, obs.t, {m: _f(v) for m, v in mets.items()}))
             if k % self.stride == 0:
                 traj.append((k, obs.t, self.state.ids, rows))
-        k, obs, done, rows = batch[-1]
+        k, obs, done, rows, _ = batch[-1]
         if k % self.stride != 0:  # the newest state is always stored: it gets published
             traj.append((k, obs.t, self.state.ids, rows))
         snap = self._snapshot(obs)
@@ -261,11 +306,11 @@ class LiveRun:
                 "gains": {"k1": g.k1, "k2": g.k2, "kv": g.kv, "kw": g.kw, "nav": g.nav}})
         dens = params.density
         peaks = []
-        if isinstance(dens, sim.GaussianMixture):
+        if isinstance(dens, sim.GaussianMixture) and self.mission is None:
             peaks = [{"mean": list(m), "sigma": float(s), "weight": float(w)}
                      for m, s, w in zip(dens.means, dens.sigma_k, dens.weight_k, strict=True)]
         links = [{"source": s, "target": t, "delay": d} for (s, t), d in params.links]
-        m = {k: _f(val) for k, val in obs.metrics.items()}
+        m = {k: _f(val) for k, val in self.metrics.items()}
         return {
             "run_id": self.id, "status": self.status, "t": float(obs.t),
             "step": int(state.k), "H": m.get("H"),
@@ -275,16 +320,40 @@ class LiveRun:
                           "limited": params.limited, "uncertainty": params.uncertainty},
             "field": {"polygon": [list(p) for p in params.field.polygon],
                       "obstacles": [[list(p) for p in ob] for ob in params.field.obstacles]},
+            "search": self._search_snapshot(),
+        }
+
+    def _search_snapshot(self) -> dict | None:
+        """A mission's search vehicles (with their look-ahead paths once searching), the
+        targets (the truth, for the operator) and what has been found."""
+        mission, mp = self.mission, self.mp
+        if mission is None or mp is None:
+            return None
+        s = mission.search
+        if self._plan[0] != s.k:  # one DP per search step, not per snapshot
+            searching = mp.enabled and self.state.k >= mp.start_step
+            plan = (lookahead_paths(s, mp.search, mp.table).tolist() if searching
+                    else [[] for _ in s.positions])
+            self._plan = (s.k, plan)
+        plan = self._plan[1]
+        return {
+            "vehicles": [{"id": f"u{v + 1}", "p": s.positions[v].tolist(),
+                          "yaw": float(s.headings[v]), "plan": plan[v]}
+                         for v in range(len(s.positions))],
+            "detected": s.found.tolist(), "targets": mp.targets.tolist(),
+            "regions": mp.regions.tolist(), "version": int(s.k),
+            "versions": mission.versions.tolist(), "started": self.state.k >= mp.start_step,
         }
 
     def apply(self, params: sim.Params, source: str, kind: str, body: dict) -> dict:
         """Swap in edited params (on the worker) only once the engine accepts them, then
         record the edit and publish the re-observed state."""
         try:
-            obs = sim.observe(self.state, params, self._inputs())
+            obs = sim.observe(self.state, self._engine_params(params), self._inputs())
         except (ValueError, KeyError) as exc:
             raise FieldError(["body"], f"the engine rejects this edit: {exc}") from None
-        self.params, self.obs, self.obs_params = params, obs, params
+        self.params = params
+        self._set_obs(obs, params)
         return self.refresh(source, kind, body)
 
     def refresh(self, source: str, kind: str, body: dict) -> dict:
@@ -388,6 +457,9 @@ class LiveRun:
 
     def cmd_density(self, peaks: list[dict], source: str = "rest") -> dict:
         self._require_live()
+        if self.mission is not None:
+            raise Conflict("a search mission's priority comes from its probability maps; "
+                           "it has no peaks to edit")
         f = self.params.field
         for k, pk in enumerate(peaks):
             if not f.outer_shape.covers(_point(pk["mean"])):

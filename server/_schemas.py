@@ -217,6 +217,27 @@ class PartitionOut(_Out):
     uncertainty: bool
 
 
+class SearchVehicleOut(_Out):
+    id: str
+    p: list[float] = Field(description="[x, y], m")
+    yaw: float = Field(description="heading, rad")
+    plan: list[list[float]] = Field(
+        description="look-ahead path [6.2]: the position, then the end of each step, m "
+                    "(empty before the search starts)")
+
+
+class SearchOut(_Out):
+    """A chapter 6 mission's search side (null for plain coverage runs)."""
+
+    vehicles: list[SearchVehicleOut]
+    detected: list[bool] = Field(description="per target, latched")
+    targets: list[list[float]] = Field(description="true target positions, m")
+    regions: list[list[float]] = Field(description="a-priori regions [x0, y0, x1, y1], m")
+    version: int = Field(description="search steps taken (the newest maps' version)")
+    versions: list[int] = Field(description="map version each service vehicle holds")
+    started: bool
+
+
 class StateOut(_Out):
     run_id: str
     status: RunStatus
@@ -230,6 +251,7 @@ class StateOut(_Out):
     links: list[LinkOut]
     partition: PartitionOut
     field: dict[str, Any]
+    search: SearchOut | None = None
 
 
 class EventOut(_Out):

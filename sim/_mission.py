@@ -48,7 +48,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from ._density import Density, GaussianMixture, GridDensity
-from ._engine import METRICS, Observation, Params, SimState, observe, step
+from ._engine import METRICS, Inputs, Observation, Params, SimState, observe, step
 from ._partition import partition
 from ._scenario import Scenario, ScenarioError, SearchSpec
 from ._search import (
@@ -71,7 +71,9 @@ __all__ = [
     "SOURCE_TABLE2",
     "TABLE2_VARIANTS",
     "build_mission",
+    "engine_params",
     "exchange_maps",
+    "mission_metrics",
     "mission_step",
     "simulate_mission",
     "sweep_table2",
@@ -295,12 +297,14 @@ def _priority(cache: dict[int, GridDensity], maps: Mapping[int, ProbabilityMaps]
 
 
 def mission_step(state: MissionState, mp: MissionParams, rng: np.random.Generator,
-                 coverage: Params | None = None) -> MissionState:
+                 coverage: Params | None = None, inputs: Inputs | None = None
+                 ) -> MissionState:
     """Search (when due), push the maps (when due), one coverage step (module docstring).
 
-    ``coverage``: the service vehicles' params if the caller changed them (events); their
-    ``densities`` are replaced by the maps' priorities. The new state's ``coverage.last`` is
-    the observation at ``t_k`` and ``last_metrics`` its mission metrics.
+    ``coverage``: the service vehicles' params if the caller changed them (events, operator
+    edits); their ``densities`` are replaced by the maps' priorities. ``inputs``: poses of
+    external service vehicles (:func:`sim.step`). The new state's ``coverage.last`` is the
+    observation at ``t_k`` and ``last_metrics`` its mission metrics.
     """
     k = state.coverage.k
     search = state.search
@@ -320,15 +324,25 @@ def mission_step(state: MissionState, mp: MissionParams, rng: np.random.Generato
         _priority(cache, maps, v, mp)
     mid = MissionState(coverage=state.coverage, search=search, versions=versions, maps=maps,
                        priority=cache, last_metrics=state.last_metrics)
-    base = mp.coverage if coverage is None else replace(coverage, density=mp.exact)
-    params = replace(base, densities=tuple(cache[int(v)] for v in versions))
-    cov = step(state.coverage, None, params, rng)
-    metrics = _mission_metrics(mid, mp, params, cov.last)
+    params = engine_params(mid, mp, coverage)
+    cov = step(state.coverage, inputs, params, rng)
+    metrics = mission_metrics(mid, mp, params, cov.last)
     return replace(mid, coverage=cov, last_metrics=metrics)
 
 
-def _mission_metrics(state: MissionState, mp: MissionParams, params: Params,
-                     obs: Observation | None) -> dict[str, float]:
+def engine_params(state: MissionState, mp: MissionParams, coverage: Params | None = None
+                  ) -> Params:
+    """The service vehicles' engine params in ``state``: ``coverage`` (default
+    ``mp.coverage``) with the exact priority as ``density`` (so the engine's H is
+    ``H_exact``) and each vehicle's priority from the maps it holds as ``densities``."""
+    base = mp.coverage if coverage is None else coverage
+    return replace(base, density=mp.exact,
+                   densities=tuple(state.priority[int(v)] for v in state.versions))
+
+
+def mission_metrics(state: MissionState, mp: MissionParams, params: Params,
+                    obs: Observation | None) -> dict[str, float]:
+    """:data:`MISSION_METRICS` of ``state`` observed as ``obs`` under ``params``."""
     p = state.coverage.positions if obs is None else obs.positions
     h_exact = (obs.metrics["H"] if obs is not None
                else observe(state.coverage, params).metrics["H"])
@@ -383,10 +397,9 @@ def simulate_mission(sc: Scenario, seed: int | None = None, t_final: float | Non
         tracks["ver"].append(s.versions)
 
     def final(s: MissionState) -> None:
-        params = replace(cov_params, density=mp.exact,
-                         densities=tuple(s.priority[int(v)] for v in s.versions))
+        params = engine_params(s, mp, cov_params)
         obs = observe(s.coverage, params)
-        record(s, obs, _mission_metrics(s, mp, params, obs))
+        record(s, obs, mission_metrics(s, mp, params, obs))
 
     stopped = "t_final"
     ev = 0
@@ -409,8 +422,7 @@ def simulate_mission(sc: Scenario, seed: int | None = None, t_final: float | Non
             progress(state.t, t_end)
     if progress is not None:
         progress(state.t, t_end)
-    final_params = replace(cov_params, density=mp.exact,
-                           densities=tuple(state.priority[int(v)] for v in state.versions))
+    final_params = engine_params(state, mp, cov_params)
     return rec.result(sc, run_seed, state.coverage, final_params, stopped, search={
         "positions": np.array(tracks["sp"]), "headings": np.array(tracks["sh"]),
         "versions": np.array(tracks["ver"]), "targets": mp.targets.copy(),

@@ -320,3 +320,43 @@ def test_console_page_assets_and_cells(client):
     labels = raster["labels"]
     assert raster["method"] == "raster" and len(labels) <= 32 and len(labels[0]) <= 32
     assert {v for row in labels for v in row} <= {-2, -1, 0, 1, 2, 3}
+
+
+def test_a_search_mission_runs_live_like_headless(client):
+    """A scenario with a `search` section runs the chapter 6 mission live: same seed, same
+    steps as `sim.simulate` headless; the state carries the search side and the metrics
+    the mission's."""
+    import numpy as np
+
+    import sim
+
+    sc = sim.load_preset("ch6-lab").with_overrides({"search.start_delay": 1.0})
+    body = sc.model_dump(mode="json", by_alias=True)
+    run = client.post("/api/runs", json={"scenario": body, "seed": 3}).json()
+    rid = run["id"]
+    assert client.post(f"/api/runs/{rid}/step", json={"steps": 30}).status_code == 200
+    st = client.get(f"/api/runs/{rid}/state").json()
+    ref = sim.simulate(sc, seed=3, t_final=3.0)
+    assert st["step"] == ref.steps == 30
+    np.testing.assert_allclose([a["p"] for a in st["agents"]], ref.positions[-1], atol=1e-9)
+    assert st["metrics"]["H_exact"] == pytest.approx(ref.metrics["H_exact"][-1], rel=1e-9)
+    assert st["metrics"]["map_entropy"] == pytest.approx(ref.metrics["map_entropy"][-1])
+    s = st["search"]
+    # decisions every 0.2 s = 2 steps from t = 1 s: steps 10, 12, ..., 28
+    assert s["started"] and s["version"] == 10 and len(s["targets"]) == 3
+    np.testing.assert_allclose([v["p"] for v in s["vehicles"]], ref.search["positions"][-1])
+    horizon = sc.search.horizon
+    for v in s["vehicles"]:
+        assert len(v["plan"]) == horizon + 1 and v["plan"][0] == v["p"]
+    assert st["peaks"] == []  # the priority is the maps', not editable peaks
+    r = client.put(f"/api/runs/{rid}/density",
+                   json={"peaks": [{"mean": [1, 1], "sigma": 0.3, "weight": 1}]})
+    assert r.status_code == 409
+    rows = client.get(f"/api/runs/{rid}/metrics").json()
+    assert len(rows) == 31 and rows[-1]["detected_targets"] == ref.metrics["detected_targets"][-1]
+    # operator edits still apply to the service vehicles
+    r = client.patch(f"/api/runs/{rid}/agents/{st['agents'][0]['id']}", json={"health": 0.5})
+    assert r.status_code == 200 and r.json()["agents"][0]["health"] == 0.5
+    # a plain run has no search side
+    plain = make_run(client)
+    assert client.get(f"/api/runs/{plain['id']}/state").json()["search"] is None
