@@ -36,11 +36,13 @@ choices: |-
     (990, 300), (990, 700), (900, 990), (500, 990), (100, 990), (10, 700), (10, 300);
     gains (not in the source) k1 = 0.01, k2 = 1 1/s (with k1 = 0.002 the law,
     proportional to M_i, left the vehicles far from the targets almost still); v_max = 10 m/s.
-  - Measured (25 seeds, sim._mission.sweep_table2): H(240 s) = 1.348e6 +- 0.25e6 with
-    search vs 1.604e6 for ch6-sim-nosearch (16 % lower; the source claims about 25 %),
-    2.32 of 3 targets detected on average. With the source's eps = 0.1 single runs can
-    lose to the a-priori maps (seed 1: false alarms pull an undetected target's map onto
-    wrong cells).
+  - Measured (25 seeds 0-24, random targets, `covcon sweep ch6-sim --seeds 25`): H(240 s)
+    = 1.463e6 +- 0.33e6 with search vs 1.872e6 +- 0.26e6 for ch6-sim-nosearch (21.9 %
+    lower; the source claims about 25 %), 2.32 of 3 targets detected on average; ranges
+    200 m 21.6 %, heterogeneous 20.6 %, 100 m and 75 m 20.0 % (identical: with ten vehicles
+    on 1 km^2 no service vehicle is within 100 m of another, so maps only come from the
+    search UAVs). With the source's eps = 0.1 single runs can lose to the a-priori maps
+    (false alarms pull an undetected target's map onto wrong cells).
   - dt = 0.5 s; partition raster 128 pixels (7.8 m, about a map cell) to keep a 240 s run
     within seconds. H is measured with the exact priority (Gaussians at the true targets)
     on the Voronoi of the true positions, in this engine's units (m^3): compare Table 2 by
