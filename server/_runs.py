@@ -297,23 +297,23 @@ class LiveRun:
         return snap
 
     # --- operator commands (run on the worker via submit) -----------------------------------
-    def cmd_start(self) -> None:
+    def cmd_start(self, source: str = "rest") -> None:
         if self.status not in ("created", "paused"):
             raise Conflict(f"cannot start a run that is {self.status}")
         self._set_status("running")
-        self._event("rest", "start", {})
+        self._event(source, "start", {})
 
-    def cmd_pause(self) -> None:
+    def cmd_pause(self, source: str = "rest") -> None:
         if self.status != "running":
             raise Conflict(f"cannot pause a run that is {self.status}")
         self._set_status("paused")
-        self._event("rest", "pause", {})
+        self._event(source, "pause", {})
 
-    def cmd_stop(self) -> None:
+    def cmd_stop(self, source: str = "rest") -> None:
         if self.status not in LIVE:
             raise Conflict(f"cannot stop a run that is {self.status}")
         self._set_status("stopped")
-        self._event("rest", "stop", {})
+        self._event(source, "stop", {})
 
     def cmd_step(self, steps: int) -> None:
         if self.status not in ("created", "paused"):
@@ -330,7 +330,7 @@ class LiveRun:
                 batch = []
         self._commit(batch)
 
-    def cmd_reset(self) -> None:
+    def cmd_reset(self, source: str = "rest") -> None:
         if self.status == "running":
             raise Conflict("pause or stop the run before resetting it")
         self.epoch += 1
@@ -338,7 +338,16 @@ class LiveRun:
         self.store.update_run(self.id, epoch=self.epoch, t=0.0, steps=0)
         self._store_initial()
         self._set_status("paused")
-        self.refresh("rest", "reset", {"epoch": self.epoch})
+        self.refresh(source, "reset", {"epoch": self.epoch})
+
+    def cmd_speed(self, speed: float | str, source: str = "rest") -> None:
+        """Change the run's pace: simulated seconds per wall second, or "max"."""
+        if speed != "max" and (isinstance(speed, bool) or not isinstance(speed, int | float)
+                                or not (math.isfinite(speed) and 0 < speed <= 1000)):
+            raise FieldError(["body", "speed"], "speed must be in (0, 1000] or \"max\"")
+        self.speed = speed if speed == "max" else float(speed)
+        self.record["speed"] = self.speed
+        self._event(source, "speed", {"speed": self.speed})
 
     def _require_live(self) -> None:
         if self.status not in LIVE:
