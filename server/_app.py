@@ -50,6 +50,7 @@ class _State:
         self.sweeps: SweepManager | None = None
         self.api_url = f"http://{settings.host}:{settings.port}"
         self.viser_url: str | None = None
+        self.view: Any = None  # server._view.View while the 3D view runs
         self.zenoh_info: dict[str, Any] = {"enabled": False}
 
 
@@ -110,9 +111,19 @@ def _lifespan(ctx: _State):
             sc = sim.load_preset(ctx.settings.default_preset)
             ctx.runs.create(sc, seed=None, fleet=None, speed=1.0,
                             preset=ctx.settings.default_preset)
+        if ctx.settings.viser:
+            from ._view import View
+
+            ctx.view = await asyncio.to_thread(
+                lambda: View(ctx.runs, port=ctx.settings.viser_port).start())
+            ctx.viser_url = ctx.view.url  # the port Viser really took
+            print(f"CovCon 3D view: {ctx.viser_url}/", flush=True)
         try:
             yield
         finally:
+            if ctx.view is not None:
+                await asyncio.to_thread(ctx.view.close)
+                ctx.view, ctx.viser_url = None, None
             await asyncio.to_thread(ctx.runs.close)
             ctx.sweeps.close()
             ctx.store.close()
@@ -231,6 +242,27 @@ def _api_router() -> APIRouter:
                 "console_url": ctx.api_url + "/", "viser_url": ctx.viser_url,
                 "zenoh": ctx.zenoh_info, "db": str(ctx.settings.db),
                 "auth": bool(ctx.settings.token)}
+
+    # --- the 3D view ----------------------------------------------------------------------
+    def _view_out(ctx: _State) -> dict:
+        v = ctx.view
+        return {"enabled": v is not None, "viser_url": ctx.viser_url,
+                "following": None if v is None else v.following,
+                "run_id": None if v is None else v.run_id}
+
+    @r.get("/view", response_model=S.ViewOut, operation_id="get_view")
+    async def get_view(ctx: Ctx) -> dict:
+        return _view_out(ctx)
+
+    @r.put("/view", response_model=S.ViewOut, operation_id="put_view", dependencies=[Auth])
+    async def put_view(body: S.ViewFollow, ctx: Ctx) -> dict:
+        """Make the 3D view draw this live run (null: the newest live run)."""
+        if ctx.view is None:
+            raise HTTPException(409, "the 3D view is off (--no-viser)")
+        if body.run_id is not None:
+            _run(ctx, body.run_id)  # 404 unknown, 409 stored-only
+        ctx.view.follow(body.run_id)
+        return _view_out(ctx)
 
     # --- presets and scenarios ----------------------------------------------------------
     @r.get("/presets", response_model=list[S.PresetOut], operation_id="list_presets")

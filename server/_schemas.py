@@ -131,6 +131,12 @@ class StepRequest(_In):
     steps: int = Field(1, ge=1, le=MAX_STEPS_PER_REQUEST)
 
 
+class ViewFollow(_In):
+    """Which live run the 3D view draws: one run's id, or null for the newest live run."""
+
+    run_id: Annotated[str, Field(min_length=1, max_length=64)] | None = None
+
+
 class SweepCreate(_In):
     model_config = ConfigDict(extra="forbid", json_schema_extra={
         "examples": [{"preset": "ch3-s1", "count": 4, "overrides": {"t_final": 5}}]})
@@ -272,6 +278,13 @@ class SweepOut(_Out):
 class HealthOut(_Out):
     status: Literal["ok"]
     version: str
+
+
+class ViewOut(_Out):
+    enabled: bool = Field(description="false when the server runs without the 3D view")
+    viser_url: str | None
+    following: str | None = Field(description="the run asked for (null: the newest live)")
+    run_id: str | None = Field(description="the run drawn now")
 
 
 class ConfigOut(_Out):

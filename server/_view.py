@@ -131,7 +131,8 @@ def prism(polygon: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
         if None in ids:
             continue
         a, b, cc = ids
-        if np.cross(poly[b] - poly[a], poly[cc] - poly[a]) < 0:
+        u, w = poly[b] - poly[a], poly[cc] - poly[a]
+        if u[0] * w[1] - u[1] * w[0] < 0:  # make every cap counter-clockwise
             b, cc = cc, b
         faces.append((a + k, b + k, cc + k))  # top
         faces.append((a, cc, b))  # bottom
@@ -227,6 +228,11 @@ class View:
             self.runs.get(run_id)  # NotFound for unknown / stored-only runs
         self._follow = run_id
         self._set_gui("run", run_id or NEWEST)
+
+    @property
+    def following(self) -> str | None:
+        """The run asked for (None: the newest live run)."""
+        return self._follow
 
     @property
     def run_id(self) -> str | None:
