@@ -327,7 +327,7 @@ class View:
                                                             color=(75, 85, 99))
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
         self.server.initial_camera.look_at = (cx, cy, 0.0)
-        self.server.initial_camera.position = (cx, cy - 1.1 * self.L, 0.9 * self.L)
+        self.server.initial_camera.position = (cx, cy - 0.75 * self.L, 0.7 * self.L)
 
     def _draw(self, run: LiveRun, snap: dict, obs: sim.Observation,
               params: sim.Params) -> None:

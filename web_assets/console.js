@@ -12,6 +12,7 @@ let state = null;        // latest streamed state
 let cells = null;        // latest cells payload
 let history = { t: [], H: [], d: [] };
 let drag = null;         // peak being dragged: {index, mean}
+let viewOn = false;      // the server runs the 3D view (Viser)
 
 async function api(method, path, body) {
   const opts = { method, headers: {} };
@@ -105,6 +106,7 @@ function select(id) {
   ws.onmessage = (ev) => onState(JSON.parse(ev.data));
   ws.onclose = () => { if (current === id) ws = null; };
   api("GET", `/runs/${id}/state`).then(onState).catch(() => {});
+  if (viewOn) api("PUT", "/view", { run_id: id }).catch(() => {});  // the 3D view follows
   for (const tr of $("runs").querySelectorAll("tr")) tr.classList.toggle("sel", tr.dataset.id === id);
 }
 
@@ -332,7 +334,23 @@ async function pollSweep(id) {
   else say("sweep-msg", sw.status === "finished" ? `finished: ${sw.total} seeds` : `${sw.status}: ${sw.error || ""}`);
 }
 
+// --- the 3D view ----------------------------------------------------------------------------
+async function loadView() {
+  const cfg = await api("GET", "/config");
+  if (!cfg.viser_url) {
+    $("view3d").hidden = true;
+    $("view-open").hidden = true;
+    say("view-msg", "the 3D view is off (the server runs with --no-viser)");
+    return;
+  }
+  viewOn = true;
+  $("view3d").src = cfg.viser_url + "/";
+  $("view-open").href = cfg.viser_url + "/";
+  if (current) api("PUT", "/view", { run_id: current }).catch(() => {});
+}
+
 // --- start ----------------------------------------------------------------------------------
+loadView().catch((e) => say("view-msg", e.message));
 loadPresets().catch((e) => say("create-msg", e.message));
 loadStored().catch(() => {});
 refreshRuns();

@@ -1,0 +1,177 @@
+"""The console in a real headless Chromium (Debian's, driven by Playwright) against a real
+``covcon serve`` with its 3D view.
+
+Screenshots go to a temporary directory; with ``COVCON_README_SHOTS=1`` they are also written
+to ``docs/img/console.png`` and ``docs/img/view.png`` (the README's pictures).
+"""
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import httpx
+import pytest
+
+from .conftest import free_port, wait_for
+
+CHROMIUM = os.environ.get("COVCON_CHROMIUM", "/usr/bin/chromium")
+ROOT = Path(__file__).resolve().parents[2]
+
+if not Path(CHROMIUM).exists():
+    pytest.skip(f"no Chromium at {CHROMIUM} (Debian: apt-get install chromium; .ci/run "
+                f"installs it)", allow_module_level=True)
+playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+pytest.importorskip("viser")
+
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        # software WebGL, so the 3D view renders without a GPU
+        "--enable-unsafe-swiftshader", "--use-angle=swiftshader"]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("browser")
+    port, vport = free_port(), free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
+         str(tmp / "b.sqlite"), "--viser-port", str(vport), "--no-zenoh",
+         "--no-default-run"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"}, cwd=ROOT)
+    base = f"http://127.0.0.1:{port}"
+
+    def up():
+        try:
+            return httpx.get(base + "/api/health", timeout=0.5).status_code == 200
+        except httpx.HTTPError:
+            return proc.poll() is not None and pytest.fail(proc.stdout.read())
+
+    try:
+        wait_for(up, timeout=60)
+        yield base
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    profile = tempfile.mkdtemp(prefix="covcon-chromium-")
+    with playwright.sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM, args=ARGS, headless=True,
+            viewport={"width": 1500, "height": 1000})
+        try:
+            yield ctx
+        finally:
+            ctx.close()
+            shutil.rmtree(profile, ignore_errors=True)
+
+
+@pytest.fixture
+def shots(tmp_path):
+    out = [tmp_path]
+    if os.environ.get("COVCON_README_SHOTS"):
+        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
+        out.append(ROOT / "docs" / "img")
+    return out
+
+
+def test_console_runs_a_preset_with_live_metrics_and_the_3d_view(server, browser, shots):
+    page = browser.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(f"pageerror: {exc}"))
+    page.on("console", lambda m: m.type == "error" and errors.append(f"console: {m.text}"))
+    page.on("response", lambda r: r.status >= 400 and errors.append(f"{r.status} {r.url}"))
+    page.goto(server + "/")
+    page.wait_for_selector("#preset option[value='ch3-s1']", state="attached")
+    page.select_option("#preset", "ch3-s1")
+    page.select_option("#speed", "1")
+    page.click("#create")
+    page.wait_for_selector("#runs tbody tr.sel")
+    rid = page.text_content("#run-title")
+    page.click("button[data-cmd='start']")
+    page.wait_for_selector("#runs .badge.running")
+
+    def t_now() -> float:
+        m = re.search(r"t = ([\d.]+) s, H = ([\d.e+-]+)", page.text_content("#t-now") or "")
+        return float(m.group(1)) if m else -1.0
+
+    page.wait_for_function("() => /t = [1-9]/.test(document.getElementById('t-now')"
+                           ".textContent)", timeout=20000)
+    first = t_now()
+    page.wait_for_timeout(700)
+    assert t_now() > first  # the metrics keep coming
+    points = page.evaluate("() => history.t.length")
+    assert points > 5  # the H(t) chart has a line
+    assert page.locator("#agents tbody tr").count() == 10  # ch3-s1's team
+    page.click("button[data-cmd='pause']")
+    page.wait_for_selector("#runs .badge.paused")
+    # the 3D view: Viser in the iframe, drawing the selected run
+    wait_for(lambda: httpx.get(server + "/api/view").json()["run_id"] == rid, timeout=10)
+    frame = page.frame_locator("#view3d")
+    canvas = frame.locator("canvas").first
+    canvas.wait_for(state="attached", timeout=30000)
+    box = canvas.bounding_box()
+    assert box and box["width"] > 100 and box["height"] > 100
+    _dismiss(frame)
+    page.wait_for_timeout(1500)  # let the scene arrive and render once
+    for d in shots:
+        page.screenshot(path=str(d / "console.png"), full_page=True)
+    assert not errors, errors
+
+    view = browser.new_page()
+    view.set_viewport_size({"width": 1280, "height": 800})
+    view.on("pageerror", lambda exc: errors.append(f"view pageerror: {exc}"))
+    view.goto(httpx.get(server + "/api/config").json()["viser_url"] + "/")
+    view.locator("canvas").first.wait_for(state="attached", timeout=30000)
+    _dismiss(view)
+    view.wait_for_timeout(2500)
+    for d in shots:
+        view.screenshot(path=str(d / "view.png"))
+    assert (shots[0] / "view.png").stat().st_size > 10_000
+    assert not errors, errors
+    page.close()
+    view.close()
+
+
+def _dismiss(page) -> None:
+    """Close Viser's "software WebGL" notice (this machine has no GPU) for the pictures."""
+    try:
+        page.locator(".mantine-Notification-closeButton").first.click(timeout=3000)
+    except playwright.Error:
+        pass
+
+
+def test_console_without_the_3d_view_says_so(tmp_path, browser):
+    port = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
+         str(tmp_path / "n.sqlite"), "--no-viser", "--no-zenoh", "--no-default-run"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        def up():
+            try:
+                return httpx.get(base + "/api/health", timeout=0.5).status_code == 200
+            except httpx.HTTPError:
+                return False
+        wait_for(up, timeout=60)
+        page = browser.new_page()
+        page.goto(base + "/")
+        page.wait_for_function("() => document.getElementById('view-msg').textContent"
+                               ".includes('--no-viser')")
+        assert page.locator("#view3d").is_hidden()
+        page.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
