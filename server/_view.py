@@ -170,7 +170,7 @@ class View:
     """
 
     def __init__(self, runs: RunManager, host: str = "127.0.0.1", port: int = 8080,
-                 rate: float = 40.0, trail_s: float = 10.0) -> None:
+                 rate: float = 50.0, trail_s: float = 10.0) -> None:
         self.runs = runs
         self.host = host
         self.requested_port = port

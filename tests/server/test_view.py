@@ -8,11 +8,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-pytest.importorskip("viser")
+from server._app import create_app
 
-from server._app import create_app  # noqa: E402
-
-from .conftest import SMALL, free_port, settings, wait_for  # noqa: E402
+from .conftest import SMALL, free_port, settings, wait_for
 
 
 @pytest.fixture
