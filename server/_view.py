@@ -226,8 +226,9 @@ class View:
         """Draw this live run from now on (None: always the newest live run)."""
         if run_id is not None:
             self.runs.get(run_id)  # NotFound for unknown / stored-only runs
-        self._follow = run_id
-        self._set_gui("run", run_id or NEWEST)
+        with self._lock:
+            self._follow = run_id
+            self._update_runs_dropdown()
 
     @property
     def following(self) -> str | None:
@@ -411,16 +412,23 @@ class View:
                     continue
                 v, f = fan(poly, z)
                 col = tuple(int(x) for x in PALETTE[active[k] % len(PALETTE)])
-                self._put(name, lambda v=v, f=f, col=col, name=name:
-                          self.server.scene.add_mesh_simple(
-                              f"/{name}", v, f, color=col, opacity=0.45, side="double",
-                              material="toon3"), vertices=v.astype(np.float32),
-                          faces=f.astype(np.uint32), color=col)
+                h = self.nodes.get(name)
+                if h is None:
+                    self.nodes[name] = self.server.scene.add_mesh_simple(
+                        f"/{name}", v, f, color=col, opacity=0.45, side="double",
+                        material="toon3")
+                    continue
+                # only what changed: each assignment is a message to every client
+                if len(h.vertices) != len(v):
+                    h.faces = f.astype(np.uint32)
+                h.vertices = v.astype(np.float32)
+                if h.color != col:
+                    h.color = col
             for k in range(len(c.polygons), self._cell_count):
                 self._drop(f"cells/{k}")
             self._cell_count = len(c.polygons)
             self.cell_owner = None
-            self.cell_area = np.array([_area(q) for q in c.polygons])
+            self.cell_area = None  # (raster cells only)
             segs = c.boundary_segments()
         else:
             for k in range(self._cell_count):
@@ -859,9 +867,12 @@ class View:
         if self._follow is not None and self._follow not in ids:
             ids = (*ids, self._follow)
         h = self.gui.get("run")
-        if h is not None and tuple(h.options) != ids:
-            with self._quiet():
+        if h is None:
+            return
+        with self._quiet():
+            if tuple(h.options) != ids:
                 h.options = ids
+            if h.value != (self._follow or NEWEST):
                 h.value = self._follow or NEWEST
 
     def _sync_value(self, name: str, value: Any, force: bool = False) -> None:
@@ -954,13 +965,6 @@ class View:
 
 _BUTTONS = {"play", "pause", "step", "reset", "add_peak", "remove_peak", "hold", "link_set",
             "link_clear"}
-
-
-def _area(poly: np.ndarray) -> float:
-    if len(poly) < 3:
-        return 0.0
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
 
 def _heat(v: np.ndarray) -> np.ndarray:
