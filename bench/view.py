@@ -15,6 +15,7 @@ protocol the browser speaks: zstd-compressed msgpack frames) and measures:
 from __future__ import annotations
 
 import asyncio
+import math
 import os
 import shutil
 import signal
@@ -50,8 +51,10 @@ def names(frame: list[dict]) -> set[str]:
 
 
 async def view_client(url: str, seconds: float = 5.0, trials: int = 20
-                      ) -> tuple[float, list[float], bool]:
-    """Scene updates/s received, then drag-to-redrawn-cells latencies (ms)."""
+                      ) -> tuple[float, list[float], list[float]]:
+    """Scene updates/s received; then per peak drag, ms until the client has the redrawn
+    density (the edit's own redraw) and until it has cells re-formed after it (exact
+    Voronoi cells move with the agents, at the run's next step)."""
     import msgspec
     import viser
     import websockets
@@ -75,7 +78,7 @@ async def view_client(url: str, seconds: float = 5.0, trials: int = 20
             updates += "/centroids" in names(frame)  # one per redraw
         rate = updates / (time.monotonic() - t0)
 
-        latencies, cells_with_density = [], True
+        shown, reformed = [], []
         for k in range(trials):
             x, y = (6.0, 14.0) if k % 2 else (14.0, 6.0)
             msg = _messages.TransformControlsUpdateMessage("/peaks/0", (1.0, 0.0, 0.0, 0.0),
@@ -87,16 +90,22 @@ async def view_client(url: str, seconds: float = 5.0, trials: int = 20
                     break
             t = time.perf_counter()
             await ws.send(msgspec.msgpack.encode(msg.as_serializable_dict()))
+            seen_density = False
             while True:
-                if time.perf_counter() - t > 10:
-                    raise RuntimeError("no redrawn density 10 s after a peak drag")
-                got = names(decode(await asyncio.wait_for(ws.recv(), 10)))
-                if "/density" in got:
-                    latencies.append((time.perf_counter() - t) * 1e3)
-                    cells_with_density &= any(n.startswith("/cells/") for n in got)
+                if time.perf_counter() - t > 5:  # counted as lost, shown in the report
+                    shown.append(math.inf) if not seen_density else None
+                    reformed.append(math.inf)
+                    break
+                got = names(decode(await asyncio.wait_for(ws.recv(), 5)))
+                ms = (time.perf_counter() - t) * 1e3
+                if "/density" in got and not seen_density:
+                    seen_density = True
+                    shown.append(ms)  # the edit's own redraw: density, centroids, ...
+                if seen_density and any(n.startswith("/cells/") for n in got):
+                    reformed.append(ms)  # cells re-formed around the moved peak
                     break
             await asyncio.sleep(0.15)
-        return rate, latencies, cells_with_density
+        return rate, shown, reformed
 
 
 def page_load(base: str) -> tuple[float | None, float]:
@@ -162,19 +171,21 @@ def main() -> int:
                          timeout=60).json()["id"]
         time.sleep(1.0)
         s0, w0 = httpx.get(f"{base}/api/runs/{rid}").json()["steps"], time.monotonic()
-        rate, lat, together = asyncio.run(view_client(url))
+        rate, shown, reformed = asyncio.run(view_client(url))
         steps = (httpx.get(f"{base}/api/runs/{rid}").json()["steps"] - s0) / (
             time.monotonic() - w0)
         print(f"\n100 agents, exact Voronoi cells: {rate:.1f} scene updates/s received by a "
               f"Viser client; the run meanwhile at {steps:.1f} steps/s (target 50; the view "
               f"redraws at most once per new state, at most 50 Hz)")
         checks.append(("100 agents: >= 30 scene updates/s", rate >= 30))
-        print(f"peak drag -> redrawn density + cells at the client: median "
-              f"{statistics.median(lat):.1f} ms, p90 {pct(lat, 90):.1f} ms, max "
-              f"{max(lat):.1f} ms over {len(lat)} drags (one engine step: 20 ms); cells in "
-              f"the same batch: {together}")
-        checks.append(("peak drag -> updated cells at the browser <= 50 ms (median)",
-                       statistics.median(lat) <= 50 and together))
+        for label, lat in (("redrawn density + centroids", shown),
+                           ("re-formed cells (the next step)", reformed)):
+            ok = [v for v in lat if math.isfinite(v)]
+            print(f"peak drag -> {label} at the client: median {statistics.median(lat):.1f} "
+                  f"ms, p90 {pct(ok, 90):.1f} ms, max {max(ok):.1f} ms over {len(ok)} "
+                  f"drags, {len(lat) - len(ok)} not shown within 5 s (one engine step: 20 ms)")
+        checks.append(("peak drag -> re-formed cells at the browser <= 50 ms (median)",
+                       statistics.median(reformed) <= 50))
         load, fetch = page_load(base)
         print(f"console assets over HTTP: {fetch:.1f} ms; Chromium load event (3D view "
               f"iframe included): {'n/a (no Chromium)' if load is None else f'{load:.0f} ms'}")

@@ -278,6 +278,7 @@ class View:
         self._glyph_kinds: tuple | None = None
         self._cell_count = 0
         self._last_t = -math.inf
+        self._peak_pos: dict[int, tuple] = {}
 
     def sync(self, force: bool = False) -> bool:
         """Draw the followed run if it changed since the last call; True if it drew."""
@@ -374,7 +375,6 @@ class View:
     def _draw_density(self, snap: dict, params: sim.Params) -> None:
         if snap["peaks"] == self._peaks_drawn and "density" in self.nodes:
             return
-        self._peaks_drawn = snap["peaks"]
         x0, y0, x1, y1 = params.field.bounds
         grid = sim.RasterGrid.for_field(params.field, DENSITY_PIXELS)
         xc, yc = grid.centers()
@@ -393,6 +393,7 @@ class View:
         self._put("density", lambda: self.server.scene.add_image(
             "/density", img, w, h, format="png", position=((ex0 + ex1) / 2, (ey0 + ey1) / 2,
                                                            0.0)), image=img)
+        self._peaks_drawn = snap["peaks"]  # only once drawn: a failed draw is retried
 
     def _draw_cells(self, obs: sim.Observation, params: sim.Params, agents: list) -> None:
         c = obs.cells
@@ -635,10 +636,17 @@ class View:
                 h = self.server.scene.add_transform_controls(
                     f"/{name}", scale=0.12 * self.L, active_axes=(True, True, False),
                     disable_rotations=True, depth_test=False, position=pos)
-                h.on_update(lambda ev, k=k: self._peak_moved(k, ev))
+
+                async def moved(ev: Any, k: int = k) -> None:
+                    # on the event loop, at once: the pose is read before any redraw can
+                    # move the control back to where the run had the peak
+                    self._peak_moved(k, ev)
+                h.on_update(moved)
                 self.nodes[name] = h
-            elif k not in self._dragging:
-                self.nodes[name].position = pos
+                self._peak_pos[k] = pos
+            elif k not in self._dragging and self._peak_pos.get(k) != pos:
+                self.nodes[name].position = pos  # moved by someone else
+                self._peak_pos[k] = pos
         k = len(peaks)
         while f"peaks/{k}" in self.nodes:
             self._drop(f"peaks/{k}")
