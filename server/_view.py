@@ -591,8 +591,9 @@ class View:
                 "/search/vehicles", g, f, batched_wxyzs=wxyz, batched_positions=pos,
                 batched_colors=(217, 70, 239), lod="off"),
                 batched_positions=pos, batched_wxyzs=wxyz)
-        plans = [polyline(np.array([v["p"], *v["plan"]], dtype=float))
-                 for v in veh if v.get("plan")]
+        # a plan starts at its vehicle (SearchVehicleOut.plan)
+        plans = [polyline(np.array(v["plan"], dtype=float))
+                 for v in veh if len(v.get("plan") or ()) >= 2]
         segs = lift(np.concatenate(plans), z) if plans else np.zeros((0, 2, 3))
         self._segments("search/plans", segs, (217, 70, 239), 0.004 * self.L)
         targets = search.get("targets") or []

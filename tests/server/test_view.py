@@ -204,8 +204,8 @@ def test_search_layers_follow_the_chapter_6_snapshot(app):
     values[5, 15] = 1.0
     run.map_layer = lambda: (values, (0.0, 0.0, 10.0, 10.0))
     run.snapshot = {**run.snapshot, "search": {
-        "vehicles": [{"id": "u1", "p": [1, 1], "yaw": 0.5, "plan": [[2, 2], [3, 3]]},
-                     {"id": "u2", "p": [9, 1], "yaw": 2.0, "plan": [[8, 2]]}],
+        "vehicles": [{"id": "u1", "p": [1, 1], "yaw": 0.5, "plan": [[1, 1], [2, 2], [3, 3]]},
+                     {"id": "u2", "p": [9, 1], "yaw": 2.0, "plan": [[9, 1], [8, 2]]}],
         "detected": [True, False], "targets": [[2, 8], [8, 8]],
         "regions": [[1, 7, 3, 9], [7, 7, 9, 9]], "version": 1}}
     run.version += 1
@@ -216,3 +216,28 @@ def test_search_layers_follow_the_chapter_6_snapshot(app):
     assert n["search/targets"].colors.tolist() == [[22, 163, 74], [220, 38, 38]]
     img = n["search/map"].image  # row 0 is the top: the peak at y-row 5 of 20 from the bottom
     assert np.unravel_index(np.argmax(img[..., 3]), img.shape[:2]) == (14, 15)
+
+
+def test_a_live_chapter_6_mission_draws_its_search_vehicles_and_maps(app):
+    """A real ch6-lab run (search from t = 1 s): the view draws its three search vehicles,
+    their look-ahead paths and the maps, and the map layer changes as the search senses."""
+    import sim
+
+    client, view = app
+    # the search UAVs start inside the uncertainty regions, so their reports reshape them
+    sc = sim.load_preset("ch6-lab").with_overrides({
+        "search.start_delay": 1.0,
+        "search.vehicles.positions": [[0.5, 2.0], [2.0, 0.6], [2.1, 2.0]]})
+    rid = make_run(client, sc.model_dump(mode="json", by_alias=True))
+    client.post(f"/api/runs/{rid}/step", json={"steps": 12})
+    run = drawn(view, rid, client)
+    n = view.nodes
+    assert len(n["search/vehicles"].batched_positions) == 3
+    horizon = sc.search.horizon
+    assert len(n["search/plans"].points) == 3 * horizon  # a segment per look-ahead step
+    assert len(n["search/targets"].points) == 3
+    before = n["search/map"].image.copy()
+    client.post(f"/api/runs/{rid}/step", json={"steps": 20})
+    drawn(view, rid, client)
+    assert run.snapshot["search"]["version"] > 1
+    assert not np.array_equal(view.nodes["search/map"].image, before)
