@@ -242,6 +242,14 @@ class Pose:
     yaw: float | None = None  #: heading, rad
     v: tuple[float, float] | None = None  #: planar velocity, m/s
     z: float | None = None  #: altitude, m
+    #: age of the pose when the step uses it, s (now - sender's timestamp). The other
+    #: agents hold this agent as a disc of radius v_max * age in guaranteed partitions
+    #: (A4.3 with real delays instead of whole steps); 0: fresh.
+    age: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.age) and self.age >= 0):
+            raise ValueError(f"pose age must be finite and >= 0, got {self.age!r}")
 
 
 @dataclass(frozen=True)
@@ -465,8 +473,22 @@ class _Views:
     neutral: float
 
 
-def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Views:
-    """Each active agent's own cell from its information vector (Algorithms 1 and 2)."""
+def _ages(params: Params, inputs: Inputs | None) -> np.ndarray | None:
+    """``(N,)`` ages of the external poses in ``inputs`` (s); None when all are fresh."""
+    if inputs is None or not inputs.poses:
+        return None
+    age = np.zeros(len(params.agents))
+    for agent_id, pose in inputs.poses.items():
+        age[params._require(agent_id)] = pose.age
+    return age if age.any() else None
+
+
+def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
+                     ages: np.ndarray | None = None) -> _Views:
+    """Each active agent's own cell from its information vector (Algorithms 1 and 2).
+
+    ages ``(N,)``: age of each external agent's newest pose; the others hold it with
+    r = v_max * age on top of any link delay (its own view stays exact)."""
     n = len(p)
     ar = params.arrays
     active = np.flatnonzero(ar["active"])
@@ -485,6 +507,12 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
     if d is not None:
         d = np.minimum(d, len(history) - 1)  # before enough history: the initial positions
         radius_all = d * params.dt * ar["v_max"][None, :]
+    stale = None
+    if ages is not None:
+        extra = np.broadcast_to(ages * ar["v_max"], (n, n)).copy()
+        np.fill_diagonal(extra, 0.0)
+        radius_all = extra if radius_all is None else np.maximum(radius_all, extra)
+        stale = ages[active] > 0
 
     # Agents with identical incoming delays (and, for 'neighbours', identical visibility)
     # have identical information vectors: one partition serves them all.
@@ -494,6 +522,11 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
         pa = p[active]
         vis = np.linalg.norm(pa[:, None] - pa[None], axis=-1) <= params.comm_range
     keys = sub_d if vis is None else np.concatenate([sub_d, vis.astype(np.int64)], axis=1)
+    if stale is not None and stale.any():
+        # a stale agent sees itself exactly but the others see it as a disc: its view
+        # differs from everyone else's, so it gets a partition of its own
+        own_key = np.where(stale, np.arange(1, active.size + 1), 0)
+        keys = np.concatenate([keys, own_key[:, None]], axis=1)
     if params.densities is not None:
         # agents holding the same density object share one partition
         slot: dict[int, int] = {}
@@ -514,13 +547,9 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
     covered = 0.0
     for gi, members in enumerate(groups):
         row = members[0]
-        if d is not None:
-            drow = sub_d[row]
-            view = history[drow, active]
-            r = radius_all[active[row], active] if kind in ("gv", "gmw") else None
-        else:
-            view = p[active]
-            r = None
+        view = history[sub_d[row], active] if d is not None else p[active]
+        r = (radius_all[active[row], active]
+             if radius_all is not None and kind in ("gv", "gmw") else None)
         sel = np.arange(active.size) if vis is None else np.flatnonzero(vis[row])
         w = None if w_all is None else w_all[active][sel]
         pos = view[sel].copy()
@@ -667,7 +696,7 @@ def _metrics(params: Params, state: SimState, p: np.ndarray, views: _Views
                 vel = g.model.velocity(g.state)
                 lyap += 0.5 * float(np.sum(vel * vel))
     return {
-        "H": _true_cost(params, p, views.team if params.delay_steps is None else None),
+        "H": _true_cost(params, p, views.team if views.radius is None else None),
         "mean_centroid_error": float(err[act].mean()) if act.any() else 0.0,
         "max_centroid_error": float(err[act].max()) if act.any() else 0.0,
         "min_pairwise_distance": min_d,
@@ -688,12 +717,12 @@ def observe(state: SimState, params: Params, inputs: Inputs | None = None) -> Ob
     history = state.history
     if len(history) == 0 or not np.array_equal(history[0], p):
         history = _push(history, p, params)
-    return _observe(state, params, p, history)
+    return _observe(state, params, p, history, _ages(params, inputs))
 
 
-def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray
-             ) -> Observation:
-    views = _cells_for_views(params, p, history)
+def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray,
+             ages: np.ndarray | None = None) -> Observation:
+    views = _cells_for_views(params, p, history, ages)
     u = _commands(params, state, p, state.velocities, views.centroid, views.mass)
     return Observation(t=state.t, positions=p, centroid=views.centroid, mass=views.mass,
                        command=u, metrics=_metrics(params, state, p, views), cells=views.team,
@@ -736,7 +765,7 @@ def step(state: SimState, inputs: Inputs | None, params: Params,
             and np.array_equal(observation.positions, p)):
         obs = observation
     else:
-        obs = _observe(state, params, p, history)
+        obs = _observe(state, params, p, history, _ages(params, inputs))
     groups = []
     ext = np.array([a.external for a in params.agents], dtype=bool)
     for g in state.groups:

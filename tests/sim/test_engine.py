@@ -191,3 +191,47 @@ def test_run_stops_when_h_settles_below_the_threshold():
     h = stopped.metrics["H"]
     assert abs(h[-2] - h[-3]) < 1e-4 <= abs(h[-3] - h[-4])  # the first step below it
     assert stopped.t[-1] < 30.0
+
+
+# --- external poses with a real age (a link measured by the Zenoh bridge) ----------------
+
+def _aged_team(kind="gv"):
+    field = sim.Field.rectangle(0.0, 0.0, 10.0, 10.0)
+    density = sim.GaussianMixture([(3.0, 3.0), (7.0, 7.0)], sigma=1.5)
+    agents = tuple(sim.AgentParams(id=f"a{i}", model=sim.make_model("single"), v_max=2.0,
+                                   external=(i == 2)) for i in range(3))
+    params = sim.Params(field=field, density=density, agents=agents, dt=0.1, kind=kind,
+                        resolution=128)
+    state = sim.initial_state(params, np.array([[2.0, 2.0], [8.0, 3.0], [5.0, 7.0]]))
+    return params, state
+
+
+def test_a_stale_external_pose_is_a_disc_of_v_max_times_age_for_the_others():
+    params, state = _aged_team()
+    pose = sim.Pose(p=(5.0, 7.5), age=0.5)
+    obs = sim.observe(state, params, sim.Inputs(poses={"a2": pose}))
+    assert obs.radius is not None
+    np.testing.assert_allclose(obs.radius[:, 2], [1.0, 1.0, 0.0])  # 2 m/s * 0.5 s; own: 0
+    np.testing.assert_allclose(obs.radius[:, :2], 0.0)
+    p = np.array([[2.0, 2.0], [8.0, 3.0], [5.0, 7.5]])
+    others = sim.partition(p, params.field, params.density, kind="gv",
+                           radii=[0.0, 0.0, 1.0], resolution=128)
+    own = sim.partition(p, params.field, params.density, kind="gv", resolution=128)
+    np.testing.assert_allclose(obs.centroid[:2], others.centroid[:2], atol=1e-9)
+    np.testing.assert_allclose(obs.centroid[2], own.centroid[2], atol=1e-9)
+    assert obs.mass[0] < own.mass[0]  # the disc's neighbourhood is nobody's for sure
+
+
+def test_a_fresh_pose_is_the_plain_partition_and_the_step_uses_the_age():
+    params, state = _aged_team()
+    fresh = sim.observe(state, params, sim.Inputs(poses={"a2": sim.Pose(p=(5.0, 7.5))}))
+    assert fresh.radius is None
+    stale_in = sim.Inputs(poses={"a2": sim.Pose(p=(5.0, 7.5), age=0.5)})
+    nxt = sim.step(state, stale_in, params)
+    assert nxt.last.radius is not None and nxt.last.radius[0, 2] == pytest.approx(1.0)
+
+
+def test_pose_age_must_be_finite_and_not_negative():
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="age"):
+            sim.Pose(p=(1.0, 1.0), age=bad)
