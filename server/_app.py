@@ -51,6 +51,7 @@ class _State:
         self.api_url = f"http://{settings.host}:{settings.port}"
         self.viser_url: str | None = None
         self.zenoh_info: dict[str, Any] = {"enabled": False}
+        self.zenoh: Any = None  # the ZenohBridge when enabled
 
 
 def _ctx(request: Request) -> _State:
@@ -106,6 +107,20 @@ def _lifespan(ctx: _State):
         ctx.store.mark_sweeps_interrupted()
         ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
         ctx.sweeps = SweepManager(ctx.store)
+        if ctx.settings.zenoh:
+            from ._zenoh import ZenohBridge
+
+            bridge = ZenohBridge(ctx.runs, listen=ctx.settings.zenoh_listen,
+                                 config_file=ctx.settings.zenoh_config,
+                                 hold_timeout=ctx.settings.hold_timeout)
+            try:
+                ctx.zenoh = bridge.start()
+            except Exception as exc:  # zenoh.ZError: port taken, bad config file
+                ctx.runs.close()
+                ctx.store.close()
+                raise RuntimeError(f"Zenoh could not start on {bridge.endpoints()}: {exc} "
+                                   f"(see --zenoh-listen, --zenoh-config, --no-zenoh)"
+                                   ) from None
         if ctx.settings.default_preset:
             sc = sim.load_preset(ctx.settings.default_preset)
             ctx.runs.create(sc, seed=None, fleet=None, speed=1.0,
@@ -113,6 +128,8 @@ def _lifespan(ctx: _State):
         try:
             yield
         finally:
+            if ctx.zenoh is not None:
+                await asyncio.to_thread(ctx.zenoh.close)
             await asyncio.to_thread(ctx.runs.close)
             ctx.sweeps.close()
             ctx.store.close()
@@ -229,7 +246,8 @@ def _api_router() -> APIRouter:
                 continue
         return {"version": _version(), "versions": vers, "api_url": ctx.api_url,
                 "console_url": ctx.api_url + "/", "viser_url": ctx.viser_url,
-                "zenoh": ctx.zenoh_info, "db": str(ctx.settings.db),
+                "zenoh": ctx.zenoh.info() if ctx.zenoh is not None else ctx.zenoh_info,
+                "db": str(ctx.settings.db),
                 "auth": bool(ctx.settings.token)}
 
     # --- presets and scenarios ----------------------------------------------------------

@@ -69,6 +69,9 @@ class LiveRun:
         self.epoch: int = record.get("epoch", 0)
         self._cmds: queue.Queue[tuple[Callable[[], Any], Future]] = queue.Queue()
         self._closing = False
+        #: called on the worker once per step, after it and before the new state is
+        #: observed: the Zenoh bridge puts the newest external poses into ``self.poses``
+        self.tick_hook: Callable[[LiveRun], None] | None = None
         self._build()
         self.snapshot: dict = self._snapshot(self.obs)
         self.version = 0
@@ -192,6 +195,9 @@ class LiveRun:
         inputs = self._inputs()
         reuse = self.obs if self.obs_params is self.params else None
         self.state = sim.step(self.state, inputs, self.params, self.rng, observation=reuse)
+        hook = self.tick_hook
+        if hook is not None:
+            hook(self)
         obs = self._observe()
         done = self.state.t >= self.scenario.t_final - 1e-9
         return self.state.k, obs, done, self._traj_rows(obs)

@@ -283,3 +283,101 @@ class ConfigOut(_Out):
     zenoh: dict[str, Any]
     db: str
     auth: bool
+
+
+# --- Zenoh payloads (key space in docs/zenoh.md) ----------------------------------------
+
+Vec3 = tuple[Finite, Finite, Finite]
+
+
+class ZPose(_In):
+    """``covcon/<fleet>/agents/<id>/pose``, vehicle -> console (JSON)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"seq": 12, "t": 1767225600.25, "p": [2.0, 3.5, 0.0], "yaw": 0.3,
+                      "v": [0.1, 0.0, 0.0]}]})
+    seq: int = Field(ge=0, le=2**63 - 1, description="per-sender counter; older ones are "
+                     "dropped")
+    t: Finite = Field(description="sender clock when the pose was measured, unix time, s")
+    p: Vec3 = Field(description="position x, y, z, m")
+    yaw: Finite = Field(0.0, description="heading, rad")
+    v: Vec3 | None = Field(None, description="velocity, m/s")
+
+
+class ZCmd(_Out):
+    """``covcon/<fleet>/agents/<id>/cmd``, console -> vehicle, >= 10 Hz, reliable."""
+
+    seq: int = Field(description="per-agent counter")
+    t: float = Field(description="console clock, unix time, s")
+    mode: Literal["track", "hold"] = Field(description="hold: stop where you are")
+    target: tuple[float, float, float] = Field(description="the agent's centroid (z: its "
+                                               "altitude), m")
+    u: list[float] = Field(description="the coverage law's command for the vehicle model: "
+                           "velocity (m/s), acceleration (m/s^2) or unicycle [v, w]")
+    u_kind: Literal["velocity", "acceleration", "unicycle"]
+    v_max: float = Field(description="speed bound, m/s")
+
+
+class ZAgentState(_Out):
+    """``covcon/<fleet>/agents/<id>/state``, console -> all: the engine's view of one agent."""
+
+    id: str
+    seq: int
+    t: float = Field(description="run time, s")
+    wall: float = Field(description="console clock, unix time, s")
+    p: tuple[float, float, float] = Field(description="m")
+    yaw: float
+    centroid: tuple[float, float]
+    mass: float
+    weight: float = Field(description="MW weight w = sqrt(h / alpha)")
+    radius: float = Field(description="median uncertainty radius the others hold, m")
+    mode: Literal["track", "hold"]
+    source: Literal["simulated", "external"]
+    age: float | None = Field(None, description="age of the newest external pose, s")
+    skew: bool = Field(False, description="the sender's clock is ahead of the console's")
+    alive: bool | None = Field(None, description="liveliness token present (external only)")
+    cell: list[tuple[float, float]] | None = Field(None, description="cell outline when "
+                                                   "the partition is exact")
+
+
+class ZWorld(_Out):
+    """``covcon/<fleet>/world`` (about 2 Hz): a run-level snapshot for displays."""
+
+    run_id: str
+    fleet: str
+    status: RunStatus
+    t: float
+    step: int
+    H: float | None
+    agents: list[dict[str, Any]]
+    field: dict[str, Any]
+    peaks: list[dict[str, Any]]
+    search: dict[str, Any] | None = None
+
+
+class ZMaps(_Out):
+    """``covcon/<fleet>/maps`` (chapter 6 missions): the summed probability maps."""
+
+    run_id: str
+    extent: tuple[float, float, float, float]
+    shape: tuple[int, int]
+    values: list[list[float]]
+
+
+class ZScenario(_Out):
+    """Reply of the queryable ``covcon/<fleet>/scenario``: what a distributed agent needs."""
+
+    run_id: str
+    fleet: str
+    seed: int
+    status: RunStatus
+    scenario: dict[str, Any]
+    ids: list[str]
+    positions: list[tuple[float, float]] = Field(description="the engine's current ones")
+    hold_timeout: float = Field(description="s")
+
+
+ZENOH_MODELS: dict[str, type[BaseModel]] = {
+    "covcon/<fleet>/agents/<id>/pose": ZPose, "covcon/<fleet>/agents/<id>/cmd": ZCmd,
+    "covcon/<fleet>/agents/<id>/state": ZAgentState, "covcon/<fleet>/world": ZWorld,
+    "covcon/<fleet>/maps": ZMaps, "covcon/<fleet>/scenario": ZScenario}

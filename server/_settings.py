@@ -37,7 +37,11 @@ class Settings(BaseSettings):
     viser_port: int = Field(8080, ge=0, le=65535)
     zenoh: bool = True
     zenoh_listen: str = "tcp/127.0.0.1:7447"
-    zenoh_config: Path | None = None
+    zenoh_config: Path | None = Field(None, description="Zenoh JSON5 config for a lab "
+                                      "network (TLS, user/password, access control)")
+    hold_timeout: float = Field(2.0, gt=0, le=3600, allow_inf_nan=False,
+                                description="s without a fresh pose before an external "
+                                "agent is commanded to hold")
     max_body_bytes: int = Field(4_000_000, ge=1024, description="request body limit")
     max_live_runs: int = Field(32, ge=1)
     engine_threads: int = Field(1, ge=1, le=256, description="numba threads per run's "

@@ -4,6 +4,7 @@ The public API is what this module re-exports; everything in ``sim._*`` is priva
 """
 
 from ._cells import Cells, PartitionKind
+from ._control import acceleration_law, velocity_law
 from ._density import Density, GaussianMixture, GridDensity, PixelMoments, Uniform
 from ._engine import (
     METRICS,
@@ -41,6 +42,7 @@ from ._vehicles import (
     Unicycle,
     VehicleModel,
     make_model,
+    unicycle_law,
 )
 
 __all__ = [
@@ -72,6 +74,7 @@ __all__ = [
     "Unicycle",
     "Uniform",
     "VehicleModel",
+    "acceleration_law",
     "add_agent",
     "build",
     "initial_state",
@@ -85,4 +88,6 @@ __all__ = [
     "remove_agent",
     "simulate",
     "step",
+    "unicycle_law",
+    "velocity_law",
 ]

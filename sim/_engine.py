@@ -463,7 +463,7 @@ def _weights(params: Params, kind: str) -> np.ndarray | None:
 class _Views:
     """Each agent's own cell: centroid (N, 2), mass (N,), second moment about p_i (N,);
     radius (N, N) r_j^i or None; the largest view group's cells (for drawing); the mass no
-    agent covers."""
+    agent covers; conventional: those cells are of the true positions without radii."""
 
     centroid: np.ndarray
     mass: np.ndarray
@@ -471,6 +471,7 @@ class _Views:
     radius: np.ndarray | None
     team: Cells | None
     neutral: float
+    conventional: bool = True
 
 
 def _ages(params: Params, inputs: Inputs | None) -> np.ndarray | None:
@@ -512,7 +513,8 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
         extra = np.broadcast_to(ages * ar["v_max"], (n, n)).copy()
         np.fill_diagonal(extra, 0.0)
         radius_all = extra if radius_all is None else np.maximum(radius_all, extra)
-        stale = ages[active] > 0
+        if kind in ("gv", "gmw"):  # only guaranteed partitions use the radii
+            stale = ages[active] > 0
 
     # Agents with identical incoming delays (and, for 'neighbours', identical visibility)
     # have identical information vectors: one partition serves them all.
@@ -572,7 +574,9 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
             team = cells
         covered += cells.mass[own].sum()
     total = team.total_mass if team is not None else 0.0
-    return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0))
+    conventional = d is None and not (stale is not None and stale.any())
+    return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0),
+                  conventional)
 
 
 def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
@@ -696,7 +700,7 @@ def _metrics(params: Params, state: SimState, p: np.ndarray, views: _Views
                 vel = g.model.velocity(g.state)
                 lyap += 0.5 * float(np.sum(vel * vel))
     return {
-        "H": _true_cost(params, p, views.team if views.radius is None else None),
+        "H": _true_cost(params, p, views.team if views.conventional else None),
         "mean_centroid_error": float(err[act].mean()) if act.any() else 0.0,
         "max_centroid_error": float(err[act].max()) if act.any() else 0.0,
         "min_pairwise_distance": min_d,

@@ -1,0 +1,458 @@
+"""The Zenoh bridge: one peer session per server, live runs' agents on the key space.
+
+Key space (docs/zenoh.md): ``covcon/<fleet>/agents/<id>/{pose,cmd,state}``,
+``covcon/<fleet>/{world,maps,scenario}``, liveliness ``covcon/<fleet>/alive/<id>``.
+
+Threads: Zenoh's callback threads validate incoming poses and drop the newest of each
+agent into a latest-value mailbox; the run's worker takes them once per tick (the run's
+``tick_hook``), so engine state is still touched by the worker only. Two bridge threads
+publish: commands (reliable, blocking, a publisher per agent, at ``cmd_rate`` whatever the
+run's dt, plus the link-loss watchdog) and telemetry (latest value wins: dropped under
+congestion, never queued).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+from pydantic import ValidationError
+
+import sim
+
+from . import _schemas as S
+from ._runs import LiveRun, RunManager
+from ._store import LIVE
+
+__all__ = ["LEASE_MS", "SKEW_TOLERANCE", "ZenohBridge", "session_config"]
+
+LEASE_MS = 1000  #: link lease: a dead peer's liveliness tokens go within about 1 s
+SKEW_TOLERANCE = 0.05  #: s; a sender timestamp further ahead of our clock is flagged
+REJECT_REASONS = ("malformed", "non_finite", "unknown_fleet", "unknown_id", "not_external",
+                  "outside_field", "stale_seq")
+
+
+def session_config(*, listen: list[str] | None = None, connect: list[str] | None = None,
+                   config_file: Path | str | None = None, mode: str = "peer") -> zenoh.Config:
+    """A Zenoh config: the lab file when given (it wins: TLS, user/password, ACL live
+    there), else a peer with multicast scouting off and a short lease."""
+    if config_file is not None:
+        cfg = zenoh.Config.from_file(str(config_file))
+        have = json.loads(str(cfg))
+        if listen and not (have.get("listen") or {}).get("endpoints"):
+            cfg.insert_json5("listen/endpoints", json.dumps(listen))
+        if connect and not (have.get("connect") or {}).get("endpoints"):
+            cfg.insert_json5("connect/endpoints", json.dumps(connect))
+        return cfg
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(mode))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("listen/endpoints", json.dumps(listen or []))
+    cfg.insert_json5("connect/endpoints", json.dumps(connect or []))
+    cfg.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    cfg.insert_json5("transport/link/tx/keep_alive", "4")
+    return cfg
+
+
+@dataclass
+class _Link:
+    """The newest accepted pose of one agent."""
+
+    seq: int
+    t: float  # sender clock, s
+    recv: float  # our clock at arrival, s
+    p: tuple[float, float, float]
+    yaw: float
+    v: tuple[float, float] | None
+    skew: bool
+
+
+@dataclass
+class _RunLink:
+    run: LiveRun
+    fleet: str
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    mail: dict[str, _Link] = field(default_factory=dict)
+    alive: set[str] = field(default_factory=set)
+    cmd_pubs: dict[str, Any] = field(default_factory=dict)
+    state_pubs: dict[str, Any] = field(default_factory=dict)
+    cmd_seq: dict[str, int] = field(default_factory=dict)
+    state_seq: int = 0
+    since: dict[str, float] = field(default_factory=dict)  # running + external, not heard
+    pending: set[str] = field(default_factory=set)  # holds submitted, not yet applied
+    version: int = -1
+    next_world: float = 0.0
+    map_version: Any = None
+
+
+class ZenohBridge:
+    """Connects the live runs of a :class:`RunManager` to Zenoh."""
+
+    def __init__(self, runs: RunManager, *, listen: str | None = "tcp/127.0.0.1:7447",
+                 config_file: Path | str | None = None, hold_timeout: float = 2.0,
+                 cmd_rate: float = 20.0, world_rate: float = 2.0) -> None:
+        if not (math.isfinite(hold_timeout) and hold_timeout > 0):
+            raise ValueError("hold timeout must be finite and > 0")
+        self.runs = runs
+        self.hold_timeout = float(hold_timeout)
+        self.cmd_period = 1.0 / cmd_rate
+        self.world_period = 1.0 / world_rate
+        self.config = session_config(listen=[listen] if listen else None,
+                                     config_file=config_file)
+        self.session: zenoh.Session | None = None
+        self.counters: dict[str, int] = {"accepted": 0, "skewed": 0, "cmds": 0,
+                                         "states": 0, "holds": 0,
+                                         **{f"rejected_{r}": 0 for r in REJECT_REASONS}}
+        self._count_lock = threading.Lock()
+        self._links: dict[str, _RunLink] = {}  # run id -> link state
+        self._fleets: dict[str, _RunLink] = {}  # live fleet -> link state
+        self._last_error: str | None = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._decl: list[Any] = []
+        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="zenoh-hold")
+
+    # --- life ------------------------------------------------------------------------
+    def start(self) -> ZenohBridge:
+        self.session = zenoh.open(self.config)
+        s = self.session
+        self._decl = [
+            s.declare_subscriber("covcon/*/agents/*/pose", self._on_pose),
+            s.liveliness().declare_subscriber("covcon/*/alive/*", self._on_alive,
+                                              history=True),
+            s.declare_queryable("covcon/*/scenario", self._on_scenario),
+        ]
+        for name, fn in (("zenoh-cmd", self._cmd_loop), ("zenoh-telemetry", self._tm_loop)):
+            th = threading.Thread(target=fn, name=name, daemon=True)
+            th.start()
+            self._threads.append(th)
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        for th in self._threads:
+            th.join(timeout=5.0)
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for rl in list(self._links.values()):
+            if rl.run.tick_hook is not None:
+                rl.run.tick_hook = None
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    def endpoints(self) -> list[str]:
+        cfg = json.loads(str(self.config))
+        return list((cfg.get("listen") or {}).get("endpoints") or [])
+
+    def info(self) -> dict[str, Any]:
+        """For GET /api/config: where to connect and what the bridge has seen."""
+        with self._count_lock:
+            counters = dict(self.counters)
+        fleets = {}
+        for fleet, rl in list(self._fleets.items()):
+            with rl.lock:
+                mail = dict(rl.mail)
+                alive = sorted(rl.alive)
+            now = time.time()
+            fleets[fleet] = {"run_id": rl.run.id, "alive": alive, "agents": {
+                aid: {"age": max(0.0, now - ln.t), "seq": ln.seq, "skew": ln.skew}
+                for aid, ln in mail.items()}}
+        return {"enabled": True, "mode": "peer", "listen": self.endpoints(),
+                "zid": str(self.session.zid()) if self.session else None,
+                "hold_timeout": self.hold_timeout, "lease_ms": LEASE_MS,
+                "cmd_rate": 1.0 / self.cmd_period, "counters": counters,
+                "last_error": self._last_error, "fleets": fleets}
+
+    def _count(self, key: str, n: int = 1) -> None:
+        with self._count_lock:
+            self.counters[key] = self.counters.get(key, 0) + n
+
+    # --- runs ------------------------------------------------------------------------
+    def _refresh(self) -> dict[str, _RunLink]:
+        """Track the live runs: install the tick hook on new ones, forget gone ones."""
+        fleets: dict[str, _RunLink] = {}
+        live = dict(self.runs.live)
+        for rid, run in live.items():
+            if run.status not in LIVE:
+                continue
+            rl = self._links.get(rid)
+            if rl is None:
+                rl = self._links[rid] = _RunLink(run=run, fleet=run.record["fleet"])
+                run.tick_hook = self._tick
+            fleets[rl.fleet] = rl
+        for rid in [r for r in self._links if r not in live or live[r].status not in LIVE]:
+            rl = self._links.pop(rid)
+            rl.run.tick_hook = None
+            for pub in (*rl.cmd_pubs.values(), *rl.state_pubs.values()):
+                pub.undeclare()
+        self._fleets = fleets
+        return fleets
+
+    def _tick(self, run: LiveRun) -> None:
+        """On the run's worker, once per step: the newest poses become the engine's inputs,
+        each with its age now (skew clamped: a pose from the future is fresh)."""
+        rl = self._links.get(run.id)
+        if rl is None:
+            return
+        with rl.lock:
+            mail = dict(rl.mail)
+        now = time.time()
+        index, agents = run.params.index, run.params.agents
+        for aid in [a for a in run.poses if a not in mail]:
+            run.poses.pop(aid, None)
+        for aid, ln in mail.items():
+            i = index.get(aid)
+            if i is None or not agents[i].external:
+                run.poses.pop(aid, None)
+                continue
+            run.poses[aid] = sim.Pose(p=(ln.p[0], ln.p[1]), yaw=ln.yaw, v=ln.v, z=ln.p[2],
+                                      age=max(0.0, now - ln.t))
+            run.last_seen[aid] = ln.recv
+
+    # --- incoming --------------------------------------------------------------------
+    def _on_pose(self, sample: zenoh.Sample) -> None:
+        recv = time.time()
+        parts = str(sample.key_expr).split("/")
+        if len(parts) != 5:
+            self._count("rejected_malformed")
+            return
+        fleet, aid = parts[1], parts[3]
+        try:
+            msg = S.ZPose.model_validate_json(sample.payload.to_bytes())
+        except ValidationError as exc:
+            finite = any(e["type"] == "finite_number" for e in exc.errors())
+            self._count("rejected_non_finite" if finite else "rejected_malformed")
+            return
+        rl = self._fleets.get(fleet)
+        if rl is None:
+            self._count("rejected_unknown_fleet")
+            return
+        params = rl.run.params
+        i = params.index.get(aid)
+        if i is None:
+            self._count("rejected_unknown_id")
+            return
+        if not params.agents[i].external:
+            self._count("rejected_not_external")
+            return
+        if not bool(params.field.contains(np.array([msg.p[:2]]))[0]):
+            self._count("rejected_outside_field")
+            return
+        skew = msg.t > recv + SKEW_TOLERANCE
+        v = None if msg.v is None else (msg.v[0], msg.v[1])
+        link = _Link(seq=msg.seq, t=min(msg.t, recv), recv=recv, p=msg.p, yaw=msg.yaw, v=v,
+                     skew=skew)
+        with rl.lock:
+            old = rl.mail.get(aid)
+            if old is not None and msg.seq <= old.seq:
+                stale = True
+            else:
+                stale = False
+                rl.mail[aid] = link
+                rl.since.pop(aid, None)
+        self._count("rejected_stale_seq" if stale else "accepted")
+        if skew:
+            self._count("skewed")
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        if len(parts) != 4:
+            return
+        rl = self._fleets.get(parts[1])
+        if rl is None:
+            return
+        with rl.lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                rl.alive.add(parts[3])
+            else:
+                rl.alive.discard(parts[3])
+
+    def _on_scenario(self, query: zenoh.Query) -> None:
+        parts = str(query.key_expr).split("/")
+        rl = self._fleets.get(parts[1]) if len(parts) == 3 else None
+        if rl is None:
+            query.reply_err(json.dumps({"error": "no live run has this fleet"}))
+            return
+        run = rl.run
+        snap = run.snapshot
+        body = {"run_id": run.id, "fleet": rl.fleet, "seed": run.record["seed"],
+                "status": run.status, "scenario": run.record["scenario"],
+                "ids": [a["id"] for a in snap["agents"]],
+                "positions": [a["p"] for a in snap["agents"]],
+                "hold_timeout": self.hold_timeout}
+        query.reply(query.key_expr, json.dumps(body, separators=(",", ":")))
+
+    # --- commands and the watchdog ----------------------------------------------------
+    def _cmd_loop(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                fleets = self._refresh()
+                now = time.time()
+                for rl in fleets.values():
+                    self._watchdog(rl, now)
+                    self._send_cmds(rl, now)
+            except Exception as exc:  # a bad run must not stop the bridge
+                self._count("errors")
+                self._last_error = f"{type(exc).__name__}: {exc}"
+            next_t += self.cmd_period
+            wait = next_t - time.monotonic()
+            if wait < -1.0:
+                next_t = time.monotonic()
+            self._stop.wait(max(wait, 0.0))
+
+    def _send_cmds(self, rl: _RunLink, now: float) -> None:
+        run = rl.run
+        obs, params = run.obs, run.obs_params
+        if len(obs.positions) != len(params.agents):
+            return
+        running = run.status == "running"
+        z = run.snapshot["agents"]
+        for i, a in enumerate(params.agents):
+            if not a.external:
+                continue
+            pub = rl.cmd_pubs.get(a.id)
+            if pub is None:
+                pub = rl.cmd_pubs[a.id] = self.session.declare_publisher(
+                    f"covcon/{rl.fleet}/agents/{a.id}/cmd",
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.REAL_TIME)
+            seq = rl.cmd_seq.get(a.id, -1) + 1
+            rl.cmd_seq[a.id] = seq
+            alt = float(z[i]["z"]) if i < len(z) and z[i]["id"] == a.id else 0.0
+            c = obs.centroid[i]
+            body = {"seq": seq, "t": time.time(),
+                    "mode": a.mode if running else "hold",
+                    "target": [float(c[0]), float(c[1]), alt],
+                    "u": [float(x) for x in obs.command[i]], "u_kind": a.model.command,
+                    "v_max": a.v_max}
+            pub.put(json.dumps(body, separators=(",", ":")))
+            self._count("cmds")
+
+    def _watchdog(self, rl: _RunLink, now: float) -> None:
+        """Hold an external agent whose newest pose is older than the hold timeout (or that
+        was never heard for that long while the run runs). Timestamps decide: a hung loop
+        whose session (and liveliness) lives on is caught too. No automatic resume."""
+        run = rl.run
+        if run.status != "running":
+            rl.since.clear()
+            return
+        with rl.lock:
+            mail = dict(rl.mail)
+        for a in run.params.agents:
+            if not a.external or a.mode != "track" or a.id in rl.pending:
+                continue
+            ln = mail.get(a.id)
+            if ln is not None:
+                age = now - ln.t
+            else:
+                age = now - rl.since.setdefault(a.id, now)
+            if age > self.hold_timeout:
+                rl.pending.add(a.id)
+                self._pool.submit(self._hold, rl, a.id, age)
+
+    def _hold(self, rl: _RunLink, aid: str, age: float) -> None:
+        run = rl.run
+
+        def hold() -> None:
+            i = run.params.index.get(aid)
+            if i is None or run.params.agents[i].mode != "track" or run.status not in LIVE:
+                return
+            run.cmd_mode(aid, "hold", source="zenoh")
+            run._event("zenoh", "link_lost", {"agent": aid, "age": round(age, 3),
+                                              "hold_timeout": self.hold_timeout})
+        try:
+            run.submit(hold, timeout=10.0)
+            self._count("holds")
+        except Exception:
+            self._count("errors")
+        finally:
+            rl.pending.discard(aid)
+
+    # --- telemetry -------------------------------------------------------------------
+    def _tm_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                now = time.time()
+                for rl in list(self._fleets.values()):
+                    if rl.run.version != rl.version:
+                        self._send_states(rl, now)
+                    if now >= rl.next_world:
+                        rl.next_world = now + self.world_period
+                        self._send_world(rl)
+            except Exception as exc:
+                self._count("errors")
+                self._last_error = f"{type(exc).__name__}: {exc}"
+            self._stop.wait(0.005)
+
+    def _pub(self, rl: _RunLink, key: str) -> Any:
+        pub = rl.state_pubs.get(key)
+        if pub is None:
+            pub = rl.state_pubs[key] = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.DROP,
+                reliability=zenoh.Reliability.BEST_EFFORT, priority=zenoh.Priority.DATA)
+        return pub
+
+    def _send_states(self, rl: _RunLink, now: float) -> None:
+        run = rl.run
+        rl.version = run.version
+        snap, obs, params = run.snapshot, run.obs, run.obs_params
+        cells = obs.cells
+        polys = None
+        if cells is not None and cells.polygons is not None:
+            active = [a.id for a in params.agents if a.active]
+            polys = dict(zip(active, cells.polygons, strict=False))
+        with rl.lock:
+            mail = dict(rl.mail)
+            alive = set(rl.alive)
+        rl.state_seq += 1
+        for a in snap["agents"]:
+            aid = a["id"]
+            ext = a["source"] == "external"
+            ln = mail.get(aid)
+            poly = polys.get(aid) if polys is not None else None
+            body = {"id": aid, "seq": rl.state_seq, "t": snap["t"], "wall": now,
+                    "p": [*a["p"], a["z"]], "yaw": a["yaw"], "centroid": a["centroid"],
+                    "mass": a["mass"],
+                    "weight": math.sqrt(a["health"] / a["alpha"]),
+                    "radius": a["uncertainty"], "mode": a["mode"], "source": a["source"],
+                    "age": max(0.0, now - ln.t) if ext and ln is not None else None,
+                    "skew": bool(ln.skew) if ln is not None else False,
+                    "alive": (aid in alive) if ext else None,
+                    "cell": None if poly is None else np.round(poly, 4).tolist()}
+            self._pub(rl, f"covcon/{rl.fleet}/agents/{aid}/state").put(
+                json.dumps(body, separators=(",", ":")))
+        self._count("states", len(snap["agents"]))
+
+    def _send_world(self, rl: _RunLink) -> None:
+        run = rl.run
+        snap = run.snapshot
+        body = {"run_id": run.id, "fleet": rl.fleet, "status": snap["status"], "t": snap["t"],
+                "step": snap["step"], "H": snap["H"],
+                "agents": [{k: a[k] for k in ("id", "p", "z", "yaw", "centroid", "mass",
+                                              "mode", "source", "uncertainty")}
+                           for a in snap["agents"]],
+                "field": snap["field"], "peaks": snap["peaks"], "search": snap.get("search")}
+        self._pub(rl, f"covcon/{rl.fleet}/world").put(json.dumps(body, separators=(",", ":")))
+        layer = getattr(run, "map_layer", None)
+        if layer is None:
+            return
+        got = layer()
+        if got is None:
+            return
+        values, extent = got
+        key = (values.shape, float(values.sum()))
+        if key == rl.map_version:
+            return
+        rl.map_version = key
+        maps = {"run_id": run.id, "extent": [float(x) for x in extent],
+                "shape": list(values.shape), "values": np.round(values, 6).tolist()}
+        self._pub(rl, f"covcon/{rl.fleet}/maps").put(json.dumps(maps, separators=(",", ":")))
