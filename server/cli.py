@@ -179,7 +179,8 @@ def _serve(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in {
         "host": args.host, "port": args.port, "db": args.db, "viser_port": args.viser_port,
         "zenoh_listen": args.zenoh_listen, "zenoh_config": args.zenoh_config,
-        "default_preset": args.preset}.items() if v is not None}
+        "hold_timeout": args.hold_timeout, "default_preset": args.preset}.items()
+        if v is not None}
     if args.no_viser:
         overrides["viser"] = False
     if args.no_zenoh:
@@ -197,6 +198,81 @@ def _serve(args: argparse.Namespace) -> int:
           f"database {settings.db})", flush=True)
     uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="warning")
     return 0
+
+
+def _agent(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from ._agent import VirtualAgent
+
+    agent = VirtualAgent(args.fleet, args.id, args.model, connect=args.connect,
+                         distributed=args.distributed, rate=args.rate,
+                         p0=tuple(args.p) if args.p else None, config_file=args.zenoh_config)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    print(f"covcon agent {args.id} ({args.model}{', distributed' if args.distributed else ''})"
+          f" on covcon/{args.fleet}", flush=True)
+    try:
+        agent.run(stop, duration=args.duration)
+    finally:
+        agent.close()
+    return 0
+
+
+def _swarm(args: argparse.Namespace) -> int:
+    """N ``covcon agent`` processes for the fleet's external agents (a demo)."""
+    import signal
+    import subprocess
+
+    import zenoh
+
+    from ._agent import AGENT_MODELS, fetch_scenario
+    from ._zenoh import session_config
+
+    session = zenoh.open(session_config(connect=args.connect or ["tcp/127.0.0.1:7447"],
+                                        config_file=args.zenoh_config))
+    try:
+        reply = fetch_scenario(session, args.fleet)
+    finally:
+        session.close()
+    if reply is None:
+        raise ValueError(f"no console answers covcon/{args.fleet}/scenario")
+    specs = reply["scenario"]["agents"]
+    external = [(i, s) for i, s in zip(reply["ids"], specs, strict=False)
+                if s.get("source") == "external"]
+    if len(external) < args.count:
+        raise ValueError(f"the run of fleet {args.fleet!r} has {len(external)} external "
+                         f"agents; --count {args.count} needs as many")
+    procs = []
+    for aid, spec in external[:args.count]:
+        model = args.model or spec.get("model", "single")
+        if model not in AGENT_MODELS:
+            raise ValueError(f"agent {aid} is a {model}; pass --model")
+        cmd = [sys.executable, "-m", "server.cli", "agent", "--fleet", args.fleet, "--id", aid,
+               "--model", model, "--rate", str(args.rate)]
+        for ep in args.connect or []:
+            cmd += ["--connect", ep]
+        if args.zenoh_config:
+            cmd += ["--zenoh-config", args.zenoh_config]
+        if args.distributed:
+            cmd.append("--distributed")
+        if args.duration:
+            cmd += ["--duration", str(args.duration)]
+        procs.append(subprocess.Popen(cmd))
+    print(f"covcon swarm: {len(procs)} agents on covcon/{args.fleet}", flush=True)
+
+    def stop(*_: object) -> None:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        codes = [p.wait() for p in procs]
+    except KeyboardInterrupt:
+        stop()
+        codes = [p.wait() for p in procs]
+    return max(codes, default=0) if all(c >= 0 for c in codes) else 0
 
 
 def _positive_int(text: str) -> int:
@@ -245,7 +321,33 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="default tcp/127.0.0.1:7447")
     srv.add_argument("--zenoh-config", default=None, metavar="FILE")
     srv.add_argument("--viser-port", type=int, default=None, metavar="N", help="default 8080")
+    srv.add_argument("--hold-timeout", type=_positive_float, default=None, metavar="S",
+                     help="hold an external agent after this long without a fresh pose "
+                          "(default 2 s, COVCON_HOLD_TIMEOUT)")
     srv.set_defaults(func=_serve)
+
+    for name, text in (("agent", "a virtual vehicle on Zenoh (follows cmd, or --distributed)"),
+                       ("swarm", "start N covcon agent processes for a fleet (a demo)")):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("--fleet", required=True)
+        if name == "agent":
+            p.add_argument("--id", required=True)
+            p.add_argument("--model", choices=["single", "double", "unicycle", "quadrotor"],
+                           default="single")
+            p.add_argument("--p", type=float, nargs=2, metavar=("X", "Y"), default=None,
+                           help="start here (default: the run's position of this agent)")
+        else:
+            p.add_argument("--count", type=_positive_int, required=True)
+            p.add_argument("--model", choices=["single", "double", "unicycle", "quadrotor"],
+                           default=None, help="default: each agent's model in the scenario")
+        p.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
+                       help="console's Zenoh endpoint (default tcp/127.0.0.1:7447)")
+        p.add_argument("--zenoh-config", default=None, metavar="FILE")
+        p.add_argument("--distributed", action="store_true",
+                       help="compute the own cell and control in the vehicle")
+        p.add_argument("--rate", type=_positive_float, default=20.0, help="pose rate, Hz")
+        p.add_argument("--duration", type=_positive_float, default=None, help="s, then exit")
+        p.set_defaults(func=_agent if name == "agent" else _swarm)
 
     pre = sub.add_parser("presets", help="list the built-in scenarios")
     pre.set_defaults(func=_presets)
