@@ -81,7 +81,6 @@ class _RunLink:
     fleet: str
     lock: threading.Lock = field(default_factory=threading.Lock)
     mail: dict[str, _Link] = field(default_factory=dict)
-    alive: set[str] = field(default_factory=set)
     cmd_pubs: dict[str, Any] = field(default_factory=dict)
     state_pubs: dict[str, Any] = field(default_factory=dict)
     cmd_seq: dict[str, int] = field(default_factory=dict)
@@ -114,6 +113,9 @@ class ZenohBridge:
         self._count_lock = threading.Lock()
         self._links: dict[str, _RunLink] = {}  # run id -> link state
         self._fleets: dict[str, _RunLink] = {}  # live fleet -> link state
+        # liveliness by fleet, whether or not a run uses it yet (tokens come first)
+        self._alive: dict[str, set[str]] = {}
+        self._alive_lock = threading.Lock()
         self._last_error: str | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -160,7 +162,7 @@ class ZenohBridge:
         for fleet, rl in list(self._fleets.items()):
             with rl.lock:
                 mail = dict(rl.mail)
-                alive = sorted(rl.alive)
+            alive = sorted(self._alive_in(fleet))
             now = time.time()
             fleets[fleet] = {"run_id": rl.run.id, "alive": alive, "agents": {
                 aid: {"age": max(0.0, now - ln.t), "seq": ln.seq, "skew": ln.skew}
@@ -266,14 +268,16 @@ class ZenohBridge:
         parts = str(sample.key_expr).split("/")
         if len(parts) != 4:
             return
-        rl = self._fleets.get(parts[1])
-        if rl is None:
-            return
-        with rl.lock:
+        with self._alive_lock:
+            ids = self._alive.setdefault(parts[1], set())
             if sample.kind == zenoh.SampleKind.PUT:
-                rl.alive.add(parts[3])
+                ids.add(parts[3])
             else:
-                rl.alive.discard(parts[3])
+                ids.discard(parts[3])
+
+    def _alive_in(self, fleet: str) -> set[str]:
+        with self._alive_lock:
+            return set(self._alive.get(fleet, ()))
 
     def _on_scenario(self, query: zenoh.Query) -> None:
         parts = str(query.key_expr).split("/")
@@ -412,7 +416,7 @@ class ZenohBridge:
             polys = dict(zip(active, cells.polygons, strict=False))
         with rl.lock:
             mail = dict(rl.mail)
-            alive = set(rl.alive)
+        alive = self._alive_in(rl.fleet)
         rl.state_seq += 1
         for a in snap["agents"]:
             aid = a["id"]

@@ -1,0 +1,355 @@
+"""The Zenoh bridge end to end: a real `covcon serve`, vehicles and test clients as other
+processes / sessions on loopback, free ports, multicast scouting off."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import httpx
+import numpy as np
+import pytest
+import zenoh
+
+import sim
+from server._schemas import ZAgentState, ZCmd, ZScenario, ZWorld
+from server._zenoh import session_config
+
+from .conftest import SMALL, free_port, wait_for
+
+HOLD = 2.0  # the server's default hold timeout, s
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("zenoh")
+    port, zport = free_port(), free_port()
+    endpoint = f"tcp/127.0.0.1:{zport}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
+         str(tmp / "z.sqlite"), "--no-viser", "--no-default-run", "--zenoh-listen", endpoint],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    base = f"http://127.0.0.1:{port}"
+
+    def up():
+        try:
+            return httpx.get(base + "/api/health", timeout=0.5).status_code == 200
+        except httpx.HTTPError:
+            return proc.poll() is not None and pytest.fail(proc.stdout.read())
+
+    wait_for(up, timeout=30)
+    yield base, endpoint
+    proc.terminate()
+    proc.wait(timeout=20)
+
+
+@pytest.fixture
+def zs(server):
+    s = zenoh.open(session_config(connect=[server[1]]))
+    yield s
+    s.close()
+
+
+def make_run(base, fleet, external=("a2",), scenario=None, start=True, speed=1.0):
+    sc = json.loads(json.dumps(scenario or SMALL))
+    for a in sc["agents"]:
+        if a.get("id") in external:
+            a["source"] = "external"
+    r = httpx.post(base + "/api/runs", json={"scenario": sc, "fleet": fleet, "start": start,
+                                             "speed": speed})
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def state(base, rid):
+    return httpx.get(f"{base}/api/runs/{rid}/state").json()
+
+
+def agent(base, rid, aid):
+    return next(a for a in state(base, rid)["agents"] if a["id"] == aid)
+
+
+def zinfo(base):
+    return httpx.get(base + "/api/config").json()["zenoh"]
+
+
+def pose(seq, p, t=None):
+    return json.dumps({"seq": seq, "t": time.time() if t is None else t,
+                       "p": [p[0], p[1], 0.0], "yaw": 0.0})
+
+
+class Collector:
+    def __init__(self, session, key):
+        self.items: list[tuple[float, dict]] = []
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample):
+        self.items.append((time.time(), json.loads(sample.payload.to_bytes())))
+
+
+def vehicle(endpoint, fleet, aid, *extra):
+    return subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "agent", "--fleet", fleet, "--id", aid,
+         "--connect", endpoint, *extra], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def test_a_pose_moves_the_agent_and_cmds_arrive_at_10_hz(server, zs):
+    base, endpoint = server
+    rid = make_run(base, "move", speed=1.0)
+    cmds = Collector(zs, "covcon/move/agents/a2/cmd")
+    states = Collector(zs, "covcon/move/agents/*/state")
+    world = Collector(zs, "covcon/move/world")
+    token = zs.liveliness().declare_token("covcon/move/alive/a2")
+    pub = zs.declare_publisher("covcon/move/agents/a2/pose")
+    t0 = time.time()
+    k = 0
+    while time.time() - t0 < 1.5:
+        pub.put(pose(k, (6.0, 6.5)))
+        k += 1
+        time.sleep(0.05)
+    a2 = agent(base, rid, "a2")
+    assert a2["p"] == [6.0, 6.5] and a2["source"] == "external" and a2["mode"] == "track"
+    assert a2["last_seen"] == pytest.approx(time.time(), abs=1.0)
+    window = [c for w, c in cmds.items if w > t0 + 0.5]
+    assert len(window) >= 10 * 0.9, len(window)  # >= 10 Hz over the last second
+    seqs = [c["seq"] for _, c in cmds.items]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    last = ZCmd.model_validate(cmds.items[-1][1])
+    assert last.mode == "track" and last.u_kind == "acceleration" and len(last.u) == 2
+    assert last.target[:2] == pytest.approx(agent(base, rid, "a2")["centroid"], abs=0.5)
+    mine = [ZAgentState.model_validate(s) for _, s in states.items if s["id"] == "a2"]
+    assert mine and mine[-1].p[:2] == (6.0, 6.5) and mine[-1].alive is True
+    assert mine[-1].age is not None and mine[-1].age < 1.0
+    assert world.items and ZWorld.model_validate(world.items[-1][1]).run_id == rid
+    reply = next(iter(zs.get("covcon/move/scenario", timeout=2.0))).ok
+    sc = ZScenario.model_validate_json(reply.payload.to_bytes())
+    assert sc.run_id == rid and sc.ids == ["a0", "a1", "a2", "a3"]
+    info = zinfo(base)
+    assert info["enabled"] and info["listen"] == [endpoint] and info["lease_ms"] <= 1000
+    assert info["fleets"]["move"]["alive"] == ["a2"]
+    # two live runs may not share a fleet
+    r = httpx.post(base + "/api/runs", json={"scenario": SMALL, "fleet": "move"})
+    assert r.status_code == 409
+    token.undeclare()
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_malformed_non_finite_unknown_and_outside_poses_are_rejected(server, zs):
+    base, _ = server
+    rid = make_run(base, "bad")
+    before = zinfo(base)["counters"]
+    p0 = agent(base, rid, "a2")["p"]
+    bad = {
+        "rejected_malformed": [b"not json", b'{"seq": 1}', json.dumps(
+            {"seq": 1, "t": 1.0, "p": [1, 1, 0], "extra": 1})],
+        "rejected_non_finite": [b'{"seq": 2, "t": 1e400, "p": [1, 1, 0]}',
+                                b'{"seq": 3, "t": 1.0, "p": [NaN, 1, 0]}',
+                                b'{"seq": 4, "t": 1.0, "p": [1, Infinity, 0]}'],
+        "rejected_outside_field": [pose(5, (12.0, 5.0)), pose(6, (-0.5, 5.0))],
+    }
+    for payloads in bad.values():
+        for raw in payloads:
+            zs.put("covcon/bad/agents/a2/pose", raw)
+    zs.put("covcon/bad/agents/nobody/pose", pose(7, (5.0, 5.0)))
+    zs.put("covcon/bad/agents/a0/pose", pose(8, (5.0, 5.0)))  # simulated: not external
+    zs.put("covcon/nofleet/agents/a2/pose", pose(9, (5.0, 5.0)))
+
+    def counted():
+        now = zinfo(base)["counters"]
+        return all(now[k] - before[k] >= len(v) for k, v in bad.items()) and \
+            now["rejected_unknown_id"] > before["rejected_unknown_id"] and \
+            now["rejected_not_external"] > before["rejected_not_external"] and \
+            now["rejected_unknown_fleet"] > before["rejected_unknown_fleet"]
+
+    wait_for(counted, timeout=5)
+    time.sleep(0.2)
+    st = state(base, rid)
+    assert st["status"] == "running"  # nothing reached the engine
+    a2 = next(a for a in st["agents"] if a["id"] == "a2")
+    assert a2["p"] == p0 and a2["last_seen"] is None
+    assert zinfo(base)["counters"]["accepted"] == before["accepted"]
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
+def _hold_event(base, rid, aid):
+    evs = httpx.get(f"{base}/api/runs/{rid}/events").json()
+    return next((e for e in evs if e["kind"] == "hold" and e["source"] == "zenoh"
+                 and e["body"]["agent"] == aid), None)
+
+
+def test_link_loss_holds_the_agent_and_only_an_operator_resumes_it(server):
+    """kill -9 and SIGSTOP of virtual vehicles: held within the hold timeout plus one tick
+    of the newest pose (timestamps, not liveliness), cells re-form, no automatic resume."""
+    base, endpoint = server
+    rid = make_run(base, "loss", external=("a2", "a3"))
+    dt = SMALL["dt"]
+    procs = {aid: vehicle(endpoint, "loss", aid, "--model", "double") for aid in ("a2", "a3")}
+    try:
+        wait_for(lambda: all(a["last_seen"] for a in state(base, rid)["agents"]
+                             if a["id"] in procs), timeout=30)
+        time.sleep(0.5)
+        assert all(a["mode"] == "track" for a in state(base, rid)["agents"])
+        procs["a2"].send_signal(signal.SIGKILL)
+        procs["a3"].send_signal(signal.SIGSTOP)
+        t_sig = time.time()
+        wait_for(lambda: _hold_event(base, rid, "a2") and _hold_event(base, rid, "a3"),
+                 timeout=HOLD + 3)
+        st = state(base, rid)
+        for aid in ("a2", "a3"):
+            a = next(x for x in st["agents"] if x["id"] == aid)
+            ev = _hold_event(base, rid, aid)
+            assert a["mode"] == "hold"
+            # measured from the newest pose the console had: 2 s + one tick (+ the 20 Hz
+            # watchdog period)
+            assert ev["wall"] - a["last_seen"] <= HOLD + dt + 0.05 + 0.05, ev
+            assert ev["wall"] - t_sig <= HOLD + dt + 0.2
+        # the cells re-form without them: the simulated pair covers everything
+        assert st["agents"][2]["mass"] == 0 and st["agents"][3]["mass"] == 0
+        assert st["neutral_mass"] == pytest.approx(0.0, abs=1e-9)
+        cells = httpx.get(f"{base}/api/runs/{rid}/cells").json()
+        assert cells["agents"] == ["a0", "a1"]
+        # link back: poses flow again, the agent stays held
+        procs["a3"].send_signal(signal.SIGCONT)
+        seen = agent(base, rid, "a3")["last_seen"]
+        wait_for(lambda: agent(base, rid, "a3")["last_seen"] > seen + 0.5, timeout=10)
+        assert agent(base, rid, "a3")["mode"] == "hold"
+        r = httpx.post(f"{base}/api/runs/{rid}/agents/a3/resume")
+        assert r.status_code == 200
+        time.sleep(HOLD + 0.5)
+        assert agent(base, rid, "a3")["mode"] == "track"  # fresh poses: not re-held
+        assert agent(base, rid, "a2")["mode"] == "hold"
+    finally:
+        for p in procs.values():
+            p.send_signal(signal.SIGCONT)
+            p.kill()
+            p.wait()
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_a_hung_loop_with_a_live_session_is_caught_by_timestamps(server, zs):
+    """The vehicle's session (and its liveliness token) lives on and keeps sending, but the
+    pose timestamps stop advancing: held all the same, its clock skew flagged."""
+    base, _ = server
+    rid = make_run(base, "hung")
+    token = zs.liveliness().declare_token("covcon/hung/alive/a2")
+    pub = zs.declare_publisher("covcon/hung/agents/a2/pose")
+    frozen = time.time()
+    stop = threading.Event()
+
+    def loop():
+        k = 0
+        while not stop.is_set():
+            pub.put(pose(k, (6.0, 6.0), t=frozen))
+            k += 1
+            time.sleep(0.05)
+    th = threading.Thread(target=loop)
+    th.start()
+    try:
+        wait_for(lambda: _hold_event(base, rid, "a2"), timeout=HOLD + 3)
+        ev = _hold_event(base, rid, "a2")
+        assert ev["wall"] - frozen <= HOLD + SMALL["dt"] + 0.1
+        assert zinfo(base)["fleets"]["hung"]["alive"] == ["a2"]  # liveliness alone: fine
+        # a sender clock ahead of ours is clamped (age 0) and flagged
+        before = zinfo(base)["counters"]["skewed"]
+        zs.put("covcon/hung/agents/a2/pose", pose(10**6, (6.0, 6.0), t=time.time() + 5.0))
+        wait_for(lambda: zinfo(base)["counters"]["skewed"] > before, timeout=5)
+        assert zinfo(base)["fleets"]["hung"]["agents"]["a2"]["skew"] is True
+    finally:
+        stop.set()
+        th.join()
+        token.undeclare()
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_no_command_is_lost_while_telemetry_floods(server, zs):
+    base, _ = server
+    big = {**SMALL, "agents": [{"id": f"a{i}", "model": "double", "p": [0.5 + (i % 8) * 1.2,
+                                                                        0.5 + (i // 8) * 1.5]}
+                               for i in range(40)], "dt": 0.02}
+    ids = [a["id"] for a in big["agents"]]
+    rid = make_run(base, "flood", external=ids, scenario=big)
+    cmds = Collector(zs, "covcon/flood/agents/a5/cmd")
+    states = Collector(zs, "covcon/flood/agents/*/state")
+    pubs = [zs.declare_publisher(f"covcon/flood/agents/{a}/pose") for a in ids]
+    junk = b"x" * 60_000
+    stop = threading.Event()
+
+    def flood():  # every vehicle at 50 Hz plus 60 kB junk frames as fast as they go
+        k = 0
+        while not stop.is_set():
+            for i, p in enumerate(pubs):
+                p.put(pose(k, big["agents"][i]["p"]))
+            for _ in range(20):
+                zs.put("covcon/flood/junk", junk)
+            k += 1
+            time.sleep(0.02)
+    th = threading.Thread(target=flood)
+    th.start()
+    time.sleep(3.0)
+    stop.set()
+    th.join()
+    time.sleep(0.3)
+    seqs = [c["seq"] for _, c in cmds.items]
+    assert len(seqs) >= 10 * 2.5
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # none lost, none reordered
+    assert len(states.items) > 0
+    assert state(base, rid)["status"] == "running"
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
+D20 = {
+    "name": "d20", "field": {"rectangle": [0, 0, 10, 10]},
+    "density": {"peaks": [{"mean": [3, 3], "sigma": 2.0}, {"mean": [7, 6], "sigma": 2.0}]},
+    "agents": [{"id": f"d{i}", "model": "single"} for i in range(20)],
+    "placement": {"kind": "random", "min_separation": 0.5},
+    "partition": {"kind": "voronoi", "resolution": 128},
+    "gains": {"k1": 2.0}, "dt": 0.1, "t_final": 600, "seed": 3,
+}
+RUN_S = 6.0
+
+
+def test_20_distributed_agents_match_the_central_engine(server):
+    """`covcon swarm --distributed`: 20 processes, each with its own cell and law.
+
+    Tolerance 0.15 m (1.5 % of the 10 m field) per agent against the central engine at the
+    same elapsed time. Why not exact: the vehicles integrate with their own clocks (start
+    skew of a few ms, real periods around 0.1 s instead of exactly dt) and see each other
+    with real message ages (~one period), so the flow is the same up to small delays; the
+    Lloyd flow at t = 6 s moves at < 0.1 m/s, so 100 ms of timing error is < 0.01 m, the
+    rest is delay and Euler-step differences. The reference runs for the wall time that
+    passed between the start request and the reading of the positions.
+    """
+    base, endpoint = server
+    rid = make_run(base, "d20", external=[a["id"] for a in D20["agents"]], scenario=D20,
+                   start=False)
+    swarm = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "swarm", "--fleet", "d20", "--count", "20",
+         "--distributed", "--connect", endpoint, "--rate", "10"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        wait_for(lambda: len(zinfo(base)["fleets"]["d20"]["agents"]) == 20, timeout=60)
+        t0 = time.time()
+        httpx.post(f"{base}/api/runs/{rid}/start")
+        time.sleep(RUN_S - (time.time() - t0))
+        snap = state(base, rid)
+        elapsed = time.time() - t0
+        got = {a["id"]: a["p"] for a in snap["agents"]}
+    finally:
+        os.killpg(swarm.pid, signal.SIGTERM)
+        swarm.wait(timeout=20)
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+    sc = sim.parse_scenario(D20)
+    ref = sim.simulate(sc, t_final=round(elapsed, 1))
+    p_ref = ref.positions[-1]
+    p_dist = np.array([got[i] for i in ref.ids])
+    start = ref.positions[0]
+    moved = np.linalg.norm(p_ref - start, axis=1)
+    err = np.linalg.norm(p_dist - p_ref, axis=1)
+    assert moved.max() > 1.0  # the team really moved
+    assert err.max() <= 0.15, (err.max(), err.round(3).tolist())
