@@ -69,8 +69,10 @@ class VirtualAgent:
         self.fleet, self.id, self.model_name = fleet, agent_id, model
         self.distributed = distributed
         self.rate, self.watchdog = rate, watchdog
+        # a client of the console's peer: the console routes between its vehicles
         self.session = zenoh.open(session_config(
-            connect=connect or ["tcp/127.0.0.1:7447"], config_file=config_file))
+            connect=connect or ["tcp/127.0.0.1:7447"], config_file=config_file,
+            mode="client"))
         reply = fetch_scenario(self.session, fleet, scenario_timeout)
         if reply is None and (distributed or p0 is None):
             self.session.close()
@@ -116,11 +118,13 @@ class VirtualAgent:
             congestion_control=zenoh.CongestionControl.DROP)
         self._subs = [s.declare_subscriber(f"covcon/{fleet}/agents/{agent_id}/cmd",
                                            self._on_cmd)]
-        if distributed:
+        if distributed:  # the others' modes come with the low-rate world snapshot
             self._subs += [
                 s.declare_subscriber(f"covcon/{fleet}/agents/*/pose", self._on_peer),
-                s.declare_subscriber(f"covcon/{fleet}/agents/*/state", self._on_state)]
+                s.declare_subscriber(f"covcon/{fleet}/world", self._on_world)]
         self.started = time.time()
+        if distributed:  # first partition loads / compiles the kernels: not in the loop
+            self.own_cell(self.started)
 
     # --- incoming ----------------------------------------------------------------------
     def _on_cmd(self, sample: zenoh.Sample) -> None:
@@ -151,10 +155,10 @@ class VirtualAgent:
             if old is None or seq > old.seq:
                 self.peers[aid] = _Peer(p=p, t=t, seq=seq)
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
+    def _on_world(self, sample: zenoh.Sample) -> None:
         try:
             m = json.loads(sample.payload.to_bytes())
-            self.modes[str(m["id"])] = str(m["mode"])
+            self.modes = {str(a["id"]): str(a["mode"]) for a in m["agents"]}
         except (ValueError, KeyError, TypeError):
             return
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -204,8 +206,11 @@ def _agent(args: argparse.Namespace) -> int:
     import signal
     import threading
 
+    import numba
+
     from ._agent import VirtualAgent
 
+    numba.set_num_threads(1)  # one vehicle, one core: a swarm must not oversubscribe
     agent = VirtualAgent(args.fleet, args.id, args.model, connect=args.connect,
                          distributed=args.distributed, rate=args.rate,
                          p0=tuple(args.p) if args.p else None, config_file=args.zenoh_config)
@@ -216,7 +221,14 @@ def _agent(args: argparse.Namespace) -> int:
     try:
         agent.run(stop, duration=args.duration)
     finally:
-        agent.close()
+        # closing a session can stall on a peer that is going away too (a swarm stopping):
+        # give it 2 s, then leave; the console sees the liveliness token go either way
+        closer = threading.Thread(target=agent.close, daemon=True)
+        closer.start()
+        closer.join(2.0)
+        if closer.is_alive():
+            sys.stdout.flush()
+            os._exit(0)
     return 0
 
 
@@ -231,7 +243,7 @@ def _swarm(args: argparse.Namespace) -> int:
     from ._zenoh import session_config
 
     session = zenoh.open(session_config(connect=args.connect or ["tcp/127.0.0.1:7447"],
-                                        config_file=args.zenoh_config))
+                                        config_file=args.zenoh_config, mode="client"))
     try:
         reply = fetch_scenario(session, args.fleet)
     finally:
@@ -259,19 +271,36 @@ def _swarm(args: argparse.Namespace) -> int:
             cmd.append("--distributed")
         if args.duration:
             cmd += ["--duration", str(args.duration)]
-        procs.append(subprocess.Popen(cmd))
+        procs.append(subprocess.Popen(cmd, env={**os.environ, "NUMBA_NUM_THREADS": "1"}))
     print(f"covcon swarm: {len(procs)} agents on covcon/{args.fleet}", flush=True)
 
     def stop(*_: object) -> None:
+        nonlocal stopping
+        stopping = True
         for p in procs:
             if p.poll() is None:
                 p.terminate()
     signal.signal(signal.SIGTERM, stop)
+    stopping = False
+    deadline = [math.inf]
+
+    def reap() -> list[int]:
+        while any(p.poll() is None for p in procs):
+            if stopping and deadline[0] == math.inf:
+                deadline[0] = time.monotonic() + 5.0
+            if time.monotonic() > deadline[0]:  # a vehicle that does not stop: kill it
+                for p in procs:
+                    if p.poll() is None:
+                        p.kill()
+            time.sleep(0.1)
+        return [p.returncode for p in procs]
+
     try:
-        codes = [p.wait() for p in procs]
+        codes = reap()
     except KeyboardInterrupt:
+        stopping = True
         stop()
-        codes = [p.wait() for p in procs]
+        codes = reap()
     return max(codes, default=0) if all(c >= 0 for c in codes) else 0
 
 

@@ -51,7 +51,7 @@ def server(tmp_path_factory):
 
 @pytest.fixture
 def zs(server):
-    s = zenoh.open(session_config(connect=[server[1]]))
+    s = zenoh.open(session_config(connect=[server[1]], mode="client"))
     yield s
     s.close()
 
@@ -333,7 +333,11 @@ def test_20_distributed_agents_match_the_central_engine(server):
          "--distributed", "--connect", endpoint, "--rate", "10"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
-        wait_for(lambda: len(zinfo(base)["fleets"]["d20"]["agents"]) == 20, timeout=60)
+        def steady():  # every vehicle up and publishing (not still starting)
+            ages = [a["age"] for a in zinfo(base)["fleets"]["d20"]["agents"].values()]
+            return len(ages) == 20 and max(ages) < 0.3
+
+        wait_for(lambda: steady() and (time.sleep(0.5) or steady()), timeout=90)
         t0 = time.time()
         httpx.post(f"{base}/api/runs/{rid}/start")
         time.sleep(RUN_S - (time.time() - t0))
