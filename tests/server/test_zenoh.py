@@ -334,7 +334,8 @@ def test_20_distributed_agents_match_the_central_engine(server):
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
         def steady():  # every vehicle up and publishing (not still starting)
-            ages = [a["age"] for a in zinfo(base)["fleets"]["d20"]["agents"].values()]
+            fleet = zinfo(base)["fleets"].get("d20", {"agents": {}})
+            ages = [a["age"] for a in fleet["agents"].values()]
             return len(ages) == 20 and max(ages) < 0.3
 
         wait_for(lambda: steady() and (time.sleep(0.5) or steady()), timeout=90)
@@ -356,4 +357,5 @@ def test_20_distributed_agents_match_the_central_engine(server):
     moved = np.linalg.norm(p_ref - start, axis=1)
     err = np.linalg.norm(p_dist - p_ref, axis=1)
     assert moved.max() > 1.0  # the team really moved
+    print(f"distributed vs central: max {err.max():.3f} m, mean {err.mean():.3f} m")
     assert err.max() <= 0.15, (err.max(), err.round(3).tolist())
