@@ -92,6 +92,32 @@ class _RunLink:
     map_version: Any = None
 
 
+def _box(f: sim.Field) -> tuple[float, float, float, float] | None:
+    """The field's bounds when it is exactly its bounding box (no obstacles)."""
+    if f.obstacles:
+        return None
+    x0, y0, x1, y1 = f.bounds
+    corners = {(x0, y0), (x1, y0), (x1, y1), (x0, y1)}
+    pts = {(float(x), float(y)) for x, y in f.polygon}
+    return (x0, y0, x1, y1) if pts == corners else None
+
+
+_BOXES: dict[int, tuple[Any, tuple[float, float, float, float] | None]] = {}
+
+
+def _inside(f: sim.Field, x: float, y: float) -> bool:
+    """Point in the free area; a rectangle costs four comparisons (5000 poses / s)."""
+    cached = _BOXES.get(id(f))
+    if cached is None or cached[0] is not f:
+        cached = _BOXES[id(f)] = (f, _box(f))
+        if len(_BOXES) > 256:
+            _BOXES.clear()
+    box = cached[1]
+    if box is not None:
+        return box[0] <= x <= box[2] and box[1] <= y <= box[3]
+    return bool(f.contains(np.array([[x, y]]))[0])
+
+
 class ZenohBridge:
     """Connects the live runs of a :class:`RunManager` to Zenoh."""
 
@@ -245,7 +271,7 @@ class ZenohBridge:
         if not params.agents[i].external:
             self._count("rejected_not_external")
             return
-        if not bool(params.field.contains(np.array([msg.p[:2]]))[0]):
+        if not _inside(params.field, msg.p[0], msg.p[1]):
             self._count("rejected_outside_field")
             return
         skew = msg.t > recv + SKEW_TOLERANCE

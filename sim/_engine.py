@@ -411,7 +411,7 @@ def _initial(model: veh.VehicleModel, p: np.ndarray, z: np.ndarray, yaw: np.ndar
 def _apply_poses(state: SimState, params: Params, inputs: Inputs) -> SimState:
     if not inputs.poses:
         return state
-    groups = list(state.groups)
+    at: dict[int, Pose] = {}
     for agent_id, pose in inputs.poses.items():
         i = params._require(agent_id)
         if not params.agents[i].external:
@@ -419,35 +419,42 @@ def _apply_poses(state: SimState, params: Params, inputs: Inputs) -> SimState:
         vals = [*pose.p, *(pose.v or (0.0, 0.0)), pose.yaw or 0.0, pose.z or 0.0]
         if not all(math.isfinite(x) for x in vals):
             raise ValueError(f"pose of {agent_id!r} contains NaN or infinity")
-        params.field.validate_positions(np.array([pose.p]), what=f"pose of {agent_id}")
-        for gi, g in enumerate(groups):
-            rows = np.flatnonzero(g.index == i)
-            if rows.size:
-                groups[gi] = replace(g, state=_set_pose(g.state, int(rows[0]), pose))
-                break
+        at[i] = pose
+    pts = np.array([pose.p for pose in at.values()], dtype=np.float64)
+    if not np.all(params.field.contains(pts)):  # one vectorised test; name the culprit
+        for i, pose in at.items():
+            params.field.validate_positions(np.array([pose.p]),
+                                            what=f"pose of {params.agents[i].id}")
+    groups = list(state.groups)
+    for gi, g in enumerate(groups):
+        rows = [(r, at[int(i)]) for r, i in enumerate(g.index) if int(i) in at]
+        if rows:
+            groups[gi] = replace(g, state=_set_poses(g.state, rows))
     return replace(state, groups=tuple(groups))
 
 
-def _set_pose(batch: veh.AgentBatch, row: int, pose: Pose) -> veh.AgentBatch:
-    """A copy of ``batch`` with one agent's pose replaced (fields the model has)."""
-    changes: dict[str, np.ndarray] = {}
+def _set_poses(batch: veh.AgentBatch, rows: list[tuple[int, Pose]]) -> veh.AgentBatch:
+    """A copy of ``batch`` with some agents' poses replaced (fields the model has)."""
+    names = set(batch.__dataclass_fields__)
+    yaw_key = "theta" if "theta" in names else "yaw" if "yaw" in names else None
     p = np.array(batch.p)
-    p[row] = pose.p
-    changes["p"] = p
-    names = {f for f in batch.__dataclass_fields__}
-    if pose.yaw is not None:
-        key = "theta" if "theta" in names else "yaw" if "yaw" in names else None
-        if key:
-            a = np.array(getattr(batch, key))
-            a[row] = pose.yaw
-            changes[key] = a
-    if pose.v is not None and "v" in names and np.ndim(batch.v) == 2:
-        v = np.array(batch.v)
-        v[row] = pose.v
+    changes: dict[str, np.ndarray] = {"p": p}
+    yaw = np.array(getattr(batch, yaw_key)) if yaw_key else None
+    v = np.array(batch.v) if "v" in names and np.ndim(batch.v) == 2 else None
+    z = np.array(batch.z) if "z" in names else None
+    for row, pose in rows:
+        p[row] = pose.p
+        if pose.yaw is not None and yaw is not None:
+            yaw[row] = pose.yaw
+        if pose.v is not None and v is not None:
+            v[row] = pose.v
+        if pose.z is not None and z is not None:
+            z[row] = pose.z
+    if yaw is not None:
+        changes[yaw_key] = yaw
+    if v is not None:
         changes["v"] = v
-    if pose.z is not None and "z" in names:
-        z = np.array(batch.z)
-        z[row] = pose.z
+    if z is not None:
         changes["z"] = z
     return replace(batch, **changes)
 

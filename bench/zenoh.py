@@ -1,0 +1,197 @@
+"""Zenoh bridge benchmark: ``python -m bench.zenoh``.
+
+Starts ``covcon serve`` on free loopback ports with a 100-agent run (dt = 0.02 s, speed 1:
+50 states per agent per second) whose agents are all external, then this process plays
+100 vehicles: 50 Hz poses in (5000 / s), every agent's ``state`` and ``cmd`` subscribed.
+Measured over ``SECONDS``:
+- server CPU (process user + system time / wall) against the same run with its agents
+  simulated and no vehicle traffic, measured first in the same server;
+- cmd latency (console timestamp -> arrival here, one clock) p50 / p99, against a bare
+  Zenoh put -> callback on loopback measured in this process;
+- lost commands (gaps in each agent's cmd sequence numbers), and states received / s.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import zenoh
+
+from bench._util import machine_header, report, run_main
+from bench.server import SCENARIO, _port, pct
+from server._agent import fetch_scenario
+from server._zenoh import session_config
+
+SECONDS = 10.0
+N = 100
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_share(pid: int, seconds: float) -> float:
+    c0, t0 = _cpu_s(pid), time.monotonic()
+    time.sleep(seconds)
+    return (_cpu_s(pid) - c0) / (time.monotonic() - t0)
+
+
+def _bare_latency(endpoint: str) -> list[float]:
+    """put -> subscriber callback through the console's peer (a router hop), ms."""
+    a = zenoh.open(session_config(connect=[endpoint], mode="client"))
+    got: list[float] = []
+    sub = a.declare_subscriber("bench/echo", lambda s: got.append(
+        (time.time() - float(s.payload.to_string())) * 1e3))
+    time.sleep(0.3)
+    pub = a.declare_publisher("bench/echo", congestion_control=zenoh.CongestionControl.BLOCK,
+                              reliability=zenoh.Reliability.RELIABLE)
+    for _ in range(500):
+        pub.put(repr(time.time()))
+        time.sleep(0.002)
+    time.sleep(0.3)
+    sub.undeclare()
+    a.close()
+    return got
+
+
+def main() -> int:
+    print(machine_header(("numpy", "eclipse-zenoh", "fastapi")))
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
+    port, zport = _port(), _port()
+    endpoint = f"tcp/127.0.0.1:{zport}"
+    tmp = tempfile.mkdtemp()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
+         f"{tmp}/b.sqlite", "--no-viser", "--no-default-run", "--zenoh-listen", endpoint],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(300):
+            try:
+                if httpx.get(base + "/api/health", timeout=0.5).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        # reference: the same run, simulated agents, no vehicles
+        ref = httpx.post(base + "/api/runs", json={"scenario": SCENARIO, "fleet": "ref",
+                                                    "start": True}).json()["id"]
+        time.sleep(2.0)
+        cpu_ref = _cpu_share(proc.pid, 5.0)
+        steps0 = httpx.get(f"{base}/api/runs/{ref}").json()["steps"]
+        httpx.post(f"{base}/api/runs/{ref}/stop")
+        print(f"reference run: {steps0} steps; server CPU {cpu_ref:.2f} cores")
+        bare = _bare_latency(endpoint)
+
+        sc = {**SCENARIO, "agents": [{"model": "double", "source": "external"}] * N}
+        rid = httpx.post(base + "/api/runs", json={"scenario": sc, "fleet": "bench"}
+                         ).json()["id"]
+        s = zenoh.open(session_config(connect=[endpoint], mode="client"))
+        info = fetch_scenario(s, "bench")
+        ids, p0 = info["ids"], np.array(info["positions"])
+        lat: list[float] = []
+        last_seq: dict[str, int] = {}
+        lost = [0]
+        states = [0]
+        lock = threading.Lock()
+
+        def on_cmd(sample: zenoh.Sample) -> None:
+            now = time.time()
+            m = json.loads(sample.payload.to_bytes())
+            aid = str(sample.key_expr).split("/")[3]
+            with lock:
+                lat.append((now - m["t"]) * 1e3)
+                prev = last_seq.get(aid)
+                if prev is not None and m["seq"] != prev + 1:
+                    lost[0] += max(m["seq"] - prev - 1, 0)
+                last_seq[aid] = m["seq"]
+
+        def on_state(_sample: zenoh.Sample) -> None:
+            states[0] += 1
+
+        subs = [s.declare_subscriber("covcon/bench/agents/*/cmd", on_cmd),
+                s.declare_subscriber("covcon/bench/agents/*/state", on_state)]
+        pubs = [s.declare_publisher(f"covcon/bench/agents/{a}/pose",
+                                    congestion_control=zenoh.CongestionControl.DROP)
+                for a in ids]
+        stop = threading.Event()
+        sent = [0]
+
+        def vehicles() -> None:
+            k, t0 = 0, time.monotonic()
+            while not stop.is_set():
+                ang = 0.5 * k * 0.02
+                off = 0.05 * np.array([np.cos(ang), np.sin(ang)])
+                now = time.time()
+                for i, pub in enumerate(pubs):
+                    x, y = p0[i] + off
+                    pub.put(f'{{"seq":{k},"t":{now},"p":[{x},{y},0.0],"yaw":0.0}}')
+                sent[0] += len(pubs)
+                k += 1
+                wait = t0 + k * 0.02 - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+
+        th = threading.Thread(target=vehicles, daemon=True)
+        th.start()
+        time.sleep(1.0)
+        httpx.post(f"{base}/api/runs/{rid}/start")
+        time.sleep(1.0)
+        with lock:
+            lat.clear()
+        states[0], sent[0] = 0, 0
+        st0 = httpx.get(f"{base}/api/runs/{rid}").json()["steps"]
+        t0 = time.monotonic()
+        cpu = _cpu_share(proc.pid, SECONDS)
+        wall = time.monotonic() - t0
+        steps = httpx.get(f"{base}/api/runs/{rid}").json()["steps"] - st0
+        n_states, n_sent = states[0], sent[0]
+        stop.set()
+        th.join()
+        time.sleep(0.3)
+        counters = httpx.get(base + "/api/config").json()["zenoh"]["counters"]
+        held = [a["id"] for a in httpx.get(f"{base}/api/runs/{rid}/state").json()["agents"]
+                if a["mode"] == "hold"]
+        for sub in subs:
+            sub.undeclare()
+        s.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+
+    with lock:
+        lat_a = list(lat)
+    print(f"\nbare Zenoh put -> callback via the console peer: p50 {pct(bare, 50):.2f} ms, "
+          f"p99 {pct(bare, 99):.2f} ms ({len(bare)} samples)")
+    print(f"vehicles: {n_sent / wall:.0f} poses/s sent ({N} agents, 50 Hz target); server "
+          f"accepted {counters['accepted']} in total, rejected "
+          f"{sum(v for k, v in counters.items() if k.startswith('rejected'))}")
+    print(f"run: {steps / wall:.1f} steps/s (50 target); states received "
+          f"{n_states / wall:.0f}/s ({n_states / wall / N:.1f} per agent)")
+    print(f"server CPU {cpu:.2f} cores (reference, same run simulated without traffic: "
+          f"{cpu_ref:.2f}; ratio {cpu / max(cpu_ref, 1e-9):.2f})")
+    print(f"cmd latency p50 {pct(lat_a, 50):.2f} ms, p99 {pct(lat_a, 99):.2f} ms "
+          f"({len(lat_a)} cmds, {len(lat_a) / wall / N:.1f} Hz per agent; bare p99 ratio "
+          f"{pct(lat_a, 99) / max(pct(bare, 99), 1e-9):.1f}); lost {lost[0]}; held {held}")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    report([
+        ("server <= 1 core with 100 agents x 50 Hz in and states out", cpu <= 1.0),
+        ("cmd latency p99 <= 20 ms on loopback", pct(lat_a, 99) <= 20.0),
+        ("zero lost commands", lost[0] == 0 and len(lat_a) > 0),
+        ("cmds >= 10 Hz per agent", len(lat_a) / wall / N >= 10.0),
+    ])
+    return 0
+
+
+if __name__ == "__main__":
+    run_main(main)
