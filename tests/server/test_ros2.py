@@ -54,3 +54,4 @@ def test_bridge_turns_ros_poses_into_covcon_poses_and_back():
     finally:
         b.close()
         a.close()
+

@@ -359,3 +359,18 @@ def test_20_distributed_agents_match_the_central_engine(server):
     assert moved.max() > 1.0  # the team really moved
     print(f"distributed vs central: max {err.max():.3f} m, mean {err.mean():.3f} m")
     assert err.max() <= 0.15, (err.max(), err.round(3).tolist())
+
+
+def test_the_zenoh_key_space_doc_is_generated_from_the_models():
+    from server._zenohdoc import DOC, render
+
+    assert DOC.read_text() == render(), "run: python -m server._zenohdoc"
+
+
+def test_the_lab_config_example_loads():
+    from pathlib import Path
+
+    cfg = session_config(config_file=Path(__file__).parents[2] / "docs" / "zenoh-lab.json5")
+    body = json.loads(str(cfg))
+    assert body["mode"] == "peer" and body["scouting"]["multicast"]["enabled"] is False
+    assert body["transport"]["link"]["tx"]["lease"] <= 1000
