@@ -242,6 +242,14 @@ class Pose:
     yaw: float | None = None  #: heading, rad
     v: tuple[float, float] | None = None  #: planar velocity, m/s
     z: float | None = None  #: altitude, m
+    #: age of the pose when the step uses it, s (now - sender's timestamp). The other
+    #: agents hold this agent as a disc of radius v_max * age in guaranteed partitions
+    #: (A4.3 with real delays instead of whole steps); 0: fresh.
+    age: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.age) and self.age >= 0):
+            raise ValueError(f"pose age must be finite and >= 0, got {self.age!r}")
 
 
 @dataclass(frozen=True)
@@ -403,7 +411,7 @@ def _initial(model: veh.VehicleModel, p: np.ndarray, z: np.ndarray, yaw: np.ndar
 def _apply_poses(state: SimState, params: Params, inputs: Inputs) -> SimState:
     if not inputs.poses:
         return state
-    groups = list(state.groups)
+    at: dict[int, Pose] = {}
     for agent_id, pose in inputs.poses.items():
         i = params._require(agent_id)
         if not params.agents[i].external:
@@ -411,35 +419,42 @@ def _apply_poses(state: SimState, params: Params, inputs: Inputs) -> SimState:
         vals = [*pose.p, *(pose.v or (0.0, 0.0)), pose.yaw or 0.0, pose.z or 0.0]
         if not all(math.isfinite(x) for x in vals):
             raise ValueError(f"pose of {agent_id!r} contains NaN or infinity")
-        params.field.validate_positions(np.array([pose.p]), what=f"pose of {agent_id}")
-        for gi, g in enumerate(groups):
-            rows = np.flatnonzero(g.index == i)
-            if rows.size:
-                groups[gi] = replace(g, state=_set_pose(g.state, int(rows[0]), pose))
-                break
+        at[i] = pose
+    pts = np.array([pose.p for pose in at.values()], dtype=np.float64)
+    if not np.all(params.field.contains(pts)):  # one vectorised test; name the culprit
+        for i, pose in at.items():
+            params.field.validate_positions(np.array([pose.p]),
+                                            what=f"pose of {params.agents[i].id}")
+    groups = list(state.groups)
+    for gi, g in enumerate(groups):
+        rows = [(r, at[int(i)]) for r, i in enumerate(g.index) if int(i) in at]
+        if rows:
+            groups[gi] = replace(g, state=_set_poses(g.state, rows))
     return replace(state, groups=tuple(groups))
 
 
-def _set_pose(batch: veh.AgentBatch, row: int, pose: Pose) -> veh.AgentBatch:
-    """A copy of ``batch`` with one agent's pose replaced (fields the model has)."""
-    changes: dict[str, np.ndarray] = {}
+def _set_poses(batch: veh.AgentBatch, rows: list[tuple[int, Pose]]) -> veh.AgentBatch:
+    """A copy of ``batch`` with some agents' poses replaced (fields the model has)."""
+    names = set(batch.__dataclass_fields__)
+    yaw_key = "theta" if "theta" in names else "yaw" if "yaw" in names else None
     p = np.array(batch.p)
-    p[row] = pose.p
-    changes["p"] = p
-    names = {f for f in batch.__dataclass_fields__}
-    if pose.yaw is not None:
-        key = "theta" if "theta" in names else "yaw" if "yaw" in names else None
-        if key:
-            a = np.array(getattr(batch, key))
-            a[row] = pose.yaw
-            changes[key] = a
-    if pose.v is not None and "v" in names and np.ndim(batch.v) == 2:
-        v = np.array(batch.v)
-        v[row] = pose.v
+    changes: dict[str, np.ndarray] = {"p": p}
+    yaw = np.array(getattr(batch, yaw_key)) if yaw_key else None
+    v = np.array(batch.v) if "v" in names and np.ndim(batch.v) == 2 else None
+    z = np.array(batch.z) if "z" in names else None
+    for row, pose in rows:
+        p[row] = pose.p
+        if pose.yaw is not None and yaw is not None:
+            yaw[row] = pose.yaw
+        if pose.v is not None and v is not None:
+            v[row] = pose.v
+        if pose.z is not None and z is not None:
+            z[row] = pose.z
+    if yaw is not None:
+        changes[yaw_key] = yaw
+    if v is not None:
         changes["v"] = v
-    if pose.z is not None and "z" in names:
-        z = np.array(batch.z)
-        z[row] = pose.z
+    if z is not None:
         changes["z"] = z
     return replace(batch, **changes)
 
@@ -455,7 +470,7 @@ def _weights(params: Params, kind: str) -> np.ndarray | None:
 class _Views:
     """Each agent's own cell: centroid (N, 2), mass (N,), second moment about p_i (N,);
     radius (N, N) r_j^i or None; the largest view group's cells (for drawing); the mass no
-    agent covers."""
+    agent covers; conventional: those cells are of the true positions without radii."""
 
     centroid: np.ndarray
     mass: np.ndarray
@@ -463,10 +478,25 @@ class _Views:
     radius: np.ndarray | None
     team: Cells | None
     neutral: float
+    conventional: bool = True
 
 
-def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Views:
-    """Each active agent's own cell from its information vector (Algorithms 1 and 2)."""
+def _ages(params: Params, inputs: Inputs | None) -> np.ndarray | None:
+    """``(N,)`` ages of the external poses in ``inputs`` (s); None when all are fresh."""
+    if inputs is None or not inputs.poses:
+        return None
+    age = np.zeros(len(params.agents))
+    for agent_id, pose in inputs.poses.items():
+        age[params._require(agent_id)] = pose.age
+    return age if age.any() else None
+
+
+def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
+                     ages: np.ndarray | None = None) -> _Views:
+    """Each active agent's own cell from its information vector (Algorithms 1 and 2).
+
+    ages ``(N,)``: age of each external agent's newest pose; the others hold it with
+    r = v_max * age on top of any link delay (its own view stays exact)."""
     n = len(p)
     ar = params.arrays
     active = np.flatnonzero(ar["active"])
@@ -485,6 +515,13 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
     if d is not None:
         d = np.minimum(d, len(history) - 1)  # before enough history: the initial positions
         radius_all = d * params.dt * ar["v_max"][None, :]
+    stale = None
+    if ages is not None:
+        extra = np.broadcast_to(ages * ar["v_max"], (n, n)).copy()
+        np.fill_diagonal(extra, 0.0)
+        radius_all = extra if radius_all is None else np.maximum(radius_all, extra)
+        if kind in ("gv", "gmw"):  # only guaranteed partitions use the radii
+            stale = ages[active] > 0
 
     # Agents with identical incoming delays (and, for 'neighbours', identical visibility)
     # have identical information vectors: one partition serves them all.
@@ -494,6 +531,11 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
         pa = p[active]
         vis = np.linalg.norm(pa[:, None] - pa[None], axis=-1) <= params.comm_range
     keys = sub_d if vis is None else np.concatenate([sub_d, vis.astype(np.int64)], axis=1)
+    if stale is not None and stale.any():
+        # a stale agent sees itself exactly but the others see it as a disc: its view
+        # differs from everyone else's, so it gets a partition of its own
+        own_key = np.where(stale, np.arange(1, active.size + 1), 0)
+        keys = np.concatenate([keys, own_key[:, None]], axis=1)
     if params.densities is not None:
         # agents holding the same density object share one partition
         slot: dict[int, int] = {}
@@ -514,13 +556,9 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
     covered = 0.0
     for gi, members in enumerate(groups):
         row = members[0]
-        if d is not None:
-            drow = sub_d[row]
-            view = history[drow, active]
-            r = radius_all[active[row], active] if kind in ("gv", "gmw") else None
-        else:
-            view = p[active]
-            r = None
+        view = history[sub_d[row], active] if d is not None else p[active]
+        r = (radius_all[active[row], active]
+             if radius_all is not None and kind in ("gv", "gmw") else None)
         sel = np.arange(active.size) if vis is None else np.flatnonzero(vis[row])
         w = None if w_all is None else w_all[active][sel]
         pos = view[sel].copy()
@@ -543,7 +581,9 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray) -> _Vie
             team = cells
         covered += cells.mass[own].sum()
     total = team.total_mass if team is not None else 0.0
-    return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0))
+    conventional = d is None and not (stale is not None and stale.any())
+    return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0),
+                  conventional)
 
 
 def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
@@ -667,7 +707,7 @@ def _metrics(params: Params, state: SimState, p: np.ndarray, views: _Views
                 vel = g.model.velocity(g.state)
                 lyap += 0.5 * float(np.sum(vel * vel))
     return {
-        "H": _true_cost(params, p, views.team if params.delay_steps is None else None),
+        "H": _true_cost(params, p, views.team if views.conventional else None),
         "mean_centroid_error": float(err[act].mean()) if act.any() else 0.0,
         "max_centroid_error": float(err[act].max()) if act.any() else 0.0,
         "min_pairwise_distance": min_d,
@@ -688,12 +728,12 @@ def observe(state: SimState, params: Params, inputs: Inputs | None = None) -> Ob
     history = state.history
     if len(history) == 0 or not np.array_equal(history[0], p):
         history = _push(history, p, params)
-    return _observe(state, params, p, history)
+    return _observe(state, params, p, history, _ages(params, inputs))
 
 
-def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray
-             ) -> Observation:
-    views = _cells_for_views(params, p, history)
+def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray,
+             ages: np.ndarray | None = None) -> Observation:
+    views = _cells_for_views(params, p, history, ages)
     u = _commands(params, state, p, state.velocities, views.centroid, views.mass)
     return Observation(t=state.t, positions=p, centroid=views.centroid, mass=views.mass,
                        command=u, metrics=_metrics(params, state, p, views), cells=views.team,
@@ -736,7 +776,7 @@ def step(state: SimState, inputs: Inputs | None, params: Params,
             and np.array_equal(observation.positions, p)):
         obs = observation
     else:
-        obs = _observe(state, params, p, history)
+        obs = _observe(state, params, p, history, _ages(params, inputs))
     groups = []
     ext = np.array([a.external for a in params.agents], dtype=bool)
     for g in state.groups:
