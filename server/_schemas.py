@@ -394,9 +394,11 @@ class ZMaps(_Out):
     """``covcon/<fleet>/maps`` (chapter 6 missions): the summed probability maps."""
 
     run_id: str
-    extent: tuple[float, float, float, float]
-    shape: tuple[int, int]
-    values: list[list[float]]
+    version: int | None = Field(None, description="search steps taken (the maps' version)")
+    extent: tuple[float, float, float, float] = Field(description="x0, y0, x1, y1, m")
+    shape: tuple[int, int] = Field(description="ny, nx")
+    values: list[list[float]] = Field(
+        description="sum over the real targets of P(target in cell), row 0 at y0")
 
 
 class ZScenario(_Out):

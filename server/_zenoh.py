@@ -479,10 +479,11 @@ class ZenohBridge:
         if got is None:
             return
         values, extent = got
-        key = (values.shape, float(values.sum()))
+        # the maps change only with a search step (their version); their sum never does
+        key = (run.id, (snap.get("search") or {}).get("version"))
         if key == rl.map_version:
             return
         rl.map_version = key
-        maps = {"run_id": run.id, "extent": [float(x) for x in extent],
-                "shape": list(values.shape), "values": np.round(values, 6).tolist()}
+        maps = {"run_id": run.id, "version": key[1], "extent": [float(x) for x in extent],
+                "shape": list(values.shape), "values": np.round(values, 9).tolist()}
         self._pub(rl, f"covcon/{rl.fleet}/maps").put(json.dumps(maps, separators=(",", ":")))

@@ -361,6 +361,42 @@ def test_20_distributed_agents_match_the_central_engine(server):
     assert err.max() <= 0.15, (err.max(), err.round(3).tolist())
 
 
+def test_a_lab_ugv_drives_in_a_chapter_6_mission_and_the_maps_are_published(server, zs):
+    """ch6-lab with its UGV ugv1 external: the vehicle's pose drives it, it gets track cmds,
+    and covcon/<fleet>/maps carries the probability maps as the search senses."""
+    import sim
+    from server._schemas import ZMaps
+
+    base, _ = server
+    # the search UAVs start inside the uncertainty regions: their reports reshape the maps
+    sc = sim.load_preset("ch6-lab").with_overrides({
+        "search.start_delay": 0.5,
+        "search.vehicles.positions": [[0.5, 2.0], [2.0, 0.6], [2.1, 2.0]]})
+    rid = make_run(base, "lab6", external=("ugv1",),
+                   scenario=sc.model_dump(mode="json", by_alias=True), speed=2.0)
+    maps = Collector(zs, "covcon/lab6/maps")
+    cmds = Collector(zs, "covcon/lab6/agents/ugv1/cmd")
+    pub = zs.declare_publisher("covcon/lab6/agents/ugv1/pose")
+    k = 0
+    t0 = time.time()
+    while time.time() - t0 < 3.0:
+        pub.put(pose(k, (2.0, 0.5)))
+        k += 1
+        time.sleep(0.05)
+    ugv = agent(base, rid, "ugv1")
+    assert ugv["p"] == [2.0, 0.5] and ugv["source"] == "external" and ugv["mode"] == "track"
+    assert any(c["mode"] == "track" for _, c in cmds.items)
+    wait_for(lambda: len(maps.items) >= 2, timeout=5)
+    got = [ZMaps.model_validate(m) for _, m in maps.items]
+    assert got[0].shape == (100, 100) and got[0].extent == (0.0, 0.0, 3.0, 3.0)
+    assert len({m.version for m in got}) == len(got)  # one message per new version
+    first, last = np.array(got[0].values), np.array(got[-1].values)
+    assert first.sum() == pytest.approx(3.0, abs=1e-4)  # three real targets' maps
+    assert np.abs(first - last).max() > 0.1 * first.max()
+    assert state(base, rid)["search"]["version"] >= got[-1].version
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
 def test_the_zenoh_key_space_doc_is_generated_from_the_models():
     from server._zenohdoc import DOC, render
 
