@@ -434,6 +434,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, TypeError, KeyError, OSError) as exc:
         print(f"covcon: error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # zenoh.ZError (no console at --connect, bad config) and kin
+        if type(exc).__module__.split(".")[0] != "zenoh":
+            raise
+        msg = str(exc).split("  at ")[0].strip()  # drop the Rust source location
+        print(f"covcon: error: zenoh: {msg}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("covcon: interrupted", file=sys.stderr)
         return 130

@@ -131,3 +131,14 @@ def test_sweep_ch6_sim_writes_the_table2_comparison(tmp_path):
         rows = list(csv.reader(fh))
     assert rows[0][1] == "mean_H[no limit]" and len(rows[0]) == 1 + 2 * 6
     assert float(rows[-1][0]) == pytest.approx(40.0)
+
+
+@pytest.mark.parametrize("cmd", [["agent", "--id", "a1", "--model", "single"],
+                                 ["swarm", "--count", "2", "--distributed"]])
+def test_vehicles_without_a_console_get_one_line_not_a_traceback(cmd, capsys):
+    from .conftest import free_port
+
+    code = main([*cmd, "--fleet", "f", "--connect", f"tcp/127.0.0.1:{free_port()}"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("covcon: error: zenoh:") and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
