@@ -4,10 +4,18 @@ from __future__ import annotations
 
 import os
 import platform
+import shutil
+import signal
+import socket
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from importlib import metadata
+from pathlib import Path
 
 
 def time_ms(fn: Callable[[], object], min_time: float = 0.3, max_reps: int = 200,
@@ -56,3 +64,40 @@ def run_main(main: Callable[[], int]) -> None:
     code = main()
     print(f"(bench took {time.perf_counter() - t0:.0f} s)")
     sys.exit(code)
+
+
+def free_port() -> int:
+    """A free TCP port on loopback."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def covcon_server(*flags: str, timeout: float = 60.0
+                  ) -> Iterator[tuple[subprocess.Popen, str]]:
+    """``covcon serve --no-default-run FLAGS`` on a free loopback port with a throw-away
+    database; yields ``(process, base URL)`` once it answers, SIGTERMs it at exit."""
+    import httpx
+
+    tmp = Path(tempfile.mkdtemp(prefix="covcon-bench-"))
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
+                             "--db", str(tmp / "bench.sqlite"), "--no-default-run", *flags],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                if httpx.get(base + "/api/health", timeout=0.5).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                if proc.poll() is not None or time.monotonic() > end:
+                    raise RuntimeError("covcon serve did not start") from None
+                time.sleep(0.1)
+        yield proc, base
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -13,13 +13,8 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
-import signal
-import socket
 import sqlite3
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -27,14 +22,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from bench._util import machine_header, report, run_main
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
+from bench._util import covcon_server, machine_header, report, run_main
 
 SCENARIO = {
     "name": "bench-100",
@@ -52,10 +40,10 @@ def pct(values: list[float], q: float) -> float:
     return float(np.percentile(np.array(values), q))
 
 
-async def streams(port: int, rid: str, seconds: float = 5.0) -> list[int]:
+async def streams(base: str, rid: str, seconds: float = 5.0) -> list[int]:
     import websockets
 
-    url = f"ws://127.0.0.1:{port}/api/runs/{rid}/stream"
+    url = f"ws{base.removeprefix('http')}/api/runs/{rid}/stream"
     conns = [await websockets.connect(url, max_size=None) for _ in range(10)]
     counts = [0] * 10
 
@@ -74,13 +62,13 @@ async def streams(port: int, rid: str, seconds: float = 5.0) -> list[int]:
     return counts
 
 
-async def edit_latency(port: int, base: str, rid: str, trials: int = 20
+async def edit_latency(base: str, rid: str, trials: int = 20
                        ) -> tuple[list[float], list[float]]:
     """Per edit (alternately density and health): ms from sending it to its reply, and ms
     from the reply to the first streamed state that shows it."""
     import websockets
 
-    url = f"ws://127.0.0.1:{port}/api/runs/{rid}/stream"
+    url = f"ws{base.removeprefix('http')}/api/runs/{rid}/stream"
     reply, shown_after = [], []
     async with websockets.connect(url, max_size=None) as ws, httpx.AsyncClient() as client:
         for k in range(trials):
@@ -141,20 +129,8 @@ def ingest(tmp: Path, steps: int = 3000) -> tuple[float, float]:
 def main() -> int:
     print(machine_header(("numpy", "fastapi", "uvicorn", "starlette")))
     tmp = Path(tempfile.mkdtemp(prefix="covcon-bench-"))
-    port = _port()
-    base = f"http://127.0.0.1:{port}"
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
-                             "--db", str(tmp / "bench.sqlite"), "--no-default-run",
-                             "--no-viser", "--no-zenoh"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.STDOUT, env=dict(os.environ))
     checks = []
-    try:
-        for _ in range(300):
-            try:
-                if httpx.get(base + "/api/health", timeout=0.5).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+    with covcon_server("--no-viser", "--no-zenoh") as (_, base):
         rid = httpx.post(base + "/api/runs", json={"scenario": SCENARIO, "start": True},
                          timeout=30).json()["id"]
         time.sleep(1.0)
@@ -178,7 +154,7 @@ def main() -> int:
 
         s0 = httpx.get(f"{base}/api/runs/{rid}").json()["steps"]
         w0 = time.monotonic()
-        counts = asyncio.run(streams(port, rid))
+        counts = asyncio.run(streams(base, rid))
         rate = (httpx.get(f"{base}/api/runs/{rid}").json()["steps"] - s0) / (
             time.monotonic() - w0)
         fps = [c / 5.0 for c in counts]
@@ -186,15 +162,12 @@ def main() -> int:
               f"{rate:.1f} steps/s (target 50)")
         checks.append(("10 WS clients keep the run at >= 95% of 50 Hz", rate >= 47.5))
 
-        reply, after = asyncio.run(edit_latency(port, base, rid))
+        reply, after = asyncio.run(edit_latency(base, rid))
         print(f"edits (density / health): reply in median {statistics.median(reply):.1f} ms "
               f"(max {max(reply):.1f}); then shown by the stream within median "
               f"{statistics.median(after):.1f} ms, max {max(after):.1f} ms (a frame: 20 ms)")
         checks.append(("edit visible in the next streamed state (<= 1 frame after reply)",
                        max(after) <= 20))
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=30)
 
     ours, bare = ingest(tmp)
     print(f"store ingest: {ours:.0f} steps/s of 100-agent metrics + trajectory, no loss; "

@@ -18,18 +18,15 @@ import asyncio
 import math
 import os
 import shutil
-import signal
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import httpx
 
-from bench._util import machine_header, report, run_main
-from bench.server import SCENARIO, _port, pct
+from bench._util import covcon_server, free_port, machine_header, report, run_main
+from bench.server import SCENARIO, pct
 
 CHROMIUM = "/usr/bin/chromium"
 ASSETS = ("/", "/assets/console.css", "/assets/console.js", "/assets/favicon.svg")
@@ -150,22 +147,8 @@ def page_load(base: str) -> tuple[float | None, float]:
 def main() -> int:
     print(machine_header(("numpy", "fastapi", "viser", "playwright")))
     print(f"load average: {os.getloadavg()[0]:.2f} (1 min)")
-    tmp = Path(tempfile.mkdtemp(prefix="covcon-bench-"))
-    port, vport = _port(), _port()
-    base = f"http://127.0.0.1:{port}"
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
-                             "--db", str(tmp / "bench.sqlite"), "--no-default-run",
-                             "--viser-port", str(vport), "--no-zenoh"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
-                            env=dict(os.environ))
     checks = []
-    try:
-        for _ in range(600):
-            try:
-                if httpx.get(base + "/api/health", timeout=0.5).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+    with covcon_server("--viser-port", str(free_port()), "--no-zenoh") as (_, base):
         url = httpx.get(base + "/api/config").json()["viser_url"]
         rid = httpx.post(base + "/api/runs", json={"scenario": SCENARIO, "start": True},
                          timeout=60).json()["id"]
@@ -191,10 +174,6 @@ def main() -> int:
               f"iframe included): {'n/a (no Chromium)' if load is None else f'{load:.0f} ms'}")
         checks.append(("console page load <= 1 s on loopback",
                        (load if load is not None else fetch) <= 1000))
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=30)
-        shutil.rmtree(tmp, ignore_errors=True)
     report(checks)
     return 0 if all(ok for _, ok in checks) else 1
 

@@ -15,10 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -27,8 +23,8 @@ import httpx
 import numpy as np
 import zenoh
 
-from bench._util import machine_header, report, run_main
-from bench.server import SCENARIO, _port, pct
+from bench._util import covcon_server, free_port, machine_header, report, run_main
+from bench.server import SCENARIO, pct
 from server._agent import fetch_scenario
 from server._zenoh import session_config
 
@@ -68,21 +64,8 @@ def _bare_latency(endpoint: str) -> list[float]:
 def main() -> int:
     print(machine_header(("numpy", "eclipse-zenoh", "fastapi")))
     print(f"load average before: {os.getloadavg()[0]:.2f}")
-    port, zport = _port(), _port()
-    endpoint = f"tcp/127.0.0.1:{zport}"
-    tmp = tempfile.mkdtemp()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
-         f"{tmp}/b.sqlite", "--no-viser", "--no-default-run", "--zenoh-listen", endpoint],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    base = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            try:
-                if httpx.get(base + "/api/health", timeout=0.5).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with covcon_server("--no-viser", "--zenoh-listen", endpoint) as (proc, base):
         # reference: the same run, simulated agents, no vehicles
         ref = httpx.post(base + "/api/runs", json={"scenario": SCENARIO, "fleet": "ref",
                                                     "start": True}).json()["id"]
@@ -165,9 +148,6 @@ def main() -> int:
         for sub in subs:
             sub.undeclare()
         s.close()
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=30)
 
     with lock:
         lat_a = list(lat)
