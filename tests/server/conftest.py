@@ -1,6 +1,12 @@
+import os
+import signal
 import socket
+import subprocess
+import sys
 import time
+from pathlib import Path
 
+import httpx
 import pytest
 from fastapi.testclient import TestClient
 
@@ -44,3 +50,36 @@ def wait_for(fn, timeout=10.0, interval=0.02):
             return value
         time.sleep(interval)
     raise AssertionError("condition not met in time")
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def start_server(db: Path, port: int, *flags: str, timeout: float = 60.0
+                 ) -> tuple[subprocess.Popen, str]:
+    """A real ``covcon serve`` on ``127.0.0.1:port`` with ``flags``; ``(process, base URL)``
+    once it answers (its output, if it dies first, fails the test)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db", str(db),
+         *flags], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"}, cwd=ROOT)
+    base = f"http://127.0.0.1:{port}"
+
+    def up():
+        try:
+            return httpx.get(base + "/api/health", timeout=0.5).status_code == 200
+        except httpx.HTTPError:
+            return proc.poll() is not None and pytest.fail(proc.stdout.read())
+
+    wait_for(up, timeout=timeout)
+    return proc, base
+
+
+def stop_server(proc: subprocess.Popen) -> None:
+    """SIGTERM, then SIGKILL if it has not exited within 30 s."""
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

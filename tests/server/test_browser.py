@@ -8,7 +8,6 @@ to ``docs/img/console.png`` and ``docs/img/view.png`` (the README's pictures).
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -17,10 +16,9 @@ from pathlib import Path
 import httpx
 import pytest
 
-from .conftest import free_port, wait_for
+from .conftest import ROOT, free_port, start_server, stop_server, wait_for
 
 CHROMIUM = os.environ.get("COVCON_CHROMIUM", "/usr/bin/chromium")
-ROOT = Path(__file__).resolve().parents[2]
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"no Chromium at {CHROMIUM} (Debian: apt-get install chromium; .ci/run "
@@ -37,30 +35,12 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("browser")
-    port, vport = free_port(), free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
-         str(tmp / "b.sqlite"), "--viser-port", str(vport), "--no-zenoh",
-         "--no-default-run"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"}, cwd=ROOT)
-    base = f"http://127.0.0.1:{port}"
-
-    def up():
-        try:
-            return httpx.get(base + "/api/health", timeout=0.5).status_code == 200
-        except httpx.HTTPError:
-            return proc.poll() is not None and pytest.fail(proc.stdout.read())
-
+    proc, base = start_server(tmp / "b.sqlite", free_port(), "--viser-port", str(free_port()),
+                              "--no-zenoh", "--no-default-run")
     try:
-        wait_for(up, timeout=60)
         yield base
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_server(proc)
 
 
 @pytest.fixture(scope="module")

@@ -1,34 +1,17 @@
 """A real `covcon serve` process on loopback: persistence across kill -9, WebSocket pacing."""
 
 import json
-import os
 import signal
-import subprocess
-import sys
 import time
 
 import httpx
 import pytest
 
-from .conftest import SMALL, free_port, wait_for
+from .conftest import SMALL, free_port, start_server, wait_for
 
 
 def serve(tmp_path, port, *extra):
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
-         str(tmp_path / "live.sqlite"), "--no-viser", "--no-zenoh", *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    base = f"http://127.0.0.1:{port}"
-
-    def up():
-        try:
-            return httpx.get(base + "/api/health", timeout=0.5).status_code == 200
-        except httpx.HTTPError:
-            return proc.poll() is not None and pytest.fail(proc.stdout.read())
-
-    wait_for(up, timeout=30)
-    return proc, base
+    return start_server(tmp_path / "live.sqlite", port, "--no-viser", "--no-zenoh", *extra)
 
 
 @pytest.fixture

@@ -20,7 +20,7 @@ import sim
 from server._schemas import ZAgentState, ZCmd, ZScenario, ZWorld
 from server._zenoh import session_config
 
-from .conftest import SMALL, free_port, wait_for
+from .conftest import SMALL, free_port, start_server, stop_server, wait_for
 
 HOLD = 2.0  # the server's default hold timeout, s
 
@@ -28,25 +28,11 @@ HOLD = 2.0  # the server's default hold timeout, s
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("zenoh")
-    port, zport = free_port(), free_port()
-    endpoint = f"tcp/127.0.0.1:{zport}"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
-         str(tmp / "z.sqlite"), "--no-viser", "--no-default-run", "--zenoh-listen", endpoint],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    base = f"http://127.0.0.1:{port}"
-
-    def up():
-        try:
-            return httpx.get(base + "/api/health", timeout=0.5).status_code == 200
-        except httpx.HTTPError:
-            return proc.poll() is not None and pytest.fail(proc.stdout.read())
-
-    wait_for(up, timeout=30)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc, base = start_server(tmp / "z.sqlite", free_port(), "--no-viser", "--no-default-run",
+                              "--zenoh-listen", endpoint)
     yield base, endpoint
-    proc.terminate()
-    proc.wait(timeout=20)
+    stop_server(proc)
 
 
 @pytest.fixture
