@@ -107,15 +107,17 @@ class LiveRun:
 
     def _observe(self) -> sim.Observation:
         """The observation of the current state under the current params (cached)."""
-        self._set_obs(sim.observe(self.state, self._engine_params(), self._inputs()))
+        engine = self._engine_params()
+        self._set_obs(sim.observe(self.state, engine, self._inputs()), engine)
         return self.obs
 
-    def _set_obs(self, obs: sim.Observation, params: sim.Params | None = None) -> None:
-        self.obs, self.obs_params = obs, self.params if params is None else params
+    def _set_obs(self, obs: sim.Observation, engine: sim.Params) -> None:
+        """``obs``: the state observed under the current params (``engine``: as stepped);
+        the run's metrics with it."""
+        self.obs, self.obs_params = obs, self.params
         self.metrics = dict(obs.metrics)
         if self.mission is not None:
-            self.metrics.update(mission_metrics(self.mission, self.mp,
-                                                self._engine_params(), obs))
+            self.metrics.update(mission_metrics(self.mission, self.mp, engine, obs))
 
     def _engine_params(self, params: sim.Params | None = None) -> sim.Params:
         """What the engine steps with: ``params`` (default the run's), for a mission with the
@@ -355,11 +357,12 @@ class LiveRun:
         """Swap in edited params (on the worker) only once the engine accepts them, then
         record the edit and publish the re-observed state."""
         try:
-            obs = sim.observe(self.state, self._engine_params(params), self._inputs())
+            engine = self._engine_params(params)
+            obs = sim.observe(self.state, engine, self._inputs())
         except (ValueError, KeyError) as exc:
             raise FieldError(["body"], f"the engine rejects this edit: {exc}") from None
         self.params = params
-        self._set_obs(obs, params)
+        self._set_obs(obs, engine)
         return self.refresh(source, kind, body)
 
     def refresh(self, source: str, kind: str, body: dict) -> dict:

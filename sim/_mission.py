@@ -376,15 +376,11 @@ def simulate_mission(sc: Scenario, seed: int | None = None, t_final: float | Non
     and headings ``(K, V)``, the targets, the regions and the service vehicles' map
     versions ``(K, N)``. Deterministic for a (scenario, seed).
     """
-    from ._simulate import _Recorder, apply_event
+    from ._simulate import _horizon, _Recorder, apply_event
 
     run_seed = sc.seed if seed is None else int(seed)
     mp, state, rng = build_mission(sc, run_seed)
-    t_end = sc.t_final if t_final is None else float(t_final)
-    if not (math.isfinite(t_end) and t_end > 0):
-        raise ScenarioError(f"t_final must be finite and > 0, got {t_final!r}")
-    dt = mp.coverage.dt
-    n_steps = int(math.floor(t_end / dt + 1e-9))
+    t_end, n_steps = _horizon(sc, t_final, mp.coverage.dt)
     events = sorted(sc.events, key=lambda e: e.t)
     cov_params = mp.coverage
     rec = _Recorder((*METRICS, *MISSION_METRICS))

@@ -295,6 +295,14 @@ class _Recorder:
             final_params=params, stopped=stopped, search=search)
 
 
+def _horizon(sc: Scenario, t_final: float | None, dt: float) -> tuple[float, int]:
+    """``(t_end, whole steps of dt to reach it)``: ``t_final`` s or the scenario's."""
+    t_end = sc.t_final if t_final is None else float(t_final)
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise ScenarioError(f"t_final must be finite and > 0, got {t_final!r}")
+    return t_end, int(math.floor(t_end / dt + 1e-9))
+
+
 def simulate(scenario: Scenario | str | dict, seed: int | None = None,
              t_final: float | None = None,
              progress: Callable[[float, float], None] | None = None) -> Result:
@@ -310,10 +318,7 @@ def simulate(scenario: Scenario | str | dict, seed: int | None = None,
         return simulate_mission(sc, seed, t_final, progress)
     run_seed = sc.seed if seed is None else int(seed)
     params, state, rng = build(sc, run_seed)
-    t_end = sc.t_final if t_final is None else float(t_final)
-    if not (math.isfinite(t_end) and t_end > 0):
-        raise ScenarioError(f"t_final must be finite and > 0, got {t_final!r}")
-    n_steps = int(math.floor(t_end / params.dt + 1e-9))
+    t_end, n_steps = _horizon(sc, t_final, params.dt)
     events = sorted(sc.events, key=lambda e: e.t)
     rec = _Recorder(METRICS)
     stopped = "t_final"
