@@ -110,21 +110,13 @@ def plot_run(result: Result, out: Path) -> list[Path]:
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     ax.set_title(f"{result.scenario.name}: trajectories and final cells")
-    files.append(out / "trajectories.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(_save(fig, out / "trajectories.png"))
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _time_plot("H", "coverage cost")
     ax.plot(result.t, result.metrics["H"], "b-")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("H")
-    ax.set_title("coverage cost")
-    ax.grid(alpha=0.3)
-    files.append(out / "cost.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(_save(fig, out / "cost.png"))
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _time_plot("pairwise distance (m)")
     p = result.positions
     nagents = p.shape[1]
     if nagents > 1:
@@ -134,43 +126,41 @@ def plot_run(result: Result, out: Path) -> list[Path]:
             ax.plot(result.t, d, lw=0.6, color="0.6")
         ax.plot(result.t, d.min(axis=1), "r-", lw=1.5, label="minimum")
         ax.legend()
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("pairwise distance (m)")
-    ax.grid(alpha=0.3)
-    files.append(out / "distances.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(_save(fig, out / "distances.png"))
     return files
+
+
+def _time_plot(ylabel: str, title: str | None = None):
+    """A figure with one axes of something against t (s)."""
+    fig, ax = _plt().subplots(figsize=(6.4, 3.6))
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    ax.grid(alpha=0.3)
+    return fig, ax
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _plt().close(fig)
+    return path
 
 
 def plot_sweep(t: np.ndarray, mean: np.ndarray, std: np.ndarray, title: str, path: Path
                ) -> Path:
     """Mean H(t) with a +- one standard deviation band (Fig. 3.6)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _time_plot("mean H", title)
     ax.fill_between(t, mean - std, mean + std, color="tab:blue", alpha=0.2)
     ax.plot(t, mean, "b-")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("mean H")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_variants(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str,
                   path: Path) -> Path:
     """Several mean H(t) curves, label -> ``(t (K,), H (K,))`` (Fig. 6.5 / Table 2)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _time_plot("mean H", title)
     for label, (t, h) in curves.items():
         ax.plot(t, h, label=label)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("mean H")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
