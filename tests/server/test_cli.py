@@ -117,7 +117,8 @@ def test_sweep_ch6_sim_writes_the_table2_comparison(tmp_path):
     the same seeds (short runs here: the table keeps the report times up to t_final)."""
     out = tmp_path / "t2"
     assert main(["sweep", "ch6-sim", "--seeds", "2", "--jobs", "1", "--t-final", "40",
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--plot"]) == 0
+    assert (out / "table2_mean_H.png").stat().st_size > 0
     text = (out / "table2.txt").read_text()
     for label in ("no limit", "200 m", "100 m", "75 m", "heterogeneous", "nosearch"):
         assert label in text
