@@ -14,7 +14,7 @@ from sim._mission import build_mission, exchange_maps, mission_step, table2
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
 CH6 = ["ch6-sim", "ch6-sim-range200", "ch6-sim-range100", "ch6-sim-range75",
-       "ch6-sim-rangehet", "ch6-sim-nosearch", "ch6-lab"]
+       "ch6-sim-rangehet", "ch6-sim-nosearch", "ch6-lab", "ch6-lab-ugv"]
 
 
 def _early(name: str, **extra):
@@ -24,6 +24,12 @@ def _early(name: str, **extra):
 
 def test_every_ch6_preset_exists():
     assert set(CH6) <= set(sim.list_presets())
+
+
+def test_the_lab_ugv_preset_hands_its_three_ugvs_to_real_vehicles():
+    params, _, _ = sim.build(sim.load_preset("ch6-lab-ugv"))
+    assert [a.id for a in params.agents if a.external] == ["ugv1", "ugv2", "ugv3"]
+    assert all(a.model.name == "ugv_fbl" for a in params.agents if a.external)
 
 
 @pytest.mark.parametrize("name", CH6)
