@@ -4,6 +4,7 @@ On the ch6-sim maps (100 x 100 cells, 3 targets + the virtual target, 3 search U
 horizon 5, 3 actions: 243 paths per vehicle) after 60 s of mission, measures against
 references computed in the same run (and checks that each gives the same numbers):
 
+- building the presence look-up table of [6.4] with no cache (target <= 10 s);
 - a DP decision of all vehicles (:func:`sim._search.decide`, cooperation on) against a plain
   Python loop over every path of every vehicle (gain [6.3] without cooperation, the path's
   footprints from ``footprint_cells``); parity: that loop vs ``path_scores`` without
@@ -113,6 +114,13 @@ def main(argv: list[str] | None = None) -> int:
           f"search vehicles, horizon {prm.horizon}, {len(prm.turn_angles_deg)} actions")
     checks = []
     rows = []
+
+    # the interference look-up table [6.4], built afresh as on a machine without the cache
+    t0 = time.perf_counter()
+    search.presence_table(s.maps.grid, prm, use_cache=False)
+    lut = time.perf_counter() - t0
+    print(f"presence look-up table built from scratch: {lut:.2f} s")
+    checks.append(("look-up table built <= 10 s when missing", lut <= 10.0))
 
     # DP decision (cooperation on, as in the preset)
     dp = time_ms(lambda: search.decide(s, prm, table), min_time=0.5)
