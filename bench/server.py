@@ -6,7 +6,11 @@ Starts ``covcon serve`` on a free loopback port with a 100-agent run stepping at
 - 10 WebSocket clients: frames per second each, and the run's achieved step rate;
 - an edit (density, then health) until the next streamed state shows it;
 - store ingest of 100-agent steps (metrics + trajectory), against bare SQLite inserts
-  of the same bytes in one transaction per step.
+  of the same bytes in one transaction per step;
+- operator commands under load: the same run at speed 1000 (over its budget: it cannot
+  keep up), 8 clients polling ``GET /state`` and 2 CPU hogs beside the server; latency of
+  PATCH (health) and of pause / start, against ``GET /health`` under the same load; 5xx
+  answers and edits lost (the reply's state lacks the edit).
 """
 
 from __future__ import annotations
@@ -15,7 +19,10 @@ import asyncio
 import json
 import sqlite3
 import statistics
+import subprocess
+import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -126,6 +133,57 @@ def ingest(tmp: Path, steps: int = 3000) -> tuple[float, float]:
     return ours, bare
 
 
+def command_latency(base: str, rid: str, trials: int = 60) -> dict:
+    """Over-budget run, 8 pollers, 2 CPU hogs: ms per PATCH / pause / start and a
+    GET /health reference, with 5xx and lost edits counted."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    stop = threading.Event()
+    polled = [0]
+
+    def poll() -> None:
+        with httpx.Client(timeout=30) as c:
+            while not stop.is_set():
+                c.get(f"{base}/api/runs/{rid}/state")
+                polled[0] += 1
+
+    pollers = [threading.Thread(target=poll, daemon=True) for _ in range(8)]
+    for th in pollers:
+        th.start()
+    out: dict = {"patch": [], "pause": [], "start": [], "health": [], "5xx": 0, "lost": 0}
+    try:
+        httpx.put(f"{base}/api/runs/{rid}/speed", json={"speed": 1000}, timeout=30)
+        time.sleep(1.0)
+        with httpx.Client(timeout=30) as c:
+            for k in range(trials):
+                health = round(0.3 + 0.6 * k / trials, 4)
+                for name, fn in (
+                        ("patch", lambda h=health, i=k % 100: c.patch(
+                            f"{base}/api/runs/{rid}/agents/{i}", json={"health": h})),
+                        ("pause", lambda: c.post(f"{base}/api/runs/{rid}/pause")),
+                        ("start", lambda: c.post(f"{base}/api/runs/{rid}/start")),
+                        ("health", lambda: c.get(f"{base}/api/health"))):
+                    t0 = time.perf_counter()
+                    r = fn()
+                    out[name].append((time.perf_counter() - t0) * 1e3)
+                    out["5xx"] += r.status_code >= 500
+                    if name == "patch" and r.status_code == 200:
+                        got = r.json()["agents"][k % 100]["health"]
+                        out["lost"] += got != health
+                    elif name in ("pause", "start") and r.status_code != 200:
+                        out["lost"] += 1
+                time.sleep(0.05)
+        out["pace"] = httpx.get(f"{base}/api/runs/{rid}/state").json()
+    finally:
+        stop.set()
+        for th in pollers:
+            th.join(timeout=30)
+        for h in hogs:
+            h.kill()
+            h.wait()
+    out["polls"] = polled[0]
+    return out
+
+
 def main() -> int:
     print(machine_header(("numpy", "fastapi", "uvicorn", "starlette")))
     tmp = Path(tempfile.mkdtemp(prefix="covcon-bench-"))
@@ -168,6 +226,21 @@ def main() -> int:
               f"{statistics.median(after):.1f} ms, max {max(after):.1f} ms (a frame: 20 ms)")
         checks.append(("edit visible in the next streamed state (<= 1 frame after reply)",
                        max(after) <= 20))
+
+        load = command_latency(base, rid)
+        p99 = {k: pct(load[k], 99) for k in ("patch", "pause", "start", "health")}
+        p50 = {k: pct(load[k], 50) for k in ("patch", "pause", "start", "health")}
+        pace = load["pace"]
+        print(f"commands at speed 1000 (achieved {pace['achieved_speed'] or 0:.1f}, lag "
+              f"{pace['lag_s']:.1f} s) with 8 pollers ({load['polls']} GET state) and 2 CPU "
+              f"hogs: " + "; ".join(f"{k} p50 {p50[k]:.1f} / p99 {p99[k]:.1f} ms"
+                                    for k in p50)
+              + f"; 5xx {load['5xx']}, lost {load['lost']}; p99 pause / GET health ratio "
+              f"{p99['pause'] / p99['health']:.1f}")
+        checks.append(("command p99 <= 150 ms under load (PATCH, pause, start)",
+                       max(p99["patch"], p99["pause"], p99["start"]) <= 150))
+        checks.append(("no 5xx, no command lost under load", load["5xx"] == 0
+                       and load["lost"] == 0))
 
     ours, bare = ingest(tmp)
     print(f"store ingest: {ours:.0f} steps/s of 100-agent metrics + trajectory, no loss; "

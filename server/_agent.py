@@ -2,7 +2,8 @@
 
 Plain mode: follow ``cmd`` (the console's coverage command for this vehicle), integrate
 the vehicle model, publish ``pose`` at ``rate`` Hz, and hold by itself after ``watchdog``
-seconds without a command (the vehicle-side half of the link-loss safety).
+seconds without a command, or without the run's progress in them (the vehicle-side half of
+the link-loss safety; the rules are :class:`CmdGate`'s).
 
 Distributed mode (``--distributed``, the source's Algorithms 1-2 run inside the vehicle):
 subscribe to the others' poses, keep an information vector D^i = [p_i, (p_j, r_j)] with
@@ -23,12 +24,14 @@ from typing import Any
 
 import numpy as np
 import zenoh
+from pydantic import ValidationError
 
 import sim
 
+from ._schemas import ZCmd
 from ._zenoh import session_config
 
-__all__ = ["AGENT_MODELS", "VirtualAgent", "fetch_scenario"]
+__all__ = ["AGENT_MODELS", "CmdGate", "VirtualAgent", "fetch_scenario"]
 
 AGENT_MODELS = ("single", "double", "unicycle", "quadrotor")
 
@@ -45,6 +48,64 @@ def fetch_scenario(session: zenoh.Session, fleet: str, timeout: float = 10.0
         if time.monotonic() >= end:
             return None
         time.sleep(0.2)
+
+
+class CmdGate:
+    """Which console commands a vehicle obeys; times are ``time.monotonic()`` s.
+
+    - A payload that is not a valid :class:`ZCmd` (missing field, NaN or infinity, unknown
+      mode) is dropped and counted (``rejected_cmds``).
+    - A ``seq`` <= the last accepted one is a replay or a duplicate: dropped and counted
+      (``stale_cmds``), unless none was accepted for ``watchdog`` s. A restarted console (or
+      a new run on the fleet) counts from 0 again; the vehicle has held by then, so taking
+      its stream as a new one is safe.
+    - ``hold`` is always obeyed; ``track`` only while commands arrive within ``watchdog`` s
+      and the run's ``(epoch, step, run_t)`` advanced within ``watchdog`` s: a console whose
+      engine froze behind fresh wall-clock ``t`` stamps does not keep the vehicle moving.
+    """
+
+    def __init__(self, watchdog: float = 1.0) -> None:
+        self.watchdog = watchdog
+        self.cmd: ZCmd | None = None
+        self.received = -math.inf  # the newest accepted command
+        self.advanced = -math.inf  # when the run's progress last moved on
+        self.progress: tuple[int, int, float] | None = None
+        self.accepted = 0
+        self.rejected_cmds = 0
+        self.stale_cmds = 0
+        self._lock = threading.Lock()
+
+    def offer(self, raw: bytes | str, now: float) -> bool:
+        """Take one received payload; True when it is accepted."""
+        try:
+            cmd = ZCmd.model_validate_json(raw)
+        except ValidationError:
+            with self._lock:
+                self.rejected_cmds += 1
+            return False
+        key = (cmd.epoch, cmd.step, cmd.run_t)
+        with self._lock:
+            new_stream = now - self.received >= self.watchdog
+            if self.cmd is not None and cmd.seq <= self.cmd.seq and not new_stream:
+                self.stale_cmds += 1
+                return False
+            # compared with the last one seen, not the highest: a reset starts again at 0
+            if new_stream or self.progress is None or key > self.progress:
+                self.advanced = now
+            self.progress = key
+            self.cmd, self.received = cmd, now
+            self.accepted += 1
+        return True
+
+    def current(self, now: float) -> tuple[str, ZCmd | None]:
+        """The mode to apply now, with the newest accepted command."""
+        with self._lock:
+            cmd = self.cmd
+            if cmd is None or now - self.received > self.watchdog:
+                return "hold", cmd
+            if cmd.mode == "track" and now - self.advanced > self.watchdog:
+                return "hold", cmd
+            return cmd.mode, cmd
 
 
 @dataclass
@@ -105,9 +166,8 @@ class VirtualAgent:
                       else sim.Gains())
         self.batch = self.model.initial_state(np.array([p0], dtype=float))
         self.seq = 0
-        self.cmd: dict[str, Any] | None = None
-        self.cmd_recv = -math.inf  # monotonic
-        self.cmds_received = 0
+        self.zid = str(self.session.zid())  # in every pose: a restart is a new session
+        self.cmd_gate = CmdGate(watchdog)
         self.peers: dict[str, _Peer] = {}
         self.modes: dict[str, str] = {}
         self._lock = threading.Lock()
@@ -128,15 +188,7 @@ class VirtualAgent:
 
     # --- incoming ----------------------------------------------------------------------
     def _on_cmd(self, sample: zenoh.Sample) -> None:
-        try:
-            cmd = json.loads(sample.payload.to_bytes())
-            if cmd.get("mode") not in ("track", "hold"):
-                return
-        except (ValueError, AttributeError):
-            return
-        with self._lock:
-            self.cmd, self.cmd_recv = cmd, time.monotonic()
-            self.cmds_received += 1
+        self.cmd_gate.offer(sample.payload.to_bytes(), time.monotonic())
 
     def _on_peer(self, sample: zenoh.Sample) -> None:
         aid = str(sample.key_expr).split("/")[3]
@@ -241,18 +293,16 @@ class VirtualAgent:
     def step(self, dt: float) -> str:
         """One control period: command, integrate, publish. Returns the mode applied."""
         now = time.time()
-        with self._lock:
-            cmd, fresh = self.cmd, time.monotonic() - self.cmd_recv <= self.watchdog
-        mode = cmd["mode"] if (cmd is not None and fresh) else "hold"
-        if mode == "hold":
+        mode, cmd = self.cmd_gate.current(time.monotonic())
+        if mode == "hold" or cmd is None:
             u = self._brake()
         elif self.distributed:
             C, M = self.own_cell(now)
             u = self._law(C, M)
-        elif cmd.get("u_kind") == self.model.command and len(cmd.get("u", ())) == 2:
-            u = np.array([cmd["u"]], dtype=float)
+        elif cmd.u_kind == self.model.command and len(cmd.u) == 2:
+            u = np.array([cmd.u], dtype=float)
         else:  # the console models this vehicle differently: steer to the target instead
-            u = self._law(np.array(cmd["target"][:2], dtype=float), 1.0)
+            u = self._law(np.array(cmd.target[:2], dtype=float), 1.0)
         new = self.model.step(self.batch, u, dt)
         p = self.model.position(new)
         if self.params is None or bool(self.params.field.contains(p)[0]):
@@ -266,7 +316,7 @@ class VirtualAgent:
         z = float(self.model.altitude(self.batch)[0])
         body = {"seq": self.seq, "t": time.time(), "p": [float(p[0]), float(p[1]), z],
                 "yaw": float(self.model.heading(self.batch)[0]),
-                "v": [float(v[0]), float(v[1]), 0.0]}
+                "v": [float(v[0]), float(v[1]), 0.0], "session": self.zid}
         self.seq += 1
         self.pose_pub.put(json.dumps(body, separators=(",", ":")))
 

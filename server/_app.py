@@ -23,9 +23,9 @@ from starlette.websockets import WebSocketDisconnect
 import sim
 
 from . import _schemas as S
-from ._runs import Conflict, FieldError, LiveRun, NotFound, RunManager, new_id
+from ._runs import Busy, Conflict, FieldError, LiveRun, NotFound, RunManager, new_id
 from ._settings import Settings
-from ._store import Store
+from ._store import MAX_PAGE_ROWS, PAGE_ROWS, DbLock, Page, Store
 from ._sweeps import SweepManager
 
 __all__ = ["create_app"]
@@ -83,14 +83,17 @@ def _run(ctx: _State, run_id: str) -> LiveRun:
     except NotFound:
         if ctx.store.run(run_id) is None:
             raise HTTPException(404, f"unknown run {run_id!r}") from None
-        raise HTTPException(409, f"run {run_id!r} is not live (it was stored by an earlier "
+        raise HTTPException(409, f"run {run_id!r} is stored only (ended, or from an earlier "
                                  f"server); it can be read, not changed") from None
 
 
 async def _submit(run: LiveRun, fn) -> Any:
-    """Apply a command on the run's worker thread and map engine errors to HTTP."""
+    """Apply a command on the run's worker thread and map engine errors to HTTP (503: the
+    worker did not take it in time, and it was cancelled)."""
     try:
-        return await asyncio.to_thread(run.submit, fn)
+        return await run.submit_async(fn)
+    except Busy as exc:
+        raise HTTPException(503, str(exc), headers={"Retry-After": "1"}) from None
     except NotFound as exc:
         raise HTTPException(404, str(exc)) from None
     except Conflict as exc:
@@ -102,12 +105,16 @@ async def _submit(run: LiveRun, fn) -> Any:
 
 def _lifespan(ctx: _State):
     @asynccontextmanager
-    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    async def serving() -> AsyncIterator[None]:
+        """Open the store, the managers, Zenoh and the view; on the way out (uvicorn turns
+        SIGTERM and SIGINT into this) cancel every sweep, its worker processes ended, and
+        stop every live run (``stopped``; a server that dies instead leaves them to
+        ``mark_interrupted`` at the next start)."""
         ctx.store = Store(ctx.settings.db)
         ctx.store.mark_interrupted()
         ctx.store.mark_sweeps_interrupted()
         ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
-        ctx.sweeps = SweepManager(ctx.store)
+        ctx.sweeps = SweepManager(ctx.store, ctx.settings.max_sweeps)
         if ctx.settings.zenoh:
             from ._zenoh import ZenohBridge
 
@@ -136,14 +143,31 @@ def _lifespan(ctx: _State):
         try:
             yield
         finally:
+            # sweeps first: their worker processes hold the cores the rest needs to close
+            await asyncio.to_thread(ctx.sweeps.close)
             if ctx.view is not None:
                 await asyncio.to_thread(ctx.view.close)
                 ctx.view, ctx.viser_url = None, None
             if ctx.zenoh is not None:
                 await asyncio.to_thread(ctx.zenoh.close)
-            await asyncio.to_thread(ctx.runs.close)
-            ctx.sweeps.close()
+            await asyncio.to_thread(ctx.runs.close, status="stopped")
             ctx.store.close()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # One server per database file, checked before anything is marked interrupted
+        # (DatabaseInUse). `covcon serve` takes the lock before uvicorn starts and hands it
+        # over as app.state.db_lock; an app started otherwise (TestClient) takes its own.
+        lock = getattr(app.state, "db_lock", None)
+        own_lock = lock is None
+        if own_lock:
+            lock = DbLock(ctx.settings.db).acquire()
+        try:
+            async with serving():
+                yield
+        finally:
+            if own_lock:
+                lock.release()
     return lifespan
 
 
@@ -158,7 +182,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.covcon = ctx
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
-                           allow_methods=["*"], allow_headers=["*"])
+                           allow_methods=["*"], allow_headers=["*"],
+                           expose_headers=["X-Next-Since-Step", "X-Next-Since-Seq"])
 
     app.add_middleware(_BodyLimit, limit=settings.max_body_bytes)
 
@@ -351,13 +376,11 @@ def _api_router() -> APIRouter:
             sc = sim.parse_scenario(row["body"])
         else:
             sc = body.scenario
-        if sum(r.status in ("created", "running", "paused")
-               for r in ctx.runs.live.values()) >= ctx.settings.max_live_runs:
-            raise HTTPException(409, f"at most {ctx.settings.max_live_runs} live runs; stop one")
         try:
             run = await asyncio.to_thread(
                 ctx.runs.create, sc, seed=body.seed, fleet=body.fleet, speed=body.speed,
-                preset=body.preset, scenario_id=body.scenario_id)
+                preset=body.preset, scenario_id=body.scenario_id,
+                max_live=ctx.settings.max_live_runs)
         except Conflict as exc:
             raise HTTPException(409, str(exc)) from None
         except (sim.ScenarioError, ValueError) as exc:
@@ -402,7 +425,16 @@ def _api_router() -> APIRouter:
             dependencies=[Auth])
     async def step_run(run_id: str, body: S.StepRequest, ctx: Ctx) -> dict:
         run = _run(ctx, run_id)
-        await _submit(run, lambda: run.cmd_step(body.steps))
+        taken = await _submit(run, lambda: run.cmd_step(body.steps))
+        await asyncio.wrap_future(taken)  # steps go in chunks: commands are served between
+        return ctx.runs.record(run_id)
+
+    @r.put("/runs/{run_id}/speed", response_model=S.RunOut, operation_id="put_speed",
+           dependencies=[Auth])
+    async def put_speed(run_id: str, body: S.SpeedPut, ctx: Ctx) -> dict:
+        """The run's pace from now on (its lag is measured from here)."""
+        run = _run(ctx, run_id)
+        await _submit(run, lambda: run.cmd_speed(body.speed))
         return ctx.runs.record(run_id)
 
     @r.get("/runs/{run_id}/state", response_model=S.StateOut, operation_id="get_run_state")
@@ -479,31 +511,76 @@ def _api_router() -> APIRouter:
         data = body.model_dump(exclude_none=True)
         return JSONResponse(await _submit(run, lambda: run.cmd_partition(data)))
 
+    # Exports come in pages: rows after ``since_*`` (exclusive), at most ``limit``; a page
+    # cut short says where the rest starts (X-Next-Since-Step / X-Next-Since-Seq, in CSV
+    # too). Integers are bounded so SQLite (64-bit) never overflows: 422, not 500. (Query
+    # defaults, not Annotated aliases: these annotations are strings FastAPI resolves in
+    # the module's globals.)
+    def _epoch_q() -> Any:
+        return Query(None, ge=0, le=2**62, description="default: the run's current epoch")
+
+    def _since_q(name: str, header: str) -> Any:
+        return Query(None, ge=0, le=2**62, description=(
+            f"only rows with {name} > since_{name} (exclusive: pass the last {name} "
+            f"received, the {header} header); default: from the first"))
+
+    def _limit_q(what: str = "rows") -> Any:
+        return Query(PAGE_ROWS, ge=1, le=MAX_PAGE_ROWS, description=(
+            f"{what} per page (default {PAGE_ROWS:,}, at most {MAX_PAGE_ROWS:,}); when more "
+            f"are left the reply names the next since_* value in a header"))
+
     def _epoch(ctx: _State, run_id: str, epoch: int | None) -> int:
-        row = ctx.store.run(run_id)
-        if row is None:
+        """The epoch to export (read without the writer's lock); 404 for an unknown run."""
+        current = ctx.store.run_epoch(run_id)
+        if current is None:
             raise HTTPException(404, f"unknown run {run_id!r}")
-        return row["epoch"] if epoch is None else epoch
+        return current if epoch is None else epoch
+
+    def _paged(page: Page, fmt: str, filename: str) -> Response:
+        resp = _table(page.rows, fmt, filename)
+        if page.next is not None:
+            resp.headers["X-Next-Since-Step"] = str(page.next)
+        return resp
 
     @r.get("/runs/{run_id}/metrics", operation_id="get_run_metrics")
     async def metrics(run_id: str, ctx: Ctx, format: Literal["json", "csv"] = "json",
-                      epoch: Annotated[int | None, Query(ge=0)] = None) -> Response:
-        rows = await asyncio.to_thread(ctx.store.metrics, run_id, _epoch(ctx, run_id, epoch))
-        return _table(rows, format, f"{run_id}-metrics.csv")
+                      epoch: int | None = _epoch_q(),
+                      since_step: int | None = _since_q("step", "X-Next-Since-Step"),
+                      limit: int = _limit_q()) -> Response:
+        """Per-step metrics of one epoch, in step order (a page: see ``limit``)."""
+        page = await asyncio.to_thread(
+            lambda: ctx.store.metrics_page(run_id, _epoch(ctx, run_id, epoch), since_step,
+                                           limit))
+        return _paged(page, format, f"{run_id}-metrics.csv")
 
     @r.get("/runs/{run_id}/trajectory", operation_id="get_run_trajectory")
     async def trajectory(run_id: str, ctx: Ctx, format: Literal["json", "csv"] = "json",
-                         epoch: Annotated[int | None, Query(ge=0)] = None) -> Response:
-        rows = await asyncio.to_thread(ctx.store.trajectory, run_id,
-                                       _epoch(ctx, run_id, epoch))
-        return _table(rows, format, f"{run_id}-trajectory.csv")
+                         epoch: int | None = _epoch_q(),
+                         since_step: int | None = _since_q("step", "X-Next-Since-Step"),
+                         limit: int = _limit_q("rows (one per agent per stored step; a "
+                                               "page holds whole steps, at least one)")
+                         ) -> Response:
+        """Stored poses (every step up to 20 Hz), one row per agent per step."""
+        page = await asyncio.to_thread(
+            lambda: ctx.store.trajectory_page(run_id, _epoch(ctx, run_id, epoch),
+                                              since_step, limit))
+        return _paged(page, format, f"{run_id}-trajectory.csv")
 
     @r.get("/runs/{run_id}/events", response_model=list[S.EventOut],
            operation_id="get_run_events")
-    async def events(run_id: str, ctx: Ctx) -> list[dict]:
-        if ctx.store.run(run_id) is None:
-            raise HTTPException(404, f"unknown run {run_id!r}")
-        return ctx.store.events(run_id)
+    async def events(run_id: str, ctx: Ctx, response: Response,
+                     since_seq: int | None = _since_q("seq", "X-Next-Since-Seq"),
+                     limit: int = _limit_q("events")) -> list[dict]:
+        """The run's events (operator edits, commands, errors) in order."""
+        def read() -> Page:
+            if ctx.store.run_epoch(run_id) is None:
+                raise HTTPException(404, f"unknown run {run_id!r}")
+            return ctx.store.events_page(run_id, since_seq, limit)
+
+        page = await asyncio.to_thread(read)
+        if page.next is not None:
+            response.headers["X-Next-Since-Seq"] = str(page.next)
+        return page.rows
 
     @r.websocket("/runs/{run_id}/stream")
     async def stream(ws: WebSocket, run_id: str) -> None:
@@ -532,6 +609,8 @@ def _api_router() -> APIRouter:
     @r.post("/sweeps", status_code=201, response_model=S.SweepOut,
             operation_id="create_sweep", dependencies=[Auth])
     async def create_sweep(body: S.SweepCreate, ctx: Ctx) -> dict:
+        """Run a preset over many seeds in a process pool; queued while ``max_sweeps``
+        others run."""
         if body.preset not in sim.list_presets():
             raise HTTPException(404, f"unknown preset {body.preset!r}")
         sc = sim.load_preset(body.preset)
@@ -541,13 +620,29 @@ def _api_router() -> APIRouter:
             raise RequestValidationError([{"loc": ("body", "overrides"), "msg": str(exc),
                                            "type": "value_error"}]) from None
         seeds = body.seeds if body.seeds is not None else list(range(body.count))
-        sid = ctx.sweeps.start(body.preset, sc, seeds, body.t_final, body.jobs,
-                               body.model_dump(mode="json"))
+        try:
+            sid = ctx.sweeps.start(body.preset, sc, seeds, body.t_final, body.jobs,
+                                   body.model_dump(mode="json"))
+        except Conflict as exc:  # the server is shutting down
+            raise HTTPException(409, str(exc)) from None
         return ctx.sweeps.get(sid)
 
     @r.get("/sweeps/{sweep_id}", response_model=S.SweepOut, operation_id="get_sweep")
     async def get_sweep(sweep_id: str, ctx: Ctx) -> dict:
         out = ctx.sweeps.get(sweep_id)
+        if out is None:
+            raise HTTPException(404, f"unknown sweep {sweep_id!r}")
+        return out
+
+    @r.post("/sweeps/{sweep_id}/cancel", response_model=S.SweepOut,
+            operation_id="cancel_sweep", dependencies=[Auth])
+    async def cancel_sweep(sweep_id: str, ctx: Ctx) -> dict:
+        """Cancel a queued or running sweep (``cancelled``); a running one's worker
+        processes are terminated before the reply. 409 for a sweep that has ended."""
+        try:
+            out = await asyncio.to_thread(ctx.sweeps.cancel, sweep_id)
+        except Conflict as exc:
+            raise HTTPException(409, str(exc)) from None
         if out is None:
             raise HTTPException(404, f"unknown sweep {sweep_id!r}")
         return out

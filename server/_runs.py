@@ -2,21 +2,30 @@
 
 Commands (REST edits, start/pause/step/...) are queued and applied by the worker *between*
 steps, each building complete new parameters before they replace the old ones, so a run is
-never left half-edited. Each step is stored (metrics every step, trajectory decimated)
-before it is published; readers get the latest snapshot and never wait for the engine.
+never left half-edited. The worker serves every queued command before each batch of steps,
+whatever the pace and however far behind the run is (a batch is at most ``CHUNK_S`` of
+engine work, or one step when a step is slower): an operator's pause, hold or stop waits for
+at most one step. A command the worker has not taken within ``COMMAND_TIMEOUT`` is
+cancelled, never executed late (:class:`Busy`, HTTP 503). Each step is stored (metrics
+every step, trajectory decimated) before it is published; readers get the latest snapshot
+and never wait for the engine. A run that ends (finished, stopped) releases its worker
+thread and its engine's working state; a reset builds them anew.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import queue
 import threading
 import time
 import uuid
+from collections import deque
 from collections.abc import Callable
-from concurrent.futures import Future
-from dataclasses import replace
+from concurrent.futures import CancelledError, Future
+from concurrent.futures import TimeoutError as FutureTimeout
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -35,7 +44,13 @@ from sim._simulate import apply_event, build_density
 
 from ._store import LIVE, Store, trajectory_stride
 
-__all__ = ["Conflict", "FieldError", "LiveRun", "NotFound", "RunManager"]
+__all__ = ["COMMAND_TIMEOUT", "Busy", "Conflict", "FieldError", "LiveRun", "NotFound",
+           "RunManager"]
+
+COMMAND_TIMEOUT = 5.0  #: s a command may wait for the worker before it is cancelled
+CHUNK_S = 0.02  #: s of engine work between two looks at the command queue
+PACE_WINDOW_S = 2.0  #: s of running over which the achieved speed is measured
+KEEP_ENDED = 16  #: ended runs kept in memory (newest first); older ones read from the store
 
 
 class NotFound(LookupError):
@@ -46,6 +61,10 @@ class Conflict(RuntimeError):
     """An operation the run's status does not allow (HTTP 409)."""
 
 
+class Busy(RuntimeError):
+    """The run's worker did not take the command in time; it was cancelled (HTTP 503)."""
+
+
 class FieldError(ValueError):
     """A value that passed the schema but not the run's own rules (HTTP 422)."""
 
@@ -53,6 +72,15 @@ class FieldError(ValueError):
         super().__init__(msg)
         self.loc = loc
         self.msg = msg
+
+
+@dataclass
+class _Stepping:
+    """What is left of a POST /step request; ``done`` gets the steps taken."""
+
+    left: int
+    taken: int = 0
+    done: Future = field(default_factory=Future)
 
 
 def new_id() -> str:
@@ -76,24 +104,35 @@ class LiveRun:
         self.speed: float | str = record["speed"]
         self.status: str = record.get("status", "created")
         self.epoch: int = record.get("epoch", 0)
+        self.is_mission = scenario.search is not None
         self._cmds: queue.Queue[tuple[Callable[[], Any], Future]] = queue.Queue()
+        self._cmd_lock = threading.Lock()  # orders "queue a command" against "worker ended"
+        self._inline_lock = threading.Lock()  # commands of an ended run, one at a time
+        self._ended = False
         self._closing = False
         #: called on the worker once per step, after it and before the new state is
         #: observed: the Zenoh bridge puts the newest external poses into ``self.poses``
         self.tick_hook: Callable[[LiveRun], None] | None = None
+        #: ``time.monotonic()`` of the newest step (or of the newest start): a running run
+        #: whose worker makes no progress is seen by how old this gets
+        self.last_step_mono = time.monotonic()
         self._build()
         self.snapshot: dict = self._snapshot(self.obs)
         self.version = 0
         self._text: tuple[int, str] | None = None
-        self.thread = threading.Thread(target=self._loop, name=f"run-{self.id}", daemon=True)
+        self.thread = self._new_thread()
+
+    def _new_thread(self) -> threading.Thread:
+        return threading.Thread(target=self._loop, name=f"run-{self.id}", daemon=True)
 
     def _build(self) -> None:
         # a chapter 6 mission: self.params are the service vehicles' operator-editable params;
         # the engine runs them with the maps' priorities (engine_params)
         self.mp: MissionParams | None = None
         self.mission: MissionState | None = None
+        self._final_layer: tuple[np.ndarray, tuple[float, float, float, float]] | None = None
         self._plan: tuple[int, list] = (-1, [])
-        if self.scenario.search is not None:
+        if self.is_mission:
             self.mp, self.mission, self.rng = build_mission(self.scenario, self.record["seed"])
             self.params, self.state = self.mp.coverage, self.mission.coverage
         else:
@@ -103,6 +142,8 @@ class LiveRun:
         self.stride = trajectory_stride(self.params.dt)
         self.poses: dict[str, sim.Pose] = {}
         self.last_seen: dict[str, float] = {}
+        self._stepping: _Stepping | None = None
+        self._restart_pace()
         self._observe()
 
     def _observe(self) -> sim.Observation:
@@ -132,7 +173,7 @@ class LiveRun:
         with their extent ``(x0, y0, x1, y1)`` m; None for other runs. Any thread."""
         mission = self.mission
         if mission is None:
-            return None
+            return self._final_layer
         maps = mission.search.maps
         return maps.p[:maps.n_targets].sum(axis=0), tuple(maps.grid.bounds)
 
@@ -152,24 +193,68 @@ class LiveRun:
             [(0, obs.t, self.state.ids, self._traj_rows(obs))], t=obs.t, steps=0,
             snapshot=self.snapshot)
 
-    def submit(self, fn: Callable[[], Any], timeout: float = 30.0) -> Any:
-        """Run ``fn`` on the worker between steps and return its result (or raise)."""
-        if not self.thread.is_alive():
+    def submit(self, fn: Callable[[], Any], timeout: float = COMMAND_TIMEOUT) -> Any:
+        """Run ``fn`` on the worker between steps and return its result (or raise).
+
+        :class:`Busy` when the worker has not taken it within ``timeout`` s: it is then
+        cancelled and never runs. An ended run (no worker) runs it on the caller's thread."""
+        fut = self._enqueue(fn)
+        if fut is None:
+            return self._inline(fn)
+        try:
+            return fut.result(timeout=timeout)
+        except FutureTimeout:
+            self._give_up(fut, timeout)
+            return fut.result()  # taken at the last moment: it is running, never half-done
+        except CancelledError:
+            raise Busy(f"run {self.id} closed before the command ran") from None
+
+    async def submit_async(self, fn: Callable[[], Any],
+                           timeout: float = COMMAND_TIMEOUT) -> Any:
+        """:meth:`submit` for the event loop: waiting holds no thread."""
+        fut = self._enqueue(fn)
+        if fut is None:
+            return await asyncio.to_thread(self._inline, fn)
+        waiting = asyncio.wrap_future(fut)
+        try:
+            return await asyncio.wait_for(asyncio.shield(waiting), timeout)
+        except TimeoutError:
+            self._give_up(fut, timeout)
+            return await waiting
+        except asyncio.CancelledError:
+            fut.cancel()  # the request went away: never run it late
+            raise
+
+    def _enqueue(self, fn: Callable[[], Any]) -> Future | None:
+        """Queue ``fn`` for the worker; None when the run has ended (no worker)."""
+        with self._cmd_lock:
+            if self._ended:
+                return None
+            fut: Future = Future()
+            self._cmds.put((fn, fut))
+            return fut
+
+    def _inline(self, fn: Callable[[], Any]) -> Any:
+        with self._inline_lock:
             return fn()
-        fut: Future = Future()
-        self._cmds.put((fn, fut))
-        return fut.result(timeout=timeout)
+
+    def _give_up(self, fut: Future, timeout: float) -> None:
+        if fut.cancel():
+            raise Busy(f"run {self.id} did not take the command within {timeout:g} s; it "
+                       f"was cancelled") from None
 
     def close(self, status: str | None = None) -> None:
         def _close() -> None:
             self._closing = True
             if status is not None and self.status in LIVE:
+                self._end_stepping()
                 self._set_status(status)
         try:
             self.submit(_close, timeout=10.0)
         except Exception:  # the worker is gone or stuck: leave it to die with the process
             self._closing = True
-        self.thread.join(timeout=10.0)
+        if self.thread.is_alive():
+            self.thread.join(timeout=10.0)
 
     # --- worker --------------------------------------------------------------------------
     def _loop(self) -> None:
@@ -177,55 +262,144 @@ class LiveRun:
 
         # Thread-local in numba: this run's kernels use this many cores.
         numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-        while not self._closing:
-            try:
-                self._run_loop()
-            except Exception as exc:  # an engine failure stops this run, not the server
-                self._event("engine", "error", {"error": f"{type(exc).__name__}: {exc}"})
-                self._set_status("stopped")
+        try:
+            while not self._closing and self.status in LIVE:
+                try:
+                    self._run_loop()
+                except Exception as exc:  # an engine failure stops this run, not the server
+                    self._fail(exc)
+        finally:
+            self._end()
+
+    def _fail(self, exc: Exception) -> None:
+        self._end_stepping()
+        try:
+            self._event("engine", "error", {"error": f"{type(exc).__name__}: {exc}"})
+            self._set_status("stopped")
+        except Exception:  # the store itself failed: stop in memory, the bridge holds
+            self.status = "stopped"
+            self._publish({**self.snapshot, "status": "stopped"})
+
+    def _end(self) -> None:
+        """The worker leaves: later commands run on their caller's thread, queued ones now;
+        what only stepping needs is released (the last observation stays for drawing)."""
+        with self._cmd_lock:
+            self._ended = True
+        with self._inline_lock:
+            self._serve()
+            self._end_stepping()
+            if self.mission is not None:
+                self._final_layer = self.map_layer()
+            self.mission = None
+            self.rng = None
+
+    def _restart_worker(self) -> None:
+        """After a reset of an ended run: a new worker for the new epoch."""
+        if not self._ended or self._closing:
+            return
+        self.thread = self._new_thread()
+        with self._cmd_lock:
+            self._ended = False
+        self.thread.start()
 
     def _run_loop(self) -> None:
-        next_tick = time.monotonic()
-        while not self._closing:
+        while not self._closing and self.status in LIVE:
+            self._serve()  # commands first, whatever the pace
+            if self._closing or self.status not in LIVE:
+                return
             if self.status == "running":
-                budget_end = time.monotonic() + 0.02
-                if self.speed == "max":
-                    batch: list = []
-                    while time.monotonic() < budget_end:
-                        batch.append(self._advance())
-                        if batch[-1][2]:
-                            break
-                    self._commit(batch)  # commands wait for the batch: no step lands after
-                    self._drain(block=False)  # a pause has been answered
+                if self.speed != "max" and time.monotonic() < self._next_tick:
+                    self._serve(until=self._next_tick)
                     continue
-                self._commit([self._advance()])
-                next_tick += self.params.dt / float(self.speed)
-                now = time.monotonic()
-                if next_tick < now - 1.0:  # fell far behind: do not try to catch up
-                    next_tick = now
-                self._drain(block=True, until=next_tick)
+                self._commit(self._batch(paced=self.speed != "max"))
+            elif self._stepping is not None:
+                self._step_chunk()
             else:
-                next_tick = time.monotonic()
-                self._drain(block=True, until=next_tick + 0.5)
+                self._serve(until=time.monotonic() + 0.5)
 
-    def _drain(self, block: bool, until: float = 0.0) -> None:
+    def _batch(self, paced: bool, limit: int | None = None) -> list:
+        """Steps for at most ``CHUNK_S`` of engine work (at least one step; paced: only the
+        steps due by now; at most ``limit``), ending early at t_final."""
+        end = time.monotonic() + CHUNK_S
+        period = self.params.dt / float(self.speed) if paced else 0.0
+        batch: list = []
         while True:
+            batch.append(self._advance())
+            self._next_tick += period
+            now = time.monotonic()
+            if (batch[-1][2] or (limit is not None and len(batch) >= limit) or now >= end
+                    or (paced and self._next_tick > now)):
+                break
+        if paced and self._next_tick < now - 1.0:  # far behind: no burst to catch up
+            self._next_tick = now  # (lag_s in the snapshot still says how far)
+        return batch
+
+    def _serve(self, until: float | None = None) -> None:
+        """Run every queued command; with ``until`` (monotonic s), first wait for one until
+        then (returning after it, so the loop acts on what it changed at once)."""
+        while True:
+            wait = 0.0 if until is None else until - time.monotonic()
             try:
-                if block:
-                    wait = until - time.monotonic()
-                    if wait <= 0:
-                        return
-                    fn, fut = self._cmds.get(timeout=wait)
-                else:
-                    fn, fut = self._cmds.get_nowait()
+                fn, fut = self._cmds.get(timeout=wait) if wait > 0 else self._cmds.get_nowait()
             except queue.Empty:
                 return
-            try:
-                fut.set_result(fn())
-            except BaseException as exc:  # the caller gets the error; the run goes on
-                fut.set_exception(exc)
+            if fut.set_running_or_notify_cancel():  # False: its caller gave up (503)
+                try:
+                    fut.set_result(fn())
+                except BaseException as exc:  # the caller gets the error; the run goes on
+                    fut.set_exception(exc)
             if self._closing:
                 return
+            if until is not None and self._cmds.empty():
+                return
+
+    # --- pace ------------------------------------------------------------------------------
+    def _restart_pace(self) -> None:
+        """(Re)start the schedule: at start, resume, reset and speed change."""
+        now = time.monotonic()
+        self._next_tick = now
+        self._pace_ref = (now, float(self.state.t))
+        self._pace_hist: deque[tuple[float, float]] = deque()
+
+    def _pace_fields(self) -> dict[str, Any]:
+        """The snapshot's pace: asked and achieved speed, lag, steps left to take."""
+        achieved, lag = self._pace()
+        return {"speed": self.speed, "achieved_speed": None if achieved is None else _f(achieved),
+                "lag_s": _f(lag) or 0.0,
+                "stepping": 0 if self._stepping is None else self._stepping.left}
+
+    def _pace(self) -> tuple[float | None, float]:
+        """``(achieved speed over PACE_WINDOW_S, lag_s)`` while running; else (None, 0)."""
+        if self.status != "running":
+            return None, 0.0
+        now, t = time.monotonic(), float(self.state.t)
+        hist = self._pace_hist
+        hist.append((now, t))
+        while len(hist) > 2 and now - hist[1][0] >= PACE_WINDOW_S:
+            hist.popleft()
+        w0, t0 = hist[0]
+        achieved = (t - t0) / (now - w0) if now - w0 > 1e-3 else None
+        if self.speed == "max":
+            return achieved, 0.0
+        ref_wall, ref_t = self._pace_ref
+        lag = (now - ref_wall) - (t - ref_t) / float(self.speed)
+        return achieved, max(0.0, lag)
+
+    # --- stepping on request -------------------------------------------------------------------
+    def _step_chunk(self) -> None:
+        st = self._stepping
+        assert st is not None
+        batch = self._batch(paced=False, limit=st.left)
+        self._commit(batch)
+        st.left -= len(batch)
+        st.taken += len(batch)
+        if st.left <= 0 or batch[-1][2] or self.status not in LIVE:
+            self._end_stepping()
+
+    def _end_stepping(self) -> None:
+        st, self._stepping = self._stepping, None
+        if st is not None and not st.done.done():
+            st.done.set_result(st.taken)
 
     def _advance(self) -> tuple:
         """One engine step; returns what to store and publish."""
@@ -242,6 +416,7 @@ class LiveRun:
         else:
             reuse = self.obs if self.obs_params is self.params else None
             self.state = sim.step(self.state, inputs, self.params, self.rng, observation=reuse)
+        self.last_step_mono = time.monotonic()
         hook = self.tick_hook
         if hook is not None:
             hook(self)
@@ -287,7 +462,7 @@ class LiveRun:
 
     def _set_status(self, status: str) -> None:
         self.status = status
-        self._publish({**self.snapshot, "status": status})
+        self._publish({**self.snapshot, "status": status, **self._pace_fields()})
         self.store.update_run(self.id, status=status, snapshot=self.snapshot)
 
     def _event(self, source: str, kind: str, body: dict) -> None:
@@ -314,7 +489,7 @@ class LiveRun:
                 "gains": {"k1": g.k1, "k2": g.k2, "kv": g.kv, "kw": g.kw, "nav": g.nav}})
         dens = params.density
         peaks = []
-        if isinstance(dens, sim.GaussianMixture) and self.mission is None:
+        if isinstance(dens, sim.GaussianMixture) and not self.is_mission:
             peaks = [{"mean": list(m), "sigma": float(s), "weight": float(w)}
                      for m, s, w in zip(dens.means, dens.sigma_k, dens.weight_k, strict=True)]
         links = [{"source": s, "target": t, "delay": d} for (s, t), d in params.links]
@@ -328,7 +503,7 @@ class LiveRun:
                           "limited": params.limited, "uncertainty": params.uncertainty},
             "field": {"polygon": [list(p) for p in params.field.polygon],
                       "obstacles": [[list(p) for p in ob] for ob in params.field.obstacles]},
-            "search": self._search_snapshot(),
+            "search": self._search_snapshot(), **self._pace_fields(),
         }
 
     def _search_snapshot(self) -> dict | None:
@@ -368,6 +543,10 @@ class LiveRun:
     def refresh(self, source: str, kind: str, body: dict) -> dict:
         """Record an edit and publish the state as now observed."""
         self._event(source, kind, body)
+        return self.refresh_snapshot()
+
+    def refresh_snapshot(self) -> dict:
+        """Publish the state as now observed."""
         if self.obs_params is not self.params:
             self._observe()
         snap = self._snapshot(self.obs)
@@ -378,10 +557,19 @@ class LiveRun:
     def cmd_start(self, source: str = "rest") -> None:
         if self.status not in ("created", "paused"):
             raise Conflict(f"cannot start a run that is {self.status}")
+        self._end_stepping()
+        self._restart_pace()
+        self.last_step_mono = time.monotonic()
         self._set_status("running")
         self._event(source, "start", {})
 
     def cmd_pause(self, source: str = "rest") -> None:
+        """Pause a running run, or end the steps a POST /step still has to take."""
+        if self.status == "paused" and self._stepping is not None:
+            self._event(source, "pause", {"steps_left": self._stepping.left})
+            self._end_stepping()
+            self.refresh_snapshot()
+            return
         if self.status != "running":
             raise Conflict(f"cannot pause a run that is {self.status}")
         self._set_status("paused")
@@ -390,33 +578,37 @@ class LiveRun:
     def cmd_stop(self, source: str = "rest") -> None:
         if self.status not in LIVE:
             raise Conflict(f"cannot stop a run that is {self.status}")
+        self._end_stepping()
         self._set_status("stopped")
         self._event(source, "stop", {})
 
-    def cmd_step(self, steps: int) -> None:
+    def cmd_step(self, steps: int, source: str = "rest") -> Future:
+        """Take ``steps`` steps from a created or paused run, in chunks between which
+        commands are served (a pause ends them). Returns a future of the steps taken."""
+        if not (isinstance(steps, int) and steps >= 1):
+            raise FieldError(["body", "steps"], "steps must be an integer >= 1")
         if self.status not in ("created", "paused"):
             raise Conflict(f"step needs a paused run; this one is {self.status}")
+        if self._stepping is not None:
+            raise Conflict(f"the run is still taking {self._stepping.left} steps of an "
+                           f"earlier request; pause to end them")
         if self.status == "created":
             self._set_status("paused")
-        batch = []
-        for _ in range(steps):
-            batch.append(self._advance())
-            if batch[-1][2]:
-                break
-            if len(batch) >= 200:
-                self._commit(batch)
-                batch = []
-        self._commit(batch)
+        self._event(source, "step", {"steps": steps})
+        self._stepping = _Stepping(left=steps)
+        return self._stepping.done
 
     def cmd_reset(self, source: str = "rest") -> None:
         if self.status == "running":
             raise Conflict("pause or stop the run before resetting it")
+        self._end_stepping()
         self.epoch += 1
         self._build()
         self.store.update_run(self.id, epoch=self.epoch, t=0.0, steps=0)
         self._store_initial()
         self._set_status("paused")
         self.refresh(source, "reset", {"epoch": self.epoch})
+        self._restart_worker()
 
     def cmd_speed(self, speed: float | str, source: str = "rest") -> None:
         """Change the run's pace: simulated seconds per wall second, or "max"."""
@@ -425,6 +617,9 @@ class LiveRun:
             raise FieldError(["body", "speed"], "speed must be in (0, 1000] or \"max\"")
         self.speed = speed if speed == "max" else float(speed)
         self.record["speed"] = self.speed
+        self.store.update_run(self.id, speed=str(self.speed))
+        self._restart_pace()
+        self._publish({**self.snapshot, **self._pace_fields()})
         self._event(source, "speed", {"speed": self.speed})
 
     def _require_live(self) -> None:
@@ -475,7 +670,7 @@ class LiveRun:
 
     def cmd_density(self, peaks: list[dict], source: str = "rest") -> dict:
         self._require_live()
-        if self.mission is not None:
+        if self.is_mission:
             raise Conflict("a search mission's priority comes from its probability maps; "
                            "it has no peaks to edit")
         f = self.params.field
@@ -517,7 +712,8 @@ def _point(p: Any) -> Any:
 
 
 class RunManager:
-    """Every run the server knows: live ones in memory, all of them in the store."""
+    """Every run the server knows: live ones (and the newest ended ones) in memory, all of
+    them in the store."""
 
     def __init__(self, store: Store, threads: int = 1) -> None:
         self.store = store
@@ -527,11 +723,16 @@ class RunManager:
 
     def create(self, scenario: sim.Scenario, *, seed: int | None, fleet: str | None,
                speed: float | str, preset: str | None = None,
-               scenario_id: str | None = None) -> LiveRun:
+               scenario_id: str | None = None, max_live: int | None = None) -> LiveRun:
+        """Build, store and start a run; :class:`Conflict` when its fleet is taken or
+        ``max_live`` runs are live (checked and taken under one lock)."""
         rid = new_id()
         fleet = fleet or rid
         with self._lock:
-            if any(r.record["fleet"] == fleet and r.status in LIVE for r in self.live.values()):
+            live = [r for r in self.live.values() if r.status in LIVE]
+            if max_live is not None and len(live) >= max_live:
+                raise Conflict(f"at most {max_live} live runs; stop one")
+            if any(r.record["fleet"] == fleet for r in live):
                 raise Conflict(f"fleet {fleet!r} is used by another live run")
             record = {"id": rid, "name": scenario.name, "preset": preset,
                       "scenario_id": scenario_id,
@@ -542,8 +743,16 @@ class RunManager:
             run = LiveRun(record, scenario, self.store, self.threads)
             self.store.add_run(record)
             self.live[rid] = run
+            self._forget_ended()
         run.start_thread()
         return run
+
+    def _forget_ended(self) -> None:
+        """Keep the newest ``KEEP_ENDED`` ended runs in memory; older ones read from the
+        store (their state snapshot, metrics and events stay there)."""
+        ended = [rid for rid, r in self.live.items() if r.status not in LIVE]
+        for rid in ended[:-KEEP_ENDED] if len(ended) > KEEP_ENDED else ():
+            del self.live[rid]
 
     def get(self, rid: str) -> LiveRun:
         run = self.live.get(rid)
@@ -562,6 +771,7 @@ class RunManager:
             row["t"], row["steps"] = snap["t"], snap["step"]
         return row
 
-    def close(self) -> None:
+    def close(self, status: str = "stopped") -> None:
+        """End every run: live ones get ``status``, their workers are joined."""
         for run in list(self.live.values()):
-            run.close(status="interrupted")
+            run.close(status=status)

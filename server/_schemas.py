@@ -131,6 +131,12 @@ class StepRequest(_In):
     steps: int = Field(1, ge=1, le=MAX_STEPS_PER_REQUEST)
 
 
+class SpeedPut(_In):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"speed": 2}]})
+    speed: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | Literal["max"] = Field(
+        description="simulated seconds per wall second; 'max': as fast as possible")
+
+
 class ViewFollow(_In):
     """Which live run the 3D view draws: one run's id, or null for the newest live run."""
 
@@ -258,6 +264,12 @@ class StateOut(_Out):
     partition: PartitionOut
     field: dict[str, Any]
     search: SearchOut | None = None
+    speed: float | Literal["max"] = Field(description="asked pace: simulated s per wall s")
+    achieved_speed: float | None = Field(
+        None, description="pace achieved over the last ~2 s of running (null: not running)")
+    lag_s: float = Field(0.0, description="wall s the run is behind its asked pace since it "
+                         "was last started or its speed changed (0 at speed max)")
+    stepping: int = Field(0, description="steps still to take of a POST /step request")
 
 
 class EventOut(_Out):
@@ -288,7 +300,10 @@ class PresetOut(_Out):
 class SweepOut(_Out):
     id: str
     preset: str
-    status: Literal["running", "finished", "failed", "interrupted"]
+    status: Literal["queued", "running", "finished", "failed", "cancelled", "interrupted"] = (
+        Field(description="queued: waiting for a running sweep to end (max_sweeps); "
+              "cancelled: by POST /cancel or the server shutting down (error says which); "
+              "interrupted: the server died while it was open"))
     total: int
     done: int
     progress: float
@@ -337,20 +352,33 @@ class ZPose(_In):
     p: Vec3 = Field(description="position x, y, z, m")
     yaw: Finite = Field(0.0, description="heading, rad")
     v: Vec3 | None = Field(None, description="velocity, m/s")
+    session: str | None = Field(None, max_length=64, description="the sender's Zenoh "
+                                "session id (zid): a new one is a restarted vehicle, whose "
+                                "seq may start again from 0")
 
 
 class ZCmd(_Out):
-    """``covcon/<fleet>/agents/<id>/cmd``, console -> vehicle, >= 10 Hz, reliable."""
+    """``covcon/<fleet>/agents/<id>/cmd``, console -> vehicle, >= 10 Hz, reliable.
+    A vehicle obeys ``track`` only while ``(epoch, step, run_t)`` keeps advancing (a frozen
+    engine behind fresh ``t`` stamps must not keep it moving) and ``hold`` always; it drops a
+    ``seq`` <= the last one it applied unless it has applied none for its watchdog (1 s): a
+    restarted console counts from 0 again. The console sends ``hold`` while the run is not
+    running or its worker is stalled (its thread died, or no step for the hold timeout), and
+    a burst of ``hold`` (at least 5, over 0.25 s) before an agent's commands end (run
+    stopped, finished or reset, agent no longer external, console shut down).
+    """
 
-    seq: int = Field(description="per-agent counter")
-    t: float = Field(description="console clock, unix time, s")
+    seq: int = Field(ge=0, description="per-agent counter of this run on this console")
+    t: Finite = Field(description="console clock, unix time, s")
+    step: int = Field(ge=0, description="the run's step number when sent")
+    run_t: Finite = Field(description="the run's engine time when sent, s")
+    epoch: int = Field(ge=0, description="the run's reset epoch (+1 at each reset)")
     mode: Literal["track", "hold"] = Field(description="hold: stop where you are")
-    target: tuple[float, float, float] = Field(description="the agent's centroid (z: its "
-                                               "altitude), m")
-    u: list[float] = Field(description="the coverage law's command for the vehicle model: "
-                           "velocity (m/s), acceleration (m/s^2) or unicycle [v, w]")
+    target: Vec3 = Field(description="the agent's centroid (z: its altitude), m")
+    u: list[Finite] = Field(description="the coverage law's command for the vehicle model: "
+                            "velocity (m/s), acceleration (m/s^2) or unicycle [v, w]")
     u_kind: Literal["velocity", "acceleration", "unicycle"]
-    v_max: float = Field(description="speed bound, m/s")
+    v_max: Finite = Field(description="speed bound, m/s")
 
 
 class ZAgentState(_Out):

@@ -44,6 +44,8 @@ class Settings(BaseSettings):
                                 "agent is commanded to hold")
     max_body_bytes: int = Field(4_000_000, ge=1024, description="request body limit")
     max_live_runs: int = Field(32, ge=1)
+    max_sweeps: int = Field(1, ge=1, le=64, description="sweeps that run at once (each a "
+                            "process pool); more wait, queued")
     engine_threads: int = Field(1, ge=1, le=256, description="numba threads per run's "
                                 "worker (1: runs share the cores instead of fighting over them)")
 

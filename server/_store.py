@@ -1,7 +1,12 @@
 """The SQLite store: scenarios, runs, events, per-step metrics, trajectories, sweeps.
 
-One file, WAL journal, one connection shared by the server's threads behind a lock
-(SQLite serialises writers anyway). The schema is versioned in ``schema_version``;
+One file, WAL journal, one writing connection shared by the server's threads behind a lock
+(SQLite serialises writers anyway). The exports (metrics, trajectory, events) read through
+read-only connections of their own, so a long write never holds up a download (WAL
+readers see the last commit and take no lock the writer holds); a ``:memory:`` database
+has a single connection, so it reads through the writer's. Exports come in pages
+(:class:`Page`) of at most ``MAX_PAGE_ROWS`` rows. One server per file: :class:`DbLock`
+holds ``<db>.lock``. The schema is versioned in ``schema_version``;
 ``_MIGRATIONS[k]`` upgrades version k to k + 1, so an old file opens on a new server.
 
 Trajectories are stored at most every ``trajectory_every`` steps (decimation, default
@@ -10,18 +15,26 @@ every step up to 20 Hz, see :func:`trajectory_stride`); metrics are stored every
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import math
+import os
+import queue
 import sqlite3
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["SCHEMA_VERSION", "Store", "trajectory_stride"]
+__all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock", "Page",
+           "Store", "trajectory_stride"]
+
+PAGE_ROWS = 100_000  #: rows of an export page unless the client asks (``?limit=``)
+MAX_PAGE_ROWS = 1_000_000  #: the most rows one page may have
 
 SCHEMA_VERSION = 1
 
@@ -77,6 +90,62 @@ def dumps(value: Any) -> str:
     return json.dumps(_clean(value), separators=(",", ":"))
 
 
+class Page(NamedTuple):
+    """One page of an export: ``rows``, and ``next``, the ``since_*`` value that fetches
+    the rest (the last step / seq in ``rows``), or None when nothing is left."""
+
+    rows: list[dict]
+    next: int | None
+
+
+class DatabaseInUse(OSError):
+    """Another process holds the database's lock file (another ``covcon serve``)."""
+
+
+class DbLock:
+    """An exclusive ``flock`` on ``<db>.lock`` (e.g. ``covcon.sqlite.lock``) holding the
+    owner's pid: one server per database file. The kernel drops the lock when its holder
+    exits, however it exits, so a file left by a dead process blocks nothing. ``flock``
+    locks belong to an open file, so a second lock in the same process is refused too.
+    The file is left in place (emptied) on release: unlinking it would let two processes
+    each lock a different file of the same name."""
+
+    def __init__(self, db: str | Path) -> None:
+        self.db = str(db)
+        self.path = None if self.db == ":memory:" else Path(self.db + ".lock")
+        self._fd: int | None = None
+
+    def acquire(self) -> DbLock:
+        """Take the lock (a ``:memory:`` database needs none); :class:`DatabaseInUse`
+        naming the holder's pid when another holds it. Returns self."""
+        if self.path is None or self._fd is not None:
+            return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise DatabaseInUse(f"database {self.db} is in use by another covcon serve (pid "
+                                f"{holder}, lock {self.path}); stop it or pass another --db"
+                                ) from None
+        except BaseException:
+            os.close(fd)
+            raise
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, 0)
+            os.close(fd)  # closing the file drops the flock
+
+
 class Store:
     """Thread-safe access to the CovCon database file."""
 
@@ -90,6 +159,11 @@ class Store:
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.execute("PRAGMA foreign_keys=ON")
         self._migrate()
+        # idle read-only connections: one per concurrent reader, made on demand
+        self._readers: queue.SimpleQueue[sqlite3.Connection] = queue.SimpleQueue()
+        self._all_readers: list[sqlite3.Connection] = []
+        self._readers_lock = threading.Lock()
+        self._closed = False
 
     # --- schema ----------------------------------------------------------------------------
     def _migrate(self) -> None:
@@ -115,6 +189,10 @@ class Store:
             return int(self._db.execute("SELECT version FROM schema_version").fetchone()[0])
 
     def close(self) -> None:
+        with self._readers_lock:
+            self._closed = True
+            for conn in self._all_readers:
+                conn.close()
         with self._lock:
             self._db.close()
 
@@ -132,6 +210,37 @@ class Store:
     def _rows(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
         with self._lock:
             cur = self._db.execute(sql, args)
+            cols = [c[0] for c in cur.description]
+            return [dict(zip(cols, r, strict=True)) for r in cur.fetchall()]
+
+    @contextlib.contextmanager
+    def _reading(self) -> Iterator[sqlite3.Connection]:
+        """A read-only connection for this thread's query, never the writer's lock (a
+        ``:memory:`` database has only the writer's connection: it is used under the
+        lock)."""
+        if self.path == ":memory:":
+            with self._lock:
+                yield self._db
+            return
+        try:
+            conn = self._readers.get_nowait()
+        except queue.Empty:
+            uri = Path(self.path).resolve().as_uri() + "?mode=ro"
+            conn = sqlite3.connect(uri, uri=True, check_same_thread=False,
+                                   isolation_level=None, timeout=10.0)
+            with self._readers_lock:  # not the writer's lock: a reader never waits for it
+                if self._closed:
+                    conn.close()
+                    raise sqlite3.ProgrammingError("the store is closed") from None
+                self._all_readers.append(conn)
+        try:
+            yield conn
+        finally:
+            self._readers.put(conn)
+
+    def _read_rows(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
+        with self._reading() as conn:
+            cur = conn.execute(sql, args)
             cols = [c[0] for c in cur.description]
             return [dict(zip(cols, r, strict=True)) for r in cur.fetchall()]
 
@@ -184,6 +293,11 @@ class Store:
                 row[k] = json.loads(row[k])
         return row
 
+    def run_epoch(self, rid: str) -> int | None:
+        """The run's current epoch (None: no such run), read without the writer's lock."""
+        rows = self._read_rows("SELECT epoch FROM runs WHERE id = ?", (rid,))
+        return int(rows[0]["epoch"]) if rows else None
+
     def mark_interrupted(self) -> int:
         """Runs left live by a server that died: ``interrupted``. Returns how many."""
         with self._lock:
@@ -213,20 +327,52 @@ class Store:
         self._tx(stmts)
 
     def metrics(self, rid: str, epoch: int) -> list[dict]:
-        rows = self._rows("SELECT step, t, body FROM metrics WHERE run_id = ? AND epoch = ? "
-                          "ORDER BY step", (rid, epoch))
-        return [{"step": r["step"], "t": r["t"], **json.loads(r["body"])} for r in rows]
+        """Every metrics row of the epoch (see :meth:`metrics_page` for pages)."""
+        return self.metrics_page(rid, epoch, limit=None).rows
+
+    def metrics_page(self, rid: str, epoch: int, since_step: int | None = None,
+                     limit: int | None = PAGE_ROWS) -> Page:
+        """Metrics rows with ``step > since_step`` (all: None), at most ``limit`` (None: no
+        limit), in step order."""
+        rows = self._read_rows(
+            "SELECT step, t, body FROM metrics WHERE run_id = ? AND epoch = ? AND step > ? "
+            "ORDER BY step LIMIT ?", (rid, epoch, -1 if since_step is None else since_step,
+                                      -1 if limit is None else limit + 1))
+        out = [{"step": r["step"], "t": r["t"], **json.loads(r["body"])} for r in rows]
+        if limit is not None and len(out) > limit:
+            del out[limit:]
+            return Page(out, out[-1]["step"])
+        return Page(out, None)
 
     def trajectory(self, rid: str, epoch: int) -> list[dict]:
-        out = []
-        for r in self._rows("SELECT step, t, ids, data FROM trajectory WHERE run_id = ? AND "
-                            "epoch = ? ORDER BY step", (rid, epoch)):
-            ids = json.loads(r["ids"])
-            arr = np.frombuffer(r["data"], dtype=np.float32).reshape(len(ids), len(TRAJ_FIELDS))
-            for agent, vals in zip(ids, arr.tolist(), strict=True):
-                out.append({"step": r["step"], "t": r["t"], "agent": agent,
-                            **dict(zip(TRAJ_FIELDS, vals, strict=True))})
-        return out
+        """Every trajectory row (one per agent per stored step) of the epoch."""
+        return self.trajectory_page(rid, epoch, limit=None).rows
+
+    def trajectory_page(self, rid: str, epoch: int, since_step: int | None = None,
+                        limit: int | None = PAGE_ROWS) -> Page:
+        """Trajectory rows (one per agent per stored step) of the stored steps with ``step >
+        since_step``, in step order. ``limit`` counts rows, but a page holds whole steps:
+        at most ``limit`` rows, or the one step when a step alone has more."""
+        out: list[dict] = []
+        nxt = None
+        with self._reading() as conn:
+            cur = conn.execute("SELECT step, t, ids, data FROM trajectory WHERE run_id = ? AND "
+                               "epoch = ? AND step > ? ORDER BY step",
+                               (rid, epoch, -1 if since_step is None else since_step))
+            try:
+                for step, t, ids_text, data in cur:
+                    ids = json.loads(ids_text)
+                    if limit is not None and out and len(out) + len(ids) > limit:
+                        nxt = out[-1]["step"]
+                        break
+                    arr = np.frombuffer(data, dtype=np.float32).reshape(len(ids),
+                                                                       len(TRAJ_FIELDS))
+                    for agent, vals in zip(ids, arr.tolist(), strict=True):
+                        out.append({"step": step, "t": t, "agent": agent,
+                                    **dict(zip(TRAJ_FIELDS, vals, strict=True))})
+            finally:
+                cur.close()  # ends the read transaction of a page cut short
+        return Page(out, nxt)
 
     # --- events ----------------------------------------------------------------------------
     def add_event(self, rid: str, t: float, source: str, kind: str, body: dict) -> int:
@@ -238,17 +384,29 @@ class Store:
             return int(seq)
 
     def events(self, rid: str) -> list[dict]:
-        rows = self._rows("SELECT seq, wall, t, source, kind, body FROM events WHERE run_id = ? "
-                          "ORDER BY seq", (rid,))
+        """Every event of the run, in order."""
+        return self.events_page(rid, limit=None).rows
+
+    def events_page(self, rid: str, since_seq: int | None = None,
+                    limit: int | None = PAGE_ROWS) -> Page:
+        """Events with ``seq > since_seq`` (all: None), at most ``limit``, in order."""
+        rows = self._read_rows(
+            "SELECT seq, wall, t, source, kind, body FROM events WHERE run_id = ? AND seq > ? "
+            "ORDER BY seq LIMIT ?", (rid, -1 if since_seq is None else since_seq,
+                                     -1 if limit is None else limit + 1))
         for r in rows:
             r["body"] = json.loads(r["body"])
-        return rows
+        if limit is not None and len(rows) > limit:
+            del rows[limit:]
+            return Page(rows, rows[-1]["seq"])
+        return Page(rows, None)
 
     # --- sweeps ----------------------------------------------------------------------------
-    def add_sweep(self, sid: str, preset: str, request: dict, total: int) -> None:
+    def add_sweep(self, sid: str, preset: str, request: dict, total: int,
+                  status: str = "running") -> None:
         self._tx([("INSERT INTO sweeps (id, preset, created, status, request, total) VALUES "
-                   "(?, ?, ?, 'running', ?, ?)", (sid, preset, time.time(), dumps(request),
-                                                  total))])
+                   "(?, ?, ?, ?, ?, ?)", (sid, preset, time.time(), status, dumps(request),
+                                          total))])
 
     def update_sweep(self, sid: str, **fields: Any) -> None:
         cols, args = [], []
@@ -272,4 +430,6 @@ class Store:
                           "ORDER BY created")
 
     def mark_sweeps_interrupted(self) -> None:
-        self._tx([("UPDATE sweeps SET status = 'interrupted' WHERE status = 'running'", ())])
+        """Sweeps left running or queued by a server that died: ``interrupted``."""
+        self._tx([("UPDATE sweeps SET status = 'interrupted' WHERE status IN ('running', "
+                   "'queued')", ())])

@@ -9,6 +9,12 @@ agent into a latest-value mailbox; the run's worker takes them once per tick (th
 publish: commands (reliable, blocking, a publisher per agent, at ``cmd_rate`` whatever the
 run's dt, plus the link-loss watchdog) and telemetry (latest value wins: dropped under
 congestion, never queued).
+
+Vehicles stop when the console does: a running run whose worker thread died or made no step
+for the hold timeout gets ``hold`` in every cmd (without asking the worker: it cannot
+answer), and before an agent's commands end (its run stopped, finished or was reset, it is
+no longer external, the bridge closes) it gets a burst of ``hold`` (``HOLD_BURST`` cmds over
+at least ``HOLD_BURST_S``), so a lost packet or two still leaves it held.
 """
 
 from __future__ import annotations
@@ -32,10 +38,13 @@ from . import _schemas as S
 from ._runs import LiveRun, RunManager
 from ._store import LIVE
 
-__all__ = ["LEASE_MS", "SKEW_TOLERANCE", "ZenohBridge", "session_config"]
+__all__ = ["HOLD_BURST", "HOLD_BURST_S", "LEASE_MS", "SKEW_TOLERANCE", "ZenohBridge",
+           "session_config"]
 
 LEASE_MS = 1000  #: link lease: a dead peer's liveliness tokens go within about 1 s
 SKEW_TOLERANCE = 0.05  #: s; a sender timestamp further ahead of our clock is flagged
+HOLD_BURST = 5  #: hold cmds at least, to each agent whose commands end
+HOLD_BURST_S = 0.25  #: s the final hold burst spans at least
 REJECT_REASONS = ("malformed", "non_finite", "unknown_fleet", "unknown_id", "not_external",
                   "outside_field", "stale_seq")
 
@@ -73,12 +82,22 @@ class _Link:
     yaw: float
     v: tuple[float, float] | None
     skew: bool
+    session: str | None  # the sender's zid, when it says
+
+
+@dataclass
+class _Burst:
+    """The final hold cmds one agent still gets before its publisher goes."""
+
+    left: int = HOLD_BURST
+    until: float = field(default_factory=lambda: time.monotonic() + HOLD_BURST_S)
 
 
 @dataclass
 class _RunLink:
     run: LiveRun
     fleet: str
+    epoch: int
     lock: threading.Lock = field(default_factory=threading.Lock)
     mail: dict[str, _Link] = field(default_factory=dict)
     cmd_pubs: dict[str, Any] = field(default_factory=dict)
@@ -87,6 +106,9 @@ class _RunLink:
     state_seq: int = 0
     since: dict[str, float] = field(default_factory=dict)  # running + external, not heard
     pending: set[str] = field(default_factory=set)  # holds submitted, not yet applied
+    fresh: set[str] = field(default_factory=set)  # new liveliness token: any seq goes next
+    bursts: dict[str, _Burst] = field(default_factory=dict)  # agent id -> final holds
+    retired: bool = False  # the run ended: final holds, then the link goes
     version: int = -1
     next_world: float = 0.0
     map_version: Any = None
@@ -134,11 +156,12 @@ class ZenohBridge:
                                      config_file=config_file)
         self.session: zenoh.Session | None = None
         self.counters: dict[str, int] = {"accepted": 0, "skewed": 0, "cmds": 0,
-                                         "states": 0, "holds": 0,
+                                         "states": 0, "holds": 0, "worker_holds": 0,
                                          **{f"rejected_{r}": 0 for r in REJECT_REASONS}}
         self._count_lock = threading.Lock()
         self._links: dict[str, _RunLink] = {}  # run id -> link state
         self._fleets: dict[str, _RunLink] = {}  # live fleet -> link state
+        self._stalled: dict[str, str] = {}  # running run id -> why its worker is not stepping
         # liveliness by fleet, whether or not a run uses it yet (tokens come first)
         self._alive: dict[str, set[str]] = {}
         self._alive_lock = threading.Lock()
@@ -165,14 +188,25 @@ class ZenohBridge:
         return self
 
     def close(self) -> None:
+        """Stop the threads, send every commanded vehicle its final hold burst, close."""
         self._stop.set()
         for th in self._threads:
             th.join(timeout=5.0)
         self._pool.shutdown(wait=False, cancel_futures=True)
-        for rl in list(self._links.values()):
-            if rl.run.tick_hook is not None:
-                rl.run.tick_hook = None
+        links = list(self._links.values())
+        for rl in links:
+            self._retire(rl)
         if self.session is not None:
+            while True:
+                for rl in links:
+                    try:
+                        self._send_cmds(rl)
+                    except Exception:  # no endless shutdown for a broken run
+                        self._count("errors")
+                        rl.bursts.clear()
+                if not any(rl.bursts for rl in links):
+                    break
+                time.sleep(self.cmd_period)
             self.session.close()
             self.session = None
 
@@ -197,15 +231,18 @@ class ZenohBridge:
                 "zid": str(self.session.zid()) if self.session else None,
                 "hold_timeout": self.hold_timeout, "lease_ms": LEASE_MS,
                 "cmd_rate": 1.0 / self.cmd_period, "counters": counters,
-                "last_error": self._last_error, "fleets": fleets}
+                "last_error": self._last_error, "stalled_runs": sorted(self._stalled),
+                "fleets": fleets}
 
     def _count(self, key: str, n: int = 1) -> None:
         with self._count_lock:
             self.counters[key] = self.counters.get(key, 0) + n
 
     # --- runs ------------------------------------------------------------------------
-    def _refresh(self) -> dict[str, _RunLink]:
-        """Track the live runs: install the tick hook on new ones, forget gone ones."""
+    def _refresh(self) -> list[_RunLink]:
+        """Track the live runs: install the tick hook on new ones (and on ended ones that a
+        reset made live again); an ended or reset run's agents get their final holds. Returns
+        every link, the ended ones still sending them included."""
         fleets: dict[str, _RunLink] = {}
         live = dict(self.runs.live)
         for rid, run in live.items():
@@ -213,16 +250,44 @@ class ZenohBridge:
                 continue
             rl = self._links.get(rid)
             if rl is None:
-                rl = self._links[rid] = _RunLink(run=run, fleet=run.record["fleet"])
+                rl = self._links[rid] = _RunLink(run=run, fleet=run.record["fleet"],
+                                                 epoch=run.epoch)
+            if rl.retired or run.tick_hook is None:
+                rl.retired = False
                 run.tick_hook = self._tick
+            if run.epoch != rl.epoch:  # a reset: the agents' old commands are void
+                rl.epoch = run.epoch
+                rl.bursts = {aid: _Burst() for aid in rl.cmd_pubs}
             fleets[rl.fleet] = rl
-        for rid in [r for r in self._links if r not in live or live[r].status not in LIVE]:
-            rl = self._links.pop(rid)
-            rl.run.tick_hook = None
-            for pub in (*rl.cmd_pubs.values(), *rl.state_pubs.values()):
-                pub.undeclare()
+        for rid, rl in self._links.items():
+            if not rl.retired and (rid not in live or live[rid].status not in LIVE):
+                self._retire(rl)
         self._fleets = fleets
-        return fleets
+        return list(self._links.values())
+
+    def _retire(self, rl: _RunLink) -> None:
+        """The run ended: no more poses in; each commanded agent gets its final holds."""
+        rl.retired = True
+        rl.run.tick_hook = None
+        for aid in rl.cmd_pubs:
+            rl.bursts.setdefault(aid, _Burst())
+
+    def _drop(self, rl: _RunLink) -> None:
+        """Forget an ended run once its final holds are out."""
+        self._links.pop(rl.run.id, None)
+        for pub in (*rl.cmd_pubs.values(), *rl.state_pubs.values()):
+            pub.undeclare()
+
+    def _stall(self, run: LiveRun) -> str | None:
+        """Why a running run's worker cannot be trusted with its vehicles (None: it can)."""
+        if run.status != "running":
+            return None
+        if not run.thread.is_alive():
+            return "its worker thread died"
+        last = getattr(run, "last_step_mono", None)  # None: a LiveRun that does not say
+        if last is not None and time.monotonic() - last > self.hold_timeout:
+            return f"its worker made no step for {time.monotonic() - last:.1f} s"
+        return None
 
     def _tick(self, run: LiveRun) -> None:
         """On the run's worker, once per step: the newest poses become the engine's inputs,
@@ -277,14 +342,17 @@ class ZenohBridge:
         skew = msg.t > recv + SKEW_TOLERANCE
         v = None if msg.v is None else (msg.v[0], msg.v[1])
         link = _Link(seq=msg.seq, t=min(msg.t, recv), recv=recv, p=msg.p, yaw=msg.yaw, v=v,
-                     skew=skew)
+                     skew=skew, session=msg.session)
         with rl.lock:
             old = rl.mail.get(aid)
-            if old is not None and msg.seq <= old.seq:
-                stale = True
-            else:
-                stale = False
+            # a restarted vehicle (a new session, or a new liveliness token for senders that
+            # do not name theirs) counts from 0 again; within one, an old seq is a replay
+            restarted = aid in rl.fresh or (old is not None and msg.session is not None
+                                            and msg.session != old.session)
+            stale = old is not None and not restarted and msg.seq <= old.seq
+            if not stale:
                 rl.mail[aid] = link
+                rl.fresh.discard(aid)
                 rl.since.pop(aid, None)
         self._count("rejected_stale_seq" if stale else "accepted")
         if skew:
@@ -294,12 +362,18 @@ class ZenohBridge:
         parts = str(sample.key_expr).split("/")
         if len(parts) != 4:
             return
+        fleet, aid = parts[1], parts[3]
+        put = sample.kind == zenoh.SampleKind.PUT
         with self._alive_lock:
-            ids = self._alive.setdefault(parts[1], set())
-            if sample.kind == zenoh.SampleKind.PUT:
-                ids.add(parts[3])
+            ids = self._alive.setdefault(fleet, set())
+            if put:
+                ids.add(aid)
             else:
-                ids.discard(parts[3])
+                ids.discard(aid)
+        rl = self._fleets.get(fleet)
+        if put and rl is not None:  # a (re)started vehicle: its seq may begin anew
+            with rl.lock:
+                rl.fresh.add(aid)
 
     def _alive_in(self, fleet: str) -> set[str]:
         with self._alive_lock:
@@ -325,11 +399,7 @@ class ZenohBridge:
         next_t = time.monotonic()
         while not self._stop.is_set():
             try:
-                fleets = self._refresh()
-                now = time.time()
-                for rl in fleets.values():
-                    self._watchdog(rl, now)
-                    self._send_cmds(rl, now)
+                self._cmd_tick()
             except Exception as exc:  # a bad run must not stop the bridge
                 self._count("errors")
                 self._last_error = f"{type(exc).__name__}: {exc}"
@@ -339,33 +409,65 @@ class ZenohBridge:
                 next_t = time.monotonic()
             self._stop.wait(max(wait, 0.0))
 
-    def _send_cmds(self, rl: _RunLink, now: float) -> None:
+    def _cmd_tick(self) -> None:
+        links = self._refresh()
+        stalled = {rl.run.id: why for rl in links if (why := self._stall(rl.run))}
+        for rid in stalled.keys() - self._stalled.keys():
+            self._last_error = f"run {rid}: {stalled[rid]}; its vehicles are held"
+        self._stalled = stalled
+        now = time.time()
+        for rl in links:
+            if not rl.retired:
+                self._watchdog(rl, now)
+            self._send_cmds(rl)
+            if rl.retired and not rl.bursts:
+                self._drop(rl)
+
+    def _send_cmds(self, rl: _RunLink) -> None:
+        """A cmd to each external agent: its mode while the run runs with a working worker,
+        else hold. An agent whose commands end (the run ended or was reset, the agent is no
+        longer external) gets the hold burst first; then its publisher goes."""
         run = rl.run
         obs, params = run.obs, run.obs_params
         if len(obs.positions) != len(params.agents):
             return
-        running = run.status == "running"
-        z = run.snapshot["agents"]
-        for i, a in enumerate(params.agents):
-            if not a.external:
-                continue
-            pub = rl.cmd_pubs.get(a.id)
+        stalled = run.id in self._stalled
+        track = run.status == "running" and not stalled and not rl.retired
+        external = set() if rl.retired else {a.id for a in params.agents if a.external}
+        for aid in rl.cmd_pubs.keys() - external - rl.bursts.keys():
+            rl.bursts[aid] = _Burst()
+        epoch, snap = run.epoch, run.snapshot
+        z = snap["agents"]
+        for aid in external | rl.bursts.keys():
+            i = params.index[aid]
+            a = params.agents[i]
+            burst = rl.bursts.get(aid)
+            pub = rl.cmd_pubs.get(aid)
             if pub is None:
-                pub = rl.cmd_pubs[a.id] = self.session.declare_publisher(
-                    f"covcon/{rl.fleet}/agents/{a.id}/cmd",
+                pub = rl.cmd_pubs[aid] = self.session.declare_publisher(
+                    f"covcon/{rl.fleet}/agents/{aid}/cmd",
                     congestion_control=zenoh.CongestionControl.BLOCK,
                     reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.REAL_TIME)
-            seq = rl.cmd_seq.get(a.id, -1) + 1
-            rl.cmd_seq[a.id] = seq
-            alt = float(z[i]["z"]) if i < len(z) and z[i]["id"] == a.id else 0.0
+            seq = rl.cmd_seq.get(aid, -1) + 1
+            rl.cmd_seq[aid] = seq
+            alt = float(z[i]["z"]) if i < len(z) and z[i]["id"] == aid else 0.0
             c = obs.centroid[i]
-            body = {"seq": seq, "t": time.time(),
-                    "mode": a.mode if running else "hold",
+            body = {"seq": seq, "t": time.time(), "step": int(snap["step"]),
+                    "run_t": float(snap["t"]), "epoch": int(epoch),
+                    "mode": a.mode if track and burst is None else "hold",
                     "target": [float(c[0]), float(c[1]), alt],
                     "u": [float(x) for x in obs.command[i]], "u_kind": a.model.command,
                     "v_max": a.v_max}
             pub.put(json.dumps(body, separators=(",", ":")))
             self._count("cmds")
+            if stalled:
+                self._count("worker_holds")
+            if burst is not None:
+                burst.left -= 1
+                if burst.left <= 0 and time.monotonic() >= burst.until:
+                    del rl.bursts[aid]
+                    if aid not in external:
+                        rl.cmd_pubs.pop(aid).undeclare()
 
     def _watchdog(self, rl: _RunLink, now: float) -> None:
         """Hold an external agent whose newest pose is older than the hold timeout (or that
@@ -374,6 +476,8 @@ class ZenohBridge:
         run = rl.run
         if run.status != "running":
             rl.since.clear()
+            return
+        if run.id in self._stalled:  # its worker cannot take a hold; every cmd holds
             return
         with rl.lock:
             mail = dict(rl.mail)

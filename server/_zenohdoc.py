@@ -61,8 +61,17 @@ Rules the console applies:
   age), leaves the partition and stays held when its link returns until an operator
   resumes it (`POST /api/runs/{id}/agents/{aid}/resume`). Timestamps decide, not
   liveliness: a hung loop whose session lives on is caught too.
-- `cmd.mode` is `hold` for every agent while the run is not running.
-- Vehicle side (`covcon agent`): with no `cmd` for 1 s the vehicle holds on its own.
+- `cmd.mode` is `hold` for every agent while the run is not running, and while its worker
+  is dead or has made no step for the hold timeout (`GET /api/config` -> `zenoh.stalled_runs`,
+  counter `worker_holds`). When an agent's commands end (run stopped, finished or reset,
+  agent no longer external, console shut down) a burst of at least 5 `hold` over >= 0.25 s
+  goes out first.
+- Each `cmd` carries the run's `epoch`, `step` and engine time `run_t`: a vehicle obeys
+  `track` only while they advance (a frozen engine behind fresh `t` stamps must not keep it
+  moving). `covcon agent` holds on its own after 1 s with no `cmd` or no progress, drops
+  commands that fail the `ZCmd` schema and `seq` at or below the last one it applied.
+- A restarted vehicle (seq from 0 again) is accepted when its pose carries a new `session`
+  or after a new liveliness token for its id; an old `seq` within one session is rejected.
 
 """
 

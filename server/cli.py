@@ -201,11 +201,13 @@ def _serve(args: argparse.Namespace) -> int:
 
     from ._app import create_app
     from ._settings import Settings
+    from ._store import DbLock
 
     overrides = {k: v for k, v in {
         "host": args.host, "port": args.port, "db": args.db, "viser_port": args.viser_port,
         "zenoh_listen": args.zenoh_listen, "zenoh_config": args.zenoh_config,
-        "hold_timeout": args.hold_timeout, "default_preset": args.preset}.items()
+        "hold_timeout": args.hold_timeout, "default_preset": args.preset,
+        "max_sweeps": args.max_sweeps}.items()
         if v is not None}
     if args.no_viser:
         overrides["viser"] = False
@@ -220,9 +222,17 @@ def _serve(args: argparse.Namespace) -> int:
     if settings.default_preset and settings.default_preset not in sim.list_presets():
         raise ValueError(f"--preset {settings.default_preset}: unknown preset")
     app = create_app(settings)
-    print(f"CovCon console: http://{settings.host}:{settings.port}/   (API docs at /docs, "
-          f"database {settings.db})", flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, workers=1, log_level="warning")
+    # Taken here, not only in the app's lifespan, so a second server on the database gets
+    # one line and exit code 2 (DatabaseInUse is an OSError) instead of uvicorn's traceback.
+    lock = DbLock(settings.db).acquire()
+    app.state.db_lock = lock  # the lifespan uses it instead of taking its own
+    try:
+        print(f"CovCon console: http://{settings.host}:{settings.port}/   (API docs at "
+              f"/docs, database {settings.db})", flush=True)
+        uvicorn.run(app, host=settings.host, port=settings.port, workers=1,
+                    log_level="warning")
+    finally:
+        lock.release()
     return 0
 
 
@@ -377,6 +387,9 @@ def _build_parser() -> argparse.ArgumentParser:
     srv.add_argument("--hold-timeout", type=_positive_float, default=None, metavar="S",
                      help="hold an external agent after this long without a fresh pose "
                           "(default 2 s, COVCON_HOLD_TIMEOUT)")
+    srv.add_argument("--max-sweeps", type=_positive_int, default=None, metavar="N",
+                     help="sweeps run at once, more are queued (default 1, "
+                          "COVCON_MAX_SWEEPS)")
     srv.set_defaults(func=_serve)
 
     for name, text in (("agent", "a virtual vehicle on Zenoh (follows cmd, or --distributed)"),

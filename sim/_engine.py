@@ -664,6 +664,11 @@ def _commands(params: Params, state: SimState, p: np.ndarray, v: np.ndarray,
             idx = g.index[hold]
             u[idx] = -np.maximum(ar["k2"][idx], 1.0)[:, None] * v[idx] \
                 if g.model.command == "acceleration" else 0.0
+    bad = ~np.isfinite(u).all(axis=1)
+    if bad.any():  # e.g. alpha or a gain so large that k M 2 alpha / h overflows
+        ids = ", ".join(params.agents[i].id for i in np.flatnonzero(bad)[:5])
+        raise ValueError(f"the control law gives a non-finite command for agent(s) {ids}: "
+                         f"their gains or alpha / health are out of range")
     return u
 
 

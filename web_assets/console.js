@@ -127,6 +127,11 @@ function onState(s) {
   $("run-status").className = `badge ${s.status}`;
   $("t-now").textContent = `t = ${s.t.toFixed(2)} s, H = ${s.H == null ? "—" : s.H.toPrecision(5)}`;
   if (document.activeElement !== $("kind")) $("kind").value = s.partition.kind;
+  if (document.activeElement !== $("run-speed")) $("run-speed").value = String(s.speed);
+  // a run that cannot keep its pace says so rather than starving the operator's commands
+  $("pace").textContent = s.status === "running" && s.achieved_speed != null && s.speed !== "max"
+    ? `${s.achieved_speed.toFixed(2)}x achieved${s.lag_s > 0.5 ? `, ${s.lag_s.toFixed(1)} s behind` : ""}`
+    : (s.stepping ? `${s.stepping} steps to go` : "");
   drawField();
   chart($("chart-h"), history.t, history.H, "H", "#2563eb");
   chart($("chart-d"), history.t, history.d, "min distance (m)", "#dc2626");
@@ -148,6 +153,11 @@ for (const b of document.querySelectorAll("button[data-cmd]")) {
 }
 $("step").addEventListener("click", async () => {
   try { await api("POST", `/runs/${current}/step`, { steps: 1 }); say("run-msg", ""); }
+  catch (e) { say("run-msg", e.message); }
+});
+$("run-speed").addEventListener("change", async () => {
+  const v = $("run-speed").value;
+  try { await api("PUT", `/runs/${current}/speed`, { speed: v === "max" ? "max" : Number(v) }); say("run-msg", ""); }
   catch (e) { say("run-msg", e.message); }
 });
 $("kind").addEventListener("change", async () => {
@@ -330,7 +340,7 @@ async function pollSweep(id) {
   const sw = await api("GET", `/sweeps/${id}`);
   $("sweep-progress").value = sw.progress;
   if (sw.mean) chart($("sweep-chart"), sw.mean.t, sw.mean.mean_H, `mean H over ${sw.total} runs`, "#16a34a", sw.mean.std_H);
-  if (sw.status === "running") setTimeout(() => pollSweep(id), 500);
+  if (sw.status === "running" || sw.status === "queued") setTimeout(() => pollSweep(id), 500);
   else say("sweep-msg", sw.status === "finished" ? `finished: ${sw.total} seeds` : `${sw.status}: ${sw.error || ""}`);
 }
 

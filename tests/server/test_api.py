@@ -69,7 +69,7 @@ def test_run_lifecycle_step_pause_stop_reset(client):
     assert client.post(f"/api/runs/{rid}/stop").json()["status"] == "stopped"
     assert client.patch(f"/api/runs/{rid}/agents/a0", json={"health": 0.5}).status_code == 409
     kinds = [e["kind"] for e in client.get(f"/api/runs/{rid}/events").json()]
-    assert kinds == ["start", "pause", "reset", "stop"]
+    assert kinds == ["step", "start", "pause", "reset", "stop"]  # every command recorded
 
 
 def test_run_finishes_at_t_final(client):
@@ -107,8 +107,8 @@ def test_operator_edits_change_the_state_and_are_recorded(client):
     st = client.get(f"/api/runs/{rid}/state").json()
     assert next(a for a in st["agents"] if a["id"] == "a2")["uncertainty"] > 0
     events = client.get(f"/api/runs/{rid}/events").json()
-    assert [e["kind"] for e in events] == ["agent", "density", "partition", "link", "hold",
-                                           "track", "agent"]
+    assert [e["kind"] for e in events] == ["step", "agent", "density", "partition", "link",
+                                           "hold", "track", "agent", "step"]
     assert all(e["source"] == "rest" for e in events)
 
 
@@ -360,3 +360,12 @@ def test_a_search_mission_runs_live_like_headless(client):
     # a plain run has no search side
     plain = make_run(client)
     assert client.get(f"/api/runs/{plain['id']}/state").json()["search"] is None
+
+
+def test_an_edit_that_would_make_a_command_non_finite_is_422_and_changes_nothing(client):
+    rid = client.post("/api/runs", json={"preset": "ch3-s1"}).json()["id"]  # mw: 2 alpha / h
+    before = client.get(f"/api/runs/{rid}/state").json()
+    r = client.patch(f"/api/runs/{rid}/agents/2", json={"alpha": 6.6e306})
+    assert r.status_code == 422 and "non-finite command" in r.text
+    after = client.get(f"/api/runs/{rid}/state").json()
+    assert after["agents"] == before["agents"]

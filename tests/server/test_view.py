@@ -134,7 +134,8 @@ def test_a_health_change_changes_the_cells(app):
     assert view.gui["health"].value == pytest.approx(0.3)
     view.wait_edits()
     events = client.get(f"/api/runs/{rid}/events").json()
-    assert [(e["source"], e["kind"]) for e in events] == [("rest", "agent")]
+    assert [(e["source"], e["kind"]) for e in events][-1:] == [("rest", "agent")]
+    assert all(e["source"] == "rest" for e in events)
     assert run.snapshot["agents"][1]["health"] == 0.3
 
 
@@ -163,9 +164,9 @@ def test_edits_from_the_view_are_events_with_source_viser(app):
     drawn(view, rid, client)
     events = client.get(f"/api/runs/{rid}/events").json()
     kinds = [(e["source"], e["kind"]) for e in events]
-    assert kinds == [("viser", "density"), ("viser", "agent"), ("viser", "hold"),
-                     ("viser", "partition")], kinds
-    assert events[1]["body"] == {"agent": "a2", "health": 0.5}
+    assert kinds == [("rest", "step"), ("viser", "density"), ("viser", "agent"),
+                     ("viser", "hold"), ("viser", "partition")], kinds
+    assert events[2]["body"] == {"agent": "a2", "health": 0.5}
     snap = client.get(f"/api/runs/{rid}/state").json()
     a2 = snap["agents"][2]
     assert a2["health"] == 0.5 and a2["mode"] == "hold" and snap["partition"]["kind"] == "mw"

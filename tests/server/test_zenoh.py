@@ -15,12 +15,14 @@ import httpx
 import numpy as np
 import pytest
 import zenoh
+from fastapi.testclient import TestClient
 
 import sim
+from server._app import create_app
 from server._schemas import ZAgentState, ZCmd, ZScenario, ZWorld
 from server._zenoh import session_config
 
-from .conftest import SMALL, free_port, start_server, stop_server, wait_for
+from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
 
 HOLD = 2.0  # the server's default hold timeout, s
 
@@ -65,9 +67,9 @@ def zinfo(base):
     return httpx.get(base + "/api/config").json()["zenoh"]
 
 
-def pose(seq, p, t=None):
+def pose(seq, p, t=None, **extra):
     return json.dumps({"seq": seq, "t": time.time() if t is None else t,
-                       "p": [p[0], p[1], 0.0], "yaw": 0.0})
+                       "p": [p[0], p[1], 0.0], "yaw": 0.0, **extra})
 
 
 class Collector:
@@ -173,12 +175,16 @@ def test_link_loss_holds_the_agent_and_only_an_operator_resumes_it(server):
     """kill -9 and SIGSTOP of virtual vehicles: held within the hold timeout plus one tick
     of the newest pose (timestamps, not liveliness), cells re-form, no automatic resume."""
     base, endpoint = server
-    rid = make_run(base, "loss", external=("a2", "a3"))
+    rid = make_run(base, "loss", external=("a2", "a3"), start=False)
     dt = SMALL["dt"]
     procs = {aid: vehicle(endpoint, "loss", aid, "--model", "double") for aid in ("a2", "a3")}
     try:
+        # started once both publish: a vehicle slow to start is not held as never heard
+        wait_for(lambda: zinfo(base)["fleets"].get("loss", {"agents": {}})["agents"].keys()
+                 == procs.keys(), timeout=30)
+        httpx.post(f"{base}/api/runs/{rid}/start")
         wait_for(lambda: all(a["last_seen"] for a in state(base, rid)["agents"]
-                             if a["id"] in procs), timeout=30)
+                             if a["id"] in procs), timeout=10)
         time.sleep(0.5)
         assert all(a["mode"] == "track" for a in state(base, rid)["agents"])
         procs["a2"].send_signal(signal.SIGKILL)
@@ -381,6 +387,215 @@ def test_a_lab_ugv_drives_in_a_chapter_6_mission_and_the_maps_are_published(serv
     assert np.abs(first - last).max() > 0.1 * first.max()
     assert state(base, rid)["search"]["version"] >= got[-1].version
     httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
+def _ended(cmds, quiet=0.5, timeout=5.0):
+    """Wait until a cmd stream has been silent for ``quiet`` s (its publisher is gone)."""
+    wait_for(lambda: cmds.items and time.time() - cmds.items[-1][0] > quiet, timeout=timeout)
+
+
+def _assert_burst(cmds):
+    """Hold at least 3 times over at least 0.2 s (console clock) before a stream ends."""
+    assert len(cmds) >= 3, cmds
+    assert all(c["mode"] == "hold" for c in cmds), cmds
+    assert cmds[-1]["t"] - cmds[0]["t"] >= 0.2, [c["t"] for c in cmds]
+
+
+def _after_track(cmds):
+    """The cmds after the last ``track`` one."""
+    items = [c for _, c in cmds.items]
+    last = max(k for k, c in enumerate(items) if c["mode"] == "track")
+    return items[last + 1:]
+
+
+def test_stop_and_finish_end_the_cmd_stream_with_a_hold_burst(server, zs):
+    base, _ = server
+    stopped = Collector(zs, "covcon/bstop/agents/a2/cmd")
+    finished = Collector(zs, "covcon/bfin/agents/a2/cmd")
+    time.sleep(0.2)  # the subscriptions reach the console
+    rid = make_run(base, "bstop")
+    fin = make_run(base, "bfin", scenario={**SMALL, "t_final": 1.0})
+    wait_for(lambda: any(c["mode"] == "track" for _, c in stopped.items), timeout=10)
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+    wait_for(lambda: state(base, fin)["status"] == "finished", timeout=10)
+    _ended(stopped)
+    _ended(finished)
+    _assert_burst(_after_track(stopped))
+    final = _after_track(finished)
+    _assert_burst(final)
+    assert final[-1]["run_t"] == pytest.approx(1.0) and final[-1]["step"] == 20
+
+
+def test_a_reset_holds_before_an_agent_loses_its_commands(server, zs):
+    """a1 made external by PATCH is simulated again after a reset: its stream ends with the
+    burst, in the new epoch; a2 (external in the scenario) goes on with hold."""
+    base, _ = server
+    a1 = Collector(zs, "covcon/brst/agents/a1/cmd")
+    a2 = Collector(zs, "covcon/brst/agents/a2/cmd")
+    time.sleep(0.2)
+    rid = make_run(base, "brst")
+    r = httpx.patch(f"{base}/api/runs/{rid}/agents/a1", json={"source": "external"})
+    assert r.status_code == 200, r.text
+    wait_for(lambda: any(c["mode"] == "track" for _, c in a1.items), timeout=10)
+    assert all(c["epoch"] == 0 for _, c in a1.items)
+    httpx.post(f"{base}/api/runs/{rid}/pause")
+    assert httpx.post(f"{base}/api/runs/{rid}/reset").status_code == 200
+    _ended(a1)
+    _assert_burst([c for _, c in a1.items if c["epoch"] == 1])
+    wait_for(lambda: sum(c["epoch"] == 1 for _, c in a2.items) >= 10, timeout=5)
+    assert all(c["mode"] == "hold" for _, c in a2.items if c["epoch"] == 1)
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_a_restarted_vehicle_is_accepted_and_a_replayed_seq_is_not(server, zs):
+    base, endpoint = server
+    rid = make_run(base, "again", external=("a2", "a3"))
+
+    def a2_seq():
+        fleet = zinfo(base)["fleets"].get("again", {"agents": {}})
+        return fleet["agents"].get("a2", {}).get("seq", -1)
+
+    first = vehicle(endpoint, "again", "a2", "--model", "double", "--p", "2", "2")
+    second = None
+    try:
+        wait_for(lambda: a2_seq() >= 20, timeout=30)
+        first.kill()
+        first.wait()
+        seq1 = a2_seq()
+        # the same id again: a new session whose seq starts from 0
+        second = vehicle(endpoint, "again", "a2", "--model", "double", "--p", "8", "8")
+        wait_for(lambda: 0 <= a2_seq() < seq1, timeout=30)
+        wait_for(lambda: np.hypot(*np.subtract(agent(base, rid, "a2")["p"], 8.0)) < 0.5,
+                 timeout=5)
+    finally:
+        for proc in (first, second):
+            if proc is not None:
+                proc.kill()
+                proc.wait()
+    # within one session an old seq is a replay; a new session or token starts afresh
+    pub = zs.declare_publisher("covcon/again/agents/a3/pose")
+
+    def a3_at(p):
+        return lambda: agent(base, rid, "a3")["p"] == list(p)
+
+    def stale():
+        return zinfo(base)["counters"]["rejected_stale_seq"]
+
+    pub.put(pose(100, (5.0, 5.0), session="s1"))
+    wait_for(a3_at((5.0, 5.0)), timeout=5)
+    for seq, extra in ((100, {"session": "s1"}), (50, {"session": "s1"}), (7, {})):
+        before = stale()
+        pub.put(pose(seq, (6.0, 6.0), **extra))
+        wait_for(lambda: stale() > before, timeout=5)  # noqa: B023
+        assert agent(base, rid, "a3")["p"] == [5.0, 5.0]
+    pub.put(pose(0, (7.0, 7.0), session="s2"))
+    wait_for(a3_at((7.0, 7.0)), timeout=5)
+    before = stale()
+    pub.put(pose(0, (6.0, 6.0)))
+    wait_for(lambda: stale() > before, timeout=5)
+    # a client that does not name its session: a new liveliness token resets its seq
+    token = zs.liveliness().declare_token("covcon/again/alive/a3")
+    wait_for(lambda: "a3" in zinfo(base)["fleets"]["again"]["alive"], timeout=5)
+    pub.put(pose(0, (3.0, 3.0)))
+    wait_for(a3_at((3.0, 3.0)), timeout=5)
+    token.undeclare()
+    httpx.post(f"{base}/api/runs/{rid}/stop")
+
+
+FAST_HOLD = 0.5  # s: the in-process console's hold timeout
+
+
+@pytest.fixture
+def inproc(tmp_path):
+    """An in-process console (bridge on a free loopback port, short hold timeout) and a
+    client session: for fault injection into a run's worker."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    app = create_app(settings(tmp_path, zenoh=True, zenoh_listen=endpoint,
+                              hold_timeout=FAST_HOLD))
+    with TestClient(app) as c:
+        s = zenoh.open(session_config(connect=[endpoint], mode="client"))
+        try:
+            yield c, s
+        finally:
+            s.close()
+
+
+def _start_fed_run(client, s, fleet, stop):
+    """A running run with a2 external, its poses at 20 Hz (no link loss): the run."""
+    pub = s.declare_publisher(f"covcon/{fleet}/agents/a2/pose")
+
+    def feed():
+        k = 0
+        while not stop.is_set():
+            pub.put(pose(k, (6.0, 6.0)))
+            k += 1
+            stop.wait(0.05)
+    th = threading.Thread(target=feed, daemon=True)
+    th.start()
+    sc = json.loads(json.dumps(SMALL))
+    sc["agents"][2]["source"] = "external"
+    r = client.post("/api/runs", json={"scenario": sc, "fleet": fleet, "start": True})
+    assert r.status_code == 201, r.text
+    return client.app.state.covcon.runs.live[r.json()["id"]]
+
+
+@pytest.mark.parametrize("fault", ["dies", "hangs"])
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_a_dead_or_hung_worker_holds_its_vehicles(inproc, monkeypatch, fault):
+    """The worker's store write ends its thread (status still running) or blocks it: every
+    cmd holds within the hold timeout (+ a tick), the console says which run stalled."""
+    client, s = inproc
+    cmds = Collector(s, "covcon/w/agents/a2/cmd")
+    stop, release = threading.Event(), threading.Event()
+    hit: list[float] = []
+    run = _start_fed_run(client, s, "w", stop)
+    try:
+        wait_for(lambda: sum(c["mode"] == "track" for _, c in cmds.items) >= 5, timeout=10)
+        real = run.store.append_steps
+
+        def broken(*args, **kwargs):
+            hit.append(time.time())
+            if fault == "dies":
+                raise SystemExit  # not an Exception: the thread ends, the status stays
+            release.wait(30.0)
+            return real(*args, **kwargs)
+        monkeypatch.setattr(run.store, "append_steps", broken)
+        wait_for(lambda: hit, timeout=5)
+
+        def first_hold():
+            return next((c for _, c in cmds.items if c["t"] > hit[0] and c["mode"] == "hold"),
+                        None)
+        first = wait_for(first_hold, timeout=5)
+        assert first["t"] - hit[0] <= FAST_HOLD + SMALL["dt"] + 0.25
+        time.sleep(0.5)
+        later = [c for _, c in cmds.items if c["t"] > first["t"]]
+        assert len(later) >= 5 and all(c["mode"] == "hold" for c in later)
+        assert run.status == "running" and run.thread.is_alive() == (fault == "hangs")
+        info = client.get("/api/config").json()["zenoh"]
+        assert info["stalled_runs"] == [run.id] and info["counters"]["worker_holds"] >= 5
+        assert run.id in info["last_error"]
+    finally:
+        release.set()
+        stop.set()
+
+
+def test_shutdown_sends_the_hold_burst_before_the_session_closes(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    stop = threading.Event()
+    s = None
+    try:
+        with TestClient(create_app(settings(tmp_path, zenoh=True,
+                                            zenoh_listen=endpoint))) as client:
+            s = zenoh.open(session_config(connect=[endpoint], mode="client"))
+            cmds = Collector(s, "covcon/down/agents/a2/cmd")
+            _start_fed_run(client, s, "down", stop)
+            wait_for(lambda: any(c["mode"] == "track" for _, c in cmds.items), timeout=10)
+        stop.set()
+        _assert_burst(_after_track(cmds))
+    finally:
+        stop.set()
+        if s is not None:
+            s.close()
 
 
 def test_the_zenoh_key_space_doc_is_generated_from_the_models():

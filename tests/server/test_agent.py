@@ -1,0 +1,86 @@
+"""``covcon agent``'s command rules (:class:`server._agent.CmdGate`), with fabricated cmds and
+clock values: no Zenoh, no sleeping."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from server._agent import CmdGate
+
+DT = 0.05  # cmd period, s
+
+
+def cmd(seq: int, step: int = 0, mode: str = "track", epoch: int = 0, **over) -> bytes:
+    body = {"seq": seq, "t": 1.7e9 + seq * DT, "step": step, "run_t": step * 0.05,
+            "epoch": epoch, "mode": mode, "target": [1.0, 2.0, 0.0], "u": [0.5, 0.0],
+            "u_kind": "velocity", "v_max": 1.0, **over}
+    return json.dumps(body).encode()
+
+
+@pytest.mark.parametrize("raw", [
+    b"not json", b"{}", cmd(1)[:-1],
+    json.dumps({k: v for k, v in json.loads(cmd(1)).items() if k != "step"}).encode(),
+    cmd(1, mode="fly"), cmd(-1),
+    cmd(1).replace(b'"v_max": 1.0', b'"v_max": NaN'),
+    cmd(1).replace(b'"run_t": 0.0', b'"run_t": Infinity'),
+    cmd(1).replace(b'[0.5, 0.0]', b'[0.5, -Infinity]'),
+    cmd(1).replace(b'"t": 1700000000.05', b'"t": 1e400'),
+], ids=["not-json", "empty", "truncated", "no-step", "bad-mode", "negative-seq", "nan",
+        "inf-run-t", "inf-u", "overflow-t"])
+def test_malformed_and_non_finite_cmds_are_dropped_and_counted(raw):
+    g = CmdGate()
+    assert g.offer(cmd(0), now=0.0)
+    assert not g.offer(raw, now=0.05)
+    assert g.rejected_cmds == 1 and g.accepted == 1 and g.cmd.seq == 0
+    assert g.current(0.06)[0] == "track"
+
+
+def test_an_old_or_repeated_seq_is_dropped_unless_the_stream_restarted():
+    g = CmdGate(watchdog=1.0)
+    assert g.offer(cmd(10, step=10), now=0.0)
+    assert not g.offer(cmd(10, step=11), now=0.05)
+    assert not g.offer(cmd(3, step=12, mode="hold"), now=0.1)  # a replay does not hold us
+    assert g.stale_cmds == 2 and g.cmd.seq == 10 and g.current(0.1)[0] == "track"
+    assert g.offer(cmd(11, step=11), now=0.15)
+    # a restarted console counts from 0 again: taken once nothing came for the watchdog
+    assert not g.offer(cmd(0, step=0), now=1.1)
+    assert g.current(1.2)[0] == "hold"  # no accepted cmd for over 1 s: held on its own
+    assert g.offer(cmd(0, step=0), now=1.2)
+    assert g.cmd.seq == 0 and g.current(1.25)[0] == "track"
+    assert not g.offer(cmd(0, step=1), now=1.25) and g.stale_cmds == 4
+
+
+def test_a_frozen_run_behind_fresh_stamps_is_held_after_the_watchdog():
+    """Fresh seq and wall-clock t at 20 Hz, but (epoch, step, run_t) stuck at step 7."""
+    g = CmdGate(watchdog=1.0)
+    modes = []
+    for k in range(40):  # 2 s
+        assert g.offer(cmd(k, step=min(k, 7)), now=k * DT)
+        modes.append(g.current(k * DT + 0.01)[0])
+    frozen_at = 7 * DT
+    for k, mode in enumerate(modes):
+        assert mode == ("track" if k * DT + 0.01 - frozen_at <= 1.0 else "hold"), k
+    # the run moves on: obeyed again at once
+    assert g.offer(cmd(40, step=8), now=40 * DT)
+    assert g.current(40 * DT)[0] == "track"
+
+
+def test_hold_needs_no_progress_and_a_reset_counts_as_progress():
+    g = CmdGate(watchdog=1.0)
+    for k in range(60):  # a paused run: hold, step frozen, for 3 s
+        g.offer(cmd(k, step=300, mode="hold"), now=k * DT)
+        assert g.current(k * DT)[0] == "hold"
+    # reset: epoch 1 starts again at step 0, then runs
+    assert g.offer(cmd(60, step=0, epoch=1), now=3.0)
+    assert g.current(3.0)[0] == "track"
+    g.offer(cmd(61, step=1, epoch=1), now=3.05)
+    assert g.current(3.05)[0] == "track"
+
+
+def test_no_cmd_for_the_watchdog_holds():
+    g = CmdGate(watchdog=1.0)
+    assert g.current(0.0) == ("hold", None)
+    g.offer(cmd(0), now=0.0)
+    assert g.current(1.0)[0] == "track" and g.current(1.01)[0] == "hold"

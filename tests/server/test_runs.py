@@ -1,0 +1,205 @@
+"""The live loop (server/_runs.py): commands first whatever the pace, 503 instead of late
+commands, chunked stepping, pace reporting, runs that release their worker when they end."""
+
+import threading
+import time
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+
+import sim
+from server._app import create_app
+
+from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
+
+STEP_S = 0.15  # wall s per engine step in the slow-engine tests
+
+
+@pytest.fixture
+def slow_engine(monkeypatch):
+    """Every engine step takes at least STEP_S (a big team on a slow machine)."""
+    real = sim.step
+
+    def step(*args, **kw):
+        time.sleep(STEP_S)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(sim, "step", step)
+
+
+def timed(fn):
+    t0 = time.monotonic()
+    out = fn()
+    return out, time.monotonic() - t0
+
+
+def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, slow_engine):
+    with TestClient(create_app(settings(tmp_path))) as c:
+        body = {"scenario": {**SMALL, "t_final": 1000}, "speed": 1000, "start": True}
+        rid = c.post("/api/runs", json=body).json()["id"]
+        wait_for(lambda: c.get(f"/api/runs/{rid}").json()["steps"] >= 3)
+        st = c.get(f"/api/runs/{rid}/state").json()
+        # 1000x asked, ~0.05 / 0.15 = 0.33x achieved: the snapshot says so
+        assert st["speed"] == 1000 and st["lag_s"] > 0.2
+        assert 0 < st["achieved_speed"] < 5
+        r = c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.5})
+        assert r.status_code == 200
+        r, took = timed(lambda: c.post(f"/api/runs/{rid}/pause"))
+        assert r.status_code == 200 and r.json()["status"] == "paused"
+        assert took < 2 * STEP_S + 1.0  # one step at most, plus a busy machine's slack
+        steps = c.get(f"/api/runs/{rid}").json()["steps"]
+        time.sleep(3 * STEP_S)
+        assert c.get(f"/api/runs/{rid}").json()["steps"] == steps  # no step after pause
+        st = c.get(f"/api/runs/{rid}/state").json()
+        assert st["achieved_speed"] is None and st["lag_s"] == 0
+
+
+def test_a_command_the_worker_cannot_take_in_5_s_is_503_and_never_runs(tmp_path,
+                                                                       monkeypatch):
+    real = sim.step
+    hang = threading.Event()
+
+    def step(*args, **kw):
+        if hang.is_set():
+            hang.clear()
+            time.sleep(6.5)  # one step longer than the command timeout
+        return real(*args, **kw)
+
+    monkeypatch.setattr(sim, "step", step)
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid = c.post("/api/runs", json={"scenario": SMALL, "speed": 1.0}).json()["id"]
+        hang.set()
+        box: dict = {}
+        th = threading.Thread(target=lambda: box.update(
+            r=c.post(f"/api/runs/{rid}/step", json={"steps": 2})))
+        th.start()
+        wait_for(lambda: not hang.is_set())  # the worker is inside the long step
+        r, took = timed(lambda: c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.2}))
+        assert r.status_code == 503 and "cancelled" in r.json()["detail"]
+        assert r.headers["retry-after"] == "1"
+        assert 4.5 < took < 6.5
+        th.join(timeout=30)
+        assert box["r"].status_code == 200 and box["r"].json()["steps"] == 2
+        st = c.get(f"/api/runs/{rid}/state").json()
+        assert next(a for a in st["agents"] if a["id"] == "a1")["health"] == 1.0  # not late
+        kinds = [e["kind"] for e in c.get(f"/api/runs/{rid}/events").json()]
+        assert kinds == ["step"]
+
+
+def test_a_long_step_request_runs_in_chunks_and_a_pause_ends_it(tmp_path):
+    with TestClient(create_app(settings(tmp_path))) as c:
+        body = {"scenario": {**SMALL, "t_final": 100_000}, "speed": 1.0}
+        rid = c.post("/api/runs", json=body).json()["id"]
+        box: dict = {}
+        th = threading.Thread(target=lambda: box.update(
+            r=c.post(f"/api/runs/{rid}/step", json={"steps": 100_000})))
+        th.start()
+        wait_for(lambda: c.get(f"/api/runs/{rid}/state").json()["stepping"] > 0)
+        wait_for(lambda: c.get(f"/api/runs/{rid}").json()["steps"] >= 20)
+        assert c.post(f"/api/runs/{rid}/step", json={"steps": 1}).status_code == 409
+        r, took = timed(lambda: c.post(f"/api/runs/{rid}/pause"))
+        assert r.status_code == 200 and took < 2.0
+        th.join(timeout=30)
+        taken = box["r"].json()["steps"]
+        assert box["r"].status_code == 200 and 20 <= taken < 100_000
+        st = c.get(f"/api/runs/{rid}/state").json()
+        assert st["stepping"] == 0 and st["status"] == "paused" and st["step"] == taken
+        metrics = c.get(f"/api/runs/{rid}/metrics").json()
+        assert [m["step"] for m in metrics] == list(range(taken + 1))  # each stored
+        events = c.get(f"/api/runs/{rid}/events").json()
+        assert [e["kind"] for e in events] == ["step", "pause"]
+        assert events[1]["body"]["steps_left"] == 100_000 - taken
+
+
+def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path):
+    with TestClient(create_app(settings(tmp_path))) as c:
+        body = {"scenario": {**SMALL, "t_final": 0.5}, "speed": "max", "start": True}
+        rid = c.post("/api/runs", json=body).json()["id"]
+        wait_for(lambda: c.get(f"/api/runs/{rid}").json()["status"] == "finished")
+        run = c.app.state.covcon.runs.live[rid]
+        wait_for(lambda: not run.thread.is_alive())
+        assert run.rng is None  # the engine's working state is gone
+        assert c.get(f"/api/runs/{rid}/cells").status_code == 200  # still drawable
+        assert c.patch(f"/api/runs/{rid}/agents/a0", json={"health": 0.5}).status_code == 409
+        r = c.post(f"/api/runs/{rid}/reset")
+        assert r.status_code == 200 and r.json()["status"] == "paused"
+        assert r.json()["epoch"] == 1 and run.thread.is_alive()
+        assert c.post(f"/api/runs/{rid}/start").status_code == 200
+        wait_for(lambda: c.get(f"/api/runs/{rid}").json()["status"] == "finished")
+        assert len(c.get(f"/api/runs/{rid}/metrics").json()) == 11
+        assert len(c.get(f"/api/runs/{rid}/metrics?epoch=0").json()) == 11
+
+
+def test_old_ended_runs_leave_memory_and_read_from_the_store(tmp_path, monkeypatch):
+    import server._runs as runs_mod
+
+    monkeypatch.setattr(runs_mod, "KEEP_ENDED", 2)
+    with TestClient(create_app(settings(tmp_path))) as c:
+        ids = []
+        for _ in range(4):
+            rid = c.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+            assert c.post(f"/api/runs/{rid}/stop").status_code == 200
+            ids.append(rid)
+        c.post("/api/runs", json={"scenario": SMALL})
+        live = c.app.state.covcon.runs.live
+        assert ids[0] not in live and ids[1] not in live and ids[3] in live
+        st = c.get(f"/api/runs/{ids[0]}/state")
+        assert st.status_code == 200 and st.json()["status"] == "stopped"
+        assert c.get(f"/api/runs/{ids[0]}").json()["status"] == "stopped"
+        assert c.post(f"/api/runs/{ids[0]}/reset").status_code == 409
+
+
+def test_the_live_run_cap_holds_under_concurrent_creates(tmp_path):
+    with TestClient(create_app(settings(tmp_path, max_live_runs=3))) as c:
+        codes: list[int] = []
+        lock = threading.Lock()
+
+        def create():
+            r = c.post("/api/runs", json={"scenario": SMALL})
+            with lock:
+                codes.append(r.status_code)
+
+        threads = [threading.Thread(target=create) for _ in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert sorted(codes) == [201] * 3 + [409] * 5
+
+
+def test_a_real_server_over_budget_answers_pause_and_stop(tmp_path):
+    """The issue's measurement: ch3-s1 with t_final 100000 at speed 1000 on `covcon serve`."""
+    proc, base = start_server(tmp_path / "c.sqlite", free_port(), "--no-viser", "--no-zenoh",
+                              "--no-default-run")
+    try:
+        sc = sim.load_preset("ch3-s1").model_dump(mode="json", by_alias=True)
+        body = {"scenario": {**sc, "t_final": 100_000}, "speed": 1000, "start": True}
+        rid = httpx.post(base + "/api/runs", json=body, timeout=60).json()["id"]
+        wait_for(lambda: httpx.get(f"{base}/api/runs/{rid}").json()["steps"] >= 50, 30)
+        for k in range(5):
+            r, took = timed(lambda k=k: httpx.patch(
+                f"{base}/api/runs/{rid}/agents/{k + 1}", json={"health": 0.6}, timeout=10))
+            assert r.status_code == 200 and took < 2.0
+        r, took = timed(lambda: httpx.post(f"{base}/api/runs/{rid}/pause", timeout=10))
+        assert r.status_code == 200 and r.json()["status"] == "paused" and took < 2.0
+        r = httpx.post(f"{base}/api/runs/{rid}/start", timeout=10)
+        assert r.status_code == 200
+        r, took = timed(lambda: httpx.post(f"{base}/api/runs/{rid}/stop", timeout=10))
+        assert r.status_code == 200 and r.json()["status"] == "stopped" and took < 2.0
+    finally:
+        stop_server(proc)
+
+
+def test_speed_is_set_over_rest_and_recorded(client):
+    rid = client.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+    r = client.put(f"/api/runs/{rid}/speed", json={"speed": 4})
+    assert r.status_code == 200 and r.json()["speed"] == "4.0"
+    assert client.get(f"/api/runs/{rid}/state").json()["speed"] == 4.0
+    assert client.put(f"/api/runs/{rid}/speed", json={"speed": "max"}).status_code == 200
+    for bad in (0, -1, 1001, "fast", None):
+        r = client.put(f"/api/runs/{rid}/speed", json={"speed": bad})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][:2] == ["body", "speed"]
+    events = client.get(f"/api/runs/{rid}/events").json()
+    assert [(e["kind"], e["body"]["speed"]) for e in events] == [("speed", 4.0),
+                                                               ("speed", "max")]
