@@ -98,7 +98,7 @@ async def edit_latency(base: str, rid: str, trials: int = 20
 
 
 def ingest(tmp: Path, steps: int = 3000) -> tuple[float, float]:
-    from server._store import Store
+    from server.store import Store
 
     store = Store(tmp / "ingest.sqlite")
     ids = [str(i) for i in range(100)]

@@ -199,9 +199,9 @@ def _sweep(args: argparse.Namespace) -> int:
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from ._app import create_app
     from ._settings import Settings
-    from ._store import DbLock
+    from .api import create_app
+    from .store import DbLock
 
     overrides = {k: v for k, v in {
         "host": args.host, "port": args.port, "db": args.db, "viser_port": args.viser_port,
@@ -242,7 +242,7 @@ def _agent(args: argparse.Namespace) -> int:
 
     import numba
 
-    from ._agent import VirtualAgent
+    from .vehicle import VirtualAgent
 
     numba.set_num_threads(1)  # one vehicle, one core: a swarm must not oversubscribe
     agent = VirtualAgent(args.fleet, args.id, args.model, connect=args.connect,
@@ -273,8 +273,8 @@ def _swarm(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from ._agent import AGENT_MODELS, fetch_scenario
-    from ._zenoh import session_config
+    from .bridge import session_config
+    from .vehicle import AGENT_MODELS, fetch_scenario
 
     session = zenoh.open(session_config(connect=args.connect or ["tcp/127.0.0.1:7447"],
                                         config_file=args.zenoh_config, mode="client"))

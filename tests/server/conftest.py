@@ -10,8 +10,8 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from server._app import create_app
 from server._settings import Settings
+from server.api import create_app
 
 SMALL = {
     "name": "small",

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from server._agent import CmdGate
+from server.vehicle import CmdGate
 
 DT = 0.05  # cmd period, s
 

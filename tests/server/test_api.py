@@ -6,7 +6,7 @@ import threading
 import pytest
 from fastapi.testclient import TestClient
 
-from server._app import create_app
+from server.api import create_app
 
 from .conftest import SMALL, settings, wait_for
 

@@ -7,8 +7,8 @@ import time
 import pytest
 import zenoh
 
-from server._ros2 import Ros2PoseBridge, decode_pose, encode_pose, topic_key
-from server._zenoh import session_config
+from server.bridge import session_config
+from server.bridge.ros2 import Ros2PoseBridge, decode_pose, encode_pose, topic_key
 
 from .conftest import free_port, wait_for
 

@@ -1,4 +1,4 @@
-"""The live loop (server/_runs.py): commands first whatever the pace, 503 instead of late
+"""The live loop (server/runs/): commands first whatever the pace, 503 instead of late
 commands, chunked stepping, pace reporting, runs that release their worker when they end."""
 
 import threading
@@ -9,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 import sim
-from server._app import create_app
+from server.api import create_app
 
 from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
 
@@ -132,7 +132,7 @@ def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path):
 
 
 def test_old_ended_runs_leave_memory_and_read_from_the_store(tmp_path, monkeypatch):
-    import server._runs as runs_mod
+    import server.runs._live as runs_mod
 
     monkeypatch.setattr(runs_mod, "KEEP_ENDED", 2)
     with TestClient(create_app(settings(tmp_path))) as c:

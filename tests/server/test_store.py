@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server._app import create_app
-from server._store import DatabaseInUse, DbLock, Store
+from server.api import create_app
+from server.store import DatabaseInUse, DbLock, Store
 
 from .conftest import SMALL, settings
 

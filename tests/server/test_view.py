@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server._app import create_app
+from server.api import create_app
 
 from .conftest import SMALL, free_port, settings, wait_for
 

@@ -18,9 +18,9 @@ import zenoh
 from fastapi.testclient import TestClient
 
 import sim
-from server._app import create_app
 from server._schemas import ZAgentState, ZCmd, ZScenario, ZWorld
-from server._zenoh import session_config
+from server.api import create_app
+from server.bridge import session_config
 
 from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
 
@@ -599,7 +599,7 @@ def test_shutdown_sends_the_hold_burst_before_the_session_closes(tmp_path):
 
 
 def test_the_zenoh_key_space_doc_is_generated_from_the_models():
-    from server._zenohdoc import DOC, render
+    from server.bridge.doc import DOC, render
 
     assert DOC.read_text() == render(), "run: python -m server._zenohdoc"
 

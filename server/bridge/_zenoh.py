@@ -34,9 +34,9 @@ from pydantic import ValidationError
 
 import sim
 
-from . import _schemas as S
-from ._runs import LiveRun, RunManager
-from ._store import LIVE
+from .. import _schemas as S
+from ..runs import LiveRun, RunManager
+from ..store import LIVE
 
 __all__ = ["HOLD_BURST", "HOLD_BURST_S", "LEASE_MS", "SKEW_TOLERANCE", "ZenohBridge",
            "session_config"]

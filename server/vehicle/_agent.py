@@ -28,8 +28,8 @@ from pydantic import ValidationError
 
 import sim
 
-from ._schemas import ZCmd
-from ._zenoh import session_config
+from .._schemas import ZCmd
+from ..bridge import session_config
 
 __all__ = ["AGENT_MODELS", "CmdGate", "VirtualAgent", "fetch_scenario"]
 

@@ -25,8 +25,8 @@ import numpy as np
 import sim
 from sim._grid import field_coverage
 
-from ._runs import LiveRun, RunManager
-from ._store import LIVE as LIVE_STATUSES
+from ..runs import LiveRun, RunManager
+from ..store import LIVE as LIVE_STATUSES
 
 __all__ = ["View"]
 

@@ -22,15 +22,14 @@ from starlette.websockets import WebSocketDisconnect
 
 import sim
 
-from . import _schemas as S
-from ._runs import Busy, Conflict, FieldError, LiveRun, NotFound, RunManager, new_id
-from ._settings import Settings
-from ._store import MAX_PAGE_ROWS, PAGE_ROWS, DbLock, Page, Store
-from ._sweeps import SweepManager
+from .. import _schemas as S
+from .._settings import Settings
+from ..runs import Busy, Conflict, FieldError, LiveRun, NotFound, RunManager, SweepManager, new_id
+from ..store import MAX_PAGE_ROWS, PAGE_ROWS, DbLock, Page, Store
 
 __all__ = ["create_app"]
 
-WEB = Path(__file__).resolve().parent.parent / "web_assets"
+WEB = Path(__file__).resolve().parents[2] / "web_assets"
 
 
 def _version() -> str:
@@ -116,7 +115,7 @@ def _lifespan(ctx: _State):
         ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
         ctx.sweeps = SweepManager(ctx.store, ctx.settings.max_sweeps)
         if ctx.settings.zenoh:
-            from ._zenoh import ZenohBridge
+            from ..bridge import ZenohBridge
 
             bridge = ZenohBridge(ctx.runs, listen=ctx.settings.zenoh_listen,
                                  config_file=ctx.settings.zenoh_config,
@@ -134,7 +133,7 @@ def _lifespan(ctx: _State):
             ctx.runs.create(sc, seed=None, fleet=None, speed=1.0,
                             preset=ctx.settings.default_preset)
         if ctx.settings.viser:
-            from ._view import View
+            from ..view import View
 
             ctx.view = await asyncio.to_thread(
                 lambda: View(ctx.runs, port=ctx.settings.viser_port).start())

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import sim
 from sim._sweep import SweepCancelled, sweep
 
-from ._runs import Conflict, new_id
-from ._store import Store
+from ..store import Store
+from ._live import Conflict, new_id
 
 __all__ = ["SweepManager"]
 

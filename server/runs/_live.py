@@ -42,7 +42,7 @@ from sim._mission import (
 from sim._search import lookahead_paths
 from sim._simulate import apply_event, build_density
 
-from ._store import LIVE, Store, trajectory_stride
+from ..store import LIVE, Store, trajectory_stride
 
 __all__ = ["COMMAND_TIMEOUT", "Busy", "Conflict", "FieldError", "LiveRun", "NotFound",
            "RunManager"]
