@@ -319,7 +319,8 @@ class LiveRun:
 
     def _batch(self, paced: bool, limit: int | None = None) -> list:
         """Steps for at most ``CHUNK_S`` of engine work (at least one step; paced: only the
-        steps due by now; at most ``limit``), ending early at t_final."""
+        steps due by now; at most ``limit``), ending early at t_final or when a command is
+        queued."""
         end = time.monotonic() + CHUNK_S
         period = self.params.dt / float(self.speed) if paced else 0.0
         batch: list = []
@@ -328,8 +329,8 @@ class LiveRun:
             self._next_tick += period
             now = time.monotonic()
             if (batch[-1][2] or (limit is not None and len(batch) >= limit) or now >= end
-                    or (paced and self._next_tick > now)):
-                break
+                    or (paced and self._next_tick > now) or not self._cmds.empty()):
+                break  # (a queued command ends the batch: it waits for one step at most)
         if paced and self._next_tick < now - 1.0:  # far behind: no burst to catch up
             self._next_tick = now  # (lag_s in the snapshot still says how far)
         return batch
