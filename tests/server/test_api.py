@@ -369,3 +369,13 @@ def test_an_edit_that_would_make_a_command_non_finite_is_422_and_changes_nothing
     assert r.status_code == 422 and "non-finite command" in r.text
     after = client.get(f"/api/runs/{rid}/state").json()
     assert after["agents"] == before["agents"]
+
+
+def test_a_failed_start_closes_what_it_opened_and_frees_the_database(tmp_path):
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ this is not json5")
+    app = create_app(settings(tmp_path, zenoh=True, zenoh_config=bad, default_preset="ch3-s1"))
+    with pytest.raises(Exception, match="could not start|Zenoh"), TestClient(app):
+        pass
+    with TestClient(create_app(settings(tmp_path))) as c:  # the lock was released
+        assert c.get("/api/runs").json() == []  # the default run was never created

@@ -1,0 +1,89 @@
+"""Start-up and shutdown (``lifespan``): the database lock, the store, the run manager, the
+Zenoh bridge, the default run, the 3D view and the sweep manager; on the way out sweeps
+first, then the view, the bridge (its hold burst), the live runs (``stopped``), the store,
+the lock."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+from contextlib import AsyncExitStack, asynccontextmanager
+from functools import partial
+
+from fastapi import FastAPI
+
+import sim
+
+from ..runs import RunManager, SweepManager
+from ..store import DbLock, Store
+from ._deps import AppState
+
+__all__ = ["lifespan"]
+
+
+@asynccontextmanager
+async def _serving(ctx: AppState) -> AsyncIterator[None]:
+    """Open the store, the run manager, Zenoh, the default run, the view and the sweep
+    manager, each closed on the way out in reverse (also when a later one fails to start):
+    sweeps first (their worker processes hold the cores the rest needs to close; uvicorn
+    turns SIGTERM and SIGINT into this), the view, the bridge (its hold burst), every live
+    run (``stopped``; a server that dies instead leaves them to ``mark_interrupted`` at the
+    next start), the store."""
+    async with AsyncExitStack() as stack:
+        ctx.store = Store(ctx.settings.db)
+        stack.callback(ctx.store.close)
+        ctx.store.mark_interrupted()
+        ctx.store.mark_sweeps_interrupted()
+        ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
+        stack.push_async_callback(asyncio.to_thread, partial(ctx.runs.close, status="stopped"))
+        if ctx.settings.zenoh:
+            from ..bridge import ZenohBridge
+
+            try:
+                ctx.zenoh = ZenohBridge(ctx.runs, listen=ctx.settings.zenoh_listen,
+                                        config_file=ctx.settings.zenoh_config,
+                                        hold_timeout=ctx.settings.hold_timeout).start()
+            except Exception as exc:  # zenoh.ZError: port taken, bad config file
+                where = ctx.settings.zenoh_config or ctx.settings.zenoh_listen
+                raise RuntimeError(f"Zenoh could not start ({where}): {exc} (see "
+                                   f"--zenoh-listen, --zenoh-config, --no-zenoh)") from None
+            stack.push_async_callback(asyncio.to_thread, ctx.zenoh.close)
+        if ctx.settings.default_preset:
+            sc = sim.load_preset(ctx.settings.default_preset)
+            ctx.runs.create(sc, seed=None, fleet=None, speed=1.0,
+                            preset=ctx.settings.default_preset)
+        if ctx.settings.viser:
+            from ..view import View
+
+            ctx.view = await asyncio.to_thread(
+                lambda: View(ctx.runs, port=ctx.settings.viser_port).start())
+            stack.push_async_callback(_close_view, ctx)
+            ctx.viser_url = ctx.view.url  # the port Viser really took
+            print(f"CovCon 3D view: {ctx.viser_url}/", flush=True)
+        ctx.sweeps = SweepManager(ctx.store, ctx.settings.max_sweeps)
+        stack.push_async_callback(asyncio.to_thread, ctx.sweeps.close)
+        yield
+
+
+async def _close_view(ctx: AppState) -> None:
+    await asyncio.to_thread(ctx.view.close)
+    ctx.view, ctx.viser_url = None, None
+
+
+@asynccontextmanager
+async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    """The app's lifespan, on its ``app.state.covcon``."""
+    # One server per database file, checked before anything is marked interrupted
+    # (DatabaseInUse). `covcon serve` takes the lock before uvicorn starts and hands it
+    # over as app.state.db_lock; an app started otherwise (TestClient) takes its own.
+    ctx: AppState = app.state.covcon
+    lock = getattr(app.state, "db_lock", None)
+    own_lock = lock is None
+    if own_lock:
+        lock = DbLock(ctx.settings.db).acquire()
+    try:
+        async with _serving(ctx):
+            yield
+    finally:
+        if own_lock:
+            lock.release()

@@ -1,0 +1,15 @@
+"""The ``/api`` routes, one module per resource: ``meta`` (health, config, the 3D view),
+``scenarios`` (presets and stored scenarios), ``runs`` (live and stored runs, their
+commands, edits, exports and stream) and ``sweeps``; ``router`` holds them all."""
+
+from fastapi import APIRouter
+
+from . import meta, runs, scenarios, sweeps
+
+__all__ = ["router"]
+
+router = APIRouter(prefix="/api")
+router.include_router(meta.router)
+router.include_router(scenarios.router)
+router.include_router(runs.router)
+router.include_router(sweeps.router)

@@ -1,0 +1,67 @@
+"""The server itself: ``/api/health``, ``/api/config`` (versions, URLs, Zenoh, database,
+auth) and ``/api/view``, which live run the 3D view draws."""
+
+from __future__ import annotations
+
+from importlib import metadata
+from typing import Any
+
+from fastapi import APIRouter, HTTPException
+
+from ... import _schemas as S
+from .._deps import AppState, Auth, Ctx, live_run
+
+__all__ = ["router", "version"]
+
+router = APIRouter()
+
+
+def version() -> str:
+    """The installed covcon version (``0+unknown`` from an uninstalled tree)."""
+    try:
+        return metadata.version("covcon")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+@router.get("/health", response_model=S.HealthOut, operation_id="health")
+async def health() -> dict[str, Any]:
+    return {"status": "ok", "version": version()}
+
+
+@router.get("/config", response_model=S.ConfigOut, operation_id="config")
+async def config(ctx: Ctx) -> dict[str, Any]:
+    vers = {}
+    for p in ("covcon", "numpy", "scipy", "numba", "fastapi", "viser", "eclipse-zenoh"):
+        try:
+            vers[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            continue
+    return {"version": version(), "versions": vers, "api_url": ctx.api_url,
+            "console_url": ctx.api_url + "/", "viser_url": ctx.viser_url,
+            "zenoh": ctx.zenoh.info() if ctx.zenoh is not None else {"enabled": False},
+            "db": str(ctx.settings.db),
+            "auth": bool(ctx.settings.token)}
+
+
+def _view_out(ctx: AppState) -> dict[str, Any]:
+    v = ctx.view
+    return {"enabled": v is not None, "viser_url": ctx.viser_url,
+            "following": None if v is None else v.following,
+            "run_id": None if v is None else v.run_id}
+
+
+@router.get("/view", response_model=S.ViewOut, operation_id="get_view")
+async def get_view(ctx: Ctx) -> dict[str, Any]:
+    return _view_out(ctx)
+
+
+@router.put("/view", response_model=S.ViewOut, operation_id="put_view", dependencies=[Auth])
+async def put_view(body: S.ViewFollow, ctx: Ctx) -> dict[str, Any]:
+    """Make the 3D view draw this live run (null: the newest live run)."""
+    if ctx.view is None:
+        raise HTTPException(409, "the 3D view is off (--no-viser)")
+    if body.run_id is not None:
+        live_run(ctx, body.run_id)  # 404 unknown, 409 stored-only
+    ctx.view.follow(body.run_id)
+    return _view_out(ctx)

@@ -1,0 +1,73 @@
+"""Scenarios: the built-in presets (``/api/presets``) and scenarios uploaded to the store
+(``/api/scenarios``, checked by building them before they are kept)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException
+
+import sim
+
+from ... import _schemas as S
+from ...runs import new_id
+from .._deps import Auth, Ctx, load_preset
+from .._errors import invalid
+
+__all__ = ["router"]
+
+router = APIRouter()
+
+
+@router.get("/presets", response_model=list[S.PresetOut], operation_id="list_presets")
+async def presets() -> list[dict[str, Any]]:
+    out = []
+    for name in sim.list_presets():
+        sc = sim.load_preset(name)
+        out.append({"id": name, "name": sc.name, "description": sc.description,
+                    "agents": len(sc.agents), "kind": sc.partition.kind,
+                    "t_final": sc.t_final})
+    return out
+
+
+@router.get("/presets/{preset_id}", operation_id="get_preset")
+async def preset(preset_id: str) -> dict[str, Any]:
+    return load_preset(preset_id).model_dump(mode="json", by_alias=True)
+
+
+@router.post("/scenarios", status_code=201, response_model=S.ScenarioOut,
+             operation_id="create_scenario", dependencies=[Auth])
+async def create_scenario(body: S.ScenarioUpload, ctx: Ctx) -> dict[str, Any]:
+    if body.scenario is not None:
+        sc = body.scenario
+    else:
+        try:
+            data = sim._scenario._parse_text(body.content, f"upload.{body.format}")
+            sc = sim.parse_scenario(data)
+        except sim.ScenarioError as exc:
+            raise invalid(("body", "content"), str(exc)) from None
+    try:
+        sim.build(sc)  # catches what only a built scenario can tell (placement, field)
+    except (sim.ScenarioError, ValueError) as exc:
+        raise invalid(("body", "scenario"), str(exc)) from None
+    sid = new_id()
+    data = sc.model_dump(mode="json", by_alias=True)
+    name = body.name or sc.name
+    ctx.store.add_scenario(sid, name, data)
+    row = ctx.store.scenario(sid)
+    return {"id": sid, "name": name, "created": row["created"], "scenario": data}
+
+
+@router.get("/scenarios", response_model=list[S.ScenarioOut], operation_id="list_scenarios")
+async def scenarios(ctx: Ctx) -> list[dict[str, Any]]:
+    return ctx.store.scenarios()
+
+
+@router.get("/scenarios/{scenario_id}", response_model=S.ScenarioOut,
+            operation_id="get_scenario")
+async def scenario(scenario_id: str, ctx: Ctx) -> dict[str, Any]:
+    row = ctx.store.scenario(scenario_id)
+    if row is None:
+        raise HTTPException(404, f"unknown scenario {scenario_id!r}")
+    return {"id": row["id"], "name": row["name"], "created": row["created"],
+            "scenario": row["body"]}

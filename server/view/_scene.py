@@ -1,0 +1,388 @@
+"""One live run drawn into the Viser scene: its node handles by name and the per-layer
+updates from each snapshot (field, density, cells, agents, trails, links, badges, search,
+peaks).
+
+Every assignment to a handle is a message to every client, so a layer is created once and
+then only the properties that change are assigned; layers whose inputs did not change (the
+density, the search map) are not redrawn. The arrays come from ``_geometry``. Dragging a
+peak's control is an operator edit: it goes through the view's edit path.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+import sim
+
+from ..runs import LiveRun
+from . import _geometry as geo
+from ._edits import Edits
+
+__all__ = ["Scene"]
+
+UAV_MODELS = {"quadrotor", "qball"}
+CELL_PIXELS = 192  # label raster down-sampled to this many pixels along its longer side
+DENSITY_PIXELS = 128
+TRAIL_SAMPLES = 60
+SEARCH = (217, 70, 239)  # the search team: vehicles, plans, regions, map
+
+
+class Scene:
+    """The scene of one run: ``draw_field`` once, ``draw`` each new snapshot, ``remove``
+    when the view moves on to another run.
+
+    ``nodes`` maps names to Viser handles (at ``/name``; the field's under ``/field``). It
+    also keeps what it drew last (for tests): ``density (ny, nx)`` (row 0 at y0) over
+    ``density_extent``, and for raster cells ``cell_owner (ny, nx)`` (an index into the
+    snapshot's agents, -1 neutral, -2 outside) and ``cell_area (N,)`` m^2.
+    """
+
+    def __init__(self, server: Any, run: LiveRun, edits: Edits, trail_s: float) -> None:
+        self.server = server
+        self.run = run
+        self.edits = edits
+        self.trail_s = trail_s
+        self.nodes: dict[str, Any] = {}
+        self.density: np.ndarray | None = None
+        self.density_extent: geo.Extent | None = None
+        self.cell_owner: np.ndarray | None = None
+        self.cell_area: np.ndarray | None = None
+        self._peaks_drawn: list | None = None
+        self._map_version: Any = None
+        self._trail_t: deque[float] = deque(maxlen=TRAIL_SAMPLES)
+        self._trail_p: deque[np.ndarray] = deque(maxlen=TRAIL_SAMPLES)
+        self._last_t = -np.inf
+        self._glyph_kinds: dict[str, int] | None = None
+        self._cell_count = 0
+        self._peak_pos: dict[int, tuple[float, float, float]] = {}
+        self._dragging: set[int] = set()
+        x0, y0, x1, y1 = run.params.field.bounds
+        self.size = max(x1 - x0, y1 - y0)  # every size in the scene scales with the field
+        self.z_eps = 0.002 * self.size  # layers stack this far apart
+
+    def remove(self) -> None:
+        for h in self.nodes.values():
+            h.remove()
+        self.nodes.clear()
+
+    def draw_field(self) -> None:
+        """The static parts: the field's outline and obstacles, and the camera's start."""
+        params = self.run.params
+        sc = self.server.scene
+        outline = geo.lift(geo.polyline(np.array(params.field.polygon), closed=True), 0.0)
+        self.nodes["field"] = sc.add_line_segments("/field/outline", outline, (17, 24, 39),
+                                                   thickness=0.004 * self.size)
+        for k, ob in enumerate(params.field.obstacles):
+            v, f = geo.prism(np.array(ob), 0.04 * self.size)
+            self.nodes[f"obstacle{k}"] = sc.add_mesh_simple(f"/field/obstacle{k}", v, f,
+                                                            color=(75, 85, 99))
+        x0, y0, x1, y1 = params.field.bounds
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        self.server.initial_camera.look_at = (cx, cy, 0.0)
+        self.server.initial_camera.position = (cx, cy - 0.75 * self.size, 0.7 * self.size)
+
+    def draw(self, snap: dict, obs: sim.Observation, params: sim.Params) -> None:
+        """Bring every layer up to this snapshot (call inside ``server.atomic()``)."""
+        agents = snap["agents"]
+        n = len(agents)
+        p = np.array([a["p"] for a in agents], dtype=float).reshape(n, 2)
+        z = np.array([a["z"] for a in agents], dtype=float)
+        p3 = np.column_stack([p, z])
+        cols = geo.colours(n)
+        self._draw_density(snap, params)
+        self._draw_cells(obs, params, agents)
+        self._draw_agents(agents, p3, cols)
+        self._draw_trails(snap, p3, cols)
+        self._draw_links(snap, agents, p3)
+        self._draw_badges(agents, p3)
+        self._draw_search(snap)
+        self._draw_peaks(snap)
+
+    # --- nodes -------------------------------------------------------------------------
+    def _put(self, name: str, make: Callable[[], Any], **props: Any) -> Any:
+        """Create a node once, then only assign the props that change."""
+        h = self.nodes.get(name)
+        if h is None:
+            h = self.nodes[name] = make()
+            return h
+        for k, v in props.items():
+            setattr(h, k, v)
+        return h
+
+    def _drop(self, name: str) -> None:
+        h = self.nodes.pop(name, None)
+        if h is not None:
+            h.remove()
+
+    def _drop_all(self, prefix: str) -> None:
+        for name in [k for k in self.nodes if k.startswith(prefix)]:
+            self._drop(name)
+
+    def _segments(self, name: str, segs: np.ndarray, colour: Any, thickness: float) -> None:
+        if len(segs) == 0:
+            self._drop(name)
+            return
+        segs = np.asarray(segs, dtype=np.float32)
+        col = np.asarray(colour, dtype=np.uint8)
+        self._put(name, lambda: self.server.scene.add_line_segments(
+            f"/{name}", segs, col, thickness=thickness), points=segs, colors=col)
+
+    def _image(self, name: str, raster: np.ndarray, extent: geo.Extent, z: float) -> None:
+        img, w, h, pos = geo.flat_image(raster, extent, z)
+        self._put(name, lambda: self.server.scene.add_image(
+            f"/{name}", img, w, h, format="png", position=pos), image=img, position=pos)
+
+    def _labels(self, prefix: str, items: list[tuple[str, np.ndarray]]) -> None:
+        for k, (text, pos) in enumerate(items):
+            name = f"{prefix}{k}"
+            pos = tuple(float(x) for x in pos)
+            self._put(name, lambda text=text, pos=pos, name=name: self.server.scene.add_label(
+                f"/{name}", text, position=pos, font_screen_scale=0.7), text=text,
+                position=pos)
+        self._drop_from(prefix, len(items))
+
+    def _drop_from(self, prefix: str, k: int) -> None:
+        """Drop the numbered nodes ``prefix{k}``, ``prefix{k+1}``, ... there are."""
+        while f"{prefix}{k}" in self.nodes:
+            self._drop(f"{prefix}{k}")
+            k += 1
+
+    # --- layers ------------------------------------------------------------------------
+    def _draw_density(self, snap: dict, params: sim.Params) -> None:
+        if snap["peaks"] == self._peaks_drawn and "density" in self.nodes:
+            return
+        values, inside, extent = geo.density_raster(params, DENSITY_PIXELS)
+        self.density, self.density_extent = values, extent
+        self._image("density", geo.density_texture(values, inside), extent, 0.0)
+        self._peaks_drawn = snap["peaks"]  # only once drawn: a failed draw is retried
+
+    def _draw_cells(self, obs: sim.Observation, params: sim.Params, agents: list) -> None:
+        c = obs.cells
+        active = [i for i, a in enumerate(params.agents) if a.active]
+        if c is None or c.n != len(active):
+            self._drop_all("cells")
+            self.cell_owner = None
+            return
+        z = self.z_eps
+        if c.polygons is not None:
+            self._drop("cells/raster")
+            for k, poly in enumerate(c.polygons):
+                name = f"cells/{k}"
+                if len(poly) < 3:
+                    self._drop(name)
+                    continue
+                v, f = geo.fan(poly, z)
+                col = geo.colour(active[k])
+                h = self.nodes.get(name)
+                if h is None:
+                    self.nodes[name] = self.server.scene.add_mesh_simple(
+                        f"/{name}", v, f, color=col, opacity=0.45, side="double",
+                        material="toon3")
+                    continue
+                # only what changed: each assignment is a message to every client
+                if len(h.vertices) != len(v):
+                    h.faces = f.astype(np.uint32)
+                h.vertices = v.astype(np.float32)
+                if h.color != col:
+                    h.color = col
+            for k in range(len(c.polygons), self._cell_count):
+                self._drop(f"cells/{k}")
+            self._cell_count = len(c.polygons)
+            self.cell_owner = None
+            self.cell_area = None  # (raster cells only)
+            segs = c.boundary_segments()
+        else:
+            for k in range(self._cell_count):
+                self._drop(f"cells/{k}")
+            self._cell_count = 0
+            lab, extent, pixel = geo.downsample(c.labels, c.grid, CELL_PIXELS)
+            owner = geo.owners(lab, active)
+            self.cell_owner = owner
+            self.cell_area = geo.cell_areas(owner, len(agents), pixel)
+            self._image("cells/raster", geo.owner_texture(owner, len(agents)), extent, z)
+            segs = geo.raster_boundaries(lab, extent)
+        self._segments("cells/boundary", geo.lift(segs, 2 * z), (55, 65, 81),
+                       0.0025 * self.size)
+
+    def _draw_agents(self, agents: list, p3: np.ndarray, cols: np.ndarray) -> None:
+        kinds = np.array(["uav" if a["model"] in UAV_MODELS else "ugv" for a in agents])
+        yaw = np.array([a["yaw"] for a in agents], dtype=float)
+        held = np.array([a["mode"] == "hold" or a["health"] == 0 for a in agents], dtype=bool)
+        col = cols.copy()
+        col[held] = geo.NEUTRAL
+        for kind in ("uav", "ugv"):
+            sel = kinds == kind
+            name = f"agents/{kind}"
+            if not sel.any():
+                self._drop(name)
+                continue
+            pos = (p3[sel] + [0, 0, self.z_eps * 3]).astype(np.float32)
+            wxyz = geo.yaw_wxyz(yaw[sel]).astype(np.float32)
+            if self._glyph_kinds is not None and self._glyph_kinds[kind] != int(sel.sum()):
+                self._drop(name)  # the team changed size: a new batch
+            v, f = geo.glyph(kind, 0.025 * self.size)
+            self._put(name, lambda v=v, f=f, pos=pos, wxyz=wxyz, c=col[sel], name=name:
+                      self.server.scene.add_batched_meshes_simple(
+                          f"/{name}", v, f, batched_wxyzs=wxyz, batched_positions=pos,
+                          batched_colors=c, lod="off"),
+                      batched_positions=pos, batched_wxyzs=wxyz, batched_colors=col[sel])
+        self._glyph_kinds = {k: int((kinds == k).sum()) for k in ("uav", "ugv")}
+        c3 = np.array([[*a["centroid"], 0.0] for a in agents], dtype=float).reshape(-1, 3)
+        c3[:, 2] = 3 * self.z_eps
+        self._put("centroids", lambda: self.server.scene.add_point_cloud(
+            "/centroids", c3.astype(np.float32), cols, point_size=0.012 * self.size,
+            point_shape="diamond", precision="float32"),
+            points=c3.astype(np.float32), colors=cols)
+        ground = np.column_stack([p3[:, :2], np.full(len(p3), 2.5 * self.z_eps)])
+        # the collision radius of each body (dotted grey), and uncertainty discs (red) of
+        # the agents the others see late: r = v_max * age
+        body = np.array([a["body_radius"] for a in agents], dtype=float)
+        self._segments("collision", geo.circles(ground[body > 0], body[body > 0], 20),
+                       (107, 114, 128), 0.002 * self.size)
+        unc = np.array([a["uncertainty"] for a in agents], dtype=float)
+        self._segments("uncertainty", geo.circles(ground[unc > 0], unc[unc > 0], 32),
+                       geo.RED, 0.003 * self.size)
+
+    def _draw_trails(self, snap: dict, p3: np.ndarray, cols: np.ndarray) -> None:
+        t = snap["t"]
+        if t < self._last_t or (self._trail_p and self._trail_p[-1].shape != p3.shape):
+            self._trail_t.clear()
+            self._trail_p.clear()
+        self._last_t = t
+        if self._trail_t and t - self._trail_t[-1] < self.trail_s / TRAIL_SAMPLES:
+            return
+        self._trail_t.append(t)
+        self._trail_p.append(p3.copy())
+        while self._trail_t and self._trail_t[0] < t - self.trail_s:
+            self._trail_t.popleft()
+            self._trail_p.popleft()
+        if len(self._trail_p) < 2:
+            return
+        segs, col = geo.trail_segments(np.stack(self._trail_p), cols)
+        self._segments("trails", segs, col, 0.002 * self.size)
+
+    def _draw_links(self, snap: dict, agents: list, p3: np.ndarray) -> None:
+        index = {a["id"]: i for i, a in enumerate(agents)}
+        rc = snap["partition"].get("comm_range")
+        grey, red, labels = [], [], []
+        faulty = [i for i, a in enumerate(agents) if a["faulty"]]
+        if rc is not None and len(p3) > 1:
+            ok, bad = geo.comm_links(p3, rc, faulty)
+            grey.append(ok)
+            red.append(bad)
+        for link in snap["links"]:
+            a, b = index.get(link["source"]), index.get(link["target"])
+            if a is None or b is None:
+                continue
+            red.append(np.stack([p3[a], p3[b]])[None])
+            labels.append((f"{link['source']}->{link['target']} {link['delay']:.2f} s",
+                           (p3[a] + p3[b]) / 2))
+        for i in faulty:  # every link of a faulty agent is delayed
+            labels.append((f"{agents[i]['id']} faulty {agents[i]['delay']:.2f} s",
+                           p3[i] + [0, 0, 0.03 * self.size]))
+        self._segments("links/ok", np.concatenate(grey) if grey else np.zeros((0, 2, 3)),
+                       (148, 163, 184), 0.0015 * self.size)
+        self._segments("links/faulty", np.concatenate(red) if red else np.zeros((0, 2, 3)),
+                       geo.RED, 0.004 * self.size)
+        self._labels("links/label", labels[:40])
+
+    def _draw_badges(self, agents: list, p3: np.ndarray) -> None:
+        items = []
+        for i, a in enumerate(agents):
+            tags = []
+            if a["mode"] == "hold":
+                tags.append("HOLD")
+            if a["source"] == "external":
+                tags.append("EXT")
+            if a["health"] < 1:
+                tags.append(f"h {a['health']:.2f}")
+            if tags or len(agents) <= 12:
+                items.append((" ".join([a["id"], *tags]), p3[i] + [0, 0, 0.04 * self.size]))
+        self._labels("badges/", items[:60])
+
+    def _draw_search(self, snap: dict) -> None:
+        search = snap.get("search")
+        if not search:
+            self._drop_all("search")
+            return
+        veh = search.get("vehicles") or []
+        z = 0.08 * self.size
+        if veh:
+            pos = np.array([[*v["p"], z] for v in veh], dtype=np.float32)
+            wxyz = geo.yaw_wxyz([v.get("yaw", 0.0) for v in veh]).astype(np.float32)
+            if "search/vehicles" in self.nodes and len(
+                    self.nodes["search/vehicles"].batched_positions) != len(veh):
+                self._drop("search/vehicles")
+            g, f = geo.glyph("uav", 0.035 * self.size)
+            self._put("search/vehicles", lambda: self.server.scene.add_batched_meshes_simple(
+                "/search/vehicles", g, f, batched_wxyzs=wxyz, batched_positions=pos,
+                batched_colors=SEARCH, lod="off"),
+                batched_positions=pos, batched_wxyzs=wxyz)
+        # a plan starts at its vehicle (SearchVehicleOut.plan)
+        plans = [geo.polyline(np.array(v["plan"], dtype=float))
+                 for v in veh if len(v.get("plan") or ()) >= 2]
+        segs = geo.lift(np.concatenate(plans), z) if plans else np.zeros((0, 2, 3))
+        self._segments("search/plans", segs, SEARCH, 0.004 * self.size)
+        targets = search.get("targets") or []
+        if targets:
+            det = search.get("detected") or [False] * len(targets)
+            t3 = np.array([[*t, 4 * self.z_eps] for t in targets], dtype=np.float32)
+            col = np.array([(22, 163, 74) if d else geo.RED for d in det], dtype=np.uint8)
+            self._put("search/targets", lambda: self.server.scene.add_point_cloud(
+                "/search/targets", t3, col, point_size=0.02 * self.size, point_shape="circle",
+                precision="float32"), points=t3, colors=col)
+        regions = [geo.polyline(geo.rectangle(r), closed=True)
+                   for r in search.get("regions") or []]
+        self._segments("search/regions", geo.lift(np.concatenate(regions), 3 * self.z_eps)
+                       if regions else np.zeros((0, 2, 3)), SEARCH, 0.003 * self.size)
+        map_layer = getattr(self.run, "map_layer", None)
+        if map_layer is None or search.get("version") == self._map_version:
+            return
+        self._map_version = search.get("version")
+        layer = map_layer()
+        if layer is None:
+            return
+        values, extent = layer
+        self._image("search/map", geo.map_texture(values, SEARCH), extent, 1.5 * self.z_eps)
+
+    def _draw_peaks(self, snap: dict) -> None:
+        """One x-y transform control per priority peak (drag it: the density follows)."""
+        peaks = snap["peaks"]
+        for k, pk in enumerate(peaks):
+            name = f"peaks/{k}"
+            pos = (float(pk["mean"][0]), float(pk["mean"][1]), 6 * self.z_eps)
+            if name not in self.nodes:
+                h = self.server.scene.add_transform_controls(
+                    f"/{name}", scale=0.12 * self.size, active_axes=(True, True, False),
+                    disable_rotations=True, depth_test=False, position=pos)
+
+                async def moved(ev: Any, k: int = k) -> None:
+                    # on the event loop, at once: the pose is read before any redraw can
+                    # move the control back to where the run had the peak
+                    self._peak_moved(k, ev)
+                h.on_update(moved)
+                self.nodes[name] = h
+                self._peak_pos[k] = pos
+            elif k not in self._dragging and self._peak_pos.get(k) != pos:
+                self.nodes[name].position = pos  # moved by someone else
+                self._peak_pos[k] = pos
+        self._drop_from("peaks/", len(peaks))
+
+    def _peak_moved(self, k: int, event: Any) -> None:
+        """A peak's control moved: apply the newest pose (drags send many; latest wins)."""
+        phase = getattr(event, "phase", "update")
+        if phase == "start":
+            self._dragging.add(k)
+            return
+        if phase == "end":
+            self._dragging.discard(k)
+        x, y = (float(v) for v in event.target.position[:2])
+        peaks = [dict(pk) for pk in self.run.snapshot["peaks"]]
+        if k >= len(peaks):
+            return
+        peaks[k]["mean"] = [x, y]
+        self.edits.submit_latest(self.run, lambda r: r.cmd_density(peaks, source="viser"))
