@@ -99,7 +99,7 @@ def cold_compile_seconds() -> float:
 
 
 def accuracy() -> list[str]:
-    from sim._gauss import polygon_moments_quadrature
+    from sim import polygon_moments_quadrature
 
     rng = np.random.default_rng(7)
     n = 100

@@ -1,9 +1,31 @@
 """CovCon's coverage engine: fields, priority densities, partitions, vehicles and runs.
 
-The public API is what this module re-exports; everything in ``sim._*`` is private.
+The public API is what this package exports; everything in ``sim._*`` is private.
+
+- **Engine**: :class:`Field`, densities (:class:`Uniform`, :class:`GaussianMixture`,
+  :class:`GridDensity`), :func:`partition` into :class:`Cells`, vehicle models
+  (:func:`make_model`), the pure step (:class:`Params`, :class:`SimState`,
+  :func:`initial_state`, :func:`observe`, :func:`step`, :func:`add_agent`,
+  :func:`remove_agent`), control laws, :data:`METRICS`, :func:`field_coverage`, polygon
+  moments (:func:`gaussian_polygon_moments`, :func:`polygon_moments_quadrature`).
+- **Vocabularies**: each a ``Literal`` with the tuple of its values (:data:`ModelName` /
+  :data:`MODEL_NAMES`, :data:`PartitionKind` / :data:`PARTITION_KINDS`, ...).
+- **Scenarios**: :class:`Scenario` and its specs, :func:`parse_scenario`,
+  :func:`parse_scenario_text`, :func:`load_scenario`, presets; building the engine from
+  them (:func:`build`, :func:`build_field`, :func:`build_density`, :func:`apply_event`).
+- **Runner**: one run step by step (:func:`make_runner`, :class:`Runner`,
+  :class:`CoverageRunner`, :class:`MissionRunner`, :class:`Frame`, :class:`SearchView`);
+  headless runs :func:`simulate` -> :class:`Result`.
+- **Missions** (chapter 6): :mod:`sim.mission` (mission step, maps pushed to the service
+  vehicles) and :mod:`sim.search` (probability maps, look-ahead DP, priority).
+- **Sweeps**: :func:`sweep` -> :class:`SweepResult` (:class:`SweepCancelled`);
+  :mod:`sim.table2` for Table 2 of chapter 6.
+- **Report**: :mod:`sim.report` (files and figures; imports matplotlib, so it is not
+  imported here).
 """
 
-from ._cells import Cells, PartitionKind
+from ._build import apply_event, build, build_density, build_field
+from ._cells import Cells
 from ._control import acceleration_law, velocity_law
 from ._density import Density, GaussianMixture, GridDensity, PixelMoments, Uniform
 from ._engine import (
@@ -22,17 +44,24 @@ from ._engine import (
     step,
 )
 from ._field import Field
-from ._grid import RasterGrid
+from ._gauss import gaussian_polygon_moments, polygon_moments_quadrature
+from ._grid import RasterGrid, field_coverage
 from ._partition import DEFAULT_RESOLUTION, partition
+from ._runner import CoverageRunner, Frame, MissionRunner, Runner, SearchView, make_runner
 from ._scenario import (
+    DensitySpec,
+    EventSpec,
+    PeakSpec,
     Scenario,
     ScenarioError,
     list_presets,
     load_preset,
     load_scenario,
     parse_scenario,
+    parse_scenario_text,
 )
-from ._simulate import Result, build, simulate
+from ._simulate import Result, simulate
+from ._sweep import SweepCancelled, SweepResult, sweep
 from ._vehicles import (
     FBLUGV,
     DoubleIntegrator,
@@ -44,50 +73,130 @@ from ._vehicles import (
     make_model,
     unicycle_law,
 )
+from ._vocab import (
+    AGENT_SOURCES,
+    CELL_METHODS,
+    COMMAND_KINDS,
+    CONTROLLER_KINDS,
+    CORNERS,
+    COST_CHOICES,
+    COST_KINDS,
+    DENSITY_KINDS,
+    LIMITED_KINDS,
+    MODEL_NAMES,
+    MODES,
+    NORMALISATIONS,
+    PARTITION_KINDS,
+    PLACEMENT_KINDS,
+    SCENARIO_FORMATS,
+    AgentSource,
+    CellMethod,
+    CommandKind,
+    ControllerKind,
+    Corner,
+    CostChoice,
+    CostKind,
+    DensityKind,
+    LimitedKind,
+    Mode,
+    ModelName,
+    Normalisation,
+    PartitionKind,
+    PlacementKind,
+    ScenarioFormat,
+)
 
 __all__ = [
+    "AGENT_SOURCES",
+    "CELL_METHODS",
+    "COMMAND_KINDS",
+    "CONTROLLER_KINDS",
+    "CORNERS",
+    "COST_CHOICES",
+    "COST_KINDS",
     "DEFAULT_RESOLUTION",
+    "DENSITY_KINDS",
     "FBLUGV",
+    "LIMITED_KINDS",
     "METRICS",
+    "MODEL_NAMES",
+    "MODES",
+    "NORMALISATIONS",
+    "PARTITION_KINDS",
+    "PLACEMENT_KINDS",
+    "SCENARIO_FORMATS",
     "AgentParams",
+    "AgentSource",
+    "CellMethod",
     "Cells",
+    "CommandKind",
+    "ControllerKind",
+    "Corner",
+    "CostChoice",
+    "CostKind",
+    "CoverageRunner",
     "Density",
+    "DensityKind",
+    "DensitySpec",
     "DoubleIntegrator",
+    "EventSpec",
     "Field",
+    "Frame",
     "Gains",
     "GaussianMixture",
     "GridDensity",
     "Inputs",
+    "LimitedKind",
+    "MissionRunner",
+    "Mode",
+    "ModelName",
+    "Normalisation",
     "Observation",
     "Params",
     "PartitionKind",
+    "PeakSpec",
     "PixelMoments",
+    "PlacementKind",
     "Pose",
     "QballX4",
     "Quadrotor",
     "RasterGrid",
     "Result",
+    "Runner",
     "Scenario",
     "ScenarioError",
+    "ScenarioFormat",
+    "SearchView",
     "SimState",
     "SingleIntegrator",
+    "SweepCancelled",
+    "SweepResult",
     "Unicycle",
     "Uniform",
     "VehicleModel",
     "acceleration_law",
     "add_agent",
+    "apply_event",
     "build",
+    "build_density",
+    "build_field",
+    "field_coverage",
+    "gaussian_polygon_moments",
     "initial_state",
     "list_presets",
     "load_preset",
     "load_scenario",
     "make_model",
+    "make_runner",
     "observe",
     "parse_scenario",
+    "parse_scenario_text",
     "partition",
+    "polygon_moments_quadrature",
     "remove_agent",
     "simulate",
     "step",
+    "sweep",
     "unicycle_law",
     "velocity_law",
 ]

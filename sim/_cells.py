@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from ._grid import RasterGrid
+from ._vocab import CellMethod, PartitionKind
 
-__all__ = ["Cells", "PartitionKind"]
-
-PartitionKind = Literal["voronoi", "mw", "gv", "gmw"]
+__all__ = ["Cells"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,7 +38,7 @@ class Cells:
     """
 
     kind: PartitionKind
-    method: Literal["exact", "raster"]
+    method: CellMethod
     positions: np.ndarray
     mass: np.ndarray
     centroid: np.ndarray

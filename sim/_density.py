@@ -15,13 +15,15 @@ from __future__ import annotations
 import math
 import weakref
 from dataclasses import dataclass
-from typing import Literal, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from scipy.special import erf, erfc
 
 from ._field import Field
+from ._gauss import gaussian_polygon_moments
 from ._grid import RasterGrid, field_coverage
+from ._vocab import NORMALISATIONS, Normalisation
 
 __all__ = ["Density", "GaussianMixture", "GridDensity", "PixelMoments", "Uniform"]
 
@@ -194,7 +196,7 @@ class GaussianMixture:
     sigma: float | None = None
     sigmas: tuple[float, ...] | None = None
     weights: tuple[float, ...] | None = None
-    normalisation: Literal["source", "pdf"] = "source"
+    normalisation: Normalisation = "source"
 
     def __post_init__(self) -> None:
         mu = np.asarray(self.means, dtype=np.float64)
@@ -219,7 +221,7 @@ class GaussianMixture:
             raise ValueError(f"GaussianMixture.weights must have shape ({k},), got {w.shape}")
         if not np.all(np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
             raise ValueError("GaussianMixture.weights must be finite, >= 0, not all 0")
-        if self.normalisation not in ("source", "pdf"):
+        if self.normalisation not in NORMALISATIONS:
             raise ValueError(
                 f"GaussianMixture.normalisation must be 'source' or 'pdf', "
                 f"got {self.normalisation!r}")
@@ -272,8 +274,6 @@ class GaussianMixture:
         Edge-wise closed forms with Owen's T (SPEC 9), with a quadrature fallback for
         far-tail cells; ``ref (C, 2)`` is one reference point per polygon.
         """
-        from ._gauss import gaussian_polygon_moments
-
         n = len(offsets) - 1
         mass = np.zeros(n)
         first = np.zeros((n, 2))

@@ -23,18 +23,18 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Literal
 
 import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
 from . import _vehicles as veh
-from ._cells import Cells, PartitionKind
+from ._cells import Cells
 from ._control import acceleration_law, navigation_gradient, velocity_law
 from ._density import Density
 from ._field import Field
 from ._partition import partition
+from ._vocab import MODES, ControllerKind, CostKind, LimitedKind, Mode, PartitionKind
 
 __all__ = [
     "AgentParams",
@@ -50,8 +50,6 @@ __all__ = [
     "remove_agent",
     "step",
 ]
-
-Mode = Literal["track", "hold"]
 
 
 @dataclass(frozen=True)
@@ -100,7 +98,7 @@ class AgentParams:
                 raise ValueError(f"agent {self.id}: {name} must be finite and >= 0")
         if not (math.isfinite(self.v_max) and self.v_max > 0):
             raise ValueError(f"agent {self.id}: v_max must be finite and > 0")
-        if self.mode not in ("track", "hold"):
+        if self.mode not in MODES:
             raise ValueError(f"agent {self.id}: mode must be 'track' or 'hold'")
 
     @property
@@ -130,13 +128,13 @@ class Params:
     dt: float
     kind: PartitionKind = "voronoi"
     comm_range: float | None = None
-    limited: Literal["clip", "neighbours"] = "clip"
+    limited: LimitedKind = "clip"
     uncertainty: bool = True
     resolution: int | None = None
-    controller: Literal["coverage", "navigation"] = "coverage"
+    controller: ControllerKind = "coverage"
     r_col: float = 0.8
     nav_k: float = 1.0
-    cost: Literal["half", "weighted"] = "half"
+    cost: CostKind = "half"
     links: tuple[tuple[tuple[str, str], float], ...] = ()
     densities: tuple[Density, ...] | None = None
 
@@ -725,15 +723,16 @@ def _metrics(params: Params, state: SimState, p: np.ndarray, views: _Views
 
 
 def observe(state: SimState, params: Params, inputs: Inputs | None = None) -> Observation:
-    """Cells, commands and metrics at the state's time (pure; nothing is integrated)."""
+    """Cells, commands and metrics at the state's time (pure; nothing is integrated).
+
+    Exactly the observation :func:`step` acts on from this state (same information
+    vectors: the history it pushes), so a caller may hand it to that step.
+    """
     _check_ids(state, params)
     if inputs is not None:
         state = _apply_poses(state, params, inputs)
     p = state.positions
-    history = state.history
-    if len(history) == 0 or not np.array_equal(history[0], p):
-        history = _push(history, p, params)
-    return _observe(state, params, p, history, _ages(params, inputs))
+    return _observe(state, params, p, _push(state.history, p, params), _ages(params, inputs))
 
 
 def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray,

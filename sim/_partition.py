@@ -18,10 +18,11 @@ import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
 from . import _kernels
-from ._cells import Cells, PartitionKind
+from ._cells import Cells
 from ._density import Density, GaussianMixture, Uniform
 from ._field import Field
 from ._grid import RasterGrid
+from ._vocab import PartitionKind
 
 __all__ = ["DEFAULT_RESOLUTION", "partition"]
 

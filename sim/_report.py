@@ -1,4 +1,8 @@
-"""Run outputs: summary.json, metrics.csv, trajectory.csv and figures like the source's."""
+"""Run outputs: summary.json, metrics.csv, trajectory.csv and figures like the source's.
+
+Figures are plain :class:`matplotlib.figure.Figure` objects saved with ``savefig``: no
+pyplot, so the caller's backend and pyplot's figure list are left alone.
+"""
 
 from __future__ import annotations
 
@@ -8,12 +12,16 @@ import math
 from collections.abc import Mapping
 from pathlib import Path
 
+import matplotlib as mpl
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
 
-from ._engine import METRICS
+from ._engine import METRICS, observe
 from ._simulate import Result
 
-__all__ = ["plot_run", "plot_sweep", "write_run"]
+__all__ = ["plot_run", "plot_sweep", "plot_variants", "write_json", "write_run"]
 
 
 def _json_default(x: object) -> object:
@@ -34,6 +42,7 @@ def _clean(value: object) -> object:
 
 
 def write_json(path: Path, data: object) -> None:
+    """``data`` as indented JSON (NaN and infinities as null, numpy scalars as numbers)."""
     path.write_text(json.dumps(_clean(data), indent=2, default=_json_default) + "\n")
 
 
@@ -61,27 +70,16 @@ def write_run(result: Result, out: Path) -> dict:
     return summary
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_run(result: Result, out: Path) -> list[Path]:
     """PNG figures: trajectories over the final cells (Figs. 3.3, 4.5, 5.4), H(t) (Fig. 3.5)
     and pairwise distances (Figs. 4.6, 4.7, 5.6). Returns the files written."""
-    from ._engine import observe
-
-    plt = _plt()
     out.mkdir(parents=True, exist_ok=True)
     params, state = result.final_params, result.final_state
     obs = observe(state, params)
     files = []
 
-    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    fig = Figure(figsize=(6.4, 6.4))
+    ax = fig.subplots()
     x0, y0, x1, y1 = params.field.bounds
     n = 200
     xs, ys = np.linspace(x0, x1, n), np.linspace(y0, y1, n)
@@ -96,10 +94,8 @@ def plot_run(result: Result, out: Path) -> list[Path]:
     if cells is not None:
         segs = cells.boundary_segments()
         if len(segs):
-            from matplotlib.collections import LineCollection
-
             ax.add_collection(LineCollection(segs, colors="tab:blue", linewidths=0.8))
-    colors = plt.cm.tab10(np.arange(len(result.ids)) % 10)
+    colors = mpl.colormaps["tab10"](np.arange(len(result.ids)) % 10)
     for i in range(len(result.ids)):
         tr = result.positions[:, i]
         ax.plot(tr[:, 0], tr[:, 1], "-", color=colors[i], lw=1)
@@ -130,9 +126,10 @@ def plot_run(result: Result, out: Path) -> list[Path]:
     return files
 
 
-def _time_plot(ylabel: str, title: str | None = None):
+def _time_plot(ylabel: str, title: str | None = None) -> tuple[Figure, Axes]:
     """A figure with one axes of something against t (s)."""
-    fig, ax = _plt().subplots(figsize=(6.4, 3.6))
+    fig = Figure(figsize=(6.4, 3.6))
+    ax = fig.subplots()
     ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
     if title:
@@ -141,9 +138,8 @@ def _time_plot(ylabel: str, title: str | None = None):
     return fig, ax
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=110, bbox_inches="tight")
-    _plt().close(fig)
     return path
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from pydantic import (
     BaseModel,
@@ -18,6 +18,20 @@ from pydantic import (
     ValidationError,
     field_validator,
     model_validator,
+)
+
+from ._vocab import (
+    AgentSource,
+    ControllerKind,
+    Corner,
+    CostChoice,
+    DensityKind,
+    LimitedKind,
+    ModelName,
+    Normalisation,
+    PartitionKind,
+    PlacementKind,
+    ScenarioFormat,
 )
 
 __all__ = [
@@ -40,6 +54,7 @@ __all__ = [
     "load_preset",
     "load_scenario",
     "parse_scenario",
+    "parse_scenario_text",
 ]
 
 MAX_AGENTS = 5000
@@ -49,7 +64,6 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Point = tuple[Finite, Finite]
-ModelName = Literal["single", "double", "unicycle", "quadrotor", "qball", "ugv_fbl"]
 
 
 class ScenarioError(ValueError):
@@ -87,9 +101,9 @@ class PeakSpec(_Spec):
 class DensitySpec(_Spec):
     """Priority phi: uniform, or a Gaussian mixture [3.14, 3.15] (SPEC 1)."""
 
-    kind: Literal["uniform", "gaussian"] = "gaussian"
+    kind: DensityKind = "gaussian"
     peaks: list[PeakSpec] = Field(default_factory=list, max_length=MAX_PEAKS)
-    normalisation: Literal["source", "pdf"] = Field(
+    normalisation: Normalisation = Field(
         "source", description="'source': the 1-D factor 1/(sigma sqrt(2 pi)) (SPEC A1)")
 
     @model_validator(mode="after")
@@ -130,17 +144,17 @@ class AgentSpec(_Spec):
     gains: GainsSpec | None = None
     faulty: bool = Field(False, description="all links of this agent delayed both ways")
     delay: NonNeg = Field(0.0, description="link delay of a faulty agent, s")
-    source: Literal["simulated", "external"] = "simulated"
+    source: AgentSource = "simulated"
     dynamics: bool = Field(False, description="unicycle: include the dynamics [2.15]")
 
 
 class PlacementSpec(_Spec):
     """Where agents without ``p`` start: drawn from the seed."""
 
-    kind: Literal["random", "border", "corner"] = "random"
+    kind: PlacementKind = "random"
     region: tuple[Finite, Finite, Finite, Finite] | None = Field(
         None, description="(x0, y0, x1, y1) to draw from, m (default: the field's box)")
-    corner: Literal["sw", "se", "nw", "ne"] = "nw"
+    corner: Corner = "nw"
     spread: Positive = Field(1.0, description="corner: side of the start square, m")
     margin: NonNeg = Field(0.2, description="border / random: distance kept from the edge, m")
     min_separation: NonNeg = Field(0.0, description="minimum distance between starts, m")
@@ -158,9 +172,9 @@ class LinkSpec(_Spec):
 class PartitionSpec(_Spec):
     """How each agent builds its cell."""
 
-    kind: Literal["voronoi", "mw", "gv", "gmw"] = "voronoi"
+    kind: PartitionKind = "voronoi"
     comm_range: Positive | None = Field(None, description="communication range r, m (A5)")
-    limited: Literal["clip", "neighbours"] = Field(
+    limited: LimitedKind = Field(
         "clip", description="'clip': V_i cap B(p_i, r/2); 'neighbours': cell from the agents "
         "in range only, unclipped (A5)")
     resolution: Annotated[int, Field(ge=16, le=4096)] | None = Field(
@@ -173,7 +187,7 @@ class PartitionSpec(_Spec):
 class ControllerSpec(_Spec):
     """The coverage law, or the navigation-function law of chapter 5."""
 
-    kind: Literal["coverage", "navigation"] = "coverage"
+    kind: ControllerKind = "coverage"
     r_col: Positive = Field(0.8, description="collision-set radius R_col, m [5.1]")
     k: Positive = Field(1.0, description="navigation-function exponent k [5.3]")
 
@@ -252,7 +266,7 @@ class SearchSpec(_Spec):
 
     With a search section the scenario's ``density`` is not used: the service vehicles
     cover with the priority of their maps, and H is measured with the exact priority (a
-    Gaussian of spread ``sigma`` at each true target). Run by :mod:`sim._mission`."""
+    Gaussian of spread ``sigma`` at each true target). Run by :class:`sim.MissionRunner`."""
 
     nx: Annotated[int, Field(ge=2, le=1024)] = Field(100, description="grid columns")
     ny: Annotated[int, Field(ge=2, le=1024)] = Field(100, description="grid rows")
@@ -279,7 +293,7 @@ class SearchSpec(_Spec):
     receive_radius: Positive = Field(150.0, description="R_r: a service vehicle hears the "
                                      "search vehicles within it, m (A6.3)")
     sigma: Positive = Field(description="kernel spread of the priority [6.9], m")
-    normalisation: Literal["source", "pdf"] = Field(
+    normalisation: Normalisation = Field(
         "source", description="kernel factor: 'source' 1/(sigma sqrt(2 pi)) (SPEC A1)")
     comm_range: Positive | list[Positive] | None = Field(
         None, description="service vehicles' communication range for relaying maps, m: one "
@@ -304,7 +318,7 @@ class Scenario(_Spec):
     links: list[LinkSpec] = Field(default_factory=list)
     partition: PartitionSpec = Field(default_factory=PartitionSpec)
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
-    cost: Literal["auto", "half", "weighted"] = Field(
+    cost: CostChoice = Field(
         "auto", description="H's f_i: 'half' = 1/2 ||q-p||^2 [2.3], 'weighted' = "
         "alpha_i/h_i ||q-p||^2 [3.2, 4.8]; 'auto': weighted for mw / gmw, else half")
     dt: Positive = Field(0.05, le=10.0, description="step, s")
@@ -409,8 +423,23 @@ def parse_scenario(data: Any) -> Scenario:
         raise ScenarioError(_format(exc)) from None
 
 
+def parse_scenario_text(text: str, name: str) -> Scenario:
+    """Validate JSON or YAML text into a Scenario; ScenarioError naming the bad field.
+
+    ``name``: the format (``"json"`` or ``"yaml"``, :data:`sim.SCENARIO_FORMATS`) or a file
+    name whose suffix gives it (``.yaml`` / ``.yml``: YAML, anything else JSON); messages
+    about text that does not parse name it.
+    """
+    return parse_scenario(_parse_text(text, name))
+
+
+def _text_format(name: str) -> ScenarioFormat:
+    return "yaml" if name == "yaml" or name.endswith((".yaml", ".yml")) else "json"
+
+
 def _parse_text(text: str, name: str) -> Any:
-    if name.endswith((".yaml", ".yml")):
+    """The mapping in JSON / YAML ``text`` (see :func:`parse_scenario_text` for ``name``)."""
+    if _text_format(name) == "yaml":
         import yaml
 
         try:
@@ -440,7 +469,7 @@ def load_scenario(source: str | Path | dict) -> Scenario:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{source}: cannot read ({exc})") from None
-    return parse_scenario(_parse_text(text, path.name))
+    return parse_scenario_text(text, path.name)
 
 
 def _preset_dir() -> Any:

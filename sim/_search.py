@@ -99,13 +99,13 @@ from dataclasses import dataclass
 from dataclasses import field as dc_field
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 from scipy.special import erf, erfc, xlogy
 
 from ._density import GridDensity
 from ._field import Field
+from ._vocab import Normalisation
 
 __all__ = [
     "MapGrid",
@@ -1208,7 +1208,7 @@ def _cell_kernels(grid: MapGrid, sigma: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def map_priority(maps: ProbabilityMaps, sigma: float,
-                 normalisation: Literal["source", "pdf"] = "source",
+                 normalisation: Normalisation = "source",
                  include_virtual: bool = False) -> GridDensity:
     """Priority of the service vehicles from the probability maps [6.6], [6.7].
 

@@ -37,11 +37,13 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
-from typing import Any, ClassVar, Literal, Protocol, TypeVar, runtime_checkable
+from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 from scipy.linalg import solve_continuous_are
+
+from ._vocab import CommandKind, ModelName
 
 __all__ = [
     "G",
@@ -72,7 +74,6 @@ __all__ = [
 G: float = 9.81
 """Gravitational acceleration, m/s^2."""
 
-CommandKind = Literal["velocity", "acceleration", "unicycle"]
 FloatArray = npt.NDArray[np.float64]
 Index = int | slice | Sequence[int] | npt.NDArray[np.integer[Any]] | npt.NDArray[np.bool_]
 
@@ -480,7 +481,7 @@ class VehicleModel(Protocol[S]):
     """
 
     @property
-    def name(self) -> str: ...
+    def name(self) -> ModelName: ...
 
     @property
     def command(self) -> CommandKind: ...
@@ -584,14 +585,14 @@ class SingleIntegrator(_IntegratorViews):
     v_max: float = math.inf
     m: float = 1.0
 
-    NAME: ClassVar[str] = "single"
+    NAME: ClassVar[ModelName] = "single"
 
     def __post_init__(self) -> None:
         _check_positive("v_max", self.v_max, allow_inf=True)
         _check_positive("m", self.m)
 
     @property
-    def name(self) -> str:
+    def name(self) -> ModelName:
         return self.NAME
 
     @property
@@ -731,7 +732,7 @@ class DoubleIntegrator(_IntegratorViews):
     u_max: float = math.inf
     m: float = 1.0
 
-    NAME: ClassVar[str] = "double"
+    NAME: ClassVar[ModelName] = "double"
 
     def __post_init__(self) -> None:
         _check_positive("v_max", self.v_max, allow_inf=True)
@@ -739,7 +740,7 @@ class DoubleIntegrator(_IntegratorViews):
         _check_positive("m", self.m)
 
     @property
-    def name(self) -> str:
+    def name(self) -> ModelName:
         return self.NAME
 
     @property
@@ -898,7 +899,7 @@ class Unicycle:
     torque_max: float = math.inf
     max_substep: float = 0.005
 
-    NAME: ClassVar[str] = "unicycle"
+    NAME: ClassVar[ModelName] = "unicycle"
 
     def __post_init__(self) -> None:
         for nm in ("v_max", "w_max", "force_max", "torque_max"):
@@ -909,7 +910,7 @@ class Unicycle:
             raise ValueError(f"dynamics must be a bool, got {self.dynamics!r}")
 
     @property
-    def name(self) -> str:
+    def name(self) -> ModelName:
         return self.NAME
 
     @property
@@ -1123,7 +1124,7 @@ class FBLUGV:
     j: float = 1e-4
     max_substep: float = 0.005
 
-    NAME: ClassVar[str] = "ugv_fbl"
+    NAME: ClassVar[ModelName] = "ugv_fbl"
 
     def __post_init__(self) -> None:
         for nm in ("v_max", "u_max", "w_max"):
@@ -1132,7 +1133,7 @@ class FBLUGV:
             _check_positive(nm, getattr(self, nm))
 
     @property
-    def name(self) -> str:
+    def name(self) -> ModelName:
         return self.NAME
 
     @property
@@ -1545,7 +1546,7 @@ class Quadrotor(_Rotorcraft):
     ground: bool = True
     max_substep: float = 0.005
 
-    NAME: ClassVar[str] = "quadrotor"
+    NAME: ClassVar[ModelName] = "quadrotor"
 
     def __post_init__(self) -> None:
         self._validate_common()
@@ -1555,7 +1556,7 @@ class Quadrotor(_Rotorcraft):
         _check_positive("yaw_torque_max", self.yaw_torque_max, allow_inf=True)
 
     @property
-    def name(self) -> str:
+    def name(self) -> ModelName:
         return self.NAME
 
     @property
@@ -1637,7 +1638,7 @@ class QballX4(_Rotorcraft):
     ground: bool = True
     max_substep: float = 0.005
 
-    NAME: ClassVar[str] = "qball"
+    NAME: ClassVar[ModelName] = "qball"
 
     def __post_init__(self) -> None:
         for nm in ("J1", "J2", "J3", "K", "L", "K_psi", "pwm_max"):
@@ -1645,7 +1646,7 @@ class QballX4(_Rotorcraft):
         self._validate_common()
 
     @property
-    def name(self) -> str:
+    def name(self) -> ModelName:
         return self.NAME
 
     @property
@@ -1683,7 +1684,7 @@ class QballX4(_Rotorcraft):
         return u_z, u_phi, u_theta, u_psi
 
 
-MODEL_TYPES: dict[str, type] = {
+MODEL_TYPES: dict[ModelName, type] = {
     "single": SingleIntegrator,
     "double": DoubleIntegrator,
     "unicycle": Unicycle,

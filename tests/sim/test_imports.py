@@ -25,3 +25,111 @@ def test_importing_sim_loads_no_server_side_module():
             f"{sorted(FORBIDDEN)!r}); print(bad); sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def _sim_imports(tree: ast.Module) -> set[str]:
+    """The sim modules a module imports anywhere in it (top level and inside functions)."""
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            if node.module:
+                out.add(node.module.split(".")[0])
+            else:  # from . import _vehicles
+                out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            parts = node.module.split(".")
+            if parts[0] == "sim" and len(parts) > 1:
+                out.add(parts[1])
+        elif isinstance(node, ast.Import):
+            out.update(a.name.split(".")[1] for a in node.names
+                       if a.name.startswith("sim."))
+    return out
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph`` (module -> modules it imports), or None."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        path.append(m)
+        for d in sorted(graph.get(m, ())):
+            if state.get(d) == 1:
+                return [*path[path.index(d):], d]
+            if d not in state and (found := visit(d)) is not None:
+                return found
+        path.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (found := visit(m)) is not None:
+            return found
+    return None
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b", "c"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_sim_modules_import_each_other_without_a_cycle():
+    graph = {p.stem: _sim_imports(ast.parse(p.read_text(), filename=str(p)))
+             for p in SIM.glob("*.py") if p.stem != "__init__"}
+    assert (cycle := _cycle(graph)) is None, " -> ".join(cycle)
+
+
+def test_sim_modules_import_sim_modules_at_the_top_only():
+    """Imports inside functions would hide cycles from the graph above (and from Python)."""
+    for path in SIM.glob("*.py"):
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for fn in ast.walk(tree):
+            if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+                nested = ast.Module(body=fn.body, type_ignores=[])
+                assert not _sim_imports(nested), f"{path.name}: {fn.name} imports sim modules"
+
+
+def test_importing_sim_leaves_out_matplotlib_and_the_report():
+    code = ("import sys, sim; bad = sorted(m for m in sys.modules if m.split('.')[0] == "
+            "'matplotlib' or m == 'sim._report'); print(bad); sys.exit(1 if bad else 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+PUBLIC = ["sim", "sim.mission", "sim.search", "sim.table2", "sim.report"]
+
+
+def test_public_modules_export_what_they_list():
+    import importlib
+
+    for name in PUBLIC:
+        mod = importlib.import_module(name)
+        assert len(set(mod.__all__)) == len(mod.__all__), name
+        for attr in mod.__all__:
+            assert not attr.startswith("_"), f"{name}.{attr}"
+            assert hasattr(mod, attr), f"{name}.{attr}"
+
+
+def test_what_the_server_and_bench_use_is_public():
+    import sim
+    import sim.mission
+    import sim.report
+    import sim.search
+    import sim.table2
+
+    wanted = {
+        sim: ["apply_event", "build_density", "field_coverage", "parse_scenario_text",
+              "DensitySpec", "sweep", "SweepCancelled", "SweepResult", "make_runner",
+              "Runner", "polygon_moments_quadrature"],
+        sim.mission: ["MissionParams", "MissionState", "build_mission", "engine_params",
+                      "mission_metrics", "mission_step"],
+        sim.search: ["lookahead_paths", "SearchState", "SearchParams", "ProbabilityMaps",
+                     "footprint_cells", "presence_table", "decide", "path_scores",
+                     "apply_observations", "map_priority"],
+        sim.table2: ["TABLE2_VARIANTS", "sweep_table2", "table2"],
+        sim.report: ["plot_run", "write_run", "plot_sweep", "write_json", "plot_variants"],
+    }
+    for mod, names in wanted.items():
+        missing = [n for n in names if n not in mod.__all__]
+        assert not missing, (mod.__name__, missing)

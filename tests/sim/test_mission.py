@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import sim
-from sim._density import GaussianMixture
-from sim._mission import build_mission, exchange_maps, mission_step, table2
+from sim import GaussianMixture
+from sim.mission import build_mission, exchange_maps, mission_step
+from sim.table2 import table2
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
 

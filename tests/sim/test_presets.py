@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import math
+import typing
 
 import numpy as np
 import pytest
@@ -175,3 +176,49 @@ def test_nan_in_a_json_file_is_rejected(tmp_path):
 def test_unknown_preset_is_a_scenario_error():
     with pytest.raises(ScenarioError, match="unknown preset"):
         sim.load_preset("ch9-nothing")
+
+
+def test_scenario_text_parses_by_format_or_file_name():
+    yaml_text = "field: {rectangle: [0, 0, 10, 10]}\nagents: [{model: single, p: [1, 1]}]\n"
+    json_text = '{"field": {"rectangle": [0, 0, 10, 10]}, "agents": [{"p": [1, 1]}]}'
+    for text, names in ((yaml_text, ("yaml", "a.yaml", "a.yml")), (json_text, ("json", "a.json"))):
+        for name in names:
+            assert sim.parse_scenario_text(text, name).field.rectangle == (0, 0, 10, 10)
+    with pytest.raises(ScenarioError, match="upload.yaml: not valid YAML"):
+        sim.parse_scenario_text("agents: [", "upload.yaml")
+    with pytest.raises(ScenarioError, match="json: not valid JSON"):
+        sim.parse_scenario_text(yaml_text, "json")
+    with pytest.raises(ScenarioError, match="agents"):
+        sim.parse_scenario_text("field: {rectangle: [0, 0, 1, 1]}\n", "yaml")
+
+
+# --- vocabularies ------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("spec", "field", "values"), [
+    (sim._scenario.AgentSpec, "model", sim.MODEL_NAMES),
+    (sim._scenario.AgentSpec, "source", sim.AGENT_SOURCES),
+    (sim._scenario.PartitionSpec, "kind", sim.PARTITION_KINDS),
+    (sim._scenario.PartitionSpec, "limited", sim.LIMITED_KINDS),
+    (sim._scenario.ControllerSpec, "kind", sim.CONTROLLER_KINDS),
+    (sim._scenario.DensitySpec, "kind", sim.DENSITY_KINDS),
+    (sim._scenario.DensitySpec, "normalisation", sim.NORMALISATIONS),
+    (sim._scenario.SearchSpec, "normalisation", sim.NORMALISATIONS),
+    (sim._scenario.PlacementSpec, "kind", sim.PLACEMENT_KINDS),
+    (sim._scenario.PlacementSpec, "corner", sim.CORNERS),
+    (sim.Scenario, "cost", sim.COST_CHOICES),
+])
+def test_scenario_specs_use_the_engine_vocabularies(spec, field, values):
+    assert typing.get_args(spec.model_fields[field].annotation) == values
+
+
+def test_each_vocabulary_is_what_the_engine_accepts():
+    from sim._vehicles import MODEL_TYPES
+
+    assert tuple(MODEL_TYPES) == sim.MODEL_NAMES
+    assert {sim.make_model(m).name for m in sim.MODEL_NAMES} == set(sim.MODEL_NAMES)
+    assert {sim.make_model(m).command for m in sim.MODEL_NAMES} <= set(sim.COMMAND_KINDS)
+    assert sim.COST_CHOICES == ("auto", *sim.COST_KINDS)
+    hints = typing.get_type_hints(sim.Params)
+    assert hints["kind"] is sim.PartitionKind and hints["limited"] is sim.LimitedKind
+    assert hints["controller"] is sim.ControllerKind and hints["cost"] is sim.CostKind
+    assert typing.get_type_hints(sim.AgentParams)["mode"] is sim.Mode

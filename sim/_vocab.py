@@ -1,0 +1,98 @@
+"""The engine's vocabularies, each declared once: a ``Literal`` type and the tuple of its
+values (``typing.get_args``), for scenario specs, engine params and callers' choices."""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+__all__ = [
+    "AGENT_SOURCES",
+    "CELL_METHODS",
+    "COMMAND_KINDS",
+    "CONTROLLER_KINDS",
+    "CORNERS",
+    "COST_CHOICES",
+    "COST_KINDS",
+    "DENSITY_KINDS",
+    "LIMITED_KINDS",
+    "MODEL_NAMES",
+    "MODES",
+    "NORMALISATIONS",
+    "PARTITION_KINDS",
+    "PLACEMENT_KINDS",
+    "SCENARIO_FORMATS",
+    "AgentSource",
+    "CellMethod",
+    "CommandKind",
+    "ControllerKind",
+    "Corner",
+    "CostChoice",
+    "CostKind",
+    "DensityKind",
+    "LimitedKind",
+    "Mode",
+    "ModelName",
+    "Normalisation",
+    "PartitionKind",
+    "PlacementKind",
+    "ScenarioFormat",
+]
+
+#: vehicle models by name (``sim.make_model``): single / double integrator [2.16],
+#: unicycle [2.21], quadrotor, Qball-X4 (section 2.6), feedback-linearised UGV
+ModelName = Literal["single", "double", "unicycle", "quadrotor", "qball", "ugv_fbl"]
+MODEL_NAMES: tuple[ModelName, ...] = get_args(ModelName)
+
+#: what a model's planar command is
+CommandKind = Literal["velocity", "acceleration", "unicycle"]
+COMMAND_KINDS: tuple[CommandKind, ...] = get_args(CommandKind)
+
+#: Voronoi [2.1], multiplicatively weighted [3.3], guaranteed [4.3], guaranteed MW [4.9]
+PartitionKind = Literal["voronoi", "mw", "gv", "gmw"]
+PARTITION_KINDS: tuple[PartitionKind, ...] = get_args(PartitionKind)
+
+#: r-limited cells (A5): V_i cut to B(p_i, r/2), or built from the agents in range only
+LimitedKind = Literal["clip", "neighbours"]
+LIMITED_KINDS: tuple[LimitedKind, ...] = get_args(LimitedKind)
+
+#: the coverage law, or the navigation-function law of chapter 5
+ControllerKind = Literal["coverage", "navigation"]
+CONTROLLER_KINDS: tuple[ControllerKind, ...] = get_args(ControllerKind)
+
+#: H's f_i: 1/2 ||q - p||^2 [2.3] or alpha_i / h_i ||q - p||^2 [3.2, 4.8]
+CostKind = Literal["half", "weighted"]
+COST_KINDS: tuple[CostKind, ...] = get_args(CostKind)
+
+#: a scenario's cost: "auto" is weighted for mw / gmw, else half
+CostChoice = Literal["auto", CostKind]
+COST_CHOICES: tuple[CostChoice, ...] = get_args(CostChoice)
+
+#: a scenario's priority: uniform or a Gaussian mixture [3.14, 3.15]
+DensityKind = Literal["uniform", "gaussian"]
+DENSITY_KINDS: tuple[DensityKind, ...] = get_args(DensityKind)
+
+#: Gaussian factor: "source" 1 / (sigma sqrt(2 pi)) as printed (SPEC A1), or the 2-D pdf's
+Normalisation = Literal["source", "pdf"]
+NORMALISATIONS: tuple[Normalisation, ...] = get_args(Normalisation)
+
+#: who moves an agent: the engine, or a real vehicle reporting its pose
+AgentSource = Literal["simulated", "external"]
+AGENT_SOURCES: tuple[AgentSource, ...] = get_args(AgentSource)
+
+#: an agent tracks its centroid, or holds still outside the partition
+Mode = Literal["track", "hold"]
+MODES: tuple[Mode, ...] = get_args(Mode)
+
+#: how agents without a start are placed, and the corner of a "corner" placement
+PlacementKind = Literal["random", "border", "corner"]
+PLACEMENT_KINDS: tuple[PlacementKind, ...] = get_args(PlacementKind)
+Corner = Literal["sw", "se", "nw", "ne"]
+CORNERS: tuple[Corner, ...] = get_args(Corner)
+
+#: how a partition's cells were computed: exact polygons or a pixel raster
+CellMethod = Literal["exact", "raster"]
+CELL_METHODS: tuple[CellMethod, ...] = get_args(CellMethod)
+
+#: scenario text formats (``sim.parse_scenario_text``)
+ScenarioFormat = Literal["json", "yaml"]
+SCENARIO_FORMATS: tuple[ScenarioFormat, ...] = get_args(ScenarioFormat)

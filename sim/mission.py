@@ -1,0 +1,30 @@
+"""Chapter 6 missions, step by step: search vehicles update probability maps, the maps are
+pushed to the service vehicles, and those cover with the maps' priority (law [6.8]).
+
+:func:`build_mission` builds a mission from a scenario with a ``search`` section;
+:func:`mission_step` is one pure step (search, push, cover); :func:`engine_params` and
+:func:`mission_metrics` give what the engine steps with and :data:`MISSION_METRICS`.
+Whole runs: :class:`sim.MissionRunner` and :func:`sim.simulate`.
+"""
+
+from ._build import build_mission
+from ._coupling import (
+    MISSION_METRICS,
+    MissionParams,
+    MissionState,
+    engine_params,
+    exchange_maps,
+    mission_metrics,
+    mission_step,
+)
+
+__all__ = [
+    "MISSION_METRICS",
+    "MissionParams",
+    "MissionState",
+    "build_mission",
+    "engine_params",
+    "exchange_maps",
+    "mission_metrics",
+    "mission_step",
+]

@@ -1,0 +1,56 @@
+"""Cooperative search with probability maps (chapter 6): map grid and Bayes updates
+(6.3.1), footprints, the look-ahead DP [6.2]-[6.4] with its presence look-up table, one
+search step, and the priority the maps induce [6.6]-[6.7]. Pure functions of frozen values
+(see :mod:`sim._search` for the readings taken)."""
+
+from ._search import (
+    MapGrid,
+    PresenceTable,
+    ProbabilityMaps,
+    SearchParams,
+    SearchState,
+    StepRecord,
+    apply_observations,
+    bayes_update,
+    decide,
+    default_cache_dir,
+    entropy,
+    footprint_cells,
+    initial_search_state,
+    localised,
+    lookahead_paths,
+    map_priority,
+    move,
+    observe_targets,
+    path_scores,
+    presence_maps,
+    presence_table,
+    search_step,
+    targets_found,
+)
+
+__all__ = [
+    "MapGrid",
+    "PresenceTable",
+    "ProbabilityMaps",
+    "SearchParams",
+    "SearchState",
+    "StepRecord",
+    "apply_observations",
+    "bayes_update",
+    "decide",
+    "default_cache_dir",
+    "entropy",
+    "footprint_cells",
+    "initial_search_state",
+    "localised",
+    "lookahead_paths",
+    "map_priority",
+    "move",
+    "observe_targets",
+    "path_scores",
+    "presence_maps",
+    "presence_table",
+    "search_step",
+    "targets_found",
+]
