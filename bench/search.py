@@ -5,7 +5,7 @@ horizon 5, 3 actions: 243 paths per vehicle) after 60 s of mission, measures aga
 references computed in the same run (and checks that each gives the same numbers):
 
 - building the presence look-up table of [6.4] with no cache (target <= 10 s);
-- a DP decision of all vehicles (:func:`sim._search.decide`, cooperation on) against a plain
+- a DP decision of all vehicles (:func:`sim.search.decide`, cooperation on) against a plain
   Python loop over every path of every vehicle (gain [6.3] without cooperation, the path's
   footprints from ``footprint_cells``); parity: that loop vs ``path_scores`` without
   cooperation;

@@ -14,10 +14,10 @@ from dataclasses import replace
 import numpy as np
 
 from . import _vehicles as veh
-from ._coupling import MissionParams, MissionState
 from ._density import Density, GaussianMixture, Uniform
 from ._engine import AgentParams, Gains, Params, SimState, initial_state
 from ._field import Field
+from ._mission import MissionParams, MissionState
 from ._scenario import (
     AgentSpec,
     DensitySpec,
@@ -46,7 +46,9 @@ def build_field(spec: FieldSpec) -> Field:
     try:
         if spec.rectangle is not None:
             return Field.rectangle(*spec.rectangle, obstacles=spec.obstacles)
-        return Field(polygon=spec.polygon, obstacles=spec.obstacles)
+        assert spec.polygon is not None  # FieldSpec: exactly one of rectangle / polygon
+        return Field(polygon=tuple(spec.polygon),
+                     obstacles=tuple(tuple(ob) for ob in spec.obstacles))
     except ValueError as exc:
         raise ScenarioError(f"field: {exc}") from None
 
@@ -55,8 +57,9 @@ def build_density(spec: DensitySpec) -> Density:
     """The priority density of a scenario."""
     if spec.kind == "uniform":
         return Uniform()
-    return GaussianMixture([pk.mean for pk in spec.peaks], sigmas=[pk.sigma for pk in spec.peaks],
-                           weights=[pk.weight for pk in spec.peaks],
+    return GaussianMixture(tuple(pk.mean for pk in spec.peaks),
+                           sigmas=tuple(pk.sigma for pk in spec.peaks),
+                           weights=tuple(pk.weight for pk in spec.peaks),
                            normalisation=spec.normalisation)
 
 
@@ -184,10 +187,10 @@ def apply_event(params: Params, event: EventSpec) -> Params:
     if event.density is not None:
         params = replace(params, density=build_density(event.density))
     agents = list(params.agents)
-    for name in ("alpha", "health"):
-        vals = getattr(event, name)
-        if vals is not None:
-            agents = [replace(a, **{name: float(v)}) for a, v in zip(agents, vals, strict=True)]
+    if event.alpha is not None:
+        agents = [replace(a, alpha=float(v)) for a, v in zip(agents, event.alpha, strict=True)]
+    if event.health is not None:
+        agents = [replace(a, health=float(v)) for a, v in zip(agents, event.health, strict=True)]
     params = replace(params, agents=tuple(agents))
     if event.partition is not None:
         pt = event.partition
@@ -281,7 +284,7 @@ def build_mission(scenario: Scenario, seed: int | None = None
         sstate = initial_search_state(maps, starts, v.heading)
     except ValueError as exc:
         raise ScenarioError(f"search: {exc}") from None
-    exact = GaussianMixture([tuple(p) for p in targets], sigma=spec.sigma,
+    exact = GaussianMixture(tuple((float(x), float(y)) for x, y in targets), sigma=spec.sigma,
                             normalisation=spec.normalisation)
     n = len(params.agents)
     cr = spec.comm_range

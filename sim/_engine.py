@@ -23,6 +23,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 import shapely
@@ -209,7 +210,7 @@ class Params:
             return ar["alpha"] / ar["health"]
 
     # --- edits ----------------------------------------------------------------------------
-    def with_agent(self, agent_id: str, **changes: object) -> Params:
+    def with_agent(self, agent_id: str, **changes: Any) -> Params:
         """A copy with one agent's fields changed (``health=0.5``, ``gains=Gains(...)``)."""
         i = self._require(agent_id)
         agents = list(self.agents)
@@ -431,15 +432,22 @@ def _apply_poses(state: SimState, params: Params, inputs: Inputs) -> SimState:
     return replace(state, groups=tuple(groups))
 
 
+def _column(batch: veh.AgentBatch, name: str) -> np.ndarray:
+    """Field ``name`` of a state batch. The state classes have different fields (all have
+    ``p`` and ``z``), so code generic over them checks ``__dataclass_fields__`` first."""
+    return getattr(batch, name)
+
+
 def _set_poses(batch: veh.AgentBatch, rows: list[tuple[int, Pose]]) -> veh.AgentBatch:
     """A copy of ``batch`` with some agents' poses replaced (fields the model has)."""
     names = set(batch.__dataclass_fields__)
     yaw_key = "theta" if "theta" in names else "yaw" if "yaw" in names else None
-    p = np.array(batch.p)
+    p = np.array(_column(batch, "p"))
     changes: dict[str, np.ndarray] = {"p": p}
-    yaw = np.array(getattr(batch, yaw_key)) if yaw_key else None
-    v = np.array(batch.v) if "v" in names and np.ndim(batch.v) == 2 else None
-    z = np.array(batch.z) if "z" in names else None
+    yaw = np.array(_column(batch, yaw_key)) if yaw_key else None
+    v = (np.array(_column(batch, "v"))
+         if "v" in names and np.ndim(_column(batch, "v")) == 2 else None)
+    z = np.array(_column(batch, "z")) if "z" in names else None
     for row, pose in rows:
         p[row] = pose.p
         if pose.yaw is not None and yaw is not None:
@@ -448,7 +456,7 @@ def _set_poses(batch: veh.AgentBatch, rows: list[tuple[int, Pose]]) -> veh.Agent
             v[row] = pose.v
         if pose.z is not None and z is not None:
             z[row] = pose.z
-    if yaw is not None:
+    if yaw_key is not None and yaw is not None:  # yaw is set exactly when yaw_key is
         changes[yaw_key] = yaw
     if v is not None:
         changes["v"] = v
@@ -505,7 +513,8 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
         return _Views(centroid, mass, second, None, None, 0.0)
     kind = params.kind
     if not params.uncertainty:
-        kind = {"gv": "voronoi", "gmw": "mw"}.get(kind, kind)
+        to_plain: dict[PartitionKind, PartitionKind] = {"gv": "voronoi", "gmw": "mw"}
+        kind = to_plain.get(kind, kind)
     w_all = _weights(params, kind)
     d = params.delay_steps
     clip = params.comm_range if params.limited == "clip" else None
@@ -591,7 +600,7 @@ def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
     if act.size == 0:
         return 0.0
     coef = params.cost_coefficient[act]
-    kind = "mw" if params.cost == "weighted" else "voronoi"
+    kind: PartitionKind = "mw" if params.cost == "weighted" else "voronoi"
     # Without delays the agents' own cells are the conventional ones (gv / gmw with r = 0
     # are voronoi / mw), so they serve for H too (on the raster when the kind is gv / gmw).
     same = {"voronoi": ("voronoi", "gv"), "mw": ("mw", "gmw")}[kind]
@@ -599,6 +608,7 @@ def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
              and params.densities is None and np.all(ar["active"]) and own is not None
              and own.kind in same and params.kind in same)
     if fresh:
+        assert own is not None  # checked in ``fresh``
         return own.cost(coef)
     w = 1.0 / np.sqrt(coef) if kind == "mw" else None
     cells = partition(p[act], params.field, params.density, kind=kind, weights=w,
@@ -805,7 +815,7 @@ def _confine(new: veh.AgentBatch, old: veh.AgentBatch, field: Field, rows: np.nd
     component; scalar forward speed: zeroed). Without this the next partition would reject
     the position and the run would abort.
     """
-    p = np.asarray(new.p)
+    p = np.asarray(_column(new, "p"))
     if rows.size == 0:
         return new
     bad = rows[~field.contains(p[rows])]
@@ -819,14 +829,14 @@ def _confine(new: veh.AgentBatch, old: veh.AgentBatch, field: Field, rows: np.nd
     nrm = np.where(norm > 0, step / np.maximum(norm, 1e-300), 0.0)  # into the free area
     q = proj + 1e-9 * max(1.0, field.diameter) * nrm
     still = ~field.contains(q)
-    q[still] = np.asarray(old.p)[bad[still]]  # degenerate corner: stay where it was
+    q[still] = np.asarray(_column(old, "p"))[bad[still]]  # degenerate corner: stay where it was
     changes: dict[str, np.ndarray] = {}
     p1 = np.array(p)
     p1[bad] = q
     changes["p"] = p1
     names = set(new.__dataclass_fields__)
     if "v" in names:
-        v = np.array(new.v)
+        v = np.array(_column(new, "v"))
         if v.ndim == 2:
             vn = np.minimum(np.einsum("ij,ij->i", v[bad], nrm), 0.0)
             v[bad] -= vn[:, None] * nrm
@@ -834,7 +844,7 @@ def _confine(new: veh.AgentBatch, old: veh.AgentBatch, field: Field, rows: np.nd
             v[bad] = 0.0
         changes["v"] = v
     if "xi" in names:
-        xi = np.array(new.xi)
+        xi = np.array(_column(new, "xi"))
         xi[bad] = 0.0
         changes["xi"] = xi
     return replace(new, **changes)

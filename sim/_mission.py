@@ -1,17 +1,242 @@
-"""Old home of the chapter 6 names that server/ still imports from here (use
-:mod:`sim.mission` and :mod:`sim.table2`); goes once server/ uses the public modules."""
+"""Search and coverage in an uncertain environment (chapter 6): the mission step.
 
-from ._build import build_mission
-from ._coupling import MissionParams, MissionState, engine_params, mission_metrics, mission_step
-from ._table2 import TABLE2_VARIANTS, sweep_table2
+A mission couples the search of :mod:`sim.search` with the coverage engine:
+
+- the scenario's agents are the *service vehicles* (law [6.8]: double integrators on the
+  Voronoi of the service vehicles, the engine with cost ``"half"``);
+- ``scenario.search`` describes the *search vehicles*, the targets and the maps.
+
+:func:`mission_step` is pure: ``(MissionState, MissionParams, rng) -> MissionState``. One
+step of ``dt`` at ``t_k`` does, in this order:
+
+1. **search** (from ``start_delay`` on, every decision period): the search vehicles decide
+   (limited look-ahead DP with cooperation), fly one step, sense and update the one map set
+   they share (:func:`sim.search.search_step`); the maps' *version* is the number of search
+   steps taken (0: the a-priori maps);
+2. **push** (every ``T_push``, from t = 0): :func:`exchange_maps`: each service vehicle
+   within ``R_r`` of a search vehicle hears the search team's maps; then the maps flood over
+   the service vehicles' communication graph (a link when the distance is within both ends'
+   ranges; no range: all linked). Every vehicle keeps the newest version it has heard and
+   otherwise its old one (SPEC A8);
+3. **cover**: each service vehicle's priority is :func:`sim.search.map_priority` of the
+   maps it holds (computed once per version and shared, so agents with the same version share
+   one partition in the engine: ``Params.densities``), and the coverage team takes one engine
+   step.
+
+Metrics per step (besides the engine's): ``H_exact`` (H on the Voronoi of the true positions
+with the true priority: a Gaussian mixture with the kernel sigma at the true targets; also
+the engine's ``H``), ``H_believed`` (the same with the priority of the newest maps any
+service vehicle holds: what the service team believes its coverage to be),
+``detected_targets`` (targets whose map holds >= ``found_threshold`` in their true cell;
+latched) and ``map_entropy`` (Shannon entropy of the real targets' maps, summed, nats).
+
+Readings taken: the search vehicles jump one step length at each decision instant (the
+motion between decisions is straight, and only the footprints matter); the flooding of
+step 2 is instantaneous within one push (a push is long against a radio hop); targets and
+regions that the scenario does not give are drawn from the run's generator after the
+service vehicles' starts, so the coverage part of a scenario draws exactly what it drew
+without a search section.
+
+Built from a scenario by :func:`sim.mission.build_mission`; run by :class:`sim.MissionRunner`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.sparse.csgraph import connected_components
+
+from ._density import Density, GridDensity
+from ._engine import Inputs, Observation, Params, SimState, observe, step
+from ._partition import partition
+from ._search import (
+    MapGrid,
+    PresenceTable,
+    ProbabilityMaps,
+    SearchParams,
+    SearchState,
+    entropy,
+    map_priority,
+    search_step,
+)
+from ._vocab import Normalisation
 
 __all__ = [
-    "TABLE2_VARIANTS",
+    "MISSION_METRICS",
     "MissionParams",
     "MissionState",
-    "build_mission",
     "engine_params",
+    "exchange_maps",
     "mission_metrics",
     "mission_step",
-    "sweep_table2",
 ]
+
+MISSION_METRICS = ("H_exact", "H_believed", "detected_targets", "map_entropy")
+
+
+@dataclass(frozen=True, eq=False)
+class MissionParams:
+    """Everything a mission step needs besides the state.
+
+    coverage: the engine's params of the service vehicles (``density`` = the exact
+    priority, so the engine's H is ``H_exact``); search: the planner; targets ``(n, 2)`` m
+    and regions ``(n, 4)`` m (the truth and the a-priori rectangles); ``exact``: the true
+    priority; ``start_step``, ``decision_steps``, ``push_steps``: the search start, decision
+    period and push period in engine steps (``substeps``: search decisions per decision
+    instant, > 1 when the decision period is shorter than dt); ``receive_radius`` m;
+    ``comm_range`` ``(N,)`` m or None (no limit); ``table``: the presence look-up table
+    (None without cooperation).
+    """
+
+    coverage: Params
+    search: SearchParams
+    grid: MapGrid
+    targets: np.ndarray
+    regions: np.ndarray
+    exact: Density
+    sigma: float
+    normalisation: Normalisation
+    enabled: bool
+    start_step: int
+    decision_steps: int
+    substeps: int
+    push_steps: int
+    receive_radius: float
+    comm_range: np.ndarray | None
+    table: PresenceTable | None
+
+
+@dataclass(frozen=True, eq=False)
+class MissionState:
+    """Coverage state, search state, and the map version each service vehicle holds.
+
+    versions ``(N,)`` int: the search version (number of search steps) of the maps agent i
+    holds; maps / priority: version -> maps / priority for the versions held (and the
+    search team's current one); last_metrics: the mission metrics of the previous step's
+    observation (empty before the first step).
+    """
+
+    coverage: SimState
+    search: SearchState
+    versions: np.ndarray
+    maps: Mapping[int, ProbabilityMaps]
+    priority: Mapping[int, GridDensity]
+    last_metrics: Mapping[str, float]
+
+    @property
+    def t(self) -> float:
+        return self.coverage.t
+
+    @property
+    def k(self) -> int:
+        return self.coverage.k
+
+
+def exchange_maps(versions: np.ndarray, service: np.ndarray, searchers: np.ndarray,
+                  search_version: int, receive_radius: float,
+                  comm_range: np.ndarray | float | None) -> np.ndarray:
+    """One map push (SPEC A6.3, A8): the map version each service vehicle holds after it.
+
+    ``versions (N,)``: held versions; ``service (N, 2)`` and ``searchers (V, 2)``: positions,
+    m. A service vehicle within ``receive_radius`` of a search vehicle hears
+    ``search_version``; then versions flood over the service graph (i-j linked when
+    ``||p_i - p_j|| <= min(r_i, r_j)``; ``comm_range`` None: all linked) and each vehicle
+    keeps the newest version of its component. Nobody's version goes down.
+    """
+    ver = np.asarray(versions, dtype=np.int64).copy()
+    p = np.asarray(service, dtype=np.float64).reshape(-1, 2)
+    s = np.asarray(searchers, dtype=np.float64).reshape(-1, 2)
+    if len(s):
+        d = np.linalg.norm(p[:, None] - s[None], axis=-1)
+        hear = (d <= receive_radius).any(axis=1)
+        ver[hear] = np.maximum(ver[hear], int(search_version))
+    if len(p) == 0:
+        return ver
+    if comm_range is None:
+        return np.full_like(ver, ver.max())
+    r = np.broadcast_to(np.asarray(comm_range, dtype=np.float64), (len(p),))
+    dd = np.linalg.norm(p[:, None] - p[None], axis=-1)
+    adj = dd <= np.minimum(r[:, None], r[None, :])
+    _, label = connected_components(adj, directed=False)
+    best = np.zeros(label.max() + 1, dtype=np.int64)
+    np.maximum.at(best, label, ver)
+    return best[label]
+
+
+def _priority(cache: dict[int, GridDensity], maps: Mapping[int, ProbabilityMaps], v: int,
+              mp: MissionParams) -> GridDensity:
+    hit = cache.get(v)
+    if hit is None:
+        hit = map_priority(maps[v], mp.sigma, mp.normalisation)
+        cache[v] = hit
+    return hit
+
+
+def mission_step(state: MissionState, mp: MissionParams, rng: np.random.Generator,
+                 coverage: Params | None = None, inputs: Inputs | None = None
+                 ) -> MissionState:
+    """Search (when due), push the maps (when due), one coverage step (module docstring).
+
+    ``coverage``: the service vehicles' params if the caller changed them (events, operator
+    edits); their ``densities`` are replaced by the maps' priorities. ``inputs``: poses of
+    external service vehicles (:func:`sim.step`). The new state's ``coverage.last`` is the
+    observation at ``t_k`` and ``last_metrics`` its mission metrics.
+    """
+    k = state.coverage.k
+    search = state.search
+    maps = dict(state.maps)
+    if mp.enabled and k >= mp.start_step and (k - mp.start_step) % mp.decision_steps == 0:
+        for _ in range(mp.substeps):
+            search, _ = search_step(search, mp.search, mp.targets, rng, mp.table)
+        maps[search.k] = search.maps
+    versions = state.versions
+    if k % mp.push_steps == 0:
+        versions = exchange_maps(versions, state.coverage.positions, search.positions,
+                                 search.k, mp.receive_radius, mp.comm_range)
+    keep = {int(v) for v in versions} | {search.k}  # the search team's maps: for later pushes
+    maps = {v: m for v, m in maps.items() if v in keep}
+    cache = {v: d for v, d in state.priority.items() if v in keep}
+    for v in {int(v) for v in versions}:  # priorities only for the maps someone holds
+        _priority(cache, maps, v, mp)
+    mid = MissionState(coverage=state.coverage, search=search, versions=versions, maps=maps,
+                       priority=cache, last_metrics=state.last_metrics)
+    params = engine_params(mid, mp, coverage)
+    cov = step(state.coverage, inputs, params, rng)
+    metrics = mission_metrics(mid, mp, params, cov.last)
+    return replace(mid, coverage=cov, last_metrics=metrics)
+
+
+def engine_params(state: MissionState, mp: MissionParams, coverage: Params | None = None
+                  ) -> Params:
+    """The service vehicles' engine params in ``state``: ``coverage`` (default
+    ``mp.coverage``) with the exact priority as ``density`` (so the engine's H is
+    ``H_exact``) and each vehicle's priority from the maps it holds as ``densities``."""
+    base = mp.coverage if coverage is None else coverage
+    return replace(base, density=mp.exact,
+                   densities=tuple(state.priority[int(v)] for v in state.versions))
+
+
+def mission_metrics(state: MissionState, mp: MissionParams, params: Params,
+                    obs: Observation | None) -> dict[str, float]:
+    """:data:`MISSION_METRICS` of ``state`` observed as ``obs`` under ``params``."""
+    p = state.coverage.positions if obs is None else obs.positions
+    h_exact = (obs.metrics["H"] if obs is not None
+               else observe(state.coverage, params).metrics["H"])
+    newest = int(state.versions.max())
+    if (obs is not None and obs.cells is not None and np.all(state.versions == newest)
+            and params.delay_steps is None and params.comm_range is None
+            and params.kind == "voronoi" and np.all(params.arrays["active"])):
+        h_bel = obs.cells.cost(0.5)  # everyone's cells are the Voronoi with that priority
+    else:
+        cells = partition(p, params.field, state.priority[newest],
+                          resolution=params.resolution)
+        h_bel = cells.cost(0.5)
+    maps = state.search.maps
+    return {
+        "H_exact": float(h_exact),
+        "H_believed": float(h_bel),
+        "detected_targets": float(np.count_nonzero(state.search.found)),
+        "map_entropy": float(entropy(maps)[:maps.n_targets].sum()),
+    }

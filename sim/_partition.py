@@ -177,7 +177,8 @@ def _partition_distinct(p, w, r, clip, field, density, kind, resolution, focus) 
 
 
 def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Field,
-            density: Density, kind: str, grid: RasterGrid, focus: int = -1) -> Cells:
+            density: Density, kind: PartitionKind, grid: RasterGrid, focus: int = -1
+            ) -> Cells:
     n = len(p)
     pm = density.pixel_moments(field, grid)
     inv_w = 1.0 / w if kind in ("mw", "gmw") else np.ones(n)

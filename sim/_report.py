@@ -94,7 +94,7 @@ def plot_run(result: Result, out: Path) -> list[Path]:
     if cells is not None:
         segs = cells.boundary_segments()
         if len(segs):
-            ax.add_collection(LineCollection(segs, colors="tab:blue", linewidths=0.8))
+            ax.add_collection(LineCollection(list(segs), colors="tab:blue", linewidths=0.8))
     colors = mpl.colormaps["tab10"](np.arange(len(result.ids)) % 10)
     for i in range(len(result.ids)):
         tr = result.positions[:, i]

@@ -35,7 +35,8 @@ from typing import ClassVar
 import numpy as np
 
 from ._build import apply_event, build, build_mission, horizon
-from ._coupling import (
+from ._engine import METRICS, Inputs, Observation, Params, SimState, observe, step
+from ._mission import (
     MISSION_METRICS,
     MissionParams,
     MissionState,
@@ -43,7 +44,6 @@ from ._coupling import (
     mission_metrics,
     mission_step,
 )
-from ._engine import METRICS, Inputs, Observation, Params, SimState, observe, step
 from ._scenario import EventSpec, Scenario
 from ._search import SearchState, lookahead_paths
 
@@ -357,7 +357,7 @@ class MissionRunner(Runner):
 
     def map_layer(self) -> MapLayer | None:
         maps = self._mission.search.maps
-        return maps.p[:maps.n_targets].sum(axis=0), tuple(maps.grid.bounds)
+        return maps.p[:maps.n_targets].sum(axis=0), maps.grid.bounds  # (a tuple already)
 
     def search_view(self) -> SearchView:
         s, mp = self._mission.search, self._mp

@@ -222,7 +222,7 @@ class TargetsSpec(_Spec):
     def _explicit(self) -> TargetsSpec:
         if (self.positions is None) != (self.regions is None):
             raise ValueError("give both positions and regions, or neither")
-        if self.positions is not None:
+        if self.positions is not None and self.regions is not None:  # both or neither (above)
             if len(self.positions) != len(self.regions) or len(self.positions) != self.count:
                 raise ValueError("positions and regions need `count` entries each")
             for k, (pt, r) in enumerate(zip(self.positions, self.regions, strict=True)):

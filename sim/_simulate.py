@@ -9,7 +9,6 @@ import numpy as np
 
 # apply_event and build_density: imported from here by server/ until it uses sim.apply_event
 # and sim.build_density
-from ._build import apply_event, build_density  # noqa: F401
 from ._engine import Params, SimState
 from ._runner import Frame, MissionRunner, Runner, make_runner
 from ._scenario import Scenario, load_scenario

@@ -7,7 +7,8 @@ rows (:data:`SOURCE_TABLE2`) and the relative gain of search over the no-search 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import cast
 
 import numpy as np
 
@@ -30,14 +31,16 @@ SOURCE_TIMES = (0.0, 120.0, 160.0, 200.0, 240.0)
 def _h_at(item: object, times: Sequence[float]) -> np.ndarray:
     """H_exact at ``times`` of one run (a Result or a summary dict with ``H_at_times``)."""
     if hasattr(item, "metrics") and hasattr(item, "t"):
-        return np.interp(times, item.t, item.metrics["H"])  # type: ignore[attr-defined]
-    at = item["H_at_times"]  # type: ignore[index]
+        return np.interp(times, item.t, item.metrics["H"])
+    at = cast("Mapping[str, Mapping[str, float]]", item)["H_at_times"]  # else a summary dict
     return np.array([at.get(f"{t:g}", np.nan) for t in times], dtype=np.float64)
 
 
 def _runs(value: object) -> list:
     summaries = getattr(value, "summaries", None)  # a SweepResult
-    return list(summaries) if summaries is not None else list(value)  # type: ignore[arg-type]
+    if summaries is not None:
+        return list(summaries)
+    return list(cast("Iterable[object]", value))  # else a sequence of Results / summaries
 
 
 def table2(results_by_variant: Mapping[str, object],

@@ -1710,11 +1710,9 @@ def make_model(name: str, **params: Any) -> Any:
     -------
     VehicleModel
     """
-    try:
-        cls = MODEL_TYPES[name]
-    except KeyError:
-        raise ValueError(f"unknown vehicle model {name!r}; choose from {sorted(MODEL_TYPES)}"
-                         ) from None
+    if name not in MODEL_TYPES:  # (narrows ``name`` to ModelName)
+        raise ValueError(f"unknown vehicle model {name!r}; choose from {sorted(MODEL_TYPES)}")
+    cls = MODEL_TYPES[name]
     try:
         return cls(**params)
     except TypeError as exc:

@@ -8,7 +8,7 @@ Whole runs: :class:`sim.MissionRunner` and :func:`sim.simulate`.
 """
 
 from ._build import build_mission
-from ._coupling import (
+from ._mission import (
     MISSION_METRICS,
     MissionParams,
     MissionState,

@@ -31,16 +31,6 @@ from typing import Any
 import numpy as np
 
 import sim
-from sim._mission import (
-    MissionParams,
-    MissionState,
-    build_mission,
-    engine_params,
-    mission_metrics,
-    mission_step,
-)
-from sim._search import lookahead_paths
-from sim._simulate import apply_event, build_density
 
 from ..store import LIVE, Store, trajectory_stride
 
@@ -126,56 +116,35 @@ class LiveRun:
         return threading.Thread(target=self._loop, name=f"run-{self.id}", daemon=True)
 
     def _build(self) -> None:
-        # a chapter 6 mission: self.params are the service vehicles' operator-editable params;
-        # the engine runs them with the maps' priorities (engine_params)
-        self.mp: MissionParams | None = None
-        self.mission: MissionState | None = None
+        """A new engine for a new epoch: the scenario's runner (for a chapter 6 mission the
+        operator edits the service vehicles' params; the runner steps them with the maps'
+        priorities)."""
+        self.runner: sim.Runner | None = sim.make_runner(self.scenario, self.record["seed"])
         self._final_layer: tuple[np.ndarray, tuple[float, float, float, float]] | None = None
-        self._plan: tuple[int, list] = (-1, [])
-        if self.is_mission:
-            self.mp, self.mission, self.rng = build_mission(self.scenario, self.record["seed"])
-            self.params, self.state = self.mp.coverage, self.mission.coverage
-        else:
-            self.params, self.state, self.rng = sim.build(self.scenario, self.record["seed"])
-        self.events = sorted(self.scenario.events, key=lambda e: e.t)
-        self.next_event = 0
-        self.stride = trajectory_stride(self.params.dt)
+        self.stride = trajectory_stride(self.runner.params.dt)
         self.poses: dict[str, sim.Pose] = {}
         self.last_seen: dict[str, float] = {}
         self._stepping: _Stepping | None = None
-        self._restart_pace()
         self._observe()
+        self._restart_pace()
 
     def _observe(self) -> sim.Observation:
-        """The observation of the current state under the current params (cached)."""
-        engine = self._engine_params()
-        self._set_obs(sim.observe(self.state, engine, self._inputs()), engine)
+        """The current state observed under the current params and poses (cached by the
+        runner); the run's params, state, observation and metrics follow it."""
+        runner = self.runner
+        assert runner is not None  # only a live (not ended) run observes
+        self.obs = runner.observe(self._inputs())
+        self.params, self.state = runner.params, runner.state
+        #: the params ``obs`` was observed under (readers on other threads pair the two)
+        self.obs_params = self.params
+        self.metrics = dict(runner.metrics)
         return self.obs
-
-    def _set_obs(self, obs: sim.Observation, engine: sim.Params) -> None:
-        """``obs``: the state observed under the current params (``engine``: as stepped);
-        the run's metrics with it."""
-        self.obs, self.obs_params = obs, self.params
-        self.metrics = dict(obs.metrics)
-        if self.mission is not None:
-            self.metrics.update(mission_metrics(self.mission, self.mp, engine, obs))
-
-    def _engine_params(self, params: sim.Params | None = None) -> sim.Params:
-        """What the engine steps with: ``params`` (default the run's), for a mission with the
-        maps' priorities."""
-        params = self.params if params is None else params
-        if self.mission is None:
-            return params
-        return engine_params(self.mission, self.mp, params)
 
     def map_layer(self) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
         """A mission's newest probability maps summed over the real targets ``(ny, nx)``,
         with their extent ``(x0, y0, x1, y1)`` m; None for other runs. Any thread."""
-        mission = self.mission
-        if mission is None:
-            return self._final_layer
-        maps = mission.search.maps
-        return maps.p[:maps.n_targets].sum(axis=0), tuple(maps.grid.bounds)
+        runner = self.runner
+        return self._final_layer if runner is None else runner.map_layer()
 
     def _inputs(self) -> sim.Inputs | None:
         return sim.Inputs(poses=dict(self.poses)) if self.poses else None
@@ -288,10 +257,8 @@ class LiveRun:
         with self._inline_lock:
             self._serve()
             self._end_stepping()
-            if self.mission is not None:
-                self._final_layer = self.map_layer()
-            self.mission = None
-            self.rng = None
+            self._final_layer = self.map_layer()
+            self.runner = None  # params, state and the last observation stay for readers
 
     def _restart_worker(self) -> None:
         """After a reset of an ended run: a new worker for the new epoch."""
@@ -403,27 +370,18 @@ class LiveRun:
             st.done.set_result(st.taken)
 
     def _advance(self) -> tuple:
-        """One engine step; returns what to store and publish."""
-        while (self.next_event < len(self.events)
-               and self.events[self.next_event].t <= self.state.t + 1e-9):
-            ev = self.events[self.next_event]
-            self.params = apply_event(self.params, ev)
-            self.next_event += 1
-            self._event("schedule", "scheduled", {"label": ev.label, "t": ev.t})
-        inputs = self._inputs()
-        if self.mission is not None:
-            self.mission = mission_step(self.mission, self.mp, self.rng, self.params, inputs)
-            self.state = self.mission.coverage
-        else:
-            reuse = self.obs if self.obs_params is self.params else None
-            self.state = sim.step(self.state, inputs, self.params, self.rng, observation=reuse)
+        """One engine step (scheduled events first); returns what to store and publish."""
+        runner = self.runner
+        assert runner is not None
+        frame = runner.advance(self._inputs())
+        for ev in frame.events:
+            self._event("schedule", "scheduled", {"label": ev.label, "t": ev.t}, t=frame.t)
         self.last_step_mono = time.monotonic()
         hook = self.tick_hook
         if hook is not None:
-            hook(self)
+            hook(self)  # the newest external poses, observed with the new state
         obs = self._observe()
-        done = self.state.t >= self.scenario.t_final - 1e-9
-        return self.state.k, obs, done, self._traj_rows(obs), self.metrics
+        return self.state.k, obs, runner.done, self._traj_rows(obs), self.metrics
 
     def _commit(self, batch: list) -> None:
         """Store a batch of steps in one transaction, then publish the newest."""
@@ -466,8 +424,8 @@ class LiveRun:
         self._publish({**self.snapshot, "status": status, **self._pace_fields()})
         self.store.update_run(self.id, status=status, snapshot=self.snapshot)
 
-    def _event(self, source: str, kind: str, body: dict) -> None:
-        self.store.add_event(self.id, self.state.t, source, kind, body)
+    def _event(self, source: str, kind: str, body: dict, t: float | None = None) -> None:
+        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body)
 
     # --- snapshot ------------------------------------------------------------------------
     def _snapshot(self, obs: sim.Observation) -> dict:
@@ -510,35 +468,29 @@ class LiveRun:
     def _search_snapshot(self) -> dict | None:
         """A mission's search vehicles (with their look-ahead paths once searching), the
         targets (the truth, for the operator) and what has been found."""
-        mission, mp = self.mission, self.mp
-        if mission is None or mp is None:
+        view = None if self.runner is None else self.runner.search_view()
+        if view is None:
             return None
-        s = mission.search
-        if self._plan[0] != s.k:  # one DP per search step, not per snapshot
-            searching = mp.enabled and self.state.k >= mp.start_step
-            plan = (lookahead_paths(s, mp.search, mp.table).tolist() if searching
-                    else [[] for _ in s.positions])
-            self._plan = (s.k, plan)
-        plan = self._plan[1]
+        plans = view.plans
         return {
-            "vehicles": [{"id": f"u{v + 1}", "p": s.positions[v].tolist(),
-                          "yaw": float(s.headings[v]), "plan": plan[v]}
-                         for v in range(len(s.positions))],
-            "detected": s.found.tolist(), "targets": mp.targets.tolist(),
-            "regions": mp.regions.tolist(), "version": int(s.k),
-            "versions": mission.versions.tolist(), "started": self.state.k >= mp.start_step,
+            "vehicles": [{"id": f"u{v + 1}", "p": view.positions[v].tolist(),
+                          "yaw": float(view.headings[v]),
+                          "plan": [] if plans is None else plans[v].tolist()}
+                         for v in range(len(view.positions))],
+            "detected": view.found.tolist(), "targets": view.targets.tolist(),
+            "regions": view.regions.tolist(), "version": view.version,
+            "versions": view.versions.tolist(), "started": view.started,
         }
 
     def apply(self, params: sim.Params, source: str, kind: str, body: dict) -> dict:
         """Swap in edited params (on the worker) only once the engine accepts them, then
         record the edit and publish the re-observed state."""
+        assert self.runner is not None  # edits need a live run (_require_live)
         try:
-            engine = self._engine_params(params)
-            obs = sim.observe(self.state, engine, self._inputs())
-        except (ValueError, KeyError) as exc:
+            self.runner.edit(params, self._inputs())
+        except ValueError as exc:
             raise FieldError(["body"], f"the engine rejects this edit: {exc}") from None
-        self.params = params
-        self._set_obs(obs, engine)
+        self._observe()
         return self.refresh(source, kind, body)
 
     def refresh(self, source: str, kind: str, body: dict) -> dict:
@@ -548,8 +500,6 @@ class LiveRun:
 
     def refresh_snapshot(self) -> dict:
         """Publish the state as now observed."""
-        if self.obs_params is not self.params:
-            self._observe()
         snap = self._snapshot(self.obs)
         self._publish(snap)
         return snap
@@ -679,9 +629,9 @@ class LiveRun:
             if not f.outer_shape.covers(_point(pk["mean"])):
                 raise FieldError(["body", "peaks", k, "mean"], "peak lies outside the field")
         try:
-            spec = sim._scenario.DensitySpec(kind="gaussian", peaks=peaks,
-                                             normalisation=self._normalisation())
-            density = build_density(spec)
+            spec = sim.DensitySpec(kind="gaussian", peaks=peaks,
+                                   normalisation=self._normalisation())
+            density = sim.build_density(spec)
         except ValueError as exc:  # pydantic's ValidationError is a ValueError too
             raise FieldError(["body", "peaks"], str(exc).splitlines()[-1].strip()) from None
         return self.apply(replace(self.params, density=density), source, "density",

@@ -14,7 +14,6 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import sim
-from sim._sweep import SweepCancelled, sweep
 
 from ..store import Store
 from ._live import Conflict, new_id
@@ -40,7 +39,7 @@ class _Sweep:
 
 class SweepManager:
     """The server's sweeps: a FIFO queue in front of at most ``max_sweeps`` running ones,
-    each on its own thread driving :func:`sim._sweep.sweep`."""
+    each on its own thread driving :func:`sim.sweep`."""
 
     def __init__(self, store: Store, max_sweeps: int = 1) -> None:
         self.store = store
@@ -81,13 +80,13 @@ class SweepManager:
 
         final: dict = {}
         try:
-            res = sweep(job.scenario, job.seeds, jobs=job.jobs, t_final=job.t_final,
-                        progress=progress, cancel=job.cancel)
+            res = sim.sweep(job.scenario, job.seeds, jobs=job.jobs, t_final=job.t_final,
+                            progress=progress, cancel=job.cancel)
             final = {"status": "finished", "done": len(job.seeds),
                      "results": list(res.summaries),
                      "mean": {"t": res.t.tolist(), "mean_H": res.mean_H.tolist(),
                               "std_H": res.std_H.tolist()}}
-        except SweepCancelled:
+        except sim.SweepCancelled:
             pass  # cancel() has stored the status
         except Exception as exc:  # a failed sweep reports why; the server goes on
             final = {"status": "failed", "error": str(exc)}

@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 
 import sim
-from sim._grid import field_coverage
 
 __all__ = ["NEUTRAL", "PALETTE", "RED", "cell_areas", "circles", "colour", "colours",
            "comm_links", "density_raster", "density_texture", "downsample", "fan",
@@ -246,7 +245,7 @@ def density_raster(params: sim.Params, pixels: int) -> tuple[np.ndarray, np.ndar
     X, Y = np.meshgrid(xc, yc)
     values = np.asarray(params.density(np.column_stack([X.ravel(), Y.ravel()])),
                         dtype=float).reshape(grid.shape)
-    frac, _, _ = field_coverage(params.field, grid)
+    frac, _, _ = sim.field_coverage(params.field, grid)
     return values, frac > 0, grid.extent
 
 

@@ -289,7 +289,7 @@ def test_extreme_but_valid_values_do_not_break_the_run(client):
 
 
 def test_an_engine_failure_stops_that_run_only(client, monkeypatch):
-    import sim
+    import sim._runner
 
     rid = make_run(client)["id"]
     other = make_run(client)["id"]
@@ -297,7 +297,7 @@ def test_an_engine_failure_stops_that_run_only(client, monkeypatch):
     def broken(*a, **k):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(sim, "step", broken)
+    monkeypatch.setattr(sim._runner, "step", broken)  # the live runner's engine step
     client.post(f"/api/runs/{rid}/start")
     wait_for(lambda: client.get(f"/api/runs/{rid}").json()["status"] == "stopped")
     events = client.get(f"/api/runs/{rid}/events").json()

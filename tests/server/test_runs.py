@@ -9,6 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 import sim
+import sim._runner  # the engine step the runner calls: where a test slows or breaks it
 from server.api import create_app
 
 from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
@@ -25,7 +26,7 @@ def slow_engine(monkeypatch):
         time.sleep(STEP_S)
         return real(*args, **kw)
 
-    monkeypatch.setattr(sim, "step", step)
+    monkeypatch.setattr(sim._runner, "step", step)  # the runner's engine step
 
 
 def timed(fn):
@@ -66,7 +67,7 @@ def test_a_command_the_worker_cannot_take_in_5_s_is_503_and_never_runs(tmp_path,
             time.sleep(6.5)  # one step longer than the command timeout
         return real(*args, **kw)
 
-    monkeypatch.setattr(sim, "step", step)
+    monkeypatch.setattr(sim._runner, "step", step)  # the runner's engine step
     with TestClient(create_app(settings(tmp_path))) as c:
         rid = c.post("/api/runs", json={"scenario": SMALL, "speed": 1.0}).json()["id"]
         hang.set()
@@ -119,7 +120,7 @@ def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path):
         wait_for(lambda: c.get(f"/api/runs/{rid}").json()["status"] == "finished")
         run = c.app.state.covcon.runs.live[rid]
         wait_for(lambda: not run.thread.is_alive())
-        assert run.rng is None  # the engine's working state is gone
+        assert run.runner is None  # the engine's working state is gone
         assert c.get(f"/api/runs/{rid}/cells").status_code == 200  # still drawable
         assert c.patch(f"/api/runs/{rid}/agents/a0", json={"health": 0.5}).status_code == 409
         r = c.post(f"/api/runs/{rid}/reset")

@@ -42,7 +42,7 @@ async def create_scenario(body: S.ScenarioUpload, ctx: Ctx) -> dict[str, Any]:
         sc = body.scenario
     else:
         try:
-            data = sim._scenario._parse_text(body.content, f"upload.{body.format}")
+            data = sim.parse_scenario_text(body.content, f"upload.{body.format}")
             sc = sim.parse_scenario(data)
         except sim.ScenarioError as exc:
             raise invalid(("body", "content"), str(exc)) from None
