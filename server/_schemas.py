@@ -2,26 +2,46 @@
 
 Requests forbid unknown fields and reject NaN / infinity; every numeric field states its
 unit. Responses mirror the engine's state.
+
+Vocabularies are the engine's (``sim.PartitionKind``, ``sim.Mode``, ...) and the server's
+(:mod:`server._vocab`: run statuses), never spelled out here. Where a request or response
+carries one of the engine's scenario specs it is built from that spec: ``PeakIn`` is
+``sim.PeakSpec``; ``PeakOut`` / ``GainsOut`` are the public (response) form of the peak and
+gains specs, ``GainsPatch`` their update form (every field optional).
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from types import GenericAlias
+from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
+import sim
 from sim import Scenario
 
+from ._vocab import RunStatus
+
+# the engine has the same aliases in its scenario schema but does not export them
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
-Point = tuple[Finite, Finite]
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
-RunStatus = Literal["created", "running", "paused", "finished", "stopped", "interrupted"]
-Kind = Literal["voronoi", "mw", "gv", "gmw"]
 
 MAX_STEPS_PER_REQUEST = 100_000
+
+
+def _spec(model: type[BaseModel], name: str) -> type[BaseModel]:
+    """The spec class of ``model``'s field ``name``."""
+    tp = model.model_fields[name].annotation
+    assert isinstance(tp, type) and issubclass(tp, BaseModel), tp
+    return tp
+
+
+#: the engine's gains spec (``sim`` does not export it by name: the type of
+#: ``Scenario.gains``)
+GainsSpec = _spec(Scenario, "gains")
 
 
 class _In(BaseModel):
@@ -30,6 +50,49 @@ class _In(BaseModel):
 
 class _Out(BaseModel):
     model_config = ConfigDict(extra="ignore")
+
+
+def _plain(tp: Any) -> Any:
+    """``tp`` without its constraints (``Annotated`` metadata), inside tuples too."""
+    if get_origin(tp) is Annotated:
+        return _plain(get_args(tp)[0])
+    if get_origin(tp) is tuple:
+        return GenericAlias(tuple, tuple(_plain(a) for a in get_args(tp)))
+    return tp
+
+
+def _public(spec: type[BaseModel], name: str, doc: str) -> type[_Out]:
+    """The response form of ``spec``: its fields, every one required and unconstrained
+    (a response mirrors the engine's state)."""
+    fields: dict[str, Any] = {k: (_plain(f.annotation), Field(description=f.description))
+                              for k, f in spec.model_fields.items()}
+    return create_model(name, __base__=_Out, __doc__=doc, __module__=__name__, **fields)
+
+
+def _patch(spec: type[BaseModel], name: str, doc: str) -> type[_In]:
+    """The update form of ``spec``: its fields with their constraints, every one optional
+    (None or absent: unchanged)."""
+    fields: dict[str, Any] = {}
+    for k, f in spec.model_fields.items():
+        tp: Any = Annotated[(f.annotation, *f.metadata)] if f.metadata else f.annotation
+        fields[k] = (tp | None, Field(None, description=f.description))
+    return create_model(name, __base__=_In, __doc__=doc, __module__=__name__, **fields)
+
+
+# --- built from the engine's specs --------------------------------------------------------
+
+class PeakIn(sim.PeakSpec):
+    """One Gaussian priority peak (the engine's peak spec)."""
+
+
+if TYPE_CHECKING:  # built when imported; a type checker sees plain models
+    PeakOut = _Out
+    GainsOut = _Out
+    GainsPatch = _In
+else:
+    PeakOut = _public(sim.PeakSpec, "PeakOut", "One Gaussian priority peak.")
+    GainsOut = _public(GainsSpec, "GainsOut", "An agent's controller gains.")
+    GainsPatch = _patch(GainsSpec, "GainsPatch", "Gains to change (only those given).")
 
 
 # --- requests ----------------------------------------------------------------------------
@@ -68,21 +131,13 @@ class ScenarioUpload(_In):
     name: str | None = Field(None, max_length=128)
     scenario: Scenario | None = None
     content: str | None = Field(None, max_length=2_000_000, description="JSON or YAML text")
-    format: Literal["json", "yaml"] = "yaml"
+    format: sim.ScenarioFormat = "yaml"
 
     @model_validator(mode="after")
     def _one(self) -> ScenarioUpload:
         if (self.scenario is None) == (self.content is None):
             raise ValueError("give exactly one of scenario or content")
         return self
-
-
-class GainsPatch(_In):
-    k1: Positive | None = None
-    k2: NonNeg | None = None
-    kv: Positive | None = None
-    kw: Positive | None = None
-    nav: Positive | None = None
 
 
 class AgentPatch(_In):
@@ -94,7 +149,7 @@ class AgentPatch(_In):
     alpha: Positive | None = Field(None, description="operating-cost coefficient")
     delay: NonNeg | None = Field(None, le=60.0, description="link delay of a faulty agent, s")
     faulty: bool | None = None
-    source: Literal["simulated", "external"] | None = None
+    source: sim.AgentSource | None = None
     body_radius: NonNeg | None = Field(None, le=1000.0, description="m")
     gains: GainsPatch | None = None
 
@@ -102,12 +157,6 @@ class AgentPatch(_In):
 class LinkPut(_In):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"delay": 0.4}]})
     delay: NonNeg | None = Field(..., le=60.0, description="s; null clears the override")
-
-
-class PeakIn(_In):
-    mean: Point = Field(description="m")
-    sigma: Positive = Field(description="m")
-    weight: NonNeg = Field(1.0)
 
 
 class DensityPut(_In):
@@ -119,10 +168,10 @@ class DensityPut(_In):
 class PartitionPut(_In):
     model_config = ConfigDict(extra="forbid", json_schema_extra={
         "examples": [{"kind": "gv"}, {"comm_range": 3.0}]})
-    kind: Kind | None = None
+    kind: sim.PartitionKind | None = None
     comm_range: Positive | None = Field(None, description="m; send clear_comm_range to drop")
     clear_comm_range: bool = False
-    limited: Literal["clip", "neighbours"] | None = None
+    limited: sim.LimitedKind | None = None
     uncertainty: bool | None = None
 
 
@@ -179,14 +228,6 @@ class RunOut(_Out):
     updated: float
 
 
-class GainsOut(_Out):
-    k1: float
-    k2: float
-    kv: float
-    kw: float
-    nav: float
-
-
 class AgentOut(_Out):
     id: str
     model: str
@@ -200,20 +241,14 @@ class AgentOut(_Out):
     health: float
     delay: float = Field(description="s")
     faulty: bool
-    source: Literal["simulated", "external"]
-    mode: Literal["track", "hold"]
+    source: sim.AgentSource
+    mode: sim.Mode
     last_seen: float | None = Field(None, description="unix time of the last external pose")
     body_radius: float
     uncertainty: float = Field(description="median over the agents i of the radius r_j^i "
                                "they hold for this agent j, m")
     command: tuple[float, float]
     gains: GainsOut
-
-
-class PeakOut(_Out):
-    mean: tuple[float, float]
-    sigma: float
-    weight: float
 
 
 class LinkOut(_Out):
@@ -223,7 +258,7 @@ class LinkOut(_Out):
 
 
 class PartitionOut(_Out):
-    kind: Kind
+    kind: sim.PartitionKind
     comm_range: float | None
     limited: str
     uncertainty: bool
@@ -373,11 +408,11 @@ class ZCmd(_Out):
     step: int = Field(ge=0, description="the run's step number when sent")
     run_t: Finite = Field(description="the run's engine time when sent, s")
     epoch: int = Field(ge=0, description="the run's reset epoch (+1 at each reset)")
-    mode: Literal["track", "hold"] = Field(description="hold: stop where you are")
+    mode: sim.Mode = Field(description="hold: stop where you are")
     target: Vec3 = Field(description="the agent's centroid (z: its altitude), m")
     u: list[Finite] = Field(description="the coverage law's command for the vehicle model: "
                             "velocity (m/s), acceleration (m/s^2) or unicycle [v, w]")
-    u_kind: Literal["velocity", "acceleration", "unicycle"]
+    u_kind: sim.CommandKind
     v_max: Finite = Field(description="speed bound, m/s")
 
 
@@ -394,8 +429,8 @@ class ZAgentState(_Out):
     mass: float
     weight: float = Field(description="MW weight w = sqrt(h / alpha)")
     radius: float = Field(description="median uncertainty radius the others hold, m")
-    mode: Literal["track", "hold"]
-    source: Literal["simulated", "external"]
+    mode: sim.Mode
+    source: sim.AgentSource
     age: float | None = Field(None, description="age of the newest external pose, s")
     skew: bool = Field(False, description="the sender's clock is ahead of the console's")
     alive: bool | None = Field(None, description="liveliness token present (external only)")

@@ -19,6 +19,8 @@ import numpy as np
 
 import sim
 
+from ._vocab import AGENT_MODELS
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse's default prints usage; keep one line
@@ -105,7 +107,7 @@ def _presets(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sim._report import plot_run, write_run
+    from sim.report import plot_run, write_run
 
     sc = _scenario(args)
     out = Path(args.out)
@@ -127,8 +129,8 @@ def _run(args: argparse.Namespace) -> int:
 def _table2(res, count: int, args: argparse.Namespace, out: Path) -> None:
     """Fig. 6.5 / Table 2: every range variant and the no-search baseline on the same seeds
     (``res`` is the ch6-sim sweep just run: the "no limit" row)."""
-    from sim._mission import TABLE2_VARIANTS, sweep_table2
-    from sim._report import plot_variants, write_json
+    from sim.report import plot_variants, write_json
+    from sim.table2 import TABLE2_VARIANTS, sweep_table2
 
     text, results = sweep_table2(
         range(count), jobs=args.jobs, t_final=args.t_final, done={"no limit": res},
@@ -155,8 +157,8 @@ def _table2(res, count: int, args: argparse.Namespace, out: Path) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from sim._report import plot_sweep, write_json
-    from sim._sweep import sweep
+    from sim import sweep
+    from sim.report import plot_sweep, write_json
 
     sc = _scenario(args)
     count = args.seeds if args.seeds is not None else (sc.monte_carlo or 10)
@@ -274,7 +276,7 @@ def _swarm(args: argparse.Namespace) -> int:
     import zenoh
 
     from .bridge import session_config
-    from .vehicle import AGENT_MODELS, fetch_scenario
+    from .vehicle import fetch_scenario
 
     session = zenoh.open(session_config(connect=args.connect or ["tcp/127.0.0.1:7447"],
                                         config_file=args.zenoh_config, mode="client"))
@@ -363,7 +365,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     demo = sub.add_parser("partition-demo", help="partition a random team and print its cells")
     demo.add_argument("--n", type=_positive_int, default=10, help="number of agents")
-    demo.add_argument("--kind", choices=["voronoi", "mw", "gv", "gmw"], default="voronoi")
+    demo.add_argument("--kind", choices=sim.PARTITION_KINDS, default="voronoi")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--radius", type=float, default=0.2,
                       help="uncertainty radius for gv / gmw, m")
@@ -398,14 +400,13 @@ def _build_parser() -> argparse.ArgumentParser:
         p.add_argument("--fleet", required=True)
         if name == "agent":
             p.add_argument("--id", required=True)
-            p.add_argument("--model", choices=["single", "double", "unicycle", "quadrotor"],
-                           default="single")
+            p.add_argument("--model", choices=AGENT_MODELS, default="single")
             p.add_argument("--p", type=float, nargs=2, metavar=("X", "Y"), default=None,
                            help="start here (default: the run's position of this agent)")
         else:
             p.add_argument("--count", type=_positive_int, required=True)
-            p.add_argument("--model", choices=["single", "double", "unicycle", "quadrotor"],
-                           default=None, help="default: each agent's model in the scenario")
+            p.add_argument("--model", choices=AGENT_MODELS, default=None,
+                           help="default: each agent's model in the scenario")
         p.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
                        help="console's Zenoh endpoint (default tcp/127.0.0.1:7447)")
         p.add_argument("--zenoh-config", default=None, metavar="FILE")

@@ -30,6 +30,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .._vocab import LIVE_STATUSES
+
 __all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock", "Page",
            "Store", "trajectory_stride"]
 
@@ -66,7 +68,7 @@ _MIGRATIONS: dict[int, str] = {
     """,
 }
 
-LIVE = ("created", "running", "paused")
+LIVE = LIVE_STATUSES  #: run statuses of runs that are still live (``server._vocab``)
 TRAJ_FIELDS = ("x", "y", "z", "yaw", "vx", "vy")
 
 

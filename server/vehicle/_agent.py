@@ -29,11 +29,10 @@ from pydantic import ValidationError
 import sim
 
 from .._schemas import ZCmd
+from .._vocab import AGENT_MODELS
 from ..bridge import session_config
 
 __all__ = ["AGENT_MODELS", "CmdGate", "VirtualAgent", "fetch_scenario"]
-
-AGENT_MODELS = ("single", "double", "unicycle", "quadrotor")
 
 
 def fetch_scenario(session: zenoh.Session, fleet: str, timeout: float = 10.0
@@ -229,10 +228,10 @@ class VirtualAgent:
         if kind == "velocity":
             return sim.velocity_law(p, C[None], np.array([g.k1]))
         if kind == "acceleration":
-            scale = 1.0
-            if self.params is not None and self.params.cost == "weighted":
-                a = self.params.agents[self.index]
-                scale = 2.0 * a.alpha / a.health
+            # g of dH_i/dp_i = g M_i (p_i - C_i) for f_i = a_i ||q - p_i||^2: g = 2 a_i (1 for
+            # the cost 1/2 ||.||^2, 2 alpha_i / h_i weighted); without a scenario, 1
+            scale = (1.0 if self.params is None
+                     else 2.0 * float(self.params.cost_coefficient[self.index]))
             return sim.acceleration_law(p, self.model.velocity(self.batch), C[None],
                                         np.array([M]), np.array([g.k1]), np.array([g.k2]),
                                         np.array([scale]))

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+import sim
+
 from ..runs import LiveRun
 from ._edits import Edit, Edits
 
@@ -81,7 +83,7 @@ class Panel:
             g["speed"] = gui.add_dropdown("speed", SPEEDS, initial_value="1")
             g["message"] = gui.add_markdown("")
         with gui.add_folder("Partition"):
-            g["kind"] = gui.add_dropdown("kind", ("voronoi", "mw", "gv", "gmw"))
+            g["kind"] = gui.add_dropdown("kind", sim.PARTITION_KINDS)
             g["limit"] = gui.add_checkbox("comm range on", False)
             g["comm_range"] = gui.add_slider("comm range (m)", 0.1, 100.0, 0.1, 10.0)
         with gui.add_folder("Density"):

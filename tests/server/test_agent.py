@@ -84,3 +84,34 @@ def test_no_cmd_for_the_watchdog_holds():
     assert g.current(0.0) == ("hold", None)
     g.offer(cmd(0), now=0.0)
     assert g.current(1.0)[0] == "track" and g.current(1.01)[0] == "hold"
+
+
+@pytest.mark.parametrize("kind", ["voronoi", "mw"])  # cost auto: half, then weighted
+def test_the_agents_law_is_the_engines_command(kind):
+    """A vehicle's own law (distributed mode, or steering to a target) gives the command
+    the engine gives the same agent: same law per model, same gradient scale 2 alpha / h
+    under the weighted cost."""
+    import numpy as np
+
+    import sim
+    from server.vehicle import VirtualAgent
+
+    sc = sim.parse_scenario({
+        "field": {"rectangle": [0, 0, 10, 10]},
+        "density": {"peaks": [{"mean": [3, 3], "sigma": 1.5}, {"mean": [7, 6], "sigma": 2}]},
+        "agents": [{"id": "d", "model": "double", "p": [1, 1], "alpha": 2.0, "health": 0.5},
+                   {"id": "s", "model": "single", "p": [8, 2]},
+                   {"id": "u", "model": "unicycle", "p": [5, 8], "yaw": 0.4},
+                   {"id": "q", "model": "quadrotor", "p": [2, 7], "alpha": 0.7}],
+        "gains": {"k1": 2.0, "k2": 0.5}, "partition": {"kind": kind}})
+    params, state, _ = sim.build(sc, 0)
+    assert params.cost == ("weighted" if kind == "mw" else "half")
+    obs = sim.observe(state, params)
+    for i, a in enumerate(params.agents):
+        agent = object.__new__(VirtualAgent)  # no Zenoh session: only the law is used
+        agent.params, agent.index, agent.model, agent.gains = params, i, a.model, a.gains
+        agent.batch = a.model.initial_state(obs.positions[i:i + 1],
+                                            yaw=np.array([sc.agents[i].yaw]))
+        u = agent._law(obs.centroid[i], float(obs.mass[i]))
+        np.testing.assert_allclose(u[0], obs.command[i], rtol=1e-12, atol=1e-12,
+                                   err_msg=a.id)

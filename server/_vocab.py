@@ -1,0 +1,32 @@
+"""The server's own vocabularies, each declared once: a ``Literal`` and the tuple of its
+values, like the engine's (``sim.MODEL_NAMES``, ``sim.PARTITION_KINDS``, ...), which the
+server uses as they are.
+
+Light on purpose (no pydantic, no zenoh): the store and the CLI's parser import it.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Literal, get_args
+
+if TYPE_CHECKING:
+    from sim import ModelName
+
+__all__ = ["AGENT_MODELS", "ENDED_STATUSES", "LIVE_STATUSES", "RUN_STATUSES", "EndedStatus",
+           "LiveStatus", "RunStatus"]
+
+#: a run that still has its engine: it can be started, paused, stepped and edited
+LiveStatus = Literal["created", "running", "paused"]
+LIVE_STATUSES: tuple[LiveStatus, ...] = get_args(LiveStatus)
+#: a run that ended: finished (t_final / stop threshold), stopped by the operator, or
+#: interrupted (the server died while it was live)
+EndedStatus = Literal["finished", "stopped", "interrupted"]
+ENDED_STATUSES: tuple[EndedStatus, ...] = get_args(EndedStatus)
+#: a run's status (REST, WebSocket, Zenoh, the store's ``runs.status`` column)
+RunStatus = Literal[LiveStatus, EndedStatus]
+RUN_STATUSES: tuple[RunStatus, ...] = get_args(RunStatus)
+
+#: the vehicle models ``covcon agent`` / ``covcon swarm`` offer (``--model``): a subset of
+#: ``sim.MODEL_NAMES``, in its order (the Qball-X4 and the feedback-linearised UGV are not
+#: offered)
+AGENT_MODELS: tuple[ModelName, ...] = ("single", "double", "unicycle", "quadrotor")
