@@ -438,19 +438,34 @@ class ZAgentState(_Out):
                                                    "the partition is exact")
 
 
+class ZWorldAgent(_Out):
+    """One agent in ``world``: the fields of the run's state (``AgentOut``) a display needs."""
+
+    id: str
+    p: tuple[float, float] = Field(description="m")
+    z: float = Field(description="m")
+    yaw: float = Field(description="rad")
+    centroid: tuple[float, float] = Field(description="m")
+    mass: float
+    mode: sim.Mode
+    source: sim.AgentSource
+    uncertainty: float = Field(description="median uncertainty radius the others hold, m")
+
+
 class ZWorld(_Out):
-    """``covcon/<fleet>/world`` (about 2 Hz): a run-level snapshot for displays."""
+    """``covcon/<fleet>/world`` (about 2 Hz): a run-level snapshot for displays, from the
+    same state as ``GET /api/runs/{id}/state``."""
 
     run_id: str
     fleet: str
     status: RunStatus
-    t: float
+    t: float = Field(description="run time, s")
     step: int
     H: float | None
-    agents: list[dict[str, Any]]
+    agents: list[ZWorldAgent]
     field: dict[str, Any]
-    peaks: list[dict[str, Any]]
-    search: dict[str, Any] | None = None
+    peaks: list[PeakOut]
+    search: SearchOut | None = None
 
 
 class ZMaps(_Out):

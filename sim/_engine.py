@@ -47,6 +47,7 @@ __all__ = [
     "SimState",
     "add_agent",
     "initial_state",
+    "mw_weights",
     "observe",
     "remove_agent",
     "step",
@@ -465,11 +466,15 @@ def _set_poses(batch: veh.AgentBatch, rows: list[tuple[int, Pose]]) -> veh.Agent
     return replace(batch, **changes)
 
 
-def _weights(params: Params, kind: str) -> np.ndarray | None:
-    if kind not in ("mw", "gmw"):
-        return None
+def mw_weights(params: Params) -> np.ndarray:
+    """The multiplicatively weighted partition's weights ``(N,)``: w_i = 1 / sqrt(alpha_i /
+    h_i) [3.3, 4.9], from each agent's operating cost alpha_i and health h_i."""
     ar = params.arrays
-    return np.sqrt(ar["health"] / ar["alpha"])  # w_i = 1/sqrt(alpha_i/h_i) [3.3, 4.9]
+    return np.sqrt(ar["health"] / ar["alpha"])
+
+
+def _weights(params: Params, kind: str) -> np.ndarray | None:
+    return mw_weights(params) if kind in ("mw", "gmw") else None
 
 
 @dataclass(frozen=True, eq=False)

@@ -386,13 +386,12 @@ class ZenohBridge:
             query.reply_err(json.dumps({"error": "no live run has this fleet"}))
             return
         run = rl.run
-        snap = run.snapshot
-        body = {"run_id": run.id, "fleet": rl.fleet, "seed": run.record["seed"],
-                "status": run.status, "scenario": run.record["scenario"],
-                "ids": [a["id"] for a in snap["agents"]],
-                "positions": [a["p"] for a in snap["agents"]],
-                "hold_timeout": self.hold_timeout}
-        query.reply(query.key_expr, json.dumps(body, separators=(",", ":")))
+        agents = run.state_out.agents
+        reply = S.ZScenario(run_id=run.id, fleet=rl.fleet, seed=run.record["seed"],
+                            status=run.status, scenario=run.record["scenario"],
+                            ids=[a.id for a in agents], positions=[a.p for a in agents],
+                            hold_timeout=self.hold_timeout)
+        query.reply(query.key_expr, reply.model_dump_json())
 
     # --- commands and the watchdog ----------------------------------------------------
     def _cmd_loop(self) -> None:
@@ -436,8 +435,8 @@ class ZenohBridge:
         external = set() if rl.retired else {a.id for a in params.agents if a.external}
         for aid in rl.cmd_pubs.keys() - external - rl.bursts.keys():
             rl.bursts[aid] = _Burst()
-        epoch, snap = run.epoch, run.snapshot
-        z = snap["agents"]
+        epoch, out = run.epoch, run.state_out
+        z = out.agents
         for aid in external | rl.bursts.keys():
             i = params.index[aid]
             a = params.agents[i]
@@ -450,15 +449,14 @@ class ZenohBridge:
                     reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.REAL_TIME)
             seq = rl.cmd_seq.get(aid, -1) + 1
             rl.cmd_seq[aid] = seq
-            alt = float(z[i]["z"]) if i < len(z) and z[i]["id"] == aid else 0.0
+            alt = z[i].z if i < len(z) and z[i].id == aid else 0.0
             c = obs.centroid[i]
-            body = {"seq": seq, "t": time.time(), "step": int(snap["step"]),
-                    "run_t": float(snap["t"]), "epoch": int(epoch),
-                    "mode": a.mode if track and burst is None else "hold",
-                    "target": [float(c[0]), float(c[1]), alt],
-                    "u": [float(x) for x in obs.command[i]], "u_kind": a.model.command,
-                    "v_max": a.v_max}
-            pub.put(json.dumps(body, separators=(",", ":")))
+            cmd = S.ZCmd(seq=seq, t=time.time(), step=out.step, run_t=out.t, epoch=epoch,
+                         mode=a.mode if track and burst is None else "hold",
+                         target=(float(c[0]), float(c[1]), alt),
+                         u=[float(x) for x in obs.command[i]], u_kind=a.model.command,
+                         v_max=a.v_max)
+            pub.put(cmd.model_dump_json())
             self._count("cmds")
             if stalled:
                 self._count("worker_holds")
@@ -538,7 +536,7 @@ class ZenohBridge:
     def _send_states(self, rl: _RunLink, now: float) -> None:
         run = rl.run
         rl.version = run.version
-        snap, obs, params = run.snapshot, run.obs, run.obs_params
+        out, obs, params = run.state_out, run.obs, run.obs_params
         cells = obs.cells
         polys = None
         if cells is not None and cells.polygons is not None:
@@ -548,34 +546,32 @@ class ZenohBridge:
             mail = dict(rl.mail)
         alive = self._alive_in(rl.fleet)
         rl.state_seq += 1
-        for a in snap["agents"]:
-            aid = a["id"]
-            ext = a["source"] == "external"
-            ln = mail.get(aid)
-            poly = polys.get(aid) if polys is not None else None
-            body = {"id": aid, "seq": rl.state_seq, "t": snap["t"], "wall": now,
-                    "p": [*a["p"], a["z"]], "yaw": a["yaw"], "centroid": a["centroid"],
-                    "mass": a["mass"],
-                    "weight": math.sqrt(a["health"] / a["alpha"]),
-                    "radius": a["uncertainty"], "mode": a["mode"], "source": a["source"],
-                    "age": max(0.0, now - ln.t) if ext and ln is not None else None,
-                    "skew": bool(ln.skew) if ln is not None else False,
-                    "alive": (aid in alive) if ext else None,
-                    "cell": None if poly is None else np.round(poly, 4).tolist()}
-            self._pub(rl, f"covcon/{rl.fleet}/agents/{aid}/state").put(
-                json.dumps(body, separators=(",", ":")))
-        self._count("states", len(snap["agents"]))
+        weight = dict(zip([a.id for a in params.agents], sim.mw_weights(params).tolist(),
+                          strict=True))
+        for a in out.agents:
+            ext = a.source == "external"
+            ln = mail.get(a.id)
+            poly = polys.get(a.id) if polys is not None else None
+            msg = S.ZAgentState(
+                id=a.id, seq=rl.state_seq, t=out.t, wall=now, p=(*a.p, a.z), yaw=a.yaw,
+                centroid=a.centroid, mass=a.mass, weight=weight.get(a.id, 1.0),
+                radius=a.uncertainty, mode=a.mode, source=a.source,
+                age=max(0.0, now - ln.t) if ext and ln is not None else None,
+                skew=bool(ln.skew) if ln is not None else False,
+                alive=(a.id in alive) if ext else None,
+                cell=None if poly is None else np.round(poly, 4).tolist())
+            self._pub(rl, f"covcon/{rl.fleet}/agents/{a.id}/state").put(msg.model_dump_json())
+        self._count("states", len(out.agents))
 
     def _send_world(self, rl: _RunLink) -> None:
         run = rl.run
-        snap = run.snapshot
-        body = {"run_id": run.id, "fleet": rl.fleet, "status": snap["status"], "t": snap["t"],
-                "step": snap["step"], "H": snap["H"],
-                "agents": [{k: a[k] for k in ("id", "p", "z", "yaw", "centroid", "mass",
-                                              "mode", "source", "uncertainty")}
-                           for a in snap["agents"]],
-                "field": snap["field"], "peaks": snap["peaks"], "search": snap.get("search")}
-        self._pub(rl, f"covcon/{rl.fleet}/world").put(json.dumps(body, separators=(",", ":")))
+        out = run.state_out
+        world = S.ZWorld(run_id=run.id, fleet=rl.fleet, status=out.status, t=out.t,
+                         step=out.step, H=out.H,
+                         agents=[S.ZWorldAgent.model_validate(a, from_attributes=True)
+                                 for a in out.agents],
+                         field=out.field, peaks=out.peaks, search=out.search)
+        self._pub(rl, f"covcon/{rl.fleet}/world").put(world.model_dump_json())
         layer = getattr(run, "map_layer", None)
         if layer is None:
             return
@@ -584,7 +580,7 @@ class ZenohBridge:
             return
         values, extent = got
         # the maps change only with a search step (their version); their sum never does
-        key = (run.id, (snap.get("search") or {}).get("version"))
+        key = (run.id, None if out.search is None else out.search.version)
         if key == rl.map_version:
             return
         rl.map_version = key

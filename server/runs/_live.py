@@ -15,7 +15,6 @@ thread and its engine's working state; a reset builds them anew.
 from __future__ import annotations
 
 import asyncio
-import json
 import math
 import queue
 import threading
@@ -32,7 +31,9 @@ import numpy as np
 
 import sim
 
+from .. import _schemas as S
 from ..store import LIVE, Store, trajectory_stride
+from ._snapshot import finite, search_out, state_out
 
 __all__ = ["COMMAND_TIMEOUT", "Busy", "Conflict", "FieldError", "LiveRun", "NotFound",
            "RunManager"]
@@ -77,10 +78,6 @@ def new_id() -> str:
     return uuid.uuid4().hex[:12]
 
 
-def _f(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
 class LiveRun:
     """A run with its engine loop. All engine state is touched by the worker thread only."""
 
@@ -107,9 +104,11 @@ class LiveRun:
         #: whose worker makes no progress is seen by how old this gets
         self.last_step_mono = time.monotonic()
         self._build()
-        self.snapshot: dict = self._snapshot(self.obs)
+        #: the newest published state (the one wire model); ``version`` counts them
+        self.state_out: S.StateOut = self._snapshot(self.obs)
         self.version = 0
         self._text: tuple[int, str] | None = None
+        self._dict: tuple[int, dict] | None = None
         self.thread = self._new_thread()
 
     def _new_thread(self) -> threading.Thread:
@@ -158,7 +157,7 @@ class LiveRun:
         """Step 0 of an epoch: stored before anyone can read it."""
         obs = self.obs
         self.store.append_steps(
-            self.id, self.epoch, [(0, obs.t, {m: _f(v) for m, v in self.metrics.items()})],
+            self.id, self.epoch, [(0, obs.t, {m: finite(v) for m, v in self.metrics.items()})],
             [(0, obs.t, self.state.ids, self._traj_rows(obs))], t=obs.t, steps=0,
             snapshot=self.snapshot)
 
@@ -247,7 +246,7 @@ class LiveRun:
             self._set_status("stopped")
         except Exception:  # the store itself failed: stop in memory, the bridge holds
             self.status = "stopped"
-            self._publish({**self.snapshot, "status": "stopped"})
+            self._publish(self.state_out.model_copy(update={"status": "stopped"}))
 
     def _end(self) -> None:
         """The worker leaves: later commands run on their caller's thread, queued ones now;
@@ -332,8 +331,9 @@ class LiveRun:
     def _pace_fields(self) -> dict[str, Any]:
         """The snapshot's pace: asked and achieved speed, lag, steps left to take."""
         achieved, lag = self._pace()
-        return {"speed": self.speed, "achieved_speed": None if achieved is None else _f(achieved),
-                "lag_s": _f(lag) or 0.0,
+        return {"speed": self.speed,
+                "achieved_speed": None if achieved is None else finite(achieved),
+                "lag_s": finite(lag) or 0.0,
                 "stepping": 0 if self._stepping is None else self._stepping.left}
 
     def _pace(self) -> tuple[float | None, float]:
@@ -389,16 +389,16 @@ class LiveRun:
             return
         metrics, traj = [], []
         for k, obs, _, rows, mets in batch:
-            metrics.append((k, obs.t, {m: _f(v) for m, v in mets.items()}))
+            metrics.append((k, obs.t, {m: finite(v) for m, v in mets.items()}))
             if k % self.stride == 0:
                 traj.append((k, obs.t, self.state.ids, rows))
         k, obs, done, rows, _ = batch[-1]
         if k % self.stride != 0:  # the newest state is always stored: it gets published
             traj.append((k, obs.t, self.state.ids, rows))
-        snap = self._snapshot(obs)
-        self.store.append_steps(self.id, self.epoch, metrics, traj, t=snap["t"],
-                                steps=snap["step"], snapshot=snap if done else None)
-        self._publish(snap)
+        out = self._snapshot(obs)  # stored before it is published: readers never get ahead
+        self.store.append_steps(self.id, self.epoch, metrics, traj, t=out.t, steps=out.step,
+                                snapshot=out.model_dump(mode="json") if done else None)
+        self._publish(out)
         if done:
             self._set_status("finished")
 
@@ -407,80 +407,42 @@ class LiveRun:
         return np.column_stack([obs.positions, s.altitudes, s.headings, s.velocities])
 
     def snapshot_text(self) -> tuple[int, str]:
-        """``(version, JSON text)`` of the latest snapshot, encoded once per version."""
-        cached = self._text
-        version, snap = self.version, self.snapshot
-        if cached is not None and cached[0] == version:
-            return cached
-        self._text = (version, json.dumps(snap, separators=(",", ":")))
-        return self._text
+        """``(version, JSON text)`` of the newest state, encoded once per version."""
+        cached, version, out = self._text, self.version, self.state_out
+        if cached is None or cached[0] != version:
+            cached = self._text = (version, out.model_dump_json())
+        return cached
 
-    def _publish(self, snap: dict) -> None:
-        self.snapshot = snap
+    @property
+    def snapshot(self) -> dict:
+        """The newest state as JSON-ready data (built once per version)."""
+        cached, version, out = self._dict, self.version, self.state_out
+        if cached is None or cached[0] != version:
+            cached = self._dict = (version, out.model_dump(mode="json"))
+        return cached[1]
+
+    def _publish(self, out: S.StateOut) -> None:
+        self.state_out = out
         self.version += 1
 
     def _set_status(self, status: str) -> None:
         self.status = status
-        self._publish({**self.snapshot, "status": status, **self._pace_fields()})
+        self._publish(self.state_out.model_copy(
+            update={"status": status, **self._pace_fields()}))
         self.store.update_run(self.id, status=status, snapshot=self.snapshot)
 
     def _event(self, source: str, kind: str, body: dict, t: float | None = None) -> None:
         self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body)
 
     # --- snapshot ------------------------------------------------------------------------
-    def _snapshot(self, obs: sim.Observation) -> dict:
-        params, state = self.params, self.state
-        n = len(params.agents)
-        z, yaw, v = state.altitudes, state.headings, state.velocities
-        # the radius most agents hold for each agent (0 for fresh ones, v_max * age for stale)
-        unc = np.zeros(n) if obs.radius is None else np.median(obs.radius, axis=0)
-        agents = []
-        for i, a in enumerate(params.agents):
-            g = a.gains
-            agents.append({
-                "id": a.id, "model": a.model.name, "p": obs.positions[i].tolist(),
-                "z": float(z[i]), "yaw": float(yaw[i]), "v": v[i].tolist(),
-                "centroid": obs.centroid[i].tolist(), "mass": float(obs.mass[i]),
-                "alpha": a.alpha, "health": a.health, "delay": a.delay, "faulty": a.faulty,
-                "source": "external" if a.external else "simulated", "mode": a.mode,
-                "last_seen": self.last_seen.get(a.id), "body_radius": a.body_radius,
-                "uncertainty": float(unc[i]), "command": obs.command[i].tolist(),
-                "gains": {"k1": g.k1, "k2": g.k2, "kv": g.kv, "kw": g.kw, "nav": g.nav}})
-        dens = params.density
-        peaks = []
-        if isinstance(dens, sim.GaussianMixture) and not self.is_mission:
-            peaks = [{"mean": list(m), "sigma": float(s), "weight": float(w)}
-                     for m, s, w in zip(dens.means, dens.sigma_k, dens.weight_k, strict=True)]
-        links = [{"source": s, "target": t, "delay": d} for (s, t), d in params.links]
-        m = {k: _f(val) for k, val in self.metrics.items()}
-        return {
-            "run_id": self.id, "status": self.status, "t": float(obs.t),
-            "step": int(state.k), "H": m.get("H"),
-            "neutral_mass": m.get("neutral_mass"), "metrics": m, "agents": agents,
-            "peaks": peaks, "links": links,
-            "partition": {"kind": params.kind, "comm_range": params.comm_range,
-                          "limited": params.limited, "uncertainty": params.uncertainty},
-            "field": {"polygon": [list(p) for p in params.field.polygon],
-                      "obstacles": [[list(p) for p in ob] for ob in params.field.obstacles]},
-            "search": self._search_snapshot(), **self._pace_fields(),
-        }
-
-    def _search_snapshot(self) -> dict | None:
-        """A mission's search vehicles (with their look-ahead paths once searching), the
-        targets (the truth, for the operator) and what has been found."""
-        view = None if self.runner is None else self.runner.search_view()
-        if view is None:
-            return None
-        plans = view.plans
-        return {
-            "vehicles": [{"id": f"u{v + 1}", "p": view.positions[v].tolist(),
-                          "yaw": float(view.headings[v]),
-                          "plan": [] if plans is None else plans[v].tolist()}
-                         for v in range(len(view.positions))],
-            "detected": view.found.tolist(), "targets": view.targets.tolist(),
-            "regions": view.regions.tolist(), "version": view.version,
-            "versions": view.versions.tolist(), "started": view.started,
-        }
+    def _snapshot(self, obs: sim.Observation) -> S.StateOut:
+        """The run's wire state now, observed as ``obs``."""
+        runner = self.runner
+        return state_out(run_id=self.id, status=self.status, params=self.params,
+                         state=self.state, obs=obs, metrics=self.metrics,
+                         last_seen=self.last_seen, peaks=not self.is_mission,
+                         search=None if runner is None else search_out(runner.search_view()),
+                         pace=self._pace_fields())
 
     def apply(self, params: sim.Params, source: str, kind: str, body: dict) -> dict:
         """Swap in edited params (on the worker) only once the engine accepts them, then
@@ -499,10 +461,9 @@ class LiveRun:
         return self.refresh_snapshot()
 
     def refresh_snapshot(self) -> dict:
-        """Publish the state as now observed."""
-        snap = self._snapshot(self.obs)
-        self._publish(snap)
-        return snap
+        """Publish the state as now observed; returns it as JSON-ready data."""
+        self._publish(self._snapshot(self.obs))
+        return self.snapshot
 
     # --- operator commands (run on the worker via submit) -----------------------------------
     def cmd_start(self, source: str = "rest") -> None:
@@ -570,7 +531,7 @@ class LiveRun:
         self.record["speed"] = self.speed
         self.store.update_run(self.id, speed=str(self.speed))
         self._restart_pace()
-        self._publish({**self.snapshot, **self._pace_fields()})
+        self._publish(self.state_out.model_copy(update=self._pace_fields()))
         self._event(source, "speed", {"speed": self.speed})
 
     def _require_live(self) -> None:
@@ -717,9 +678,8 @@ class RunManager:
             raise NotFound(f"unknown run {rid!r}")
         run = self.live.get(rid)
         if run is not None:
-            row["status"] = run.status
-            snap = run.snapshot
-            row["t"], row["steps"] = snap["t"], snap["step"]
+            out = run.state_out
+            row["status"], row["t"], row["steps"] = run.status, out.t, out.step
         return row
 
     def close(self, status: str = "stopped") -> None:

@@ -249,6 +249,7 @@ class VirtualAgent:
             peers = dict(self.peers)
         hold_timeout = float(self.reply.get("hold_timeout", 2.0))
         pos, rad, wts, own = [], [], [], -1
+        w_all = sim.mw_weights(params)  # w = sqrt(h / alpha) [3.3, 4.9]
         for j, aid in enumerate(ids):
             a = params.agents[params.index[aid]]
             if aid == self.id:
@@ -270,7 +271,7 @@ class VirtualAgent:
                     p = peer.p
                 pos.append(p)
                 rad.append(a.v_max * age)
-            wts.append(math.sqrt(a.health / a.alpha))
+            wts.append(w_all[params.index[aid]])
         kind = params.kind
         if not params.uncertainty:
             kind = {"gv": "voronoi", "gmw": "mw"}.get(kind, kind)

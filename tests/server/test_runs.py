@@ -204,3 +204,20 @@ def test_speed_is_set_over_rest_and_recorded(client):
     events = client.get(f"/api/runs/{rid}/events").json()
     assert [(e["kind"], e["body"]["speed"]) for e in events] == [("speed", 4.0),
                                                                ("speed", "max")]
+
+
+def test_rest_the_stream_and_the_store_carry_one_typed_state(client):
+    from server import _schemas as S
+
+    rid = client.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+    client.post(f"/api/runs/{rid}/step", json={"steps": 3})
+    rest = client.get(f"/api/runs/{rid}/state").json()
+    with client.websocket_connect(f"/api/runs/{rid}/stream") as ws:
+        assert ws.receive_json() == rest
+    run = client.app.state.covcon.runs.live[rid]
+    assert isinstance(run.state_out, S.StateOut)
+    assert S.StateOut.model_validate(rest) == run.state_out
+    assert run.snapshot == rest and run.snapshot_text()[1] == run.state_out.model_dump_json()
+    client.post(f"/api/runs/{rid}/stop")
+    stored = client.app.state.covcon.store.run(rid)["snapshot"]
+    assert S.StateOut.model_validate(stored).status == "stopped"

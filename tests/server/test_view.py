@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from server import _schemas as S
 from server.api import create_app
 
 from .conftest import SMALL, free_port, settings, wait_for
@@ -204,11 +205,13 @@ def test_search_layers_follow_the_chapter_6_snapshot(app):
     values = np.zeros((20, 20))
     values[5, 15] = 1.0
     run.map_layer = lambda: (values, (0.0, 0.0, 10.0, 10.0))
-    run.snapshot = {**run.snapshot, "search": {
+    search = S.SearchOut.model_validate({
         "vehicles": [{"id": "u1", "p": [1, 1], "yaw": 0.5, "plan": [[1, 1], [2, 2], [3, 3]]},
                      {"id": "u2", "p": [9, 1], "yaw": 2.0, "plan": [[9, 1], [8, 2]]}],
         "detected": [True, False], "targets": [[2, 8], [8, 8]],
-        "regions": [[1, 7, 3, 9], [7, 7, 9, 9]], "version": 1}}
+        "regions": [[1, 7, 3, 9], [7, 7, 9, 9]], "version": 1, "versions": [1, 1, 1, 1],
+        "started": True})
+    run.state_out = run.state_out.model_copy(update={"search": search})
     run.version += 1
     drawn(view, rid, client)
     n = view.nodes
