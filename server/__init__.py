@@ -8,5 +8,5 @@
 - ``server.bridge``: the Zenoh bridge of the live runs, its key-space doc, ROS 2 (experimental).
 - ``server.vehicle``: the vehicle side, ``covcon agent`` (a client of the console).
 - ``server._schemas``: the one wire schema (REST, WebSocket and Zenoh payloads);
-  ``server._settings``: what ``covcon serve`` can be told.
+  ``server._vocab``: run statuses; ``server._settings``: what ``covcon serve`` can be told.
 """

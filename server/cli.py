@@ -14,6 +14,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -23,14 +24,14 @@ from ._vocab import AGENT_MODELS
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse's default prints usage; keep one line
+    def error(self, message: str) -> NoReturn:  # argparse's default prints usage; keep one line
         self.exit(2, f"covcon: error: {message}\n")
 
 
 def _demo(args: argparse.Namespace) -> int:
     """Partition a random team on the default field and print a table of its cells."""
     field = sim.Field.rectangle(0.0, 0.0, 10.0, 10.0)
-    density = sim.GaussianMixture([(2.0, 2.0), (8.0, 8.0)], sigma=1.0)
+    density = sim.GaussianMixture(((2.0, 2.0), (8.0, 8.0)), sigma=1.0)
     rng = np.random.default_rng(args.seed)
     p = rng.uniform(0.5, 9.5, size=(args.n, 2))
     kw: dict = {}
@@ -309,6 +310,7 @@ def _swarm(args: argparse.Namespace) -> int:
             cmd += ["--duration", str(args.duration)]
         procs.append(subprocess.Popen(cmd, env={**os.environ, "NUMBA_NUM_THREADS": "1"}))
     print(f"covcon swarm: {len(procs)} agents on covcon/{args.fleet}", flush=True)
+    stopping = False  # (bound before the handler is installed: a SIGTERM is never lost)
 
     def stop(*_: object) -> None:
         nonlocal stopping
@@ -317,7 +319,6 @@ def _swarm(args: argparse.Namespace) -> int:
             if p.poll() is None:
                 p.terminate()
     signal.signal(signal.SIGTERM, stop)
-    stopping = False
     deadline = [math.inf]
 
     def reap() -> list[int]:

@@ -28,19 +28,63 @@ __all__ = ["AppState", "Auth", "Ctx", "live_run", "load_preset", "submit"]
 T = TypeVar("T")
 
 
+class NotStarted(RuntimeError):
+    """The app's store or a manager was asked for before the lifespan opened it."""
+
+
 class AppState:
     """What the routes share; one per app (``app.state.covcon``), filled in by the
-    lifespan."""
+    lifespan.
+
+    ``store``, ``runs`` and ``sweeps`` are opened by the lifespan before any request is
+    served, so they are read as plain (never None) attributes; reading one before that
+    raises :class:`NotStarted`. ``view`` and ``zenoh`` are optional by design (``None``
+    when switched off)."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
-        self.store: Store | None = None
-        self.runs: RunManager | None = None
-        self.sweeps: SweepManager | None = None
+        self._store: Store | None = None
+        self._runs: RunManager | None = None
+        self._sweeps: SweepManager | None = None
         self.api_url = f"http://{settings.host}:{settings.port}"
         self.viser_url: str | None = None
         self.view: View | None = None  # while the 3D view runs
         self.zenoh: ZenohBridge | None = None  # when enabled
+
+    @property
+    def started(self) -> bool:
+        """Whether the lifespan has opened the store and the run manager."""
+        return self._runs is not None
+
+    @property
+    def store(self) -> Store:
+        return _opened(self._store, "store")
+
+    @store.setter
+    def store(self, store: Store) -> None:
+        self._store = store
+
+    @property
+    def runs(self) -> RunManager:
+        return _opened(self._runs, "run manager")
+
+    @runs.setter
+    def runs(self, runs: RunManager) -> None:
+        self._runs = runs
+
+    @property
+    def sweeps(self) -> SweepManager:
+        return _opened(self._sweeps, "sweep manager")
+
+    @sweeps.setter
+    def sweeps(self, sweeps: SweepManager) -> None:
+        self._sweeps = sweeps
+
+
+def _opened(obj: T | None, what: str) -> T:
+    if obj is None:
+        raise NotStarted(f"the {what} is not open (the app's lifespan has not started)")
+    return obj
 
 
 def _ctx(conn: HTTPConnection) -> AppState:

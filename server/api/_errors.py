@@ -20,8 +20,13 @@ def invalid(loc: tuple[str | int, ...], msg: str) -> RequestValidationError:
     return RequestValidationError([{"loc": loc, "msg": msg, "type": "value_error"}])
 
 
-async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-    """422 naming each field; the offending input is echoed only when JSON can hold it."""
+async def validation_error(request: Request, exc: Exception) -> JSONResponse:
+    """422 naming each field; the offending input is echoed only when JSON can hold it.
+
+    Registered for :class:`RequestValidationError` only; typed ``Exception`` because that
+    is what Starlette's handler type takes."""
+    if not isinstance(exc, RequestValidationError):
+        raise exc
     detail = []
     for err in exc.errors():
         item: dict[str, Any] = {"type": err.get("type", "value_error"),

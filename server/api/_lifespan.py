@@ -9,6 +9,7 @@ import asyncio
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
 from functools import partial
+from typing import TYPE_CHECKING
 
 from fastapi import FastAPI
 
@@ -17,6 +18,9 @@ import sim
 from ..runs import RunManager, SweepManager
 from ..store import DbLock, Store
 from ._deps import AppState
+
+if TYPE_CHECKING:
+    from ..view import View
 
 __all__ = ["lifespan"]
 
@@ -55,18 +59,19 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
         if ctx.settings.viser:
             from ..view import View
 
-            ctx.view = await asyncio.to_thread(
+            view = await asyncio.to_thread(
                 lambda: View(ctx.runs, port=ctx.settings.viser_port).start())
-            stack.push_async_callback(_close_view, ctx)
-            ctx.viser_url = ctx.view.url  # the port Viser really took
+            ctx.view = view
+            stack.push_async_callback(_close_view, ctx, view)
+            ctx.viser_url = view.url  # the port Viser really took
             print(f"CovCon 3D view: {ctx.viser_url}/", flush=True)
         ctx.sweeps = SweepManager(ctx.store, ctx.settings.max_sweeps)
         stack.push_async_callback(asyncio.to_thread, ctx.sweeps.close)
         yield
 
 
-async def _close_view(ctx: AppState) -> None:
-    await asyncio.to_thread(ctx.view.close)
+async def _close_view(ctx: AppState, view: View) -> None:
+    await asyncio.to_thread(view.close)
     ctx.view, ctx.viser_url = None, None
 
 
@@ -77,9 +82,9 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     # (DatabaseInUse). `covcon serve` takes the lock before uvicorn starts and hands it
     # over as app.state.db_lock; an app started otherwise (TestClient) takes its own.
     ctx: AppState = app.state.covcon
-    lock = getattr(app.state, "db_lock", None)
+    lock: DbLock | None = getattr(app.state, "db_lock", None)
     own_lock = lock is None
-    if own_lock:
+    if lock is None:
         lock = DbLock(ctx.settings.db).acquire()
     try:
         async with _serving(ctx):

@@ -210,6 +210,12 @@ class ZenohBridge:
             self.session.close()
             self.session = None
 
+    def _open_session(self) -> zenoh.Session:
+        """The session, between :meth:`start` and the end of :meth:`close`."""
+        if self.session is None:
+            raise RuntimeError("the Zenoh bridge is not started (or is closed)")
+        return self.session
+
     def endpoints(self) -> list[str]:
         cfg = json.loads(str(self.config))
         return list((cfg.get("listen") or {}).get("endpoints") or [])
@@ -443,7 +449,7 @@ class ZenohBridge:
             burst = rl.bursts.get(aid)
             pub = rl.cmd_pubs.get(aid)
             if pub is None:
-                pub = rl.cmd_pubs[aid] = self.session.declare_publisher(
+                pub = rl.cmd_pubs[aid] = self._open_session().declare_publisher(
                     f"covcon/{rl.fleet}/agents/{aid}/cmd",
                     congestion_control=zenoh.CongestionControl.BLOCK,
                     reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.REAL_TIME)
@@ -528,7 +534,7 @@ class ZenohBridge:
     def _pub(self, rl: _RunLink, key: str) -> Any:
         pub = rl.state_pubs.get(key)
         if pub is None:
-            pub = rl.state_pubs[key] = self.session.declare_publisher(
+            pub = rl.state_pubs[key] = self._open_session().declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.DROP,
                 reliability=zenoh.Reliability.BEST_EFFORT, priority=zenoh.Priority.DATA)
         return pub

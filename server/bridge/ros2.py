@@ -21,6 +21,7 @@ import time
 from typing import Any
 
 from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.stores.ros2_humble import geometry_msgs__msg__PoseStamped as PoseStamped
 
 __all__ = ["POSE_TYPE", "Ros2PoseBridge", "decode_pose", "encode_pose", "topic_key"]
 
@@ -61,6 +62,8 @@ def encode_pose(x: float, y: float, z: float, yaw: float, t: float,
 def decode_pose(data: bytes) -> dict[str, Any]:
     """A PoseStamped's CDR bytes as a CovCon pose body (without ``seq``)."""
     msg = _TS.deserialize_cdr(data, POSE_TYPE)
+    if not isinstance(msg, PoseStamped):  # the typestore's class for POSE_TYPE
+        raise TypeError(f"expected a {POSE_TYPE}, got {type(msg).__name__}")
     p, q = msg.pose.position, msg.pose.orientation
     yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
     return {"t": msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
@@ -100,7 +103,8 @@ class Ros2PoseBridge:
     def _to_ros(self, aid: str, sample: Any) -> None:
         try:
             m = json.loads(sample.payload.to_bytes())
-            data = encode_pose(*m["p"][:3], m.get("yaw", 0.0), m.get("t", time.time()))
+            x, y, z = m["p"][:3]
+            data = encode_pose(x, y, z, m.get("yaw", 0.0), m.get("t", time.time()))
         except (ValueError, KeyError, TypeError):
             return
         self._pubs[aid].put(data)

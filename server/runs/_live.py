@@ -74,12 +74,19 @@ class _Stepping:
     done: Future = field(default_factory=Future)
 
 
+#: one engine step, as :meth:`LiveRun._advance` returns it: step k, the observation, whether
+#: the run is done, the trajectory rows and the metrics
+_Step = tuple[int, sim.Observation, bool, np.ndarray, dict[str, float]]
+
+
 def new_id() -> str:
     return uuid.uuid4().hex[:12]
 
 
 class LiveRun:
     """A run with its engine loop. All engine state is touched by the worker thread only."""
+
+    _next_tick: float  # monotonic s of the next paced step (set by _restart_pace)
 
     def __init__(self, record: dict, scenario: sim.Scenario, store: Store,
                  threads: int = 1) -> None:
@@ -229,7 +236,9 @@ class LiveRun:
         import numba
 
         # Thread-local in numba: this run's kernels use this many cores.
-        numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+        # numba.config fills its settings into globals() at import, so mypy cannot see them
+        numba.set_num_threads(min(self.threads,
+                                  numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
         try:
             while not self._closing and self.status in LIVE:
                 try:
@@ -283,13 +292,13 @@ class LiveRun:
             else:
                 self._serve(until=time.monotonic() + 0.5)
 
-    def _batch(self, paced: bool, limit: int | None = None) -> list:
+    def _batch(self, paced: bool, limit: int | None = None) -> list[_Step]:
         """Steps for at most ``CHUNK_S`` of engine work (at least one step; paced: only the
         steps due by now; at most ``limit``), ending early at t_final or when a command is
         queued."""
         end = time.monotonic() + CHUNK_S
         period = self.params.dt / float(self.speed) if paced else 0.0
-        batch: list = []
+        batch: list[_Step] = []
         while True:
             batch.append(self._advance())
             self._next_tick += period
@@ -369,7 +378,7 @@ class LiveRun:
         if st is not None and not st.done.done():
             st.done.set_result(st.taken)
 
-    def _advance(self) -> tuple:
+    def _advance(self) -> _Step:
         """One engine step (scheduled events first); returns what to store and publish."""
         runner = self.runner
         assert runner is not None
@@ -383,7 +392,7 @@ class LiveRun:
         obs = self._observe()
         return self.state.k, obs, runner.done, self._traj_rows(obs), self.metrics
 
-    def _commit(self, batch: list) -> None:
+    def _commit(self, batch: list[_Step]) -> None:
         """Store a batch of steps in one transaction, then publish the newest."""
         if not batch:
             return

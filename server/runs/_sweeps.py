@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import sim
 
 from ..store import Store
-from ._live import Conflict, new_id
+from ._live import Conflict, NotFound, new_id
 
 __all__ = ["SweepManager"]
 
@@ -128,6 +128,14 @@ class SweepManager:
         return {"id": row["id"], "preset": row["preset"], "status": row["status"],
                 "total": row["total"], "done": row["done"], "progress": row["done"] / total,
                 "results": row["results"] or [], "mean": row["mean"], "error": row["error"]}
+
+    def record(self, sid: str) -> dict:
+        """:meth:`get` for a sweep that must exist (one just started, or listed by the
+        store); :class:`NotFound` otherwise."""
+        out = self.get(sid)
+        if out is None:
+            raise NotFound(f"unknown sweep {sid!r}")
+        return out
 
     def close(self, wait: float = 30.0) -> None:
         """Shutting down: cancel every queued and running sweep (``cancelled``, error "the

@@ -309,8 +309,8 @@ class Store:
             return cur.rowcount
 
     # --- per-step data ---------------------------------------------------------------------
-    def append_steps(self, rid: str, epoch: int, metrics: list[tuple[int, float, dict]],
-                     trajectory: list[tuple[int, float, Sequence[str], np.ndarray]],
+    def append_steps(self, rid: str, epoch: int, metrics: Sequence[tuple[int, float, dict]],
+                     trajectory: Sequence[tuple[int, float, Sequence[str], np.ndarray]],
                      t: float, steps: int, snapshot: dict | None = None) -> None:
         """One transaction: metrics rows, trajectory rows and the run's progress."""
         stmts: list[tuple[str, Sequence[Any]]] = [

@@ -19,6 +19,7 @@ import json
 import math
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -105,6 +106,10 @@ class CmdGate:
             if cmd.mode == "track" and now - self.advanced > self.watchdog:
                 return "hold", cmd
             return cmd.mode, cmd
+
+
+#: without uncertainty the guaranteed partitions are the plain ones [4.3, 4.9]
+_CERTAIN: dict[sim.PartitionKind, sim.PartitionKind] = {"gv": "voronoi", "gmw": "mw"}
 
 
 @dataclass
@@ -248,7 +253,11 @@ class VirtualAgent:
         with self._lock:
             peers = dict(self.peers)
         hold_timeout = float(self.reply.get("hold_timeout", 2.0))
-        pos, rad, wts, own = [], [], [], -1
+        # planar positions: this agent's (an array), a peer's (a pose), the start (JSON)
+        pos: list[Sequence[float] | np.ndarray] = []
+        rad: list[float] = []
+        wts: list[float] = []
+        own = -1
         w_all = sim.mw_weights(params)  # w = sqrt(h / alpha) [3.3, 4.9]
         for j, aid in enumerate(ids):
             a = params.agents[params.index[aid]]
@@ -274,7 +283,7 @@ class VirtualAgent:
             wts.append(w_all[params.index[aid]])
         kind = params.kind
         if not params.uncertainty:
-            kind = {"gv": "voronoi", "gmw": "mw"}.get(kind, kind)
+            kind = _CERTAIN.get(kind, kind)
         pts = np.array(pos, dtype=float)
         ok = params.field.contains(pts)
         ok[own] = True

@@ -200,8 +200,8 @@ def prism(polygon: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
     faces = []
     for t in tris:
         c = np.asarray(t.exterior.coords)[:3]
-        ids = [index.get(tuple(p)) for p in c]
-        if None in ids:
+        ids = [i for i in (index.get(tuple(p)) for p in c) if i is not None]
+        if len(ids) != 3:  # a corner that is not one of the polygon's vertices
             continue
         a, b, cc = ids
         u, w = poly[b] - poly[a], poly[cc] - poly[a]

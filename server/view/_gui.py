@@ -145,17 +145,27 @@ class Panel:
         on("pause", lambda: self._edit(lambda r: r.cmd_pause(source="viser")))
         on("step", lambda: self._edit(lambda r: r.cmd_step(1)))
         on("reset", lambda: self._edit(lambda r: r.cmd_reset(source="viser")))
-        on("speed", lambda: self._edit(lambda r, v=g["speed"].value: r.cmd_speed(
-            v if v == "max" else float(v), source="viser")))
-        on("kind", lambda: self._edit(lambda r, v=g["kind"].value: r.cmd_partition(
-            {"kind": v}, source="viser")))
+
+        def speed() -> None:
+            v = g["speed"].value  # read now, applied on the run's worker
+            self._edit(lambda r: r.cmd_speed(v if v == "max" else float(v), source="viser"))
+        on("speed", speed)
+
+        def kind() -> None:
+            v = g["kind"].value
+            self._edit(lambda r: r.cmd_partition({"kind": v}, source="viser"))
+        on("kind", kind)
 
         def comm() -> None:
             body = ({"comm_range": float(g["comm_range"].value)} if g["limit"].value
                     else {"clear_comm_range": True})
             self._edit(lambda r: r.cmd_partition(body, source="viser"))
         on("limit", comm)
-        on("comm_range", lambda: g["limit"].value and comm())
+
+        def comm_range() -> None:
+            if g["limit"].value:
+                comm()
+        on("comm_range", comm_range)
 
         def peak(key: str) -> Callable[[], None]:
             def change(peaks: list[dict]) -> list[dict]:

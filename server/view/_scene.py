@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,9 @@ from ._edits import Edits
 
 __all__ = ["Scene"]
 
-UAV_MODELS = {"quadrotor", "qball"}
+#: models drawn as UAVs: the engine's rotorcraft (the others drive on the ground)
+UAV_MODELS = frozenset(m for m in sim.MODEL_NAMES
+                       if isinstance(sim.make_model(m), sim.Quadrotor | sim.QballX4))
 CELL_PIXELS = 192  # label raster down-sampled to this many pixels along its longer side
 DENSITY_PIXELS = 128
 TRAIL_SAMPLES = 60
@@ -137,12 +140,12 @@ class Scene:
             f"/{name}", img, w, h, format="png", position=pos), image=img, position=pos)
 
     def _labels(self, prefix: str, items: list[tuple[str, np.ndarray]]) -> None:
-        for k, (text, pos) in enumerate(items):
+        for k, (text, at) in enumerate(items):
             name = f"{prefix}{k}"
-            pos = tuple(float(x) for x in pos)
-            self._put(name, lambda text=text, pos=pos, name=name: self.server.scene.add_label(
-                f"/{name}", text, position=pos, font_screen_scale=0.7), text=text,
-                position=pos)
+            pos = tuple(float(x) for x in at)
+            self._put(name, partial(self.server.scene.add_label, f"/{name}", text,
+                                    position=pos, font_screen_scale=0.7),
+                      text=text, position=pos)
         self._drop_from(prefix, len(items))
 
     def _drop_from(self, prefix: str, k: int) -> None:
@@ -199,6 +202,7 @@ class Scene:
             for k in range(self._cell_count):
                 self._drop(f"cells/{k}")
             self._cell_count = 0
+            assert c.labels is not None and c.grid is not None  # the raster method sets both
             lab, extent, pixel = geo.downsample(c.labels, c.grid, CELL_PIXELS)
             owner = geo.owners(lab, active)
             self.cell_owner = owner
@@ -225,10 +229,10 @@ class Scene:
             if self._glyph_kinds is not None and self._glyph_kinds[kind] != int(sel.sum()):
                 self._drop(name)  # the team changed size: a new batch
             v, f = geo.glyph(kind, 0.025 * self.size)
-            self._put(name, lambda v=v, f=f, pos=pos, wxyz=wxyz, c=col[sel], name=name:
-                      self.server.scene.add_batched_meshes_simple(
-                          f"/{name}", v, f, batched_wxyzs=wxyz, batched_positions=pos,
-                          batched_colors=c, lod="off"),
+            self._put(name, partial(self.server.scene.add_batched_meshes_simple,
+                                    f"/{name}", v, f, batched_wxyzs=wxyz,
+                                    batched_positions=pos, batched_colors=col[sel],
+                                    lod="off"),
                       batched_positions=pos, batched_wxyzs=wxyz, batched_colors=col[sel])
         self._glyph_kinds = {k: int((kinds == k).sum()) for k in ("uav", "ugv")}
         c3 = np.array([[*a["centroid"], 0.0] for a in agents], dtype=float).reshape(-1, 3)

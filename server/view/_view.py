@@ -130,7 +130,8 @@ class View:
                 return run
         runs = list(live.values())
         active = [r for r in runs if r.status in LIVE_STATUSES]
-        return (active or runs or [None])[-1]
+        pool = active or runs
+        return pool[-1] if pool else None
 
     def _show_runs(self) -> None:
         """Offer the live runs (and the followed one) in the panel's run dropdown."""

@@ -38,6 +38,7 @@ async def create_run(body: S.RunCreate, ctx: Ctx) -> dict[str, Any]:
             raise HTTPException(404, f"unknown scenario {body.scenario_id!r}")
         sc = sim.parse_scenario(row["body"])
     else:
+        assert body.scenario is not None  # RunCreate._one_source: exactly one source
         sc = body.scenario
     try:
         run = await asyncio.to_thread(
@@ -136,8 +137,8 @@ async def cells(run_id: str, ctx: Ctx,
     out: dict[str, Any] = {"kind": c.kind, "method": c.method, "agents": active}
     if c.polygons is not None:
         out["polygons"] = [p.tolist() for p in c.polygons]
-    if c.labels is not None:
-        g = c.grid
+    g = c.grid
+    if c.labels is not None and g is not None:  # the raster method sets both
         step = max(1, -(-max(g.nx, g.ny) // max_pixels))
         lab = c.labels[step // 2::step, step // 2::step]
         out["labels"] = lab.tolist()
@@ -286,7 +287,7 @@ async def events(run_id: str, ctx: Ctx, response: Response, since_seq: SinceSeq 
 @router.websocket("/runs/{run_id}/stream")
 async def stream(ws: WebSocket, run_id: str, ctx: Ctx) -> None:
     """The run's state as JSON text frames, latest value wins for each client."""
-    run = ctx.runs.live.get(run_id) if ctx.runs else None
+    run = ctx.runs.live.get(run_id) if ctx.started else None
     if run is None:
         await ws.close(code=4404, reason="unknown or stored-only run")
         return

@@ -41,9 +41,9 @@ async def create_scenario(body: S.ScenarioUpload, ctx: Ctx) -> dict[str, Any]:
     if body.scenario is not None:
         sc = body.scenario
     else:
+        assert body.content is not None  # ScenarioUpload._one: exactly one of the two
         try:
-            data = sim.parse_scenario_text(body.content, f"upload.{body.format}")
-            sc = sim.parse_scenario(data)
+            sc = sim.parse_scenario_text(body.content, f"upload.{body.format}")
         except sim.ScenarioError as exc:
             raise invalid(("body", "content"), str(exc)) from None
     try:
@@ -55,6 +55,7 @@ async def create_scenario(body: S.ScenarioUpload, ctx: Ctx) -> dict[str, Any]:
     name = body.name or sc.name
     ctx.store.add_scenario(sid, name, data)
     row = ctx.store.scenario(sid)
+    assert row is not None  # just added
     return {"id": sid, "name": name, "created": row["created"], "scenario": data}
 
 

@@ -30,13 +30,17 @@ async def create_sweep(body: S.SweepCreate, ctx: Ctx) -> dict[str, Any]:
         sc = sc.with_overrides(body.overrides) if body.overrides else sc
     except sim.ScenarioError as exc:
         raise invalid(("body", "overrides"), str(exc)) from None
-    seeds = body.seeds if body.seeds is not None else list(range(body.count))
+    if body.seeds is not None:
+        seeds = body.seeds
+    else:
+        assert body.count is not None  # SweepCreate._seeds: exactly one of seeds, count
+        seeds = list(range(body.count))
     try:
         sid = ctx.sweeps.start(body.preset, sc, seeds, body.t_final, body.jobs,
                                body.model_dump(mode="json"))
     except Conflict as exc:  # the server is shutting down
         raise HTTPException(409, str(exc)) from None
-    return ctx.sweeps.get(sid)
+    return ctx.sweeps.record(sid)
 
 
 @router.get("/sweeps/{sweep_id}", response_model=S.SweepOut, operation_id="get_sweep")
@@ -63,4 +67,4 @@ async def cancel_sweep(sweep_id: str, ctx: Ctx) -> dict[str, Any]:
 
 @router.get("/sweeps", response_model=list[S.SweepOut], operation_id="list_sweeps")
 async def list_sweeps(ctx: Ctx) -> list[dict[str, Any]]:
-    return [ctx.sweeps.get(s["id"]) for s in ctx.store.sweeps()]
+    return [ctx.sweeps.record(s["id"]) for s in ctx.store.sweeps()]
