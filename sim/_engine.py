@@ -54,6 +54,10 @@ __all__ = [
 ]
 
 
+#: the guaranteed partitions without their uncertainty discs [4.3, 4.9]
+_CERTAIN: dict[PartitionKind, PartitionKind] = {"gv": "voronoi", "gmw": "mw"}
+
+
 @dataclass(frozen=True)
 class Gains:
     """Controller gains of one agent."""
@@ -209,6 +213,14 @@ class Params:
         ar = self.arrays
         with np.errstate(divide="ignore"):
             return ar["alpha"] / ar["health"]
+
+    @property
+    def cell_kind(self) -> PartitionKind:
+        """The partition the cells are built with: without uncertainty discs the guaranteed
+        partitions are the plain ones, gv -> voronoi [4.3], gmw -> mw [4.9]."""
+        if self.uncertainty:
+            return self.kind
+        return _CERTAIN.get(self.kind, self.kind)
 
     # --- edits ----------------------------------------------------------------------------
     def with_agent(self, agent_id: str, **changes: Any) -> Params:
@@ -516,10 +528,7 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
     second = np.zeros(n)
     if active.size == 0:
         return _Views(centroid, mass, second, None, None, 0.0)
-    kind = params.kind
-    if not params.uncertainty:
-        to_plain: dict[PartitionKind, PartitionKind] = {"gv": "voronoi", "gmw": "mw"}
-        kind = to_plain.get(kind, kind)
+    kind = params.cell_kind
     w_all = _weights(params, kind)
     d = params.delay_steps
     clip = params.comm_range if params.limited == "clip" else None

@@ -3,54 +3,7 @@
 search step, and the priority the maps induce [6.6]-[6.7]. Pure functions of frozen values
 (see :mod:`sim._search` for the readings taken)."""
 
-from ._search import (
-    MapGrid,
-    PresenceTable,
-    ProbabilityMaps,
-    SearchParams,
-    SearchState,
-    StepRecord,
-    apply_observations,
-    bayes_update,
-    decide,
-    default_cache_dir,
-    entropy,
-    footprint_cells,
-    initial_search_state,
-    localised,
-    lookahead_paths,
-    map_priority,
-    move,
-    observe_targets,
-    path_scores,
-    presence_maps,
-    presence_table,
-    search_step,
-    targets_found,
-)
+from . import _search
+from ._search import *  # noqa: F403 (the public names are _search.__all__)
 
-__all__ = [
-    "MapGrid",
-    "PresenceTable",
-    "ProbabilityMaps",
-    "SearchParams",
-    "SearchState",
-    "StepRecord",
-    "apply_observations",
-    "bayes_update",
-    "decide",
-    "default_cache_dir",
-    "entropy",
-    "footprint_cells",
-    "initial_search_state",
-    "localised",
-    "lookahead_paths",
-    "map_priority",
-    "move",
-    "observe_targets",
-    "path_scores",
-    "presence_maps",
-    "presence_table",
-    "search_step",
-    "targets_found",
-]
+__all__ = list(_search.__all__)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import hmac
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Annotated, TypeVar
+from typing import TYPE_CHECKING, Annotated, Generic, TypeVar
 
 from fastapi import Depends, HTTPException
 from starlette.requests import HTTPConnection
@@ -32,20 +32,36 @@ class NotStarted(RuntimeError):
     """The app's store or a manager was asked for before the lifespan opened it."""
 
 
+class _Opened(Generic[T]):
+    """An app-state attribute that the lifespan sets before any request: read as a plain
+    (never None) value, :class:`NotStarted` when read before that."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: object, owner: type | None = None) -> T:
+        value = vars(obj).get(self.name)
+        if value is None:
+            raise NotStarted(f"the {self.name} is not open (the app's lifespan has not "
+                             f"started)")
+        return value
+
+    def __set__(self, obj: object, value: T) -> None:
+        vars(obj)[self.name] = value
+
+
 class AppState:
     """What the routes share; one per app (``app.state.covcon``), filled in by the
-    lifespan.
+    lifespan: ``store``, ``runs`` and ``sweeps`` before any request is served (see
+    :class:`_Opened`); ``view`` and ``zenoh`` are optional by design (``None`` when
+    switched off)."""
 
-    ``store``, ``runs`` and ``sweeps`` are opened by the lifespan before any request is
-    served, so they are read as plain (never None) attributes; reading one before that
-    raises :class:`NotStarted`. ``view`` and ``zenoh`` are optional by design (``None``
-    when switched off)."""
+    store: _Opened[Store] = _Opened()
+    runs: _Opened[RunManager] = _Opened()
+    sweeps: _Opened[SweepManager] = _Opened()
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
-        self._store: Store | None = None
-        self._runs: RunManager | None = None
-        self._sweeps: SweepManager | None = None
         self.api_url = f"http://{settings.host}:{settings.port}"
         self.viser_url: str | None = None
         self.view: View | None = None  # while the 3D view runs
@@ -53,38 +69,8 @@ class AppState:
 
     @property
     def started(self) -> bool:
-        """Whether the lifespan has opened the store and the run manager."""
-        return self._runs is not None
-
-    @property
-    def store(self) -> Store:
-        return _opened(self._store, "store")
-
-    @store.setter
-    def store(self, store: Store) -> None:
-        self._store = store
-
-    @property
-    def runs(self) -> RunManager:
-        return _opened(self._runs, "run manager")
-
-    @runs.setter
-    def runs(self, runs: RunManager) -> None:
-        self._runs = runs
-
-    @property
-    def sweeps(self) -> SweepManager:
-        return _opened(self._sweeps, "sweep manager")
-
-    @sweeps.setter
-    def sweeps(self, sweeps: SweepManager) -> None:
-        self._sweeps = sweeps
-
-
-def _opened(obj: T | None, what: str) -> T:
-    if obj is None:
-        raise NotStarted(f"the {what} is not open (the app's lifespan has not started)")
-    return obj
+        """Whether the lifespan has opened the run manager."""
+        return "runs" in vars(self)
 
 
 def _ctx(conn: HTTPConnection) -> AppState:

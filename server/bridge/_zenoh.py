@@ -35,8 +35,8 @@ from pydantic import ValidationError
 import sim
 
 from .. import _schemas as S
+from .._vocab import LIVE_STATUSES
 from ..runs import LiveRun, RunManager
-from ..store import LIVE
 
 __all__ = ["HOLD_BURST", "HOLD_BURST_S", "LEASE_MS", "SKEW_TOLERANCE", "ZenohBridge",
            "session_config"]
@@ -252,7 +252,7 @@ class ZenohBridge:
         fleets: dict[str, _RunLink] = {}
         live = dict(self.runs.live)
         for rid, run in live.items():
-            if run.status not in LIVE:
+            if run.status not in LIVE_STATUSES:
                 continue
             rl = self._links.get(rid)
             if rl is None:
@@ -266,7 +266,7 @@ class ZenohBridge:
                 rl.bursts = {aid: _Burst() for aid in rl.cmd_pubs}
             fleets[rl.fleet] = rl
         for rid, rl in self._links.items():
-            if not rl.retired and (rid not in live or live[rid].status not in LIVE):
+            if not rl.retired and (rid not in live or live[rid].status not in LIVE_STATUSES):
                 self._retire(rl)
         self._fleets = fleets
         return list(self._links.values())
@@ -502,7 +502,7 @@ class ZenohBridge:
 
         def hold() -> None:
             i = run.params.index.get(aid)
-            if i is None or run.params.agents[i].mode != "track" or run.status not in LIVE:
+            if i is None or run.params.agents[i].mode != "track" or run.status not in LIVE_STATUSES:
                 return
             run.cmd_mode(aid, "hold", source="zenoh")
             run._event("zenoh", "link_lost", {"agent": aid, "age": round(age, 3),

@@ -32,7 +32,8 @@ import numpy as np
 import sim
 
 from .. import _schemas as S
-from ..store import LIVE, Store, trajectory_stride
+from .._vocab import LIVE_STATUSES
+from ..store import Store, trajectory_stride
 from ._snapshot import finite, search_out, state_out
 
 __all__ = ["COMMAND_TIMEOUT", "Busy", "Conflict", "FieldError", "LiveRun", "NotFound",
@@ -164,7 +165,7 @@ class LiveRun:
         """Step 0 of an epoch: stored before anyone can read it."""
         obs = self.obs
         self.store.append_steps(
-            self.id, self.epoch, [(0, obs.t, {m: finite(v) for m, v in self.metrics.items()})],
+            self.id, self.epoch, [(0, obs.t, self.metrics)],
             [(0, obs.t, self.state.ids, self._traj_rows(obs))], t=obs.t, steps=0,
             snapshot=self.snapshot)
 
@@ -221,7 +222,7 @@ class LiveRun:
     def close(self, status: str | None = None) -> None:
         def _close() -> None:
             self._closing = True
-            if status is not None and self.status in LIVE:
+            if status is not None and self.status in LIVE_STATUSES:
                 self._end_stepping()
                 self._set_status(status)
         try:
@@ -240,7 +241,7 @@ class LiveRun:
         numba.set_num_threads(min(self.threads,
                                   numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
         try:
-            while not self._closing and self.status in LIVE:
+            while not self._closing and self.status in LIVE_STATUSES:
                 try:
                     self._run_loop()
                 except Exception as exc:  # an engine failure stops this run, not the server
@@ -278,9 +279,9 @@ class LiveRun:
         self.thread.start()
 
     def _run_loop(self) -> None:
-        while not self._closing and self.status in LIVE:
+        while not self._closing and self.status in LIVE_STATUSES:
             self._serve()  # commands first, whatever the pace
-            if self._closing or self.status not in LIVE:
+            if self._closing or self.status not in LIVE_STATUSES:
                 return
             if self.status == "running":
                 if self.speed != "max" and time.monotonic() < self._next_tick:
@@ -370,7 +371,7 @@ class LiveRun:
         self._commit(batch)
         st.left -= len(batch)
         st.taken += len(batch)
-        if st.left <= 0 or batch[-1][2] or self.status not in LIVE:
+        if st.left <= 0 or batch[-1][2] or self.status not in LIVE_STATUSES:
             self._end_stepping()
 
     def _end_stepping(self) -> None:
@@ -398,7 +399,7 @@ class LiveRun:
             return
         metrics, traj = [], []
         for k, obs, _, rows, mets in batch:
-            metrics.append((k, obs.t, {m: finite(v) for m, v in mets.items()}))
+            metrics.append((k, obs.t, mets))  # the store writes NaN / inf as null
             if k % self.stride == 0:
                 traj.append((k, obs.t, self.state.ids, rows))
         k, obs, done, rows, _ = batch[-1]
@@ -453,7 +454,7 @@ class LiveRun:
                          search=None if runner is None else search_out(runner.search_view()),
                          pace=self._pace_fields())
 
-    def apply(self, params: sim.Params, source: str, kind: str, body: dict) -> dict:
+    def apply(self, params: sim.Params, source: str, kind: str, body: dict) -> str:
         """Swap in edited params (on the worker) only once the engine accepts them, then
         record the edit and publish the re-observed state."""
         assert self.runner is not None  # edits need a live run (_require_live)
@@ -464,15 +465,15 @@ class LiveRun:
         self._observe()
         return self.refresh(source, kind, body)
 
-    def refresh(self, source: str, kind: str, body: dict) -> dict:
-        """Record an edit and publish the state as now observed."""
+    def refresh(self, source: str, kind: str, body: dict) -> str:
+        """Record an edit and publish the state as now observed (its JSON text)."""
         self._event(source, kind, body)
         return self.refresh_snapshot()
 
-    def refresh_snapshot(self) -> dict:
-        """Publish the state as now observed; returns it as JSON-ready data."""
+    def refresh_snapshot(self) -> str:
+        """Publish the state as now observed; returns its JSON text (an edit's reply)."""
         self._publish(self._snapshot(self.obs))
-        return self.snapshot
+        return self.snapshot_text()[1]
 
     # --- operator commands (run on the worker via submit) -----------------------------------
     def cmd_start(self, source: str = "rest") -> None:
@@ -497,7 +498,7 @@ class LiveRun:
         self._event(source, "pause", {})
 
     def cmd_stop(self, source: str = "rest") -> None:
-        if self.status not in LIVE:
+        if self.status not in LIVE_STATUSES:
             raise Conflict(f"cannot stop a run that is {self.status}")
         self._end_stepping()
         self._set_status("stopped")
@@ -544,10 +545,10 @@ class LiveRun:
         self._event(source, "speed", {"speed": self.speed})
 
     def _require_live(self) -> None:
-        if self.status not in LIVE:
+        if self.status not in LIVE_STATUSES:
             raise Conflict(f"the run is {self.status}; edits need a live run")
 
-    def cmd_agent(self, agent_id: str, patch: dict, source: str = "rest") -> dict:
+    def cmd_agent(self, agent_id: str, patch: dict, source: str = "rest") -> str:
         self._require_live()
         if agent_id not in self.params.index:
             raise NotFound(f"unknown agent {agent_id!r}")
@@ -572,14 +573,14 @@ class LiveRun:
             self.poses.pop(agent_id, None)
         return self.apply(params, source, "agent", {"agent": agent_id, **patch})
 
-    def cmd_mode(self, agent_id: str, mode: str, source: str = "rest") -> dict:
+    def cmd_mode(self, agent_id: str, mode: str, source: str = "rest") -> str:
         self._require_live()
         if agent_id not in self.params.index:
             raise NotFound(f"unknown agent {agent_id!r}")
         return self.apply(self.params.with_agent(agent_id, mode=mode), source, mode,
                           {"agent": agent_id})
 
-    def cmd_link(self, src: str, dst: str, delay: float | None, source: str = "rest") -> dict:
+    def cmd_link(self, src: str, dst: str, delay: float | None, source: str = "rest") -> str:
         self._require_live()
         for end in (src, dst):
             if end not in self.params.index:
@@ -589,7 +590,7 @@ class LiveRun:
         return self.apply(self.params.with_link(src, dst, delay), source, "link",
                           {"source": src, "target": dst, "delay": delay})
 
-    def cmd_density(self, peaks: list[dict], source: str = "rest") -> dict:
+    def cmd_density(self, peaks: list[dict], source: str = "rest") -> str:
         self._require_live()
         if self.is_mission:
             raise Conflict("a search mission's priority comes from its probability maps; "
@@ -611,7 +612,7 @@ class LiveRun:
         d = self.params.density
         return d.normalisation if isinstance(d, sim.GaussianMixture) else "source"
 
-    def cmd_partition(self, body: dict, source: str = "rest") -> dict:
+    def cmd_partition(self, body: dict, source: str = "rest") -> str:
         self._require_live()
         changes: dict[str, Any] = {}
         for key in ("kind", "limited", "uncertainty", "comm_range"):
@@ -650,7 +651,7 @@ class RunManager:
         rid = new_id()
         fleet = fleet or rid
         with self._lock:
-            live = [r for r in self.live.values() if r.status in LIVE]
+            live = [r for r in self.live.values() if r.status in LIVE_STATUSES]
             if max_live is not None and len(live) >= max_live:
                 raise Conflict(f"at most {max_live} live runs; stop one")
             if any(r.record["fleet"] == fleet for r in live):
@@ -671,7 +672,7 @@ class RunManager:
     def _forget_ended(self) -> None:
         """Keep the newest ``KEEP_ENDED`` ended runs in memory; older ones read from the
         store (their state snapshot, metrics and events stay there)."""
-        ended = [rid for rid, r in self.live.items() if r.status not in LIVE]
+        ended = [rid for rid, r in self.live.items() if r.status not in LIVE_STATUSES]
         for rid in ended[:-KEEP_ENDED] if len(ended) > KEEP_ENDED else ():
             del self.live[rid]
 
@@ -685,7 +686,11 @@ class RunManager:
         row = self.store.run(rid)
         if row is None:
             raise NotFound(f"unknown run {rid!r}")
-        run = self.live.get(rid)
+        return self.overlay(row)
+
+    def overlay(self, row: dict) -> dict:
+        """A stored run row with a run in memory's status, time and steps now."""
+        run = self.live.get(row["id"])
         if run is not None:
             out = run.state_out
             row["status"], row["t"], row["steps"] = run.status, out.t, out.step

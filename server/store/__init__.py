@@ -2,7 +2,6 @@
 one-server-per-database lock."""
 
 from ._store import (
-    LIVE,
     MAX_PAGE_ROWS,
     PAGE_ROWS,
     SCHEMA_VERSION,
@@ -14,5 +13,5 @@ from ._store import (
     trajectory_stride,
 )
 
-__all__ = ["LIVE", "MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock",
+__all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock",
            "Page", "Store", "dumps", "trajectory_stride"]

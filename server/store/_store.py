@@ -68,7 +68,6 @@ _MIGRATIONS: dict[int, str] = {
     """,
 }
 
-LIVE = LIVE_STATUSES  #: run statuses of runs that are still live (``server._vocab``)
 TRAJ_FIELDS = ("x", "y", "z", "yaw", "vx", "vy")
 
 
@@ -98,6 +97,20 @@ class Page(NamedTuple):
 
     rows: list[dict]
     next: int | None
+
+
+def _page(rows: list[dict], limit: int | None, key: str) -> Page:
+    """``rows`` (fetched with ``LIMIT limit + 1``) as a page of at most ``limit``, whose
+    ``next`` is the last row's ``key`` when more are left."""
+    if limit is not None and len(rows) > limit:
+        del rows[limit:]
+        return Page(rows, rows[-1][key])
+    return Page(rows, None)
+
+
+def _dicts(cur: sqlite3.Cursor) -> list[dict]:
+    cols = [c[0] for c in cur.description]
+    return [dict(zip(cols, r, strict=True)) for r in cur.fetchall()]
 
 
 class DatabaseInUse(OSError):
@@ -211,9 +224,7 @@ class Store:
 
     def _rows(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
         with self._lock:
-            cur = self._db.execute(sql, args)
-            cols = [c[0] for c in cur.description]
-            return [dict(zip(cols, r, strict=True)) for r in cur.fetchall()]
+            return _dicts(self._db.execute(sql, args))
 
     @contextlib.contextmanager
     def _reading(self) -> Iterator[sqlite3.Connection]:
@@ -242,9 +253,25 @@ class Store:
 
     def _read_rows(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
         with self._reading() as conn:
-            cur = conn.execute(sql, args)
-            cols = [c[0] for c in cur.description]
-            return [dict(zip(cols, r, strict=True)) for r in cur.fetchall()]
+            return _dicts(conn.execute(sql, args))
+
+    def _one(self, table: str, key: str, json_cols: tuple[str, ...]) -> dict | None:
+        """The row of ``table`` with id ``key``, its JSON columns decoded; None if absent."""
+        rows = self._rows(f"SELECT * FROM {table} WHERE id = ?", (key,))
+        if not rows:
+            return None
+        row = rows[0]
+        for k in json_cols:
+            if row.get(k) is not None:
+                row[k] = json.loads(row[k])
+        return row
+
+    def _update(self, table: str, key: str, fields: dict[str, Any],
+                json_cols: tuple[str, ...]) -> None:
+        """Set ``fields`` of the row of ``table`` with id ``key`` (JSON columns encoded)."""
+        cols = ", ".join(f"{k} = ?" for k in fields)
+        args = [dumps(v) if k in json_cols else v for k, v in fields.items()]
+        self._tx([(f"UPDATE {table} SET {cols} WHERE id = ?", (*args, key))])
 
     # --- scenarios -------------------------------------------------------------------------
     def add_scenario(self, sid: str, name: str, body: dict) -> None:
@@ -272,28 +299,14 @@ class Store:
                     run["status"], now, now))])
 
     def update_run(self, rid: str, **fields: Any) -> None:
-        cols = []
-        args: list[Any] = []
-        for k, v in fields.items():
-            cols.append(f"{k} = ?")
-            args.append(dumps(v) if k in ("snapshot", "summary") else v)
-        cols.append("updated = ?")
-        args.append(time.time())
-        self._tx([(f"UPDATE runs SET {', '.join(cols)} WHERE id = ?", (*args, rid))])
+        self._update("runs", rid, {**fields, "updated": time.time()}, ("snapshot", "summary"))
 
     def runs(self) -> list[dict]:
         return self._rows("SELECT id, name, preset, scenario_id, seed, fleet, speed, status, "
                           "epoch, t, steps, created, updated FROM runs ORDER BY created")
 
     def run(self, rid: str) -> dict | None:
-        rows = self._rows("SELECT * FROM runs WHERE id = ?", (rid,))
-        if not rows:
-            return None
-        row = rows[0]
-        for k in ("scenario", "snapshot", "summary"):
-            if row.get(k) is not None:
-                row[k] = json.loads(row[k])
-        return row
+        return self._one("runs", rid, ("scenario", "snapshot", "summary"))
 
     def run_epoch(self, rid: str) -> int | None:
         """The run's current epoch (None: no such run), read without the writer's lock."""
@@ -305,7 +318,7 @@ class Store:
         with self._lock:
             cur = self._db.execute(
                 f"UPDATE runs SET status = 'interrupted', updated = ? WHERE status IN "
-                f"({', '.join('?' * len(LIVE))})", (time.time(), *LIVE))
+                f"({', '.join('?' * len(LIVE_STATUSES))})", (time.time(), *LIVE_STATUSES))
             return cur.rowcount
 
     # --- per-step data ---------------------------------------------------------------------
@@ -340,11 +353,8 @@ class Store:
             "SELECT step, t, body FROM metrics WHERE run_id = ? AND epoch = ? AND step > ? "
             "ORDER BY step LIMIT ?", (rid, epoch, -1 if since_step is None else since_step,
                                       -1 if limit is None else limit + 1))
-        out = [{"step": r["step"], "t": r["t"], **json.loads(r["body"])} for r in rows]
-        if limit is not None and len(out) > limit:
-            del out[limit:]
-            return Page(out, out[-1]["step"])
-        return Page(out, None)
+        return _page([{"step": r["step"], "t": r["t"], **json.loads(r["body"])} for r in rows],
+                     limit, "step")
 
     def trajectory(self, rid: str, epoch: int) -> list[dict]:
         """Every trajectory row (one per agent per stored step) of the epoch."""
@@ -398,10 +408,7 @@ class Store:
                                      -1 if limit is None else limit + 1))
         for r in rows:
             r["body"] = json.loads(r["body"])
-        if limit is not None and len(rows) > limit:
-            del rows[limit:]
-            return Page(rows, rows[-1]["seq"])
-        return Page(rows, None)
+        return _page(rows, limit, "seq")
 
     # --- sweeps ----------------------------------------------------------------------------
     def add_sweep(self, sid: str, preset: str, request: dict, total: int,
@@ -411,21 +418,10 @@ class Store:
                                           total))])
 
     def update_sweep(self, sid: str, **fields: Any) -> None:
-        cols, args = [], []
-        for k, v in fields.items():
-            cols.append(f"{k} = ?")
-            args.append(dumps(v) if k in ("results", "mean") else v)
-        self._tx([(f"UPDATE sweeps SET {', '.join(cols)} WHERE id = ?", (*args, sid))])
+        self._update("sweeps", sid, fields, ("results", "mean"))
 
     def sweep(self, sid: str) -> dict | None:
-        rows = self._rows("SELECT * FROM sweeps WHERE id = ?", (sid,))
-        if not rows:
-            return None
-        row = rows[0]
-        for k in ("request", "results", "mean"):
-            if row.get(k) is not None:
-                row[k] = json.loads(row[k])
-        return row
+        return self._one("sweeps", sid, ("request", "results", "mean"))
 
     def sweeps(self) -> list[dict]:
         return self._rows("SELECT id, preset, created, status, total, done FROM sweeps "

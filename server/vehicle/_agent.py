@@ -108,10 +108,6 @@ class CmdGate:
             return cmd.mode, cmd
 
 
-#: without uncertainty the guaranteed partitions are the plain ones [4.3, 4.9]
-_CERTAIN: dict[sim.PartitionKind, sim.PartitionKind] = {"gv": "voronoi", "gmw": "mw"}
-
-
 @dataclass
 class _Peer:
     p: tuple[float, float]
@@ -281,9 +277,7 @@ class VirtualAgent:
                 pos.append(p)
                 rad.append(a.v_max * age)
             wts.append(w_all[params.index[aid]])
-        kind = params.kind
-        if not params.uncertainty:
-            kind = _CERTAIN.get(kind, kind)
+        kind = params.cell_kind
         pts = np.array(pos, dtype=float)
         ok = params.field.contains(pts)
         ok[own] = True

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from .._vocab import LIVE_STATUSES
 from ..runs import LiveRun, RunManager
-from ..store import LIVE as LIVE_STATUSES
 from ._edits import Edits
 from ._geometry import Extent
 from ._gui import NEWEST, Panel

@@ -14,7 +14,6 @@ import sim
 from server import _schemas as S
 from server import _vocab as V
 from server.cli import _build_parser
-from server.store import LIVE
 from server.vehicle import AGENT_MODELS
 
 
@@ -115,7 +114,7 @@ def test_schema_enums_are_the_vocabularies(model, path, values):
 def test_run_statuses_are_declared_once():
     assert V.RUN_STATUSES == ("created", "running", "paused", "finished", "stopped",
                               "interrupted")
-    assert LIVE == V.LIVE_STATUSES == V.RUN_STATUSES[:3]
+    assert V.LIVE_STATUSES == V.RUN_STATUSES[:3]
     assert set(V.LIVE_STATUSES) | set(V.ENDED_STATUSES) == set(V.RUN_STATUSES)
     assert not set(V.LIVE_STATUSES) & set(V.ENDED_STATUSES)
 

@@ -56,14 +56,7 @@ async def create_run(body: S.RunCreate, ctx: Ctx) -> dict[str, Any]:
 
 @router.get("/runs", response_model=list[S.RunOut], operation_id="list_runs")
 async def runs(ctx: Ctx) -> list[dict[str, Any]]:
-    out = []
-    for row in ctx.store.runs():
-        live = ctx.runs.live.get(row["id"])
-        if live is not None:
-            row["status"] = live.status
-            row["t"], row["steps"] = live.snapshot["t"], live.snapshot["step"]
-        out.append(row)
-    return out
+    return [ctx.runs.overlay(row) for row in ctx.store.runs()]
 
 
 @router.get("/runs/{run_id}", response_model=S.RunOut, operation_id="get_run")
@@ -72,6 +65,11 @@ async def get_run(run_id: str, ctx: Ctx) -> dict[str, Any]:
         return ctx.runs.record(run_id)
     except NotFound as exc:
         raise HTTPException(404, str(exc)) from None
+
+
+def _json(text: str) -> Response:
+    """An edit's reply: the state right after it, as the worker encoded it."""
+    return Response(text, media_type="application/json")
 
 
 def _control(name: str) -> None:
@@ -149,51 +147,51 @@ async def cells(run_id: str, ctx: Ctx,
 @router.patch("/runs/{run_id}/agents/{agent_id}", response_model=S.StateOut,
               operation_id="patch_agent", dependencies=[Auth])
 async def patch_agent(run_id: str, agent_id: str, body: S.AgentPatch, ctx: Ctx
-                      ) -> JSONResponse:
+                      ) -> Response:
     run = live_run(ctx, run_id)
     patch = body.model_dump(exclude_none=True)
-    return JSONResponse(await submit(run, lambda: run.cmd_agent(agent_id, patch)))
+    return _json(await submit(run, lambda: run.cmd_agent(agent_id, patch)))
 
 
 @router.post("/runs/{run_id}/agents/{agent_id}/hold", response_model=S.StateOut,
              operation_id="hold_agent", dependencies=[Auth])
-async def hold_agent(run_id: str, agent_id: str, ctx: Ctx) -> JSONResponse:
+async def hold_agent(run_id: str, agent_id: str, ctx: Ctx) -> Response:
     return await _set_mode(ctx, run_id, agent_id, "hold")
 
 
 @router.post("/runs/{run_id}/agents/{agent_id}/resume", response_model=S.StateOut,
              operation_id="resume_agent", dependencies=[Auth])
-async def resume_agent(run_id: str, agent_id: str, ctx: Ctx) -> JSONResponse:
+async def resume_agent(run_id: str, agent_id: str, ctx: Ctx) -> Response:
     return await _set_mode(ctx, run_id, agent_id, "track")
 
 
-async def _set_mode(ctx: AppState, run_id: str, agent_id: str, mode: str) -> JSONResponse:
+async def _set_mode(ctx: AppState, run_id: str, agent_id: str, mode: str) -> Response:
     run = live_run(ctx, run_id)
-    return JSONResponse(await submit(run, lambda: run.cmd_mode(agent_id, mode)))
+    return _json(await submit(run, lambda: run.cmd_mode(agent_id, mode)))
 
 
 @router.put("/runs/{run_id}/links/{source}/{target}", response_model=S.StateOut,
             operation_id="put_link", dependencies=[Auth])
 async def put_link(run_id: str, source: str, target: str, body: S.LinkPut, ctx: Ctx
-                   ) -> JSONResponse:
+                   ) -> Response:
     run = live_run(ctx, run_id)
-    return JSONResponse(await submit(run, lambda: run.cmd_link(source, target, body.delay)))
+    return _json(await submit(run, lambda: run.cmd_link(source, target, body.delay)))
 
 
 @router.put("/runs/{run_id}/density", response_model=S.StateOut, operation_id="put_density",
             dependencies=[Auth])
-async def put_density(run_id: str, body: S.DensityPut, ctx: Ctx) -> JSONResponse:
+async def put_density(run_id: str, body: S.DensityPut, ctx: Ctx) -> Response:
     run = live_run(ctx, run_id)
     peaks = [p.model_dump() for p in body.peaks]
-    return JSONResponse(await submit(run, lambda: run.cmd_density(peaks)))
+    return _json(await submit(run, lambda: run.cmd_density(peaks)))
 
 
 @router.put("/runs/{run_id}/partition", response_model=S.StateOut,
             operation_id="put_partition", dependencies=[Auth])
-async def put_partition(run_id: str, body: S.PartitionPut, ctx: Ctx) -> JSONResponse:
+async def put_partition(run_id: str, body: S.PartitionPut, ctx: Ctx) -> Response:
     run = live_run(ctx, run_id)
     data = body.model_dump(exclude_none=True)
-    return JSONResponse(await submit(run, lambda: run.cmd_partition(data)))
+    return _json(await submit(run, lambda: run.cmd_partition(data)))
 
 
 # Exports come in pages: rows after ``since_*`` (exclusive), at most ``limit``; a page cut
