@@ -9,8 +9,9 @@ Starts ``covcon serve`` on a free loopback port with a 100-agent run stepping at
   of the same bytes in one transaction per step;
 - operator commands under load: the same run at speed 1000 (over its budget: it cannot
   keep up), 8 clients polling ``GET /state`` and 2 CPU hogs beside the server; latency of
-  PATCH (health) and of pause / start, against ``GET /health`` under the same load; 5xx
-  answers and edits lost (the reply's state lacks the edit).
+  PATCH (health) and of pause / start, against ``GET /health`` and a ``GET /state`` (the
+  same ~30 kB a PATCH answers with) under the same load; 5xx answers and edits lost (the
+  reply's state lacks the edit).
 """
 
 from __future__ import annotations
@@ -149,7 +150,8 @@ def command_latency(base: str, rid: str, trials: int = 60) -> dict:
     pollers = [threading.Thread(target=poll, daemon=True) for _ in range(8)]
     for th in pollers:
         th.start()
-    out: dict = {"patch": [], "pause": [], "start": [], "health": [], "5xx": 0, "lost": 0}
+    out: dict = {"patch": [], "pause": [], "start": [], "health": [], "state": [], "5xx": 0,
+                 "lost": 0}
     try:
         httpx.put(f"{base}/api/runs/{rid}/speed", json={"speed": 1000}, timeout=30)
         time.sleep(1.0)
@@ -161,7 +163,9 @@ def command_latency(base: str, rid: str, trials: int = 60) -> dict:
                             f"{base}/api/runs/{rid}/agents/{i}", json={"health": h})),
                         ("pause", lambda: c.post(f"{base}/api/runs/{rid}/pause")),
                         ("start", lambda: c.post(f"{base}/api/runs/{rid}/start")),
-                        ("health", lambda: c.get(f"{base}/api/health"))):
+                        ("health", lambda: c.get(f"{base}/api/health")),
+                        # the same ~30 kB state a PATCH answers with, only read
+                        ("state", lambda: c.get(f"{base}/api/runs/{rid}/state"))):
                     t0 = time.perf_counter()
                     r = fn()
                     out[name].append((time.perf_counter() - t0) * 1e3)
@@ -228,8 +232,9 @@ def main() -> int:
                        max(after) <= 20))
 
         load = command_latency(base, rid)
-        p99 = {k: pct(load[k], 99) for k in ("patch", "pause", "start", "health")}
-        p50 = {k: pct(load[k], 50) for k in ("patch", "pause", "start", "health")}
+        kinds = ("patch", "pause", "start", "health", "state")
+        p99 = {k: pct(load[k], 99) for k in kinds}
+        p50 = {k: pct(load[k], 50) for k in kinds}
         pace = load["pace"]
         print(f"commands at speed 1000 (achieved {pace['achieved_speed'] or 0:.1f}, lag "
               f"{pace['lag_s']:.1f} s) with 8 pollers ({load['polls']} GET state) and 2 CPU "

@@ -683,7 +683,7 @@ class RunManager:
         return run
 
     def record(self, rid: str) -> dict:
-        row = self.store.run(rid)
+        row = self.store.run_summary(rid)
         if row is None:
             raise NotFound(f"unknown run {rid!r}")
         return self.overlay(row)

@@ -68,6 +68,8 @@ _MIGRATIONS: dict[int, str] = {
     """,
 }
 
+_RUN_SUMMARY = ("id, name, preset, scenario_id, seed, fleet, speed, status, epoch, t, steps, "
+                "created, updated")
 TRAJ_FIELDS = ("x", "y", "z", "yaw", "vx", "vy")
 
 
@@ -302,8 +304,14 @@ class Store:
         self._update("runs", rid, {**fields, "updated": time.time()}, ("snapshot", "summary"))
 
     def runs(self) -> list[dict]:
-        return self._rows("SELECT id, name, preset, scenario_id, seed, fleet, speed, status, "
-                          "epoch, t, steps, created, updated FROM runs ORDER BY created")
+        """Every run's summary (no scenario or snapshot), oldest first."""
+        return self._read_rows(f"SELECT {_RUN_SUMMARY} FROM runs ORDER BY created")
+
+    def run_summary(self, rid: str) -> dict | None:
+        """One run's summary row (as in :meth:`runs`); read without the writer's lock, so
+        a command's reply does not wait for the engine's writes."""
+        rows = self._read_rows(f"SELECT {_RUN_SUMMARY} FROM runs WHERE id = ?", (rid,))
+        return rows[0] if rows else None
 
     def run(self, rid: str) -> dict | None:
         return self._one("runs", rid, ("scenario", "snapshot", "summary"))
