@@ -1,4 +1,4 @@
-"""Engine step benchmark: ``python -m bench.engine [--quick]``.
+"""Engine step benchmark: ``python -m bench.engine [--quick] [--threads N]``.
 
 One step = every agent's partition + control law + vehicle dynamics + metrics. Measures
 ms per step (steps per second) for the ch3-s1 preset and for 100- and 1000-agent teams
@@ -7,9 +7,10 @@ the bare partition call the step needs (so the ratio is the step's overhead fact
 gv / gmw also with 10 % and 30 % faulty agents (each with a view of its own): the step
 against the same step with one focused partition per such view (``per_view=True``, the
 path the one-pass ``view_cells`` replaced; the same results to the bit), and against the
-fault-free step. Then 10,000 agents fault-free, and the wall time of every preset run to
-its t_final. The load average is printed before and after: other processes sharing the
-cores slow every figure, so compare ratios measured in the same run.
+fault-free step; "H ms" is what such a step adds for the metric H alone. Then
+10,000 agents fault-free, and the wall time of every preset run to its t_final. The load
+average is printed before and after: other processes sharing the cores slow every
+figure, so compare ratios measured in the same run.
 """
 
 from __future__ import annotations
@@ -74,6 +75,18 @@ def partition_ms(params: sim.Params, state: sim.SimState) -> float:
                                          **kw), min_time=0.3)
 
 
+def metric_ms(params: sim.Params, state: sim.SimState) -> float:
+    """What a step with delays adds for the metric H: the cost on the conventional
+    (MW-)Voronoi of the true positions (Figs. 4.8, 4.10; without delays the agents' own cells
+    serve), on the raster of the gv / gmw cells, without building those cells."""
+    p, coef = state.positions, params.cost_coefficient
+    kind = "mw" if params.cost == "weighted" else "voronoi"
+    w = 1.0 / np.sqrt(coef) if kind == "mw" else None
+    res = params.resolution or sim.DEFAULT_RESOLUTION
+    return time_ms(lambda: sim.coverage_cost(p, params.field, params.density, coef, kind=kind,
+                                             weights=w, resolution=res), min_time=0.3)
+
+
 def load() -> str:
     """The 1-minute load average and the core count, for the record."""
     return f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
@@ -98,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ch3-s1: {ms:.2f} ms/step ({1e3 / ms:.0f} steps/s)")
     hdr = f"{'n':>5} {'kind':>8} {'law':>10} {'faulty':>6} {'ms/step':>9} {'steps/s':>8} " \
           f"{'partition ms':>12} {'x partition':>11} {'per-view ms':>11} {'x faster':>8} " \
-          f"{'x fault-free':>12}"
+          f"{'x fault-free':>12} {'H ms':>6}"
     print(hdr)
     print("-" * len(hdr))
     checks = []
@@ -112,16 +125,17 @@ def main(argv: list[str] | None = None) -> int:
                     params, state = team(n, kind, controller, faulty_share=share)
                     ms = step_ms(params, state, steps=10 if n >= 1000 else 20)
                     pms = partition_ms(params, state)
-                    ref = math.nan
+                    ref = h_ms = math.nan
                     if share:  # the reference: one focused partition per lone view
                         ref = step_ms(params, state, steps=2 if n >= 1000 else 5,
                                       per_view=True)
+                        h_ms = metric_ms(params, state)
                     else:
                         clean = ms
                     by_share[share] = ms
                     print(f"{n:>5} {kind:>8} {controller:>10} {share:>6.0%} {ms:9.2f} "
                           f"{1e3 / ms:8.0f} {pms:12.2f} {ms / pms:11.1f} {ref:11.2f} "
-                          f"{ref / ms:8.1f} {ms / clean:12.2f}", flush=True)
+                          f"{ref / ms:8.1f} {ms / clean:12.2f} {h_ms:6.2f}", flush=True)
                     if not share:
                         limit = 5.0 if n == 100 else 60.0
                         checks.append((f"n={n} {kind} {controller} fault-free step <= "

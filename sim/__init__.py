@@ -4,7 +4,8 @@ The public API is what this package exports; everything in ``sim._*`` is private
 
 - **Engine**: :class:`Field`, densities (:class:`Uniform`, :class:`GaussianMixture`,
   :class:`GridDensity`), :func:`partition` into :class:`Cells` (their exact outlines:
-  :class:`Boundaries`), each view's own cell in one pass (:func:`view_cells`), vehicle
+  :class:`Boundaries`), H without the cells (:func:`coverage_cost`), each view's own cell
+  in one pass (:func:`view_cells`), vehicle
   models (:func:`make_model`), the pure step
   (:class:`Params`, :class:`SimState`, :func:`initial_state`, :func:`observe`,
   :func:`step`, :func:`add_agent`, :func:`remove_agent`), control laws, :data:`METRICS`,
@@ -53,7 +54,7 @@ from ._engine import (
 from ._field import Field
 from ._gauss import gaussian_polygon_moments, polygon_moments_quadrature
 from ._grid import RasterGrid, field_coverage
-from ._partition import DEFAULT_RESOLUTION, ViewCells, partition, view_cells
+from ._partition import DEFAULT_RESOLUTION, ViewCells, coverage_cost, partition, view_cells
 from ._runner import CoverageRunner, Frame, MissionRunner, Runner, SearchView, make_runner
 from ._scenario import (
     DensitySpec,
@@ -212,6 +213,7 @@ __all__ = [
     "build_field",
     "expand_grid",
     "field_coverage",
+    "coverage_cost",
     "gaussian_polygon_moments",
     "grid_sweep",
     "initial_state",

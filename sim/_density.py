@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import weakref
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -46,6 +47,11 @@ class PixelMoments:
     cy: np.ndarray
     inertia: np.ndarray
     inside: np.ndarray
+
+    @cached_property
+    def total(self) -> float:
+        """int phi over the field (the sum of ``mass``; each partition needs it)."""
+        return float(self.mass.sum())
 
 
 @runtime_checkable

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import shapely
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from . import _vehicles as veh
@@ -39,7 +40,7 @@ from ._control import (
 from ._density import Density
 from ._field import Field
 from ._navigation import navigation_commands
-from ._partition import _view_cells, partition
+from ._partition import DEFAULT_RESOLUTION, _view_cells, coverage_cost, partition
 from ._vocab import (
     LAW_KINDS,
     MODES,
@@ -322,7 +323,9 @@ class Observation:
     centroid, mass: each agent's own cell from its own information (C_i = p_i, M_i = 0 for
     held or zero-health agents); radius ``(N, N)``: r_j^i of agent i's view of j (None when
     no link is delayed); command ``(N, 2)``: the planar command of each agent's model.
-    metrics: name -> float (see :data:`METRICS`).
+    metrics: name -> float (see :data:`METRICS`). heard ``(N, N, 2)``, heard_k ``(N, N)``:
+    what each agent knows of the others after this instant's exchange (``Params.limited``
+    "heard"; see :class:`SimState`), None otherwise.
     """
 
     t: float
@@ -333,6 +336,8 @@ class Observation:
     metrics: Mapping[str, float]
     cells: Cells | None = None
     radius: np.ndarray | None = None
+    heard: np.ndarray | None = None
+    heard_k: np.ndarray | None = None
 
 
 METRICS = (
@@ -365,6 +370,9 @@ class SimState:
     groups: the vehicles, batched per model; history ``(D + 1, N, 2)``: true planar
     positions at t_k, t_k-1, ... (newest first), long enough for the largest link delay;
     last: the observation the previous step acted on (None before the first step).
+    heard ``(N, N, 2)`` and heard_k ``(N, N)`` (``Params.limited`` "heard" only): where
+    agent i last heard agent j, m, and the step that position is from; None until the
+    first step with that reading (then everyone starts knowing everyone's position).
     """
 
     t: float
@@ -373,6 +381,8 @@ class SimState:
     groups: tuple[_Group, ...]
     history: np.ndarray
     last: Observation | None = None
+    heard: np.ndarray | None = None
+    heard_k: np.ndarray | None = None
 
     def _column(self, getter: str) -> np.ndarray:
         n = len(self.ids)
@@ -563,12 +573,17 @@ def _ages(params: Params, inputs: Inputs | None) -> np.ndarray | None:
 
 
 def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
-                     ages: np.ndarray | None = None, per_view: bool = False) -> _Views:
+                     ages: np.ndarray | None = None, per_view: bool = False,
+                     heard: tuple[np.ndarray, np.ndarray] | None = None) -> _Views:
     """Each active agent's own cell from its information vector (Algorithms 1 and 2).
 
     ages ``(N,)``: age of each external agent's newest pose; the others hold it with
     r = v_max * age on top of any link delay (its own view stays exact). per_view: one
-    focused partition per lone view (the reference the one-pass path equals bit for bit)."""
+    focused partition per lone view (the reference the one-pass path equals bit for bit).
+    heard: (positions ``(N, N, 2)``, age in steps ``(N, N)``) of the 'heard' reading
+    (:func:`_gossip`): agent i holds j where it last heard it, with r = v_max * age in
+    guaranteed partitions; that table is then the information vector (link delays do not
+    apply on top)."""
     n = len(p)
     ar = params.arrays
     active = np.flatnonzero(ar["active"])
@@ -581,6 +596,11 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
     w_all = _weights(params, kind)
     clip = params.comm_range if params.limited == "clip" else None
     d, radius_all, sub_d, delay_rank = _delay_plan(params, len(history), active)
+    known = age = None
+    if heard is not None:
+        known, age = heard
+        d = sub_d = delay_rank = None
+        radius_all = (age * (params.dt * ar["v_max"][None, :]) if age.any() else None)
     stale = None
     if ages is not None:
         extra = np.broadcast_to(ages * ar["v_max"], (n, n)).copy()
@@ -595,8 +615,14 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
     keys = [] if delay_rank is None else [_byte_rows(delay_rank[:, None])]
     vis = None
     own_range = params.agent_ranges  # ranges of their own: links within min(r_i, r_j)
-    if own_range is not None or (params.comm_range is not None
-                                 and params.limited == "neighbours"):
+    if known is not None:  # the heard table is the information vector: group equal rows
+        keys.append(_byte_rows(known[np.ix_(active, active)].reshape(active.size, -1)
+                               .view(np.int64).copy()))
+        if age is not None and age.any():
+            keys.append(_byte_rows(age[np.ix_(active, active)]))
+        own_range = None
+    elif own_range is not None or (params.comm_range is not None
+                                   and params.limited == "neighbours"):
         pa = p[active]
         reach = params.comm_range if own_range is None else np.minimum.outer(
             own_range[active], own_range[active])
@@ -629,7 +655,8 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
             lone.append(int(members[0]))
             continue
         row = members[0]
-        view = history[sub_d[row], active] if sub_d is not None else p[active]
+        view = (known[active[row], active] if known is not None
+                else history[sub_d[row], active] if sub_d is not None else p[active])
         r = (radius_all[active[row], active]
              if radius_all is not None and kind in ("gv", "gmw") else None)
         sel = np.arange(active.size) if vis is None else np.flatnonzero(vis[row])
@@ -658,12 +685,13 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
     if lone:
         _lone_cells(params, p, history, active, sub_d,
                     radius_all if kind in ("gv", "gmw") else None, vis, w_all, kind, clip,
-                    np.array(lone), centroid, mass, second)
+                    np.array(lone), centroid, mass, second, known)
     covered = 0.0
     for members in groups:  # in the groups' order, so the sum is the same either way
         covered += mass[active[members]].sum()
     total = team.total_mass if team is not None else 0.0
-    conventional = d is None and not (stale is not None and stale.any())
+    conventional = (d is None and not (stale is not None and stale.any())
+                    and (heard is None or not heard[1].any()))
     return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0),
                   conventional)
 
@@ -712,16 +740,20 @@ def _lone_cells(params: Params, p: np.ndarray, history: np.ndarray, active: np.n
                 sub_d: np.ndarray | None, radius_all: np.ndarray | None,
                 vis: np.ndarray | None, w_all: np.ndarray | None, kind: PartitionKind,
                 clip: float | None, rows: np.ndarray, centroid: np.ndarray, mass: np.ndarray,
-                second: np.ndarray) -> None:
+                second: np.ndarray, known: np.ndarray | None = None) -> None:
     """The own cells of the agents ``active[rows]`` whose views are their own, in one pass
     per density (:func:`sim.view_cells`); written into centroid, mass, second.
 
     View v holds every active agent j as agent ``active[rows[v]]`` hears it (history[d],
-    r = radius_all), itself exact, and for 'neighbours' only those in range (vis)."""
+    r = radius_all) or where it last heard j (known ``(N, N, 2)``), itself exact, and for
+    'neighbours' only those in range (vis)."""
     nv = len(rows)
     at = np.arange(nv)
     every = active.size == len(p)
-    if sub_d is None:
+    if known is not None:
+        vx = known[np.ix_(active[rows], active)][..., 0].copy()
+        vy = known[np.ix_(active[rows], active)][..., 1].copy()
+    elif sub_d is None:
         vx = np.repeat(p[active, 0][None], nv, axis=0)
         vy = np.repeat(p[active, 1][None], nv, axis=0)
     else:  # agent active[rows[v]] holds j as it was sub_d[rows[v], j] steps ago
@@ -772,10 +804,14 @@ def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
     if fresh:
         assert own is not None  # checked in ``fresh``
         return own.cost(coef)
+    # Otherwise the cost alone, on the raster the agents' cells use when they are gv / gmw
+    # (so H does not change method when a delay appears), else as partition() would.
+    res = params.resolution
+    if res is None and params.kind in ("gv", "gmw"):
+        res = DEFAULT_RESOLUTION
     w = 1.0 / np.sqrt(coef) if kind == "mw" else None
-    cells = partition(p[act], params.field, params.density, kind=kind, weights=w,
-                      resolution=params.resolution)
-    return cells.cost(coef)
+    return coverage_cost(p[act], params.field, params.density, coef, kind=kind, weights=w,
+                         resolution=res)
 
 
 def _commands(params: Params, state: SimState, p: np.ndarray, v: np.ndarray,
@@ -898,11 +934,56 @@ def observe(state: SimState, params: Params, inputs: Inputs | None = None) -> Ob
 
 def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray,
              ages: np.ndarray | None = None, per_view: bool = False) -> Observation:
-    views = _cells_for_views(params, p, history, ages, per_view)
+    heard = _gossip(state, params, p)
+    views = _cells_for_views(params, p, history, ages, per_view,
+                             None if heard is None else (heard[0], state.k - heard[1]))
     u = _commands(params, state, p, state.velocities, views.centroid, views.mass)
     return Observation(t=state.t, positions=p, centroid=views.centroid, mass=views.mass,
                        command=u, metrics=_metrics(params, state, p, views), cells=views.team,
-                       radius=views.radius)
+                       radius=views.radius, heard=None if heard is None else heard[0],
+                       heard_k=None if heard is None else heard[1])
+
+
+def link_reach(params: Params) -> np.ndarray | float | None:
+    """How far agents i and j hear each other, m: ``(N, N)`` min(r_i, r_j) when agents have
+    ranges of their own, else ``Params.comm_range``; None when nobody's is limited."""
+    own = params.agent_ranges
+    if own is not None:
+        return np.minimum.outer(own, own)
+    return params.comm_range
+
+
+def _gossip(state: SimState, params: Params, p: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The 'heard' reading of a communication range (SPEC A5): every agent keeps the last
+    position it heard of every other, with the step it is from. At each step the agents
+    within range of each other form a graph; in each connected component everyone learns
+    everyone's current position and, of the others, the newest any member holds (the
+    information floods the component, as the maps do, A8). Returns (heard ``(N, N, 2)``,
+    heard_k ``(N, N)``), None unless ``params.limited`` is "heard"."""
+    if params.limited != "heard":
+        return None
+    n, k = len(p), state.k
+    heard, stamp = state.heard, state.heard_k
+    if heard is None or stamp is None or heard.shape != (n, n, 2):
+        heard, stamp = np.repeat(p[None], n, axis=0), np.full((n, n), k, dtype=np.int64)
+    reach = link_reach(params)
+    if reach is None:
+        reach = np.inf
+    adj = np.linalg.norm(p[:, None] - p[None], axis=-1) <= reach
+    _, label = connected_components(adj, directed=False)
+    heard, stamp = heard.copy(), stamp.copy()
+    cols = np.arange(n)
+    for c in range(label.max() + 1):
+        members = np.flatnonzero(label == c)
+        newest = members[np.argmax(stamp[members], axis=0)]  # per agent j: who heard it last
+        heard[members] = heard[newest, cols]
+        stamp[members] = stamp[newest, cols]
+        heard[np.ix_(members, members)] = p[members][None]
+        stamp[np.ix_(members, members)] = k
+    heard.setflags(write=False)
+    stamp.setflags(write=False)
+    return heard, stamp
 
 
 def _push(history: np.ndarray, p: np.ndarray, params: Params) -> np.ndarray:
@@ -955,7 +1036,7 @@ def step(state: SimState, inputs: Inputs | None, params: Params,
         new = _confine(new, g.state, params.field, np.flatnonzero(~ext[g.index]))
         groups.append(replace(g, state=new))
     return SimState(t=state.t + params.dt, k=state.k + 1, ids=state.ids, groups=tuple(groups),
-                    history=history, last=obs)
+                    history=history, last=obs, heard=obs.heard, heard_k=obs.heard_k)
 
 
 def _confine(new: veh.AgentBatch, old: veh.AgentBatch, field: Field, rows: np.ndarray

@@ -139,6 +139,12 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             for ix in range(ix0, ix1):
                                 labels[iy, ix] = -3
                         continue
+                    # with r = 0 for every candidate the guaranteed rule is the plain one
+                    # (same owner, same ties), and that is cheaper per pixel
+                    g = False
+                    if guaranteed:
+                        for c in range(k):
+                            g = g or r[cand_t[c]] > 0.0
                     for iy in range(iy0, iy1):
                         qy = y0 + (iy + 0.5) * dx
                         for ix in range(ix0, ix1):
@@ -149,7 +155,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             own = -1
                             tie = -1
                             ok = True
-                            if not guaranteed:
+                            if not g:
                                 best = np.inf
                                 for c in range(k):
                                     i = cand_t[c]
@@ -208,6 +214,142 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             else:
                                 labels[iy, ix] = -1
                                 neutral[chunk] += m
+
+
+BLOCK = 4  # the pixel blocks of ``raster_cost`` inside a tile a boundary crosses
+
+
+@nb.njit(cache=True)
+def block_moments(mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray,
+                  inside: np.ndarray, size: int, out: np.ndarray) -> None:
+    """The density moments of each size x size pixel block over its free pixels.
+
+    out (ceil(ny / size), ceil(nx / size), 4): [mass, centroid x, centroid y,
+    int ||q - centroid||^2 phi]; the second moment is about the block's own centroid
+    (parallel-axis sums, no cancellation).
+    """
+    ny, nx = mass.shape
+    for by in range(out.shape[0]):
+        for bx in range(out.shape[1]):
+            m = sx = sy = 0.0
+            for iy in range(by * size, min((by + 1) * size, ny)):
+                for ix in range(bx * size, min((bx + 1) * size, nx)):
+                    if inside[iy, ix]:
+                        m += mass[iy, ix]
+                        sx += mass[iy, ix] * cx[iy, ix]
+                        sy += mass[iy, ix] * cy[iy, ix]
+            gx, gy = (sx / m, sy / m) if m > 0 else (0.0, 0.0)
+            s = 0.0
+            for iy in range(by * size, min((by + 1) * size, ny)):
+                for ix in range(bx * size, min((bx + 1) * size, nx)):
+                    if inside[iy, ix]:
+                        ex, ey = cx[iy, ix] - gx, cy[iy, ix] - gy
+                        s += mass[iy, ix] * (ex * ex + ey * ey) + inertia[iy, ix]
+            out[by, bx, 0], out[by, bx, 1], out[by, bx, 2], out[by, bx, 3] = m, gx, gy, s
+
+
+@nb.njit(cache=True, inline="always")
+def _moment_about(mom: np.ndarray, by: int, bx: int, px: float, py: float) -> float:
+    """int ||q - p||^2 phi over a block of ``block_moments`` (parallel axis)."""
+    ex, ey = mom[by, bx, 1] - px, mom[by, bx, 2] - py
+    return mom[by, bx, 3] + mom[by, bx, 0] * (ex * ex + ey * ey)
+
+
+@nb.njit(cache=True, parallel=True)
+def raster_cost(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndarray,
+                mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray,
+                inside: np.ndarray, tiles: np.ndarray, blocks: np.ndarray, x0: float,
+                y0: float, dx: float, out: np.ndarray) -> None:
+    """H = sum_i coef_i int_{V_i} ||q - p_i||^2 phi on the (MW-)Voronoi raster [2.2, 3.1].
+
+    The pixels go to agents by ``raster_assign``'s rule with r = 0 (ties split the pixel
+    between both), but only the cost is summed: a tile, then a BLOCK x BLOCK block, that
+    ``_cull`` leaves to one agent adds its moments at once (``block_moments``: tiles
+    (nty, ntx, 4), blocks (nby, nbx, 4)), so only the blocks a boundary crosses are visited
+    pixel by pixel. Other arrays as in ``raster_assign``; out (N_CHUNKS,) gets each chunk's
+    partial sum.
+    """
+    ny, nx = mass.shape
+    n = px.shape[0]
+    ntx = (nx + TILE - 1) // TILE
+    nty = (ny + TILE - 1) // TILE
+    nsx = (ntx + SUPER - 1) // SUPER
+    nsy = (nty + SUPER - 1) // SUPER
+    ns = nsx * nsy
+    per = TILE // BLOCK
+    zero = np.zeros(n)
+    for chunk in nb.prange(N_CHUNKS):
+        every = np.arange(n)
+        cand_s = np.empty(n, np.int64)
+        cand_t = np.empty(n, np.int64)
+        cand_b = np.empty(n, np.int64)
+        h = 0.0
+        for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
+            sx, sy = s % nsx, s // nsx
+            tx0, ty0 = sx * SUPER, sy * SUPER
+            tx1, ty1 = min(tx0 + SUPER, ntx), min(ty0 + SUPER, nty)
+            ks = _cull(every, n, px, py, inv_w, zero, x0 + (tx0 * TILE + 0.5) * dx,
+                       x0 + (min(tx1 * TILE, nx) - 0.5) * dx, y0 + (ty0 * TILE + 0.5) * dx,
+                       y0 + (min(ty1 * TILE, ny) - 0.5) * dx, cand_s)
+            for ty in range(ty0, ty1):
+                for tx in range(tx0, tx1):
+                    if tiles[ty, tx, 0] <= 0.0:
+                        continue
+                    ix0, iy0 = tx * TILE, ty * TILE
+                    k = _cull(cand_s, ks, px, py, inv_w, zero, x0 + (ix0 + 0.5) * dx,
+                              x0 + (min(ix0 + TILE, nx) - 0.5) * dx, y0 + (iy0 + 0.5) * dx,
+                              y0 + (min(iy0 + TILE, ny) - 0.5) * dx, cand_t)
+                    if k == 1:
+                        i = cand_t[0]
+                        h += coef[i] * _moment_about(tiles, ty, tx, px[i], py[i])
+                        continue
+                    for by in range(ty * per, min((ty + 1) * per, blocks.shape[0])):
+                        for bx in range(tx * per, min((tx + 1) * per, blocks.shape[1])):
+                            if blocks[by, bx, 0] <= 0.0:
+                                continue
+                            jx0, jy0 = bx * BLOCK, by * BLOCK
+                            jx1, jy1 = min(jx0 + BLOCK, nx), min(jy0 + BLOCK, ny)
+                            kb = _cull(cand_t, k, px, py, inv_w, zero, x0 + (jx0 + 0.5) * dx,
+                                       x0 + (jx1 - 0.5) * dx, y0 + (jy0 + 0.5) * dx,
+                                       y0 + (jy1 - 0.5) * dx, cand_b)
+                            if kb == 1:
+                                i = cand_b[0]
+                                h += coef[i] * _moment_about(blocks, by, bx, px[i], py[i])
+                                continue
+                            for iy in range(jy0, jy1):
+                                qy = y0 + (iy + 0.5) * dx
+                                for ix in range(jx0, jx1):
+                                    if inside[iy, ix]:
+                                        h += _pixel_cost(x0 + (ix + 0.5) * dx, qy, iy, ix,
+                                                         cand_b, kb, px, py, inv_w, coef,
+                                                         mass, cx, cy, inertia)
+        out[chunk] = h
+
+
+@nb.njit(cache=True, inline="always")
+def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int,
+                px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndarray,
+                mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray
+                ) -> float:
+    """One pixel's coef_i int ||q - p_i||^2 phi, i its owner by ``raster_assign``'s rule
+    (r = 0; a tie splits the pixel between both)."""
+    best = np.inf
+    own = tie = -1
+    for c in range(k):
+        i = cand[c]
+        ddx, ddy = qx - px[i], qy - py[i]
+        d2 = (ddx * ddx + ddy * ddy) * inv_w[i] * inv_w[i]
+        if d2 < best:
+            best, own, tie = d2, i, -1
+        elif d2 == best:
+            tie = i
+    m = mass[iy, ix]
+    ex, ey = cx[iy, ix] - px[own], cy[iy, ix] - py[own]
+    e = coef[own] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
+    if tie >= 0:
+        ex, ey = cx[iy, ix] - px[tie], cy[iy, ix] - py[tie]
+        e = 0.5 * (e + coef[tie] * (m * (ex * ex + ey * ey) + inertia[iy, ix]))
+    return e
 
 
 @nb.njit(cache=True, parallel=True)
@@ -514,23 +656,39 @@ def _sort_by(keys: np.ndarray, order: np.ndarray, k: int) -> None:
 
 
 @nb.njit(cache=True, nogil=True)
-def _covers(fx: float, fy: float, f: int, base: np.ndarray, inv_w: np.ndarray,
-            ptr: np.ndarray, idx: np.ndarray, x0: float, y0: float, size: float, gnx: int,
-            gny: int, v: int, present: np.ndarray, mark: np.ndarray, mv_j: np.ndarray,
-            mv: np.ndarray, m0: int, m1: int, r_max: float, buf: np.ndarray,
-            out: np.ndarray) -> int:
-    """The view's agents whose disc holds the focus agent's position (r_j > |p_j - p_f|):
-    only they can contest the focus agent's whole cell. out (N, 4): [x, y, r, 1 / w]."""
+def _near_focus(fx: float, fy: float, f: int, g: bool, base: np.ndarray, inv_w: np.ndarray,
+                ptr: np.ndarray, idx: np.ndarray, x0: float, y0: float, size: float, gnx: int,
+                gny: int, v: int, present: np.ndarray, mark: np.ndarray, mv_j: np.ndarray,
+                mv: np.ndarray, m0: int, m1: int, r_max: float, buf: np.ndarray,
+                out: np.ndarray) -> tuple[int, float]:
+    """The view's agents near the focus agent f that bound its cell.
+
+    Covering agents (guaranteed rule only), whose disc holds f's position (r_j > D,
+    D = |p_j - p_f|): only they can contest f's whole cell; into out (N, 4) [x, y, r, 1 / w].
+    Reach: f owns no point farther than min_j (D + r_j) / (w_j (1/w_f - 1/w_j)) over the
+    heavier agents j (1/w_j < 1/w_f), since its upper distance must not exceed theirs
+    (d_f / w_f <= (d_f + D + r_j) / w_j); inf when there is none (plain or guaranteed
+    Voronoi). Returns (covering agents, reach with a margin over rounding).
+    """
+    fiw = inv_w[f]
+    reach = np.inf
     k = 0
     for c in range(m0, m1):
         j = mv_j[c]
-        if j != f and mv[c, 2] > math.hypot(mv[c, 0] - fx, mv[c, 1] - fy):
+        if j == f:
+            continue
+        d = math.hypot(mv[c, 0] - fx, mv[c, 1] - fy)
+        if g and mv[c, 2] > d:
             out[k, 0], out[k, 1], out[k, 2], out[k, 3] = mv[c, 0], mv[c, 1], mv[c, 2], inv_w[j]
             k += 1
+        if inv_w[j] < fiw * (1.0 - 1e-6):
+            reach = min(reach, (d + mv[c, 2]) * inv_w[j] / (fiw - inv_w[j]))
     every = present.shape[0] == 0
     bx, by = _bucket(fx, x0, size, gnx), _bucket(fy, y0, size, gny)
+    # covering agents lie within r_max; a few buckets more find heavier agents (if any)
+    scan = (r_max if g else 0.0) + (2.0 * size if fiw > inv_w.min() else 0.0)
     ring = 0
-    while not _gap(ring, size) > r_max:
+    while not _gap(ring, size) > scan:
         m = _ring(ring, bx, bx, by, by, gnx, gny, buf)
         if m < 0:
             break
@@ -540,12 +698,15 @@ def _covers(fx: float, fy: float, f: int, base: np.ndarray, inv_w: np.ndarray,
                 j = idx[t]
                 if j == f or mark[j] >= 0 or not (every or present[v, j]):
                     continue
-                if base[j, 2] > math.hypot(base[j, 0] - fx, base[j, 1] - fy):
+                d = math.hypot(base[j, 0] - fx, base[j, 1] - fy)
+                if g and base[j, 2] > d:
                     out[k, 0], out[k, 1], out[k, 2] = base[j, 0], base[j, 1], base[j, 2]
                     out[k, 3] = inv_w[j]
                     k += 1
+                if inv_w[j] < fiw * (1.0 - 1e-6):
+                    reach = min(reach, (d + base[j, 2]) * inv_w[j] / (fiw - inv_w[j]))
         ring += 1
-    return k
+    return k, reach * (1.0 + 1e-6) + 1e-9
 
 
 @nb.njit(cache=True, nogil=True)
@@ -605,11 +766,13 @@ def view_triage(base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, present: np
             c = mark[f]
             fx, fy, fr = (mv[c, 0], mv[c, 1], mv[c, 2]) if c >= 0 else \
                 (base[f, 0], base[f, 1], base[f, 2])
-            ncov = _covers(fx, fy, f, base, inv_w, ptr, idx, x0, y0, size, gnx, gny, v,
-                           present, mark, mv_j, mv, m0, m1, r_max, buf, cov)
+            ncov, reach = _near_focus(fx, fy, f, True, base, inv_w, ptr, idx, x0, y0, size,
+                                      gnx, gny, v, present, mark, mv_j, mv, m0, m1, r_max,
+                                      buf, cov)
             dmin, dmax = _rect_dist(fx, fy, x0 + 0.5 * dx, x0 + (nx - 0.5) * dx, y0 + 0.5 * dx,
                                     y0 + (ny - 0.5) * dx)
-            if ncov and _ruled_out(cov, ncov, fx, fy, fr, inv_w[f], dmin, dmax, margin):
+            if ncov and _ruled_out(cov, ncov, fx, fy, fr, inv_w[f], dmin, min(dmax, reach),
+                                   margin):
                 status[v] = 0
         for c in range(m0, m1):
             mark[mv_j[c]] = -1
@@ -673,9 +836,10 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, clip2: float, present: np
           acc: np.ndarray) -> None:
     """View v's focus cell f into acc[:, v] (``view_cells``; mark: all -1, scratch).
 
-    Per tile: skipped where the focus agent is no candidate (``_cull``) or a covering agent
-    rules it out; every free pixel is its own where no other candidate can contest it; else
-    pixel by pixel (``_focus_share``), with the candidates of ``_cull`` in its order.
+    Per tile: skipped beyond the focus agent's reach, where it is no candidate (``_cull``)
+    or where a covering agent rules it out; every free pixel is its own where no other
+    candidate can contest it; else pixel by pixel (``_focus_share``), with the candidates of
+    ``_cull`` in its order.
     """
     ny, nx = mass.shape
     ntx = (nx + TILE - 1) // TILE
@@ -696,10 +860,8 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, clip2: float, present: np
     else:
         fx, fy, fr = base[f, 0], base[f, 1], base[f, 2]
     fiw = inv_w[f]
-    ncov = 0
-    if g:
-        ncov = _covers(fx, fy, f, base, inv_w, ptr, idx, x0, y0, size, gnx, gny, v,
-                       present, mark, mv_j, mv, m0, m1, r_max, buf, cov)
+    ncov, reach = _near_focus(fx, fy, f, g, base, inv_w, ptr, idx, x0, y0, size, gnx, gny,
+                              v, present, mark, mv_j, mv, m0, m1, r_max, buf, cov)
     for chunk in range(N_CHUNKS):
         s0 = 0.0
         s1 = 0.0
@@ -715,7 +877,8 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, clip2: float, present: np
             syb = y0 + (min(ty1 * TILE, ny) - 0.5) * dx
             dmin, dmax = _rect_dist(fx, fy, sxa, sxb, sya, syb)
             lf = (dmin - fr) * fiw
-            if ncov and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin, dmax, margin):
+            if dmin > reach or ncov and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin,
+                                                   min(dmax, reach), margin):
                 continue
             if _min_upper(sxa, sxb, sya, syb, lf, False, base, inv_w, ptr, idx, x0, y0,
                           size, gnx, gny, v, present, mark, mv_j, mv, m0, m1, iw_min,
@@ -731,8 +894,8 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, clip2: float, present: np
                     yb = y0 + (iy1 - 0.5) * dx
                     dmin, dmax = _rect_dist(fx, fy, xa, xb, ya, yb)
                     lf = (dmin - fr) * fiw
-                    if ncov and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin, dmax,
-                                           margin):
+                    if dmin > reach or ncov and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin,
+                                                           min(dmax, reach), margin):
                         continue
                     hi = _min_upper(xa, xb, ya, yb, lf, True, base, inv_w, ptr, idx, x0,
                                     y0, size, gnx, gny, v, present, mark, mv_j, mv,

@@ -27,7 +27,7 @@ from ._field import Field
 from ._grid import RasterGrid
 from ._vocab import PartitionKind
 
-__all__ = ["DEFAULT_RESOLUTION", "ViewCells", "partition", "view_cells"]
+__all__ = ["DEFAULT_RESOLUTION", "ViewCells", "coverage_cost", "partition", "view_cells"]
 
 DEFAULT_RESOLUTION = 512
 """Raster pixels along the field's longer side when ``resolution`` is not given."""
@@ -214,10 +214,59 @@ def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Fie
         neutral_mass = 0.0
     mass = tot[:, 0]
     centroid = _centroids(p, mass, tot[:, 1:3] - mass[:, None] * p)
-    total = float(pm.mass.sum())
+    total = pm.total
     return Cells(kind=kind, method="raster", positions=p, mass=mass, centroid=centroid,
                  second_moment=tot[:, 3], neutral_mass=neutral_mass, total_mass=total,
                  labels=labels, grid=grid)
+
+
+# Tile sums of each pixel-moment raster, for ``coverage_cost`` (kept while the raster is).
+_TILES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def coverage_cost(positions: np.ndarray, field: Field, density: Density, coef: np.ndarray,
+                  kind: PartitionKind = "voronoi", weights: np.ndarray | None = None,
+                  resolution: int | None = None) -> float:
+    """H = sum_i coef_i int_{V_i} ||q - p_i||^2 phi over the (MW-)Voronoi cells V_i [2.2,
+    3.1, 4.7] of ``positions (N, 2)``, without building the cells.
+
+    The same number as ``partition(...).cost(coef)`` (to rounding: the sums run in another
+    order), with the same choice of exact or raster path. On the raster only the pixels
+    near a cell boundary are visited one by one; a tile wholly inside one cell adds its
+    precomputed moments. ``kind`` "voronoi" or "mw" (``weights (N,)`` w_i); coincident
+    agents share their region equally, as in ``partition``.
+    """
+    if kind not in ("voronoi", "mw"):
+        raise ValueError(f"kind must be 'voronoi' or 'mw', got {kind!r}")
+    p, w, _, _ = _check(positions, field, density, kind, weights, None, None)
+    coef = np.broadcast_to(np.asarray(coef, dtype=float), (len(p),))
+    exact_ok = kind == "voronoi" and not field.has_obstacles and isinstance(
+        density, (Uniform, GaussianMixture))
+    if resolution is None and exact_ok:
+        return partition(p, field, density, kind, resolution=resolution).cost(coef)
+    wk = w if kind == "mw" else np.ones(len(p))
+    key = np.column_stack([p, wk])
+    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    if len(uniq) < len(p):  # equal shares of one region: the group's mean coefficient
+        coef = np.bincount(inverse, coef) / np.bincount(inverse)
+        p, wk = uniq[:, :2], uniq[:, 2]
+    grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
+    pm = density.pixel_moments(field, grid)
+    sums = _TILES.get(pm)
+    if sums is None:
+        sums = tuple(np.empty((-(-grid.ny // size), -(-grid.nx // size), 4))
+                     for size in (_kernels.TILE, _kernels.BLOCK))
+        for size, a in zip((_kernels.TILE, _kernels.BLOCK), sums, strict=True):
+            _kernels.block_moments(pm.mass, pm.cx, pm.cy, pm.inertia, pm.inside, size, a)
+        _TILES[pm] = sums
+    tiles, blocks = sums
+    out = np.zeros(_kernels.N_CHUNKS)
+    _kernels.raster_cost(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
+                         1.0 / wk, np.ascontiguousarray(coef, dtype=float), pm.mass, pm.cx,
+                         pm.cy, pm.inertia, pm.inside, tiles, blocks, grid.x0, grid.y0, grid.dx,
+                         out)
+    return float(out.sum())
 
 
 def _centroids(p: np.ndarray, mass: np.ndarray, first_about_p: np.ndarray) -> np.ndarray:

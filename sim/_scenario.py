@@ -190,7 +190,8 @@ class PartitionSpec(_Spec):
     comm_range: Positive | None = Field(None, description="communication range r, m (A5)")
     limited: LimitedKind = Field(
         "clip", description="'clip': V_i cap B(p_i, r/2); 'neighbours': cell from the agents "
-        "in range only, unclipped (A5)")
+        "in range only, unclipped; 'heard': cell from where each agent was last heard, news "
+        "shared over chains of agents in range (A5)")
     resolution: Annotated[int, Field(ge=16, le=4096)] | None = Field(
         None, description="raster pixels along the longer side (default: engine's)")
     uncertainty: bool = Field(

@@ -54,7 +54,7 @@ PartitionKind = Literal["voronoi", "mw", "gv", "gmw"]
 PARTITION_KINDS: tuple[PartitionKind, ...] = get_args(PartitionKind)
 
 #: r-limited cells (A5): V_i cut to B(p_i, r/2), or built from the agents in range only
-LimitedKind = Literal["clip", "neighbours"]
+LimitedKind = Literal["clip", "neighbours", "heard"]
 LIMITED_KINDS: tuple[LimitedKind, ...] = get_args(LimitedKind)
 
 #: the coverage law, or the navigation-function law of chapter 5

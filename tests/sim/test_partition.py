@@ -412,3 +412,49 @@ def test_focus_computes_one_cell_exactly_like_the_full_partition(p, kind, seed):
     seen = one.labels != -3
     np.testing.assert_array_equal(one.labels[seen], full.labels[seen])
     assert np.all(full.labels[~seen] != i)
+
+
+def _free(field, q):
+    try:
+        field.validate_positions(q[None])
+    except ValueError:
+        return False
+    return True
+
+
+OBSTACLE_FIELD = Field.rectangle(0.0, 0.0, 1.0, 1.0, obstacles=[[(0.3, 0.3), (0.6, 0.3),
+                                                                  (0.6, 0.55)]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(positions, st.sampled_from(["voronoi", "mw"]), st.integers(0, 2**31 - 1),
+       st.sampled_from([RES, 100, 257]), st.booleans())
+def test_coverage_cost_equals_the_cells_cost(p, kind, seed, res, obstacles):
+    """H without the cells (tile / block moments where one agent owns them) is the cells'
+    H to rounding, on any grid (tiles cut by the grid's edge too); coincident agents
+    (duplicated rows) share their region as in partition()."""
+    rng = np.random.default_rng(seed)
+    if rng.random() < 0.3:  # coincident agents
+        p = np.vstack([p, p[rng.integers(len(p), size=2)]])
+    field = SQUARE
+    if obstacles:
+        field = OBSTACLE_FIELD
+        p = np.array([q for q in p if _free(field, q)]).reshape(-1, 2)
+        assume(len(p) > 0)
+    n = len(p)
+    w = rng.uniform(0.4, 1.6, n) if kind == "mw" else None
+    coef = rng.uniform(0.2, 2.0, n)
+    want = partition(p, field, MIX, kind=kind, weights=w, resolution=res).cost(coef)
+    got = sim.coverage_cost(p, field, MIX, coef, kind=kind, weights=w, resolution=res)
+    assert got == pytest.approx(want, rel=1e-11, abs=1e-15)
+
+
+def test_coverage_cost_takes_the_exact_path_where_partition_does():
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.05, 0.95, (30, 2))
+    coef = rng.uniform(0.5, 1.5, 30)
+    assert sim.coverage_cost(p, SQUARE, MIX, coef) == pytest.approx(
+        partition(p, SQUARE, MIX).cost(coef), rel=1e-12)
+    assert partition(p, SQUARE, MIX).method == "exact"
+    with pytest.raises(ValueError, match="kind"):
+        sim.coverage_cost(p, SQUARE, MIX, coef, kind="gv")
