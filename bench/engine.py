@@ -157,13 +157,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{10_000:>6} {kind:>8} {'coverage':>10} {ms:9.1f} {pms:12.1f} "
                   f"{ms / pms:11.1f}", flush=True)
         print()
-        print(f"{'preset':<22} {'steps':>6} {'wall s':>7}  (target <= 10 s)")
+        print(f"{'preset':<22} {'steps':>6} {'wall s':>7} {'x real time':>11}  (target <= 10 s; "
+              f"a live preset longer than 10 min: >= 100x real time)")
         for name in sim.list_presets():
             t0 = time.perf_counter()
             res = sim.simulate(name)
             wall = time.perf_counter() - t0
-            print(f"{name:<22} {res.steps:>6} {wall:7.2f}")
-            checks.append((f"preset {name} <= 10 s", wall <= 10.0))
+            fast = float(res.t[-1]) / wall
+            print(f"{name:<22} {res.steps:>6} {wall:7.2f} {fast:11.0f}")
+            if float(res.t[-1]) > 600.0:  # e.g. demo: half an hour to play with at speed 1
+                checks.append((f"preset {name} >= 100x real time", fast >= 100.0))
+            else:
+                checks.append((f"preset {name} <= 10 s", wall <= 10.0))
     print()
     print(load())
     report(checks)

@@ -5,6 +5,7 @@ Screenshots go to a temporary directory; with ``COVCON_README_SHOTS=1`` they are
 to ``docs/img/console.png`` and ``docs/img/view.png`` (the README's pictures).
 """
 
+import contextlib
 import os
 import re
 import shutil
@@ -43,18 +44,25 @@ def server(tmp_path_factory):
         stop_server(proc)
 
 
-@pytest.fixture(scope="module")
-def browser():
+@contextlib.contextmanager
+def chromium(width: int, height: int):
+    """Debian's Chromium (headless, software WebGL) in a fresh profile, removed after."""
     profile = tempfile.mkdtemp(prefix="covcon-chromium-")
     with playwright.sync_playwright() as pw:
         ctx = pw.chromium.launch_persistent_context(
             profile, executable_path=CHROMIUM, args=ARGS, headless=True,
-            viewport={"width": 1500, "height": 1000})
+            viewport={"width": width, "height": height})
         try:
             yield ctx
         finally:
             ctx.close()
             shutil.rmtree(profile, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with chromium(1500, 1000) as ctx:
+        yield ctx
 
 
 @pytest.fixture

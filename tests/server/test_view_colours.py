@@ -10,7 +10,6 @@ temporary directory, and also to ``COVCON_SHOTS_DIR`` when that is set.
 import io
 import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,7 @@ from server.api import create_app
 from server.view import _geometry as geo
 
 from .conftest import free_port, settings, wait_for
-from .test_browser import ARGS, CHROMIUM, _dismiss, playwright
+from .test_browser import _dismiss, chromium
 
 Image = pytest.importorskip("PIL.Image")
 
@@ -44,16 +43,8 @@ MARKERS = {(1.0, 1.0): (255, 0, 255), (9.0, 1.0): (0, 255, 255), (9.0, 9.0): (0,
 
 @pytest.fixture(scope="module")
 def page():
-    profile = tempfile.mkdtemp(prefix="covcon-chromium-")
-    with playwright.sync_playwright() as pw:
-        ctx = pw.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM, args=ARGS, headless=True,
-            viewport={"width": 900, "height": 900})
-        try:
-            yield ctx.new_page()
-        finally:
-            ctx.close()
-            shutil.rmtree(profile, ignore_errors=True)
+    with chromium(900, 900) as ctx:
+        yield ctx.new_page()
 
 
 @pytest.fixture
