@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{ms / pms:11.1f}", flush=True)
         print()
         print(f"{'preset':<22} {'steps':>6} {'wall s':>7} {'x real time':>11}  (target <= 10 s; "
-              f"a live preset longer than 10 min: >= 100x real time)")
+              f"a live preset longer than 10 min: >= 10x real time, so speed 10 keeps up)")
         for name in sim.list_presets():
             t0 = time.perf_counter()
             res = sim.simulate(name)
@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
             fast = float(res.t[-1]) / wall
             print(f"{name:<22} {res.steps:>6} {wall:7.2f} {fast:11.0f}")
             if float(res.t[-1]) > 600.0:  # e.g. demo: half an hour to play with at speed 1
-                checks.append((f"preset {name} >= 100x real time", fast >= 100.0))
+                checks.append((f"preset {name} >= 10x real time", fast >= 10.0))
             else:
                 checks.append((f"preset {name} <= 10 s", wall <= 10.0))
     print()

@@ -23,6 +23,8 @@ choices: |-
     reproduced: the bases are 300-400 m apart, so at t = 0 the cells hold 2.6 % of the
     priority's mass, and the law (6.8), proportional to M_i, hardly spreads the team. With
     partition.limited = neighbours: 2.75, 2.79, 2.93, 3.03.
+  - With partition.limited = heard (each vehicle keeps where it last heard every other,
+    news shared over chains in range; 10 seeds 0-9): 0.96, 1.02, 1.04, 1.04.
 overrides:
   search.comm_range: 100.0
   partition.limited: clip

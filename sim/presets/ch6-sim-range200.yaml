@@ -23,6 +23,8 @@ choices: |-
     reproduced: the bases are 300-400 m apart, so at t = 0 the cells hold 11.5 % of the
     priority's mass, and the law (6.8), proportional to M_i, hardly spreads the team. With
     partition.limited = neighbours: 0.88, 0.90, 0.93, 0.93.
+  - With partition.limited = heard (each vehicle keeps where it last heard every other,
+    news shared over chains in range; 10 seeds 0-9): 0.91, 0.92, 0.92, 0.89.
 overrides:
   search.comm_range: 200.0
   partition.limited: clip

@@ -23,6 +23,8 @@ choices: |-
     reproduced: the bases are 300-400 m apart, so at t = 0 the cells hold 1.5 % of the
     priority's mass, and the law (6.8), proportional to M_i, hardly spreads the team. With
     partition.limited = neighbours: 4.07, 4.34, 4.54, 4.76.
+  - With partition.limited = heard (each vehicle keeps where it last heard every other,
+    news shared over chains in range; 10 seeds 0-9): 1.25, 1.25, 1.27, 1.27.
 overrides:
   search.comm_range: 75.0
   partition.limited: clip

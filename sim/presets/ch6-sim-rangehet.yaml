@@ -16,6 +16,8 @@ choices: |-
     5.27, 5.26 at t = 120, 160, 200, 240 s; the source's Table 2: 1.30, 1.08, 1.06, 1.05.
     Not reproduced (see ch6-sim-range75). With partition.limited = neighbours: 2.16, 2.20,
     2.32, 2.48.
+  - With partition.limited = heard (each vehicle keeps where it last heard every other,
+    news shared over chains in range; 10 seeds 0-9): 0.99, 1.07, 1.08, 1.07.
 overrides:
   search.comm_range: [75.0, 88.9, 102.8, 116.7, 130.6, 144.4, 158.3, 172.2, 186.1, 200.0]
   partition.limited: clip
