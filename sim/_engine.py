@@ -944,7 +944,7 @@ def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray
                        heard_k=None if heard is None else heard[1])
 
 
-def link_reach(params: Params) -> np.ndarray | float | None:
+def _link_reach(params: Params) -> np.ndarray | float | None:
     """How far agents i and j hear each other, m: ``(N, N)`` min(r_i, r_j) when agents have
     ranges of their own, else ``Params.comm_range``; None when nobody's is limited."""
     own = params.agent_ranges
@@ -967,7 +967,7 @@ def _gossip(state: SimState, params: Params, p: np.ndarray
     heard, stamp = state.heard, state.heard_k
     if heard is None or stamp is None or heard.shape != (n, n, 2):
         heard, stamp = np.repeat(p[None], n, axis=0), np.full((n, n), k, dtype=np.int64)
-    reach = link_reach(params)
+    reach = _link_reach(params)
     if reach is None:
         reach = np.inf
     adj = np.linalg.norm(p[:, None] - p[None], axis=-1) <= reach

@@ -137,7 +137,7 @@ class Field:
         """The free area (outer polygon minus obstacles) as a shapely geometry."""
         return Polygon(self.polygon, holes=list(self.obstacles))
 
-    @property
+    @cached_property
     def bounds(self) -> tuple[float, float, float, float]:
         """``(x0, y0, x1, y1)`` of the outer polygon, metres."""
         return tuple(float(b) for b in self.outer_shape.bounds)  # type: ignore[return-value]
@@ -147,7 +147,7 @@ class Field:
         """Free area in square metres (obstacles removed)."""
         return float(self.shape.area)
 
-    @property
+    @cached_property
     def diameter(self) -> float:
         """Largest distance between two vertices of the outer polygon, metres."""
         v = self.vertices

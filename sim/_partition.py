@@ -34,7 +34,7 @@ DEFAULT_RESOLUTION = 512
 
 KINDS: tuple[str, ...] = ("voronoi", "mw", "gv", "gmw")
 MAX_AGENTS = 100_000
-PARALLEL_VIEWS = 64  #: views with pixels to examine from which ``view_cells`` uses threads
+PARALLEL_VIEWS = 8  #: views with pixels to examine from which ``view_cells`` uses threads
 PARALLEL_CELLS = 4000  #: exact cells from which ``clip_cells`` uses threads
 
 
@@ -245,12 +245,13 @@ def coverage_cost(positions: np.ndarray, field: Field, density: Density, coef: n
     if resolution is None and exact_ok:
         return partition(p, field, density, kind, resolution=resolution).cost(coef)
     wk = w if kind == "mw" else np.ones(len(p))
-    key = np.column_stack([p, wk])
-    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    if len(uniq) < len(p):  # equal shares of one region: the group's mean coefficient
-        coef = np.bincount(inverse, coef) / np.bincount(inverse)
-        p, wk = uniq[:, :2], uniq[:, 2]
+    xs = np.sort(p[:, 0])
+    if np.any(xs[1:] == xs[:-1]):  # agents can coincide only where two x are equal
+        uniq, inverse = np.unique(np.column_stack([p, wk]), axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        if len(uniq) < len(p):  # equal shares of one region: the group's mean coefficient
+            coef = np.bincount(inverse, coef) / np.bincount(inverse)
+            p, wk = uniq[:, :2], uniq[:, 2]
     grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
     pm = density.pixel_moments(field, grid)
     sums = _TILES.get(pm)
@@ -457,8 +458,8 @@ def _view_cells(vx: np.ndarray, vy: np.ndarray, field: Field, density: Density,
                          grid.ny, ptr, idx, gnx, gny, status)
     todo = np.flatnonzero(status == 2)
     acc = np.zeros((_kernels.N_CHUNKS, nv, 4))
-    # few views: this thread (a parallel launch costs more than it saves, and far more
-    # when other processes hold the cores)
+    # few views: this thread (a parallel launch costs more than it saves; from about 8 views
+    # threads win, on a quiet machine and beside two CPU hogs alike)
     run = _kernels.view_cells_parallel if len(todo) >= PARALLEL_VIEWS else _kernels.view_cells
     run(todo, base, iw, (clip / 2.0) ** 2 if np.isfinite(clip) else np.inf, pres, mv_ptr, cols,
         mv, focus, guaranteed, size, r_max, margin, pm.mass, pm.cx, pm.cy, pm.inertia,

@@ -76,6 +76,19 @@ def test_one_pass_equals_one_focused_partition_per_view(kind, lattice):
                                resolution=32 if lattice else 48)
 
 
+@pytest.mark.parametrize("kind", KINDS)
+def test_one_pass_over_the_threads_equals_the_per_view_path(kind, monkeypatch):
+    """The threaded kernel (each view in one thread) gives the same bits as the serial one."""
+    from sim import _partition
+    monkeypatch.setattr(_partition, "PARALLEL_VIEWS", 1)
+    rng = np.random.default_rng(100 + KINDS.index(kind))
+    for trial in range(6):
+        views, radii, focus, present, weights = random_views(rng, False)
+        check_against_per_view(views, kind, focus, weights, radii,
+                               present=present if trial % 3 == 0 else None,
+                               density=MIX, resolution=48)
+
+
 def test_one_pass_covers_every_case_of_a_cell():
     """Large discs over the focus agent (an empty cell), a focus agent alone in a big empty
     region (tiles it owns whole) and a crowd (pixel by pixel), at the default resolution."""
