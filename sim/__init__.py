@@ -79,6 +79,7 @@ from ._sweep import (
     SweepResult,
     expand_grid,
     grid_sweep,
+    init_worker,
     point_stats,
     sweep,
 )
@@ -216,6 +217,7 @@ __all__ = [
     "coverage_cost",
     "gaussian_polygon_moments",
     "grid_sweep",
+    "init_worker",
     "initial_state",
     "list_presets",
     "load_preset",

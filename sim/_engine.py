@@ -620,12 +620,13 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
                                .view(np.int64).copy()))
         if age is not None and age.any():
             keys.append(_byte_rows(age[np.ix_(active, active)]))
-        own_range = None
+        own_range = None  # ranges only decide who hears whom (in _gossip): no own discs
     elif own_range is not None or (params.comm_range is not None
                                    and params.limited == "neighbours"):
         pa = p[active]
-        reach = params.comm_range if own_range is None else np.minimum.outer(
-            own_range[active], own_range[active])
+        reach = _link_reach(params)
+        if isinstance(reach, np.ndarray):
+            reach = reach[np.ix_(active, active)]
         vis = np.linalg.norm(pa[:, None] - pa[None], axis=-1) <= reach
         keys.append(np.packbits(vis, axis=1))
         if own_range is not None:  # and its own disc

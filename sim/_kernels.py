@@ -69,6 +69,28 @@ def _add(a: np.ndarray, i: int, m: float, x: float, y: float, inertia: float, px
 
 
 @nb.njit(cache=True, inline="always")
+def _plain_owner(qx: float, qy: float, cand: np.ndarray, k: int, px: np.ndarray,
+                 py: np.ndarray, inv_w: np.ndarray) -> tuple[int, int]:
+    """Owner of the point q among the candidates cand[:k] by the (MW-)Voronoi rule [2.1,
+    3.3], least |q - p_i| / w_i (compared squared), and the last candidate tied with it
+    (-1: none)."""
+    best = np.inf
+    own = tie = -1
+    for c in range(k):
+        i = cand[c]
+        ddx = qx - px[i]
+        ddy = qy - py[i]
+        d2 = (ddx * ddx + ddy * ddy) * inv_w[i] * inv_w[i]
+        if d2 < best:
+            best = d2
+            own = i
+            tie = -1
+        elif d2 == best:
+            tie = i
+    return own, tie
+
+
+@nb.njit(cache=True, inline="always")
 def _has(cand: np.ndarray, k: int, i: int) -> bool:
     for c in range(k):
         if cand[c] == i:
@@ -156,18 +178,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             tie = -1
                             ok = True
                             if not g:
-                                best = np.inf
-                                for c in range(k):
-                                    i = cand_t[c]
-                                    ddx = qx - px[i]
-                                    ddy = qy - py[i]
-                                    d2 = (ddx * ddx + ddy * ddy) * inv_w[i] * inv_w[i]
-                                    if d2 < best:
-                                        best = d2
-                                        own = i
-                                        tie = -1
-                                    elif d2 == best:
-                                        tie = i
+                                own, tie = _plain_owner(qx, qy, cand_t, k, px, py, inv_w)
                             else:
                                 best = np.inf
                                 l1 = np.inf
@@ -333,16 +344,7 @@ def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int
                 ) -> float:
     """One pixel's coef_i int ||q - p_i||^2 phi, i its owner by ``raster_assign``'s rule
     (r = 0; a tie splits the pixel between both)."""
-    best = np.inf
-    own = tie = -1
-    for c in range(k):
-        i = cand[c]
-        ddx, ddy = qx - px[i], qy - py[i]
-        d2 = (ddx * ddx + ddy * ddy) * inv_w[i] * inv_w[i]
-        if d2 < best:
-            best, own, tie = d2, i, -1
-        elif d2 == best:
-            tie = i
+    own, tie = _plain_owner(qx, qy, cand, k, px, py, inv_w)
     m = mass[iy, ix]
     ex, ey = cx[iy, ix] - px[own], cy[iy, ix] - py[own]
     e = coef[own] * (m * (ex * ex + ey * ey) + inertia[iy, ix])

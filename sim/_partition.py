@@ -221,7 +221,7 @@ def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Fie
 
 
 # Tile sums of each pixel-moment raster, for ``coverage_cost`` (kept while the raster is).
-_TILES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_BLOCK_SUMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def coverage_cost(positions: np.ndarray, field: Field, density: Density, coef: np.ndarray,
@@ -254,13 +254,13 @@ def coverage_cost(positions: np.ndarray, field: Field, density: Density, coef: n
             p, wk = uniq[:, :2], uniq[:, 2]
     grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
     pm = density.pixel_moments(field, grid)
-    sums = _TILES.get(pm)
+    sums = _BLOCK_SUMS.get(pm)
     if sums is None:
         sums = tuple(np.empty((-(-grid.ny // size), -(-grid.nx // size), 4))
                      for size in (_kernels.TILE, _kernels.BLOCK))
         for size, a in zip((_kernels.TILE, _kernels.BLOCK), sums, strict=True):
             _kernels.block_moments(pm.mass, pm.cx, pm.cy, pm.inertia, pm.inside, size, a)
-        _TILES[pm] = sums
+        _BLOCK_SUMS[pm] = sums
     tiles, blocks = sums
     out = np.zeros(_kernels.N_CHUNKS)
     _kernels.raster_cost(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),

@@ -36,6 +36,7 @@ import os
 import queue
 import signal
 import threading
+import time
 import uuid
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -49,8 +50,8 @@ from ._scenario import Scenario, ScenarioError, parse_scenario
 from ._simulate import simulate
 
 __all__ = ["CLUSTER_EXTRA", "GridPoint", "GridSweepResult", "PointStats", "RunRecord",
-           "SweepCancelled", "SweepResult", "expand_grid", "grid_sweep", "point_stats",
-           "run_seed", "sweep"]
+           "SweepCancelled", "SweepResult", "expand_grid", "grid_sweep", "init_worker",
+           "point_stats", "run_seed", "sweep"]
 
 _POLL_S = 0.1  # how often a parallel sweep looks at ``cancel`` while runs go on
 #: what to install for ``cluster`` (named in the error when dask is missing)
@@ -66,13 +67,26 @@ class SweepCancelled(Exception):
     """The sweep's ``cancel`` event was set; its workers have been ended."""
 
 
-def _init_worker() -> None:
+def init_worker() -> None:
+    """Initializer of a process pool that runs the engine (sweeps, the server's scenario
+    checker): one numba thread each (the processes already use every core), Ctrl-C left to
+    the parent, and the worker ends when its parent does, even one killed by SIGKILL or
+    the OOM killer (a pool worker holds both ends of its task pipe, so it would never see
+    end of file and would live on)."""
     import numba
 
-    numba.set_num_threads(1)  # the processes already use every core
+    numba.set_num_threads(1)
     # Ctrl-C reaches the whole process group: the parent ends the workers, which must not
     # each stop with a traceback (or, caught by the pool, go on to their next seed)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="covcon-parent-watch", daemon=True).start()
 
 
 def run_seed(scenario_json: dict, seed: int, t_final: float | None,
@@ -428,7 +442,7 @@ def _execute(tasks: Sequence[tuple[dict, int]], t_final: float | None, jobs: int
     else:
         # spawn: numba's threads do not survive fork safely
         pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                   initializer=_init_worker)
+                                   initializer=init_worker)
         try:
             _drain({pool.submit(run_seed, data, seed, t_final): i
                     for i, (data, seed) in enumerate(tasks)}, _pool_outcome, done, check)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import asyncio
 import atexit
 import multiprocessing as mp
-import signal
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -29,13 +28,6 @@ from ._errors import invalid
 __all__ = ["close", "vet"]
 
 START_S = 120.0  # s for a fresh worker to import the engine
-
-
-def _init() -> None:
-    import numba
-
-    numba.set_num_threads(1)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's to handle
 
 
 def _ready() -> None:
@@ -76,7 +68,7 @@ class _Worker:
 
     async def _start(self) -> ProcessPoolExecutor:
         self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
-                                         initializer=_init)
+                                         initializer=sim.init_worker)
         try:
             await asyncio.wait_for(asyncio.wrap_future(self._pool.submit(_ready)), START_S)
         except TimeoutError:  # not the scenario's doing: the machine is overloaded

@@ -2,7 +2,6 @@
 and the Dask cluster that only the server's settings name (a real LocalCluster of 2 worker
 processes on loopback, one for the module)."""
 
-import logging
 import time
 from pathlib import Path
 
@@ -19,15 +18,6 @@ from .conftest import settings, wait_for
 
 GRID = {"gains.k1": [1, 3]}
 BODY = {"preset": "ch3-s1", "count": 2, "t_final": 0.5, "jobs": 1, "grid": GRID}
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None,
-                                  silence_logs=logging.ERROR) as lc, \
-            distributed.Client(lc, set_as_default=False) as client:
-        yield lc.scheduler_address, client
 
 
 @pytest.fixture(scope="module")

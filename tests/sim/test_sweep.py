@@ -1,7 +1,11 @@
 """Grid sweeps in this process: grid points, failed runs recorded, resume, statistics."""
 
 import json
+import os
+import subprocess
+import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -184,3 +188,42 @@ def test_a_cluster_without_dask_names_the_extra(tiny, monkeypatch):
         sim.grid_sweep(tiny, {}, [0], cluster="local")
     with pytest.raises(ValueError, match="scheduler address"):
         sim.grid_sweep(tiny, {}, [0], cluster="somewhere")
+
+
+POOL_PARENT = """
+import multiprocessing as mp, os, time
+from concurrent.futures import ProcessPoolExecutor
+import sim
+if __name__ == "__main__":
+    pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
+                               initializer=sim.init_worker)
+    print(pool.submit(os.getpid).result(), flush=True)
+    time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return not any(line.startswith("State:") and "Z" in line for line in f)
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_pool_workers_end_when_their_parent_is_killed(tmp_path):
+    """A parent killed by SIGKILL (no clean-up runs) leaves no engine worker behind."""
+    script = tmp_path / "parent.py"
+    script.write_text(POOL_PARENT)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                            cwd=tmp_path)
+    try:
+        worker = int(proc.stdout.readline())
+        assert _alive(worker)
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.monotonic() + 15
+    while _alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(worker)

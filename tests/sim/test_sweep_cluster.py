@@ -1,7 +1,6 @@
 """Grid sweeps on a real Dask cluster: one LocalCluster of 2 worker processes on loopback
 for the module, reached by its scheduler address (the ``tcp://HOST:8786`` path)."""
 
-import logging
 import os
 import signal
 import threading
@@ -16,16 +15,6 @@ import sim
 from .test_sweep import GRID, TINY
 
 LONGER = {**TINY, "t_final": 3.0}  # 30 steps a run: time to cancel mid-sweep
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None,
-                                  silence_logs=logging.ERROR) as lc, \
-            distributed.Client(lc, set_as_default=False) as client:
-        assert lc.scheduler_address.startswith("tcp://127.0.0.1:")
-        yield lc.scheduler_address, client
 
 
 @pytest.fixture(scope="module")
