@@ -25,6 +25,7 @@ The public API is what this package exports; everything in ``sim._*`` is private
   scenario values x seeds, resumable: :func:`expand_grid` -> :class:`GridPoint`,
   :class:`RunRecord`, :func:`point_stats` -> :class:`PointStats`) -> :class:`GridSweepResult`
   (:class:`SweepCancelled`), on a process pool or a Dask cluster (:data:`CLUSTER_EXTRA`);
+  a pool's worker set-up and end (:func:`init_worker`, :func:`end_pool`);
   :mod:`sim.table2` for Table 2 of chapter 6.
 - **Report**: :mod:`sim.report` (files and figures; imports matplotlib, so it is not
   imported here).
@@ -77,6 +78,7 @@ from ._sweep import (
     RunRecord,
     SweepCancelled,
     SweepResult,
+    end_pool,
     expand_grid,
     grid_sweep,
     init_worker,
@@ -212,6 +214,7 @@ __all__ = [
     "build",
     "build_density",
     "build_field",
+    "end_pool",
     "expand_grid",
     "field_coverage",
     "coverage_cost",

@@ -220,7 +220,8 @@ def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Fie
                  labels=labels, grid=grid)
 
 
-# Tile sums of each pixel-moment raster, for ``coverage_cost`` (kept while the raster is).
+# Tile and block sums of each pixel-moment raster, for ``coverage_cost`` (kept while the
+# raster is).
 _BLOCK_SUMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 

@@ -50,8 +50,8 @@ from ._scenario import Scenario, ScenarioError, parse_scenario
 from ._simulate import simulate
 
 __all__ = ["CLUSTER_EXTRA", "GridPoint", "GridSweepResult", "PointStats", "RunRecord",
-           "SweepCancelled", "SweepResult", "expand_grid", "grid_sweep", "init_worker",
-           "point_stats", "run_seed", "sweep"]
+           "SweepCancelled", "SweepResult", "end_pool", "expand_grid", "grid_sweep",
+           "init_worker", "point_stats", "run_seed", "sweep"]
 
 _POLL_S = 0.1  # how often a parallel sweep looks at ``cancel`` while runs go on
 #: what to install for ``cluster`` (named in the error when dask is missing)
@@ -296,9 +296,10 @@ class GridSweepResult:
 
 # --- where runs go ------------------------------------------------------------------------
 
-def _end_pool(pool: ProcessPoolExecutor) -> None:
+def end_pool(pool: ProcessPoolExecutor) -> None:
     """Terminate the pool's worker processes and join them (``shutdown(cancel_futures=True)``
-    alone lets the running seeds finish)."""
+    alone lets the running tasks finish): the end of a sweep, or of the server's scenario
+    checker past its budget."""
     # Python 3.14 has pool.terminate_workers(); before it the process table is private
     procs = list((getattr(pool, "_processes", None) or {}).values())
     for p in procs:
@@ -447,7 +448,7 @@ def _execute(tasks: Sequence[tuple[dict, int]], t_final: float | None, jobs: int
             _drain({pool.submit(run_seed, data, seed, t_final): i
                     for i, (data, seed) in enumerate(tasks)}, _pool_outcome, done, check)
         except BaseException:  # cancelled, a worker died, Ctrl-C: no worker goes on
-            _end_pool(pool)
+            end_pool(pool)
             raise
         pool.shutdown(wait=True)
 

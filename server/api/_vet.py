@@ -81,13 +81,7 @@ class _Worker:
         pool, self._pool = self._pool, None
         if pool is None:
             return
-        # the process table is private before Python 3.14 (pool.terminate_workers())
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        for p in procs:
-            p.kill()
-        for p in procs:
-            p.join(timeout=5.0)
-        pool.shutdown(wait=True, cancel_futures=True)
+        sim.end_pool(pool)
 
 
 class _Busy(Exception):
