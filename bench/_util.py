@@ -32,6 +32,25 @@ def time_ms(fn: Callable[[], object], min_time: float = 0.3, max_reps: int = 200
     return statistics.median(times)
 
 
+def interleaved_ms(fns: list[Callable[[], object]], min_time: float = 0.5,
+                   min_reps: int = 10, max_reps: int = 400, block: int = 4) -> list[float]:
+    """Median wall time in ms of each of ``fns``, timed in turn: round after round, each
+    runs ``block`` times in a row and all but the first of those are timed (the first
+    refills the caches the others emptied). A slow spell of the machine then slows all of
+    them alike, so their ratios hold better than those of figures taken one by one."""
+    times: list[list[float]] = [[] for _ in fns]
+    start = time.perf_counter()
+    while len(times[0]) < min_reps or (time.perf_counter() - start < min_time
+                                       and len(times[0]) < max_reps):
+        for fn, out in zip(fns, times, strict=True):
+            fn()
+            for _ in range(block - 1):
+                t0 = time.perf_counter()
+                fn()
+                out.append((time.perf_counter() - t0) * 1e3)
+    return [statistics.median(t) for t in times]
+
+
 def machine_header(packages: tuple[str, ...]) -> str:
     """One block naming the machine, cores and package versions."""
     import numba

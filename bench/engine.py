@@ -7,7 +7,8 @@ the bare partition call the step needs (so the ratio is the step's overhead fact
 gv / gmw also with 10 % and 30 % faulty agents (each with a view of its own): the step
 against the same step with one focused partition per such view (``per_view=True``, the
 path the one-pass ``view_cells`` replaced; the same results to the bit), and against the
-fault-free step; "H ms" is what such a step adds for the metric H alone. Then
+fault-free step, timed in turn with it (round after round, so a slow spell of the
+machine slows both); "H ms" is what such a step adds for the metric H alone. Then
 10,000 agents fault-free, and the wall time of every preset run to its t_final. The load
 average is printed before and after: other processes sharing the cores slow every
 figure, so compare ratios measured in the same run.
@@ -19,12 +20,13 @@ import argparse
 import math
 import os
 import time
+from collections.abc import Callable
 
 import numba
 import numpy as np
 
 import sim
-from bench._util import machine_header, report, run_main, time_ms
+from bench._util import interleaved_ms, machine_header, report, run_main, time_ms
 
 
 def team(n: int, kind: str, controller: str, faulty_share: float = 0.0,
@@ -48,19 +50,25 @@ def team(n: int, kind: str, controller: str, faulty_share: float = 0.0,
     return params, state
 
 
-def step_ms(params: sim.Params, state: sim.SimState, steps: int = 20,
-            per_view: bool = False) -> float:
-    """Median ms of a step, after enough steps for the delays' history to fill."""
+def stepper(params: sim.Params, state: sim.SimState,
+            per_view: bool = False) -> Callable[[], None]:
+    """One step per call, after enough steps for the delays' history to fill."""
     s = state
     for _ in range(6):  # warm up and leave the start (a 0.2 s delay is 4 steps of history)
         s = sim.step(s, None, params)
 
-    def run():
+    def run() -> None:
         nonlocal s
         s = sim.step(s, None, params, per_view=per_view)
 
-    return time_ms(run, min_time=0.0 if per_view else 0.5, max_reps=steps * 10,
-                   min_reps=steps)
+    return run
+
+
+def step_ms(params: sim.Params, state: sim.SimState, steps: int = 20,
+            per_view: bool = False) -> float:
+    """Median ms of a step (:func:`stepper`)."""
+    return time_ms(stepper(params, state, per_view), min_time=0.0 if per_view else 0.5,
+                   max_reps=steps * 10, min_reps=steps)
 
 
 def partition_ms(params: sim.Params, state: sim.SimState) -> float:
@@ -118,21 +126,24 @@ def main(argv: list[str] | None = None) -> int:
     for n in (100,) if args.quick else (100, 1000):
         for controller in ("coverage", "navigation"):
             for kind in ("voronoi", "mw", "gv", "gmw"):
-                # gv / gmw also with faulty agents: each needs its own (focused) cell
-                clean = math.nan
-                by_share = {}
-                for share in (0.0, 0.1, 0.3) if kind in ("gv", "gmw") else (0.0,):
-                    params, state = team(n, kind, controller, faulty_share=share)
-                    ms = step_ms(params, state, steps=10 if n >= 1000 else 20)
+                # gv / gmw also with faulty agents (each needs its own, focused cell), their
+                # steps timed in turn with the fault-free one so that the ratios hold
+                shares = (0.0, 0.1, 0.3) if kind in ("gv", "gmw") else (0.0,)
+                teams = [team(n, kind, controller, faulty_share=share) for share in shares]
+                reps = 10 if n >= 1000 else 20
+                by_share = dict(zip(shares, interleaved_ms(
+                    [stepper(*t) for t in teams], min_time=0.5 * len(teams), min_reps=reps,
+                    max_reps=reps * 10),
+                    strict=True))
+                clean = by_share[0.0]
+                for share, (params, state) in zip(shares, teams, strict=True):
+                    ms = by_share[share]
                     pms = partition_ms(params, state)
                     ref = h_ms = math.nan
                     if share:  # the reference: one focused partition per lone view
                         ref = step_ms(params, state, steps=2 if n >= 1000 else 5,
                                       per_view=True)
                         h_ms = metric_ms(params, state)
-                    else:
-                        clean = ms
-                    by_share[share] = ms
                     print(f"{n:>5} {kind:>8} {controller:>10} {share:>6.0%} {ms:9.2f} "
                           f"{1e3 / ms:8.0f} {pms:12.2f} {ms / pms:11.1f} {ref:11.2f} "
                           f"{ref / ms:8.1f} {ms / clean:12.2f} {h_ms:6.2f}", flush=True)

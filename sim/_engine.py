@@ -40,7 +40,7 @@ from ._control import (
 from ._density import Density
 from ._field import Field
 from ._navigation import navigation_commands
-from ._partition import DEFAULT_RESOLUTION, _view_cells, coverage_cost, partition
+from ._partition import DEFAULT_RESOLUTION, _view_cells, coverage_cost, partition, team_cells
 from ._vocab import (
     LAW_KINDS,
     MODES,
@@ -551,7 +551,8 @@ def _weights(params: Params, kind: str) -> np.ndarray | None:
 class _Views:
     """Each agent's own cell: centroid (N, 2), mass (N,), second moment about p_i (N,);
     radius (N, N) r_j^i or None; the largest view group's cells (for drawing); the mass no
-    agent covers; conventional: those cells are of the true positions without radii."""
+    agent covers; conventional: those cells are of the true positions without radii;
+    cost: H of the true positions when the team's pass gave it (``team_cells``)."""
 
     centroid: np.ndarray
     mass: np.ndarray
@@ -560,6 +561,7 @@ class _Views:
     team: Cells | None
     neutral: float
     conventional: bool = True
+    cost: float | None = None
 
 
 def _ages(params: Params, inputs: Inputs | None) -> np.ndarray | None:
@@ -650,6 +652,10 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
     # pass (``_lone_cells``), or one focused partition each (``per_view``, the reference).
     groups.sort(key=lambda m: -m.size)
     team: Cells | None = None
+    team_cost: float | None = None
+    fused_cost = (kind in ("gv", "gmw") and vis is None and clip is None
+                  and own_range is None and params.densities is None
+                  and np.array_equal(active, np.flatnonzero(ar["health"] > 0)))
     lone: list[int] = []
     for gi, members in enumerate(groups):
         if members.size == 1 and gi > 0 and not per_view and own_range is None:
@@ -675,8 +681,14 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
         if own_range is not None and params.limited == "clip":  # each its own disc r_i / 2
             clip = float(own_range[active[row]]) if np.isfinite(own_range[active[row]]) \
                 else None
-        cells = partition(pos, params.field, dens, kind=kind, weights=w, radii=rad,
-                          comm_range=clip, resolution=params.resolution, focus=focus)
+        if gi == 0 and fused_cost and rad is not None and rad.any():
+            # the team's guaranteed cells also give H of the true positions (_true_cost)
+            cells, team_cost = team_cells(pos, params.field, dens, kind, w, rad,
+                                          params.resolution, p[active],
+                                          params.cost_coefficient[active])
+        else:
+            cells = partition(pos, params.field, dens, kind=kind, weights=w, radii=rad,
+                              comm_range=clip, resolution=params.resolution, focus=focus)
         idx = active[members]
         centroid[idx] = cells.centroid[own]
         mass[idx] = cells.mass[own]
@@ -694,7 +706,7 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
     conventional = (d is None and not (stale is not None and stale.any())
                     and (heard is None or not heard[1].any()))
     return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0),
-                  conventional)
+                  conventional, team_cost)
 
 
 def _byte_rows(a: np.ndarray) -> np.ndarray:
@@ -787,8 +799,12 @@ def _lone_cells(params: Params, p: np.ndarray, history: np.ndarray, active: np.n
         centroid[idx], mass[idx], second[idx] = c, m, s
 
 
-def _true_cost(params: Params, p: np.ndarray, own: Cells | None) -> float:
-    """H on the conventional (MW-)Voronoi of the true positions (Figs. 4.8, 4.10)."""
+def _true_cost(params: Params, p: np.ndarray, own: Cells | None,
+               cost: float | None = None) -> float:
+    """H on the conventional (MW-)Voronoi of the true positions (Figs. 4.8, 4.10); ``cost``:
+    that number from the team's pass (``team_cells``), when it gave it."""
+    if cost is not None:
+        return cost
     ar = params.arrays
     act = np.flatnonzero(ar["health"] > 0)
     if act.size == 0:
@@ -908,7 +924,7 @@ def _metrics(params: Params, state: SimState, p: np.ndarray, views: _Views
                 else:
                     lyap += 0.5 * float(np.sum(vel * vel))
     return {
-        "H": _true_cost(params, p, views.team if views.conventional else None),
+        "H": _true_cost(params, p, views.team if views.conventional else None, views.cost),
         "mean_centroid_error": float(err[act].mean()) if act.any() else 0.0,
         "max_centroid_error": float(err[act].max()) if act.any() else 0.0,
         "min_pairwise_distance": min_d,

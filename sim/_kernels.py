@@ -16,6 +16,7 @@ import numpy as np
 N_CHUNKS = 32
 TILE = 16
 SUPER = 4  # super-tile = SUPER x SUPER tiles
+QUARTER = TILE // 2  # the guaranteed rule culls its candidates again in each tile quarter
 
 
 @nb.njit(cache=True, inline="always")
@@ -98,12 +99,30 @@ def _has(cand: np.ndarray, k: int, i: int) -> bool:
     return False
 
 
+@nb.njit(cache=True, inline="always")
+def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int,
+                px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndarray,
+                mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray
+                ) -> float:
+    """One pixel's coef_i int ||q - p_i||^2 phi, i its owner by ``raster_assign``'s rule
+    (r = 0; a tie splits the pixel between both)."""
+    own, tie = _plain_owner(qx, qy, cand, k, px, py, inv_w)
+    m = mass[iy, ix]
+    ex, ey = cx[iy, ix] - px[own], cy[iy, ix] - py[own]
+    e = coef[own] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
+    if tie >= 0:
+        ex, ey = cx[iy, ix] - px[tie], cy[iy, ix] - py[tie]
+        e = 0.5 * (e + coef[tie] * (m * (ex * ex + ey * ey) + inertia[iy, ix]))
+    return e
+
+
 @nb.njit(cache=True, parallel=True)
 def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarray,
                   clip2: np.ndarray, mass: np.ndarray, cx: np.ndarray, cy: np.ndarray,
                   inertia: np.ndarray, inside: np.ndarray, x0: float, y0: float, dx: float,
                   guaranteed: bool, focus: int, labels: np.ndarray, acc: np.ndarray,
-                  neutral: np.ndarray) -> None:
+                  neutral: np.ndarray, true_x: np.ndarray, true_y: np.ndarray, coef: np.ndarray,
+                  h_neutral: np.ndarray) -> None:
     """Assign every pixel centre to at most one agent and accumulate cell moments.
 
     Pixel q goes to i = argmin_i (|q - p_i| + r_i) / w_i when that upper distance is <= the
@@ -121,7 +140,13 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     focus >= 0 computes only that agent's cell: tiles where it cannot own a point are
     skipped (their labels are left as -3) and only its moments are accumulated, so an
     agent with its own information vector pays for its own cell, not the whole field.
+
+    h_neutral (N_CHUNKS,), when not empty, gets the cost H of the neutral pixels on the
+    (MW-)Voronoi of the true positions (true_x, true_y) (N,) with coefficients coef (N,), each
+    pixel as ``_pixel_cost``: a guaranteed owner is also the owner on those cells when
+    every true position lies within r_i of p_i, so this completes H (``team_cells``).
     """
+    with_cost = h_neutral.shape[0] > 0
     ny, nx = labels.shape
     n = px.shape[0]
     ntx = (nx + TILE - 1) // TILE
@@ -133,6 +158,8 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
         every = np.arange(n)
         cand_s = np.empty(n, np.int64)
         cand_t = np.empty(n, np.int64)
+        cand_q = np.empty((4, n), np.int64)
+        kq = np.zeros(4, np.int64)
         a = acc[chunk]
         for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
             sx, sy = s % nsx, s // nsx
@@ -167,6 +194,15 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                     if guaranteed:
                         for c in range(k):
                             g = g or r[cand_t[c]] > 0.0
+                    if g:  # the dearer rule: cull again for each quarter of the tile
+                        for q in range(4):
+                            bx0 = ix0 + (q % 2) * QUARTER
+                            by0 = iy0 + (q // 2) * QUARTER
+                            kq[q] = 0 if bx0 >= ix1 or by0 >= iy1 else _cull(
+                                cand_t, k, px, py, inv_w, r, x0 + (bx0 + 0.5) * dx,
+                                x0 + (min(bx0 + QUARTER, ix1) - 0.5) * dx,
+                                y0 + (by0 + 0.5) * dx,
+                                y0 + (min(by0 + QUARTER, iy1) - 0.5) * dx, cand_q[q])
                     for iy in range(iy0, iy1):
                         qy = y0 + (iy + 0.5) * dx
                         for ix in range(ix0, ix1):
@@ -180,12 +216,15 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             if not g:
                                 own, tie = _plain_owner(qx, qy, cand_t, k, px, py, inv_w)
                             else:
+                                q = (iy - iy0) // QUARTER * 2 + (ix - ix0) // QUARTER
+                                cand = cand_q[q]
+                                kk = kq[q]
                                 best = np.inf
                                 l1 = np.inf
                                 l2 = np.inf
                                 l1i = -1
-                                for c in range(k):
-                                    i = cand_t[c]
+                                for c in range(kk):
+                                    i = cand[c]
                                     ddx = qx - px[i]
                                     ddy = qy - py[i]
                                     d = math.sqrt(ddx * ddx + ddy * ddy)
@@ -225,6 +264,11 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             else:
                                 labels[iy, ix] = -1
                                 neutral[chunk] += m
+                                if with_cost:
+                                    q = (iy - iy0) // QUARTER * 2 + (ix - ix0) // QUARTER
+                                    h_neutral[chunk] += _pixel_cost(
+                                        qx, qy, iy, ix, cand_q[q], kq[q], true_x, true_y,
+                                        inv_w, coef, mass, cx, cy, inertia)
 
 
 BLOCK = 4  # the pixel blocks of ``raster_cost`` inside a tile a boundary crosses
@@ -335,23 +379,6 @@ def raster_cost(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndar
                                                          cand_b, kb, px, py, inv_w, coef,
                                                          mass, cx, cy, inertia)
         out[chunk] = h
-
-
-@nb.njit(cache=True, inline="always")
-def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int,
-                px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndarray,
-                mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray
-                ) -> float:
-    """One pixel's coef_i int ||q - p_i||^2 phi, i its owner by ``raster_assign``'s rule
-    (r = 0; a tie splits the pixel between both)."""
-    own, tie = _plain_owner(qx, qy, cand, k, px, py, inv_w)
-    m = mass[iy, ix]
-    ex, ey = cx[iy, ix] - px[own], cy[iy, ix] - py[own]
-    e = coef[own] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
-    if tie >= 0:
-        ex, ey = cx[iy, ix] - px[tie], cy[iy, ix] - py[tie]
-        e = 0.5 * (e + coef[tie] * (m * (ex * ex + ey * ey) + inertia[iy, ix]))
-    return e
 
 
 @nb.njit(cache=True, parallel=True)

@@ -14,6 +14,7 @@ Two implementations share one entry point, :func:`partition`:
 
 from __future__ import annotations
 
+import math
 import weakref
 from dataclasses import dataclass, replace
 
@@ -187,12 +188,14 @@ def _partition_distinct(p, w, r, clip, field, density, kind, resolution, focus) 
         return _exact_voronoi(p, field, density)
     grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
     return _raster(p, w, r, clip, field, density, kind, grid,
-                   -1 if focus is None else int(focus))
+                   -1 if focus is None else int(focus))[0]
 
 
 def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Field,
-            density: Density, kind: PartitionKind, grid: RasterGrid, focus: int = -1
-            ) -> Cells:
+            density: Density, kind: PartitionKind, grid: RasterGrid, focus: int = -1,
+            truth: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[Cells, float]:
+    """The raster cells; with ``truth`` = (true positions ``(N, 2)``, coef ``(N,)``) also
+    the cost on the (MW-)Voronoi of the true positions (``team_cells``), else NaN."""
     n = len(p)
     pm = density.pixel_moments(field, grid)
     inv_w = 1.0 / w if kind in ("mw", "gmw") else np.ones(n)
@@ -201,10 +204,13 @@ def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Fie
     labels = np.empty(grid.shape, dtype=np.int32)
     acc = np.zeros((_kernels.N_CHUNKS, n, 4))
     neutral = np.zeros(_kernels.N_CHUNKS)
+    t, coef = (p, np.zeros(0)) if truth is None else truth
+    h_neutral = np.zeros(0 if truth is None else _kernels.N_CHUNKS)
     _kernels.raster_assign(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
                            inv_w, rr, clip2, pm.mass, pm.cx, pm.cy, pm.inertia, pm.inside,
                            grid.x0, grid.y0, grid.dx, bool(np.any(rr > 0)), focus, labels,
-                           acc, neutral)
+                           acc, neutral, np.ascontiguousarray(t[:, 0]),
+                           np.ascontiguousarray(t[:, 1]), coef, h_neutral)
     tot = acc.sum(axis=0)
     neutral_mass = float(neutral.sum())
     if focus >= 0:  # the others were seen only near the focus agent: drop their partials
@@ -213,11 +219,56 @@ def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Fie
         tot[focus] = keep
         neutral_mass = 0.0
     mass = tot[:, 0]
-    centroid = _centroids(p, mass, tot[:, 1:3] - mass[:, None] * p)
-    total = pm.total
+    first = tot[:, 1:3] - mass[:, None] * p  # int (q - p_i) phi over the cell
+    centroid = _centroids(p, mass, first)
+    cost = math.nan
+    if truth is not None:  # the cells' second moments about the true positions (parallel
+        e = p - t          # axis; 0 for the agents held exactly), plus the neutral pixels
+        about = tot[:, 3] + 2.0 * np.sum(e * first, axis=1) + mass * np.sum(e * e, axis=1)
+        cost = float(coef @ about + h_neutral.sum())
     return Cells(kind=kind, method="raster", positions=p, mass=mass, centroid=centroid,
-                 second_moment=tot[:, 3], neutral_mass=neutral_mass, total_mass=total,
-                 labels=labels, grid=grid)
+                 second_moment=tot[:, 3], neutral_mass=neutral_mass, total_mass=pm.total,
+                 labels=labels, grid=grid), cost
+
+
+def team_cells(positions: np.ndarray, field: Field, density: Density, kind: PartitionKind,
+               weights: np.ndarray | None, radii: np.ndarray | None, resolution: int | None,
+               truth: np.ndarray, coef: np.ndarray) -> tuple[Cells, float | None]:
+    """``partition(positions, ...)`` of a guaranteed kind and, from the same pass when it
+    can, H = sum_i coef_i int_{V_i} ||q - t_i||^2 phi on the (MW-)Voronoi cells V_i of the
+    true positions ``truth (N, 2)`` [4.7; Figs. 4.8, 4.10] (else None: use
+    ``coverage_cost``).
+
+    It can when every true position lies within its disc (||t_i - p_i|| <= r_i, exactly
+    where r_i = 0) and coef_i = 1 / w_i^2 (or all coef equal for gv): a point of a
+    guaranteed cell W_i then has the same owner on the true cells, since (||q - t_i|| /
+    w_i <= (||q - p_i|| + r_i) / w_i <= (||q - p_j|| - r_j) / w_j <= ||q - t_j|| / w_j), so
+    only the neutral pixels need the (MW-)Voronoi rule. The same number as
+    ``coverage_cost`` to rounding (1e-9 of r is allowed for the discs, whose radii come
+    from v_max * age: a vehicle at its top speed reaches the rim).
+    """
+    if kind not in ("gv", "gmw"):
+        return partition(positions, field, density, kind=kind, weights=weights,
+                         resolution=resolution), None
+    p, w, r, _ = _check(positions, field, density, kind, weights, radii, None)
+    t = np.asarray(truth, dtype=np.float64).reshape(p.shape)
+    coef = np.broadcast_to(np.asarray(coef, dtype=np.float64), (len(p),))
+    wk = w if kind == "gmw" else np.ones(len(p))
+    cw = coef * wk * wk  # the same for every agent when coef_i = c / w_i^2
+    held = np.where(r > 0, np.linalg.norm(t - p, axis=1) <= r * (1.0 + 1e-9),
+                    np.all(t == p, axis=1))
+    usable = bool(np.all(held) and np.allclose(cw, cw[0], rtol=1e-12, atol=0.0))
+    for q in (p, t):  # coincident agents share regions: the general path handles them
+        xs = np.sort(q[:, 0])
+        usable = usable and not np.any(xs[1:] == xs[:-1])
+    if not usable:
+        return partition(p, field, density, kind=kind, weights=weights, radii=radii,
+                         resolution=resolution), None
+    grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
+    cells, cost = _raster(p, w, r, np.inf, field, density, kind, grid,
+                          truth=(t, np.ascontiguousarray(coef)))
+    return replace(cells, field=field, weights=wk.copy(), radii=r.copy(),
+                   comm_range=None), cost
 
 
 # Tile and block sums of each pixel-moment raster, for ``coverage_cost`` (kept while the

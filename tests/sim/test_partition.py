@@ -449,6 +449,52 @@ def test_coverage_cost_equals_the_cells_cost(p, kind, seed, res, obstacles):
     assert got == pytest.approx(want, rel=1e-11, abs=1e-15)
 
 
+@settings(max_examples=40, deadline=None)
+@given(positions, st.sampled_from(["gv", "gmw"]), st.integers(0, 2**31 - 1),
+       st.sampled_from([RES, 100]), st.booleans())
+def test_team_cells_give_the_true_positions_cost(p, kind, seed, res, obstacles):
+    """The engine's team pass: guaranteed cells bit for bit as partition(), and H of the
+    true positions (each within its disc, some on the rim, the rest exact) as
+    coverage_cost to rounding; when a true position leaves its disc or the cost
+    coefficients are not 1 / w^2, no cost (the engine then uses coverage_cost)."""
+    from sim._partition import team_cells
+
+    rng = np.random.default_rng(seed)
+    field = SQUARE
+    if obstacles:
+        field = OBSTACLE_FIELD
+        p = np.array([q for q in p if _free(field, q)]).reshape(-1, 2)
+        assume(len(p) > 0)
+    n = len(p)
+    r = np.where(rng.random(n) < 0.4, rng.uniform(0.0, 0.15, n), 0.0)
+    ang = rng.uniform(0, 2 * np.pi, n)
+    reach = r * np.where(rng.random(n) < 0.3, 1.0, rng.random(n))  # some on the rim
+    t = p + reach[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    off = np.array([not _free(field, q) for q in t], dtype=bool)
+    t[off] = p[off]  # true positions stay in the free area
+    w = rng.uniform(0.4, 1.6, n) if kind == "gmw" else None
+    coef = 0.7 / w**2 if w is not None else np.full(n, 0.5)
+    cells, cost = team_cells(p, field, MIX, kind, w, r, res, t, coef)
+    want = partition(p, field, MIX, kind=kind, weights=w, radii=r, resolution=res)
+    for name in ("mass", "centroid", "second_moment", "labels"):
+        np.testing.assert_array_equal(getattr(cells, name), getattr(want, name))
+    assert cells.neutral_mass == want.neutral_mass
+    xs = np.sort(p[:, 0]), np.sort(t[:, 0])
+    if any(np.any(x[1:] == x[:-1]) for x in xs):  # coincident agents: the general path
+        assert cost is None
+        return
+    ref = sim.coverage_cost(t, field, MIX, coef, kind="mw" if w is not None else "voronoi",
+                            weights=w, resolution=res)
+    assert cost == pytest.approx(ref, rel=1e-9, abs=1e-15)
+    moved = np.flatnonzero(r > 0)
+    if moved.size:
+        out = t.copy()
+        out[moved[0]] = p[moved[0]] + 1.01 * r[moved[0]] * np.array([1.0, 0.0])
+        assert team_cells(p, field, MIX, kind, w, r, res, out, coef)[1] is None
+    if w is not None and n > 1 and np.ptp(w) > 0:
+        assert team_cells(p, field, MIX, kind, w, r, res, t, np.full(n, 0.5))[1] is None
+
+
 def test_coverage_cost_takes_the_exact_path_where_partition_does():
     rng = np.random.default_rng(3)
     p = rng.uniform(0.05, 0.95, (30, 2))
