@@ -78,6 +78,7 @@ __all__ = [
     "exchange_maps",
     "mission_metrics",
     "mission_step",
+    "relay_positions",
 ]
 
 MISSION_METRICS = ("H_exact", "H_believed", "detected_targets", "map_entropy")
@@ -121,7 +122,9 @@ class MissionState:
     versions ``(N,)`` int: the search version (number of search steps) of the maps agent i
     holds; maps / priority: version -> maps / priority for the versions held (and the
     search team's current one); last_metrics: the mission metrics of the previous step's
-    observation (empty before the first step).
+    observation (empty before the first step). carried ``(N, 2)`` m and carried_k ``(N,)``
+    (``partition.limited = heard`` only, else None): the service vehicles' positions the
+    search team carries with its maps, and the step each is from (:func:`relay_positions`).
     """
 
     coverage: SimState
@@ -130,6 +133,8 @@ class MissionState:
     maps: Mapping[int, ProbabilityMaps]
     priority: Mapping[int, GridDensity]
     last_metrics: Mapping[str, float]
+    carried: np.ndarray | None = None
+    carried_k: np.ndarray | None = None
 
     @property
     def t(self) -> float:
@@ -181,6 +186,45 @@ def exchange_maps(versions: np.ndarray, service: np.ndarray, searchers: np.ndarr
     return best[label]
 
 
+def relay_positions(heard: np.ndarray | None, heard_k: np.ndarray | None,
+                    carried: np.ndarray | None, carried_k: np.ndarray | None,
+                    service: np.ndarray, searchers: np.ndarray, receive_radius: float, k: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One push of positions with the maps ('heard' reading, SPEC A5 / A8): the search team
+    carries where it last heard of each service vehicle, as it carries the maps.
+
+    heard ``(N, N, 2)`` / heard_k ``(N, N)``: the service vehicles' tables
+    (:class:`sim.SimState`; None: not started, everyone where it starts, as the engine
+    begins); carried ``(N, 2)`` / carried_k ``(N,)``: the search team's (None: the
+    starts). Each service vehicle within ``receive_radius`` of a search vehicle exchanges
+    with the team, which shares one table as it shares one map set: for every vehicle j
+    the newest entry held by the team or by any of them wins, a vehicle's own entry being
+    its position now (step k). Returns the four tables anew; the engine then floods the
+    service vehicles' tables over their links (``sim._engine._gossip``).
+    """
+    p = np.asarray(service, dtype=np.float64).reshape(-1, 2)
+    n = len(p)
+    if heard is None or heard_k is None or heard.shape != (n, n, 2):
+        heard, heard_k = np.repeat(p[None], n, axis=0), np.full((n, n), k, dtype=np.int64)
+    if carried is None or carried_k is None or carried.shape != (n, 2):
+        carried, carried_k = heard[0].copy(), heard_k[0].copy()
+    heard, heard_k = heard.copy(), heard_k.copy()
+    carried, carried_k = carried.copy(), carried_k.copy()
+    s = np.asarray(searchers, dtype=np.float64).reshape(-1, 2)
+    near = np.zeros(n, bool) if len(s) == 0 else \
+        (np.linalg.norm(p[:, None] - s[None], axis=-1) <= receive_radius).any(axis=1)
+    for i in np.flatnonzero(near):  # what they tell the team
+        heard[i, i], heard_k[i, i] = p[i], k
+        newer = heard_k[i] > carried_k
+        carried[newer], carried_k[newer] = heard[i, newer], heard_k[i, newer]
+    for i in np.flatnonzero(near):  # what the team tells them
+        newer = carried_k > heard_k[i]
+        heard[i, newer], heard_k[i, newer] = carried[newer], carried_k[newer]
+    for a in (heard, heard_k, carried, carried_k):
+        a.setflags(write=False)
+    return heard, heard_k, carried, carried_k
+
+
 def _priority(cache: dict[int, GridDensity], maps: Mapping[int, ProbabilityMaps], v: int,
               mp: MissionParams) -> GridDensity:
     hit = cache.get(v)
@@ -212,15 +256,24 @@ def mission_step(state: MissionState, mp: MissionParams, rng: np.random.Generato
         versions = exchange_maps(versions, state.coverage.positions, search.positions,
                                  search.k, mp.receive_radius,
                                  comm_ranges(mp.coverage if coverage is None else coverage))
+    cover = state.coverage
+    carried, carried_k = state.carried, state.carried_k
+    if k % mp.push_steps == 0 and (mp.coverage if coverage is None else coverage
+                                   ).limited == "heard":
+        heard, heard_k, carried, carried_k = relay_positions(
+            cover.heard, cover.heard_k, carried, carried_k, cover.positions,
+            search.positions, mp.receive_radius, k)
+        cover = replace(cover, heard=heard, heard_k=heard_k)
     keep = {int(v) for v in versions} | {search.k}  # the search team's maps: for later pushes
     maps = {v: m for v, m in maps.items() if v in keep}
     cache = {v: d for v, d in state.priority.items() if v in keep}
     for v in {int(v) for v in versions}:  # priorities only for the maps someone holds
         _priority(cache, maps, v, mp)
-    mid = MissionState(coverage=state.coverage, search=search, versions=versions, maps=maps,
-                       priority=cache, last_metrics=state.last_metrics)
+    mid = MissionState(coverage=cover, search=search, versions=versions, maps=maps,
+                       priority=cache, last_metrics=state.last_metrics, carried=carried,
+                       carried_k=carried_k)
     params = engine_params(mid, mp, coverage)
-    cov = step(state.coverage, inputs, params, rng)
+    cov = step(cover, inputs, params, rng)
     metrics = mission_metrics(mid, mp, params, cov.last)
     return replace(mid, coverage=cov, last_metrics=metrics)
 

@@ -9,7 +9,7 @@ import pytest
 
 import sim
 from sim import GaussianMixture, mission
-from sim.mission import build_mission, exchange_maps, mission_step
+from sim.mission import build_mission, exchange_maps, mission_step, relay_positions
 from sim.table2 import table2
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
@@ -107,6 +107,53 @@ def test_exchange_keeps_old_maps_without_a_source_in_range():
                         np.array([200.0, 100.0, 150.0]))
     np.testing.assert_array_equal(het, [5, 5, 5])
     assert (exchange_maps(old, service, searchers, 0, 60.0, None) == 4).all()
+
+
+def test_search_team_carries_positions_with_the_maps():
+    """'heard': a service vehicle near a search vehicle tells the team what it knows and
+    hears what the team knows, newest entry first; the others keep their tables; nothing
+    gets older."""
+    p = np.array([[0.0, 0.0], [500.0, 0.0], [900.0, 900.0]])
+    heard = np.repeat(p[None], 3, axis=0)
+    stamp = np.zeros((3, 3), dtype=np.int64)
+    heard[0, 1], stamp[0, 1] = [480.0, 10.0], 5  # vehicle 0 heard of 1 at step 5
+    h, hk, c, ck = relay_positions(heard, stamp, None, None, p, np.array([[0.0, 40.0]]),
+                                   50.0, 8)
+    np.testing.assert_array_equal(ck, [8, 5, 0])  # 0 itself now, 1 from 0's table
+    np.testing.assert_array_equal(c[:2], [[0.0, 0.0], [480.0, 10.0]])
+    np.testing.assert_array_equal(hk[1:], stamp[1:])  # out of reach: unchanged
+    np.testing.assert_array_equal(h[1:], heard[1:])
+    # later the team flies past vehicle 2, which learns where 0 and 1 were
+    h2, hk2, c2, ck2 = relay_positions(h, hk, c, ck, p, np.array([[880.0, 900.0]]), 50.0, 20)
+    np.testing.assert_array_equal(hk2[2], [8, 5, 20])
+    np.testing.assert_array_equal(h2[2, :2], [[0.0, 0.0], [480.0, 10.0]])
+    np.testing.assert_array_equal(ck2, [8, 5, 20])
+    assert (hk2 >= hk).all() and (ck2 >= ck).all()
+    # nobody near: nothing changes
+    h3, hk3, _, ck3 = relay_positions(h2, hk2, c2, ck2, p, np.array([[300.0, 600.0]]), 50.0,
+                                      30)
+    np.testing.assert_array_equal(hk3, hk2)
+    np.testing.assert_array_equal(ck3, ck2)
+
+
+def test_heard_mission_relays_positions_over_the_search_team():
+    """In a mission under 'heard', positions travel with the maps: a vehicle learns of
+    one it was never in range of from the search team."""
+    sc = _early("ch6-sim-range75", **{"partition.limited": "heard",
+                                      "search.receive_radius": 400.0})
+    mp, st, rng = build_mission(sc, 0)
+    for _ in range(int(round(mp.push_steps)) + 1):
+        st = mission_step(st, mp, rng)
+    p = st.coverage.positions
+    apart = np.linalg.norm(p[:, None] - p[None], axis=-1) > 75.0
+    assert st.carried is not None and st.carried_k is not None
+    assert (st.carried_k > 0).any()
+    # someone holds a newer entry of a vehicle out of its range than the start
+    hk = st.coverage.heard_k
+    assert (apart & (hk > 0)).any()
+    # without 'heard' the search team carries no positions
+    mp2, st2, rng2 = build_mission(_early("ch6-sim-range75"), 0)
+    assert mission_step(st2, mp2, rng2).carried is None
 
 
 def test_mission_vehicle_out_of_range_keeps_its_map():
