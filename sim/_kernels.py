@@ -71,12 +71,13 @@ def _add(a: np.ndarray, i: int, m: float, x: float, y: float, inertia: float, px
 
 @nb.njit(cache=True, inline="always")
 def _plain_owner(qx: float, qy: float, cand: np.ndarray, k: int, px: np.ndarray,
-                 py: np.ndarray, inv_w: np.ndarray) -> tuple[int, int]:
+                 py: np.ndarray, inv_w: np.ndarray) -> tuple[int, int, int, float]:
     """Owner of the point q among the candidates cand[:k] by the (MW-)Voronoi rule [2.1,
-    3.3], least |q - p_i| / w_i (compared squared), and the last candidate tied with it
-    (-1: none)."""
+    3.3], least |q - p_i| / w_i (compared squared), the last candidate tied with it (-1:
+    none), how many are tied (1: none) and that least value."""
     best = np.inf
     own = tie = -1
+    nt = 0
     for c in range(k):
         i = cand[c]
         ddx = qx - px[i]
@@ -86,9 +87,23 @@ def _plain_owner(qx: float, qy: float, cand: np.ndarray, k: int, px: np.ndarray,
             best = d2
             own = i
             tie = -1
+            nt = 1
         elif d2 == best:
             tie = i
-    return own, tie
+            nt += 1
+    return own, tie, nt, best
+
+
+@nb.njit(cache=True, inline="always")
+def _rule_value(qx: float, qy: float, i: int, px: np.ndarray, py: np.ndarray,
+                inv_w: np.ndarray, r: np.ndarray, guaranteed: bool) -> float:
+    """Agent i's value at q by the rule the owner was chosen with: the upper distance
+    (||q - p_i|| + r_i) / w_i, or the squared (MW-)Voronoi distance."""
+    ddx = qx - px[i]
+    ddy = qy - py[i]
+    if guaranteed:
+        return (math.sqrt(ddx * ddx + ddy * ddy) + r[i]) * inv_w[i]
+    return (ddx * ddx + ddy * ddy) * inv_w[i] * inv_w[i]
 
 
 @nb.njit(cache=True, inline="always")
@@ -105,14 +120,23 @@ def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int
                 mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray
                 ) -> float:
     """One pixel's coef_i int ||q - p_i||^2 phi, i its owner by ``raster_assign``'s rule
-    (r = 0; a tie splits the pixel between both)."""
-    own, tie = _plain_owner(qx, qy, cand, k, px, py, inv_w)
+    (r = 0; a tie splits the pixel equally between the tied agents)."""
+    own, tie, nt, best = _plain_owner(qx, qy, cand, k, px, py, inv_w)
     m = mass[iy, ix]
     ex, ey = cx[iy, ix] - px[own], cy[iy, ix] - py[own]
     e = coef[own] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
-    if tie >= 0:
+    if nt == 2:
         ex, ey = cx[iy, ix] - px[tie], cy[iy, ix] - py[tie]
         e = 0.5 * (e + coef[tie] * (m * (ex * ex + ey * ey) + inertia[iy, ix]))
+    elif nt > 2:  # several agents exactly equidistant from a pixel centre
+        e = 0.0
+        for c in range(k):
+            i = cand[c]
+            ex, ey = qx - px[i], qy - py[i]
+            if (ex * ex + ey * ey) * inv_w[i] * inv_w[i] == best:
+                ex, ey = cx[iy, ix] - px[i], cy[iy, ix] - py[i]
+                e += coef[i] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
+        e /= nt
     return e
 
 
@@ -129,8 +153,8 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     lower distance (|q - p_j| - r_j) / w_j of every other agent j (the guaranteed
     (MW-)Voronoi condition [4.3, 4.9]; with r = 0 it is the (MW-)Voronoi rule [2.1, 3.3]) and
     |q - p_i|^2 <= clip2[i] (r-limited cells, SPEC A5); otherwise it is neutral. A centre
-    exactly tied between two agents is labelled with the lower index and its mass split
-    between both (so the moments do not depend on the agents' order).
+    exactly tied between agents is labelled with the lowest index and its mass split
+    equally between them (so the moments do not depend on the agents' order).
 
     Arrays: px, py, inv_w, r, clip2 (N,); mass, cx, cy, inertia (ny, nx) float64 and inside
     (ny, nx) bool from the density's pixel moments. Outputs: labels (ny, nx) int32
@@ -212,9 +236,13 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             qx = x0 + (ix + 0.5) * dx
                             own = -1
                             tie = -1
+                            nt = 1
                             ok = True
+                            cand = cand_t
+                            kk = k
                             if not g:
-                                own, tie = _plain_owner(qx, qy, cand_t, k, px, py, inv_w)
+                                own, tie, nt, best = _plain_owner(qx, qy, cand, kk, px, py,
+                                                                  inv_w)
                             else:
                                 q = (iy - iy0) // QUARTER * 2 + (ix - ix0) // QUARTER
                                 cand = cand_q[q]
@@ -234,8 +262,10 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                         best = u
                                         own = i
                                         tie = -1
+                                        nt = 1
                                     elif u == best:
                                         tie = i
+                                        nt += 1
                                     if lo < l1:
                                         l2 = l1
                                         l1 = lo
@@ -251,7 +281,14 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                 ok = ex * ex + ey * ey <= clip2[own]
                             if own >= 0 and ok:
                                 labels[iy, ix] = own
-                                if tie >= 0 and (focus < 0 or focus == own or focus == tie):
+                                if nt > 2:  # several agents tied: equal shares
+                                    share = 1.0 / nt
+                                    for c in range(kk):
+                                        i = cand[c]
+                                        if _rule_value(qx, qy, i, px, py, inv_w, r, g) == best:
+                                            _add(a, i, share * m, cx[iy, ix], cy[iy, ix],
+                                                 share * inertia[iy, ix], px[i], py[i])
+                                elif tie >= 0 and (focus < 0 or focus == own or focus == tie):
                                     # a centre exactly on a boundary (grid-aligned input):
                                     # split the pixel so relabelling agents relabels cells
                                     _add(a, own, 0.5 * m, cx[iy, ix], cy[iy, ix],
@@ -498,23 +535,23 @@ def view_base(vx: np.ndarray, vy: np.ndarray, vr: np.ndarray, present: np.ndarra
     """
     nv, n = vx.shape
     every = present.shape[0] == 0
-    for j in range(n):
-        c = 0
-        count = 0
-        for v in range(nv):
+    count = np.zeros(n, np.int64)
+    base[:] = 0.0
+    if nv > 0:  # an agent no view holds keeps view 0's version, as before
+        base[:, 0], base[:, 1], base[:, 2] = vx[0], vy[0], vr[0]
+    for v in range(nv):  # views in order, agents inner: the rows are read contiguously
+        for j in range(n):
             if not every and not present[v, j]:
                 continue
-            if count == 0:
-                c = v
-                count = 1
-            elif vx[v, j] == vx[c, j] and vy[v, j] == vy[c, j] and vr[v, j] == vr[c, j]:
-                count += 1
+            if count[j] == 0:
+                base[j, 0], base[j, 1], base[j, 2] = vx[v, j], vy[v, j], vr[v, j]
+                count[j] = 1
+            elif vx[v, j] == base[j, 0] and vy[v, j] == base[j, 1] and vr[v, j] == base[j, 2]:
+                count[j] += 1
             else:
-                count -= 1
-        base[j, 0] = vx[c, j]
-        base[j, 1] = vy[c, j]
-        base[j, 2] = vr[c, j]
-        for v in range(nv):
+                count[j] -= 1
+    for v in range(nv):
+        for j in range(n):
             moved[v, j] = ((every or present[v, j])
                            and not (vx[v, j] == base[j, 0] and vy[v, j] == base[j, 1]
                                     and vr[v, j] == base[j, 2]))
@@ -1036,9 +1073,11 @@ def _tied_share(qx: float, qy: float, f: int, guaranteed: bool, k: int, cj: np.n
                 cxs: np.ndarray, cys: np.ndarray, crs: np.ndarray, inv_w: np.ndarray,
                 order: np.ndarray, clip2: float) -> float:
     """The focus agent's share of the pixel centre by ``raster_assign``'s rule itself over
-    the candidates cj[order[:k]] (index order): 1/2 each to two agents tied at the centre."""
+    the candidates cj[order[:k]] (index order): equal shares to the agents tied at the
+    centre."""
     own = -1
     tie = -1
+    nt = 0
     ok = True
     best = np.inf
     if not guaranteed:
@@ -1052,8 +1091,10 @@ def _tied_share(qx: float, qy: float, f: int, guaranteed: bool, k: int, cj: np.n
                 best = d2
                 own = o
                 tie = -1
+                nt = 1
             elif d2 == best:
                 tie = o
+                nt += 1
     else:
         l1 = np.inf
         l2 = np.inf
@@ -1070,8 +1111,10 @@ def _tied_share(qx: float, qy: float, f: int, guaranteed: bool, k: int, cj: np.n
                 best = u
                 own = o
                 tie = -1
+                nt = 1
             elif u == best:
                 tie = o
+                nt += 1
             if lo < l1:
                 l2 = l1
                 l1 = lo
@@ -1084,6 +1127,18 @@ def _tied_share(qx: float, qy: float, f: int, guaranteed: bool, k: int, cj: np.n
         ey = qy - cys[own]
         ok = ex * ex + ey * ey <= clip2
     if own < 0 or not ok:
+        return 0.0
+    if nt > 2:  # several agents tied: is the focus agent one of them?
+        for c in range(k):
+            o = order[c]
+            if cj[o] == f:
+                ex = qx - cxs[o]
+                ey = qy - cys[o]
+                if guaranteed:
+                    v = (math.sqrt(ex * ex + ey * ey) + crs[o]) * inv_w[f]
+                else:
+                    v = (ex * ex + ey * ey) * inv_w[f] * inv_w[f]
+                return 1.0 / nt if v == best else 0.0
         return 0.0
     if tie >= 0:
         return 0.5 if cj[own] == f or cj[tie] == f else 0.0

@@ -24,7 +24,8 @@ choices: |-
     priority's mass, and the law (6.8), proportional to M_i, hardly spreads the team. With
     partition.limited = neighbours: 2.75, 2.79, 2.93, 3.03.
   - With partition.limited = heard (each vehicle keeps where it last heard every other,
-    news shared over chains in range; 10 seeds 0-9): 0.96, 1.02, 1.04, 1.04.
+    news shared over chains in range and carried by the search team with its maps;
+    seeds 0-9): 0.95, 0.93, 0.95, 0.93; with k1 = 0.05 in every row, no limit included: 1.08, 1.06, 1.04, 1.05.
 overrides:
   search.comm_range: 100.0
   partition.limited: clip

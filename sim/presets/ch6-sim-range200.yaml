@@ -24,7 +24,8 @@ choices: |-
     priority's mass, and the law (6.8), proportional to M_i, hardly spreads the team. With
     partition.limited = neighbours: 0.88, 0.90, 0.93, 0.93.
   - With partition.limited = heard (each vehicle keeps where it last heard every other,
-    news shared over chains in range; 10 seeds 0-9): 0.91, 0.92, 0.92, 0.89.
+    news shared over chains in range and carried by the search team with its maps;
+    seeds 0-9): 0.91, 0.92, 0.89, 0.89; with k1 = 0.05 in every row, no limit included: 0.96, 0.98, 0.98, 0.97.
 overrides:
   search.comm_range: 200.0
   partition.limited: clip

@@ -24,7 +24,8 @@ choices: |-
     priority's mass, and the law (6.8), proportional to M_i, hardly spreads the team. With
     partition.limited = neighbours: 4.07, 4.34, 4.54, 4.76.
   - With partition.limited = heard (each vehicle keeps where it last heard every other,
-    news shared over chains in range; 10 seeds 0-9): 1.25, 1.25, 1.27, 1.27.
+    news shared over chains in range and carried by the search team with its maps;
+    seeds 0-9): 1.25, 1.15, 1.01, 1.01; with k1 = 0.05 in every row, no limit included: 1.26, 1.16, 1.08, 1.09.
 overrides:
   search.comm_range: 75.0
   partition.limited: clip

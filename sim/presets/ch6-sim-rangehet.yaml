@@ -17,7 +17,8 @@ choices: |-
     Not reproduced (see ch6-sim-range75). With partition.limited = neighbours: 2.16, 2.20,
     2.32, 2.48.
   - With partition.limited = heard (each vehicle keeps where it last heard every other,
-    news shared over chains in range; 10 seeds 0-9): 0.99, 1.07, 1.08, 1.07.
+    news shared over chains in range and carried by the search team with its maps;
+    seeds 0-9): 0.98, 1.00, 0.93, 0.93; with k1 = 0.05 in every row, no limit included: 1.12, 1.07, 1.01, 1.01.
 overrides:
   search.comm_range: [75.0, 88.9, 102.8, 116.7, 130.6, 144.4, 158.3, 172.2, 186.1, 200.0]
   partition.limited: clip

@@ -89,9 +89,49 @@ def test_relabelling_agents_permutes_the_cells(p, kind, seed):
     np.testing.assert_allclose(b.mass[inv], a.mass, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(b.centroid[inv], a.centroid, rtol=1e-9, atol=1e-12)
     relabelled = np.where(b.labels >= 0, perm[np.maximum(b.labels, 0)], b.labels)
-    # labels may differ only on pixel centres exactly tied between agents (a grid-aligned
-    # boundary: at most a row or column of pixels per boundary)
-    assert np.sum(relabelled != a.labels) <= max(a.labels.shape) * len(p)
+    # labels may differ only on pixel centres exactly tied between the two agents (a
+    # grid-aligned boundary, or agents a denormal apart): the lowest index is labelled
+    iy, ix = np.nonzero(relabelled != a.labels)
+    la, lb = a.labels[iy, ix], relabelled[iy, ix]
+    assert (la >= 0).all() and (lb >= 0).all()
+    g = a.grid
+    qx, qy = g.x0 + (ix + 0.5) * g.dx, g.y0 + (iy + 0.5) * g.dx
+    iw = 1.0 / kw.get("weights", np.ones(len(p)))
+    r = kw.get("radii", np.zeros(len(p)))
+
+    def value(i):
+        d2 = (qx - p[i, 0]) * (qx - p[i, 0]) + (qy - p[i, 1]) * (qy - p[i, 1])
+        return (np.sqrt(d2) + r[i]) * iw[i] if "radii" in kw else d2 * iw[i] * iw[i]
+
+    np.testing.assert_array_equal(value(la), value(lb))
+
+
+def test_a_pixel_centre_tied_between_three_agents_is_shared_equally():
+    """(0, 0), (0, 0.21875), (1, 1): their circumcentre (0.890625, 0.109375) is a pixel
+    centre of the 96 x 96 raster, so three agents tie there (Hypothesis found it). Each gets
+    a third of that pixel, whatever their order, in partition, coverage_cost and the
+    focused / one-pass own cells."""
+    p = np.array([[0.0, 0.0], [0.0, 0.21875], [1.0, 1.0]])
+    grid = RasterGrid.for_field(SQUARE, RES)
+    q = grid.x0 + (np.array([85, 10]) + 0.5) * grid.dx
+    d2 = np.sum((p - q) ** 2, axis=1)
+    assert d2[0] == d2[1] == d2[2]  # the input really ties at a centre
+    coef = np.array([0.5, 1.0, 2.0])
+    ref = partition(p, SQUARE, MIX, resolution=RES)
+    for perm in ([1, 0, 2], [2, 1, 0], [1, 2, 0]):
+        perm = np.array(perm)
+        inv = np.argsort(perm)
+        b = partition(p[perm], SQUARE, MIX, resolution=RES)
+        np.testing.assert_allclose(b.mass[inv], ref.mass, rtol=1e-12)
+        np.testing.assert_allclose(b.second_moment[inv], ref.second_moment, rtol=1e-12)
+        assert sim.coverage_cost(p[perm], SQUARE, MIX, coef[perm], resolution=RES) == \
+            pytest.approx(ref.cost(coef), rel=1e-12)
+    for i in range(3):
+        one = partition(p, SQUARE, MIX, resolution=RES, focus=i)
+        assert one.mass[i] == pytest.approx(ref.mass[i], rel=1e-12)
+    views = sim.view_cells(np.repeat(p[None], 3, axis=0), SQUARE, MIX, focus=np.arange(3),
+                           resolution=RES)
+    np.testing.assert_allclose(views.mass, ref.mass, rtol=1e-12)
 
 
 @settings(max_examples=30, deadline=None)
