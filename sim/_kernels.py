@@ -71,13 +71,12 @@ def _add(a: np.ndarray, i: int, m: float, x: float, y: float, inertia: float, px
 
 @nb.njit(cache=True, inline="always")
 def _plain_owner(qx: float, qy: float, cand: np.ndarray, k: int, px: np.ndarray,
-                 py: np.ndarray, inv_w: np.ndarray) -> tuple[int, int, int, float]:
+                 py: np.ndarray, inv_w: np.ndarray) -> tuple[int, int]:
     """Owner of the point q among the candidates cand[:k] by the (MW-)Voronoi rule [2.1,
-    3.3], least |q - p_i| / w_i (compared squared), the last candidate tied with it (-1:
-    none), how many are tied (1: none) and that least value."""
+    3.3], least |q - p_i| / w_i (compared squared), and the last candidate tied with it
+    (-1: none; ``_tied`` finds them all)."""
     best = np.inf
     own = tie = -1
-    nt = 0
     for c in range(k):
         i = cand[c]
         ddx = qx - px[i]
@@ -87,23 +86,38 @@ def _plain_owner(qx: float, qy: float, cand: np.ndarray, k: int, px: np.ndarray,
             best = d2
             own = i
             tie = -1
-            nt = 1
         elif d2 == best:
             tie = i
-            nt += 1
-    return own, tie, nt, best
+    return own, tie
 
 
 @nb.njit(cache=True, inline="always")
 def _rule_value(qx: float, qy: float, i: int, px: np.ndarray, py: np.ndarray,
                 inv_w: np.ndarray, r: np.ndarray, guaranteed: bool) -> float:
-    """Agent i's value at q by the rule the owner was chosen with: the upper distance
-    (||q - p_i|| + r_i) / w_i, or the squared (MW-)Voronoi distance."""
+    """Agent i's value at q by the rule an owner is chosen with: the upper distance
+    (||q - p_i|| + r_i) / w_i, or the squared (MW-)Voronoi distance (the same arithmetic
+    as the rules' loops, so equal values are exact ties)."""
     ddx = qx - px[i]
     ddy = qy - py[i]
     if guaranteed:
         return (math.sqrt(ddx * ddx + ddy * ddy) + r[i]) * inv_w[i]
     return (ddx * ddx + ddy * ddy) * inv_w[i] * inv_w[i]
+
+
+@nb.njit(cache=True)
+def _tied(qx: float, qy: float, own: int, cand: np.ndarray, k: int, px: np.ndarray,
+          py: np.ndarray, inv_w: np.ndarray, r: np.ndarray, guaranteed: bool, out: np.ndarray
+          ) -> int:
+    """The candidates cand[:k] exactly tied with the owner at q (own included) into out;
+    their number. Only called once a tie was seen, so the rules' loops stay lean."""
+    best = _rule_value(qx, qy, own, px, py, inv_w, r, guaranteed)
+    nt = 0
+    for c in range(k):
+        i = cand[c]
+        if _rule_value(qx, qy, i, px, py, inv_w, r, guaranteed) == best:
+            out[nt] = i
+            nt += 1
+    return nt
 
 
 @nb.njit(cache=True, inline="always")
@@ -117,26 +131,27 @@ def _has(cand: np.ndarray, k: int, i: int) -> bool:
 @nb.njit(cache=True, inline="always")
 def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int,
                 px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndarray,
-                mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray
-                ) -> float:
-    """One pixel's coef_i int ||q - p_i||^2 phi, i its owner by ``raster_assign``'s rule
-    (r = 0; a tie splits the pixel equally between the tied agents)."""
-    own, tie, nt, best = _plain_owner(qx, qy, cand, k, px, py, inv_w)
+                mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray,
+                tied: np.ndarray) -> float:
+    """One pixel's coef_i int ||q - p_i||^2 phi, i its owner among cand[:k] by
+    ``raster_assign``'s rule (r = 0; a tie splits the pixel equally between the tied;
+    tied: scratch of k entries)."""
+    own, tie = _plain_owner(qx, qy, cand, k, px, py, inv_w)
     m = mass[iy, ix]
     ex, ey = cx[iy, ix] - px[own], cy[iy, ix] - py[own]
     e = coef[own] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
-    if nt == 2:
-        ex, ey = cx[iy, ix] - px[tie], cy[iy, ix] - py[tie]
-        e = 0.5 * (e + coef[tie] * (m * (ex * ex + ey * ey) + inertia[iy, ix]))
-    elif nt > 2:  # several agents exactly equidistant from a pixel centre
-        e = 0.0
-        for c in range(k):
-            i = cand[c]
-            ex, ey = qx - px[i], qy - py[i]
-            if (ex * ex + ey * ey) * inv_w[i] * inv_w[i] == best:
+    if tie >= 0:
+        nt = _tied(qx, qy, own, cand, k, px, py, inv_w, inv_w, False, tied)
+        if nt == 2:
+            ex, ey = cx[iy, ix] - px[tie], cy[iy, ix] - py[tie]
+            e = 0.5 * (e + coef[tie] * (m * (ex * ex + ey * ey) + inertia[iy, ix]))
+        else:  # several agents exactly equidistant from the pixel centre
+            e = 0.0
+            for c in range(nt):
+                i = tied[c]
                 ex, ey = cx[iy, ix] - px[i], cy[iy, ix] - py[i]
                 e += coef[i] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
-        e /= nt
+            e /= nt
     return e
 
 
@@ -183,6 +198,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
         cand_s = np.empty(n, np.int64)
         cand_t = np.empty(n, np.int64)
         cand_q = np.empty((4, n), np.int64)
+        tied = np.empty(n, np.int64)
         kq = np.zeros(4, np.int64)
         a = acc[chunk]
         for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
@@ -236,23 +252,18 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             qx = x0 + (ix + 0.5) * dx
                             own = -1
                             tie = -1
-                            nt = 1
                             ok = True
-                            cand = cand_t
-                            kk = k
                             if not g:
-                                own, tie, nt, best = _plain_owner(qx, qy, cand, kk, px, py,
-                                                                  inv_w)
-                            else:
+                                own, tie = _plain_owner(qx, qy, cand_t, k, px, py, inv_w)
+                            else:  # (cand_q's rows indexed in place: a row view per
+                                # pixel would cost a reference count each)
                                 q = (iy - iy0) // QUARTER * 2 + (ix - ix0) // QUARTER
-                                cand = cand_q[q]
-                                kk = kq[q]
                                 best = np.inf
                                 l1 = np.inf
                                 l2 = np.inf
                                 l1i = -1
-                                for c in range(kk):
-                                    i = cand[c]
+                                for c in range(kq[q]):
+                                    i = cand_q[q, c]
                                     ddx = qx - px[i]
                                     ddy = qy - py[i]
                                     d = math.sqrt(ddx * ddx + ddy * ddy)
@@ -262,10 +273,8 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                         best = u
                                         own = i
                                         tie = -1
-                                        nt = 1
                                     elif u == best:
                                         tie = i
-                                        nt += 1
                                     if lo < l1:
                                         l2 = l1
                                         l1 = lo
@@ -281,13 +290,15 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                 ok = ex * ex + ey * ey <= clip2[own]
                             if own >= 0 and ok:
                                 labels[iy, ix] = own
+                                # (the tile's candidates hold every quarter's)
+                                nt = 0 if tie < 0 else _tied(qx, qy, own, cand_t, k, px, py,
+                                                             inv_w, r, g, tied)
                                 if nt > 2:  # several agents tied: equal shares
                                     share = 1.0 / nt
-                                    for c in range(kk):
-                                        i = cand[c]
-                                        if _rule_value(qx, qy, i, px, py, inv_w, r, g) == best:
-                                            _add(a, i, share * m, cx[iy, ix], cy[iy, ix],
-                                                 share * inertia[iy, ix], px[i], py[i])
+                                    for c in range(nt):
+                                        i = tied[c]
+                                        _add(a, i, share * m, cx[iy, ix], cy[iy, ix],
+                                             share * inertia[iy, ix], px[i], py[i])
                                 elif tie >= 0 and (focus < 0 or focus == own or focus == tie):
                                     # a centre exactly on a boundary (grid-aligned input):
                                     # split the pixel so relabelling agents relabels cells
@@ -302,10 +313,9 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                 labels[iy, ix] = -1
                                 neutral[chunk] += m
                                 if with_cost:
-                                    q = (iy - iy0) // QUARTER * 2 + (ix - ix0) // QUARTER
                                     h_neutral[chunk] += _pixel_cost(
-                                        qx, qy, iy, ix, cand_q[q], kq[q], true_x, true_y,
-                                        inv_w, coef, mass, cx, cy, inertia)
+                                        qx, qy, iy, ix, cand_t, k, true_x, true_y, inv_w,
+                                        coef, mass, cx, cy, inertia, tied)
 
 
 BLOCK = 4  # the pixel blocks of ``raster_cost`` inside a tile a boundary crosses
@@ -375,6 +385,7 @@ def raster_cost(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndar
         cand_s = np.empty(n, np.int64)
         cand_t = np.empty(n, np.int64)
         cand_b = np.empty(n, np.int64)
+        tied = np.empty(n, np.int64)
         h = 0.0
         for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
             sx, sy = s % nsx, s // nsx
@@ -414,7 +425,7 @@ def raster_cost(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndar
                                     if inside[iy, ix]:
                                         h += _pixel_cost(x0 + (ix + 0.5) * dx, qy, iy, ix,
                                                          cand_b, kb, px, py, inv_w, coef,
-                                                         mass, cx, cy, inertia)
+                                                         mass, cx, cy, inertia, tied)
         out[chunk] = h
 
 
