@@ -30,6 +30,7 @@ import shapely
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from . import _kernels
 from . import _vehicles as veh
 from ._cells import Cells
 from ._control import (
@@ -770,9 +771,9 @@ def _lone_cells(params: Params, p: np.ndarray, history: np.ndarray, active: np.n
         vx = np.repeat(p[active, 0][None], nv, axis=0)
         vy = np.repeat(p[active, 1][None], nv, axis=0)
     else:  # agent active[rows[v]] holds j as it was sub_d[rows[v], j] steps ago
-        at_ = sub_d[rows] * len(p) + active[None, :]
-        vx = history[:, :, 0].ravel()[at_]
-        vy = history[:, :, 1].ravel()[at_]
+        vx = np.empty((nv, active.size))
+        vy = np.empty((nv, active.size))
+        _kernels.gather_views(np.ascontiguousarray(history), sub_d, rows, active, vx, vy)
     vx[at, rows] = p[active[rows], 0]
     vy[at, rows] = p[active[rows], 1]
     rad = None

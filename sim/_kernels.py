@@ -536,19 +536,38 @@ def bucket_index(px: np.ndarray, py: np.ndarray, x0: float, y0: float, size: flo
 
 
 @nb.njit(cache=True, nogil=True)
+def gather_views(history: np.ndarray, sub_d: np.ndarray, rows: np.ndarray,
+                 active: np.ndarray, vx: np.ndarray, vy: np.ndarray) -> None:
+    """The delayed views: vx[v, j], vy[v, j] = history[sub_d[rows[v], j], active[j]], where
+    agent active[rows[v]] hears active agent j sub_d steps late; its own entry is its
+    position now (history[0]). history (D, N, 2), sub_d (A, A), rows (V,), active (A,),
+    vx and vy (V, A)."""
+    for v in range(rows.shape[0]):
+        d = sub_d[rows[v]]
+        for j in range(active.shape[0]):
+            vx[v, j] = history[d[j], active[j], 0]
+            vy[v, j] = history[d[j], active[j], 1]
+        vx[v, rows[v]] = history[0, active[rows[v]], 0]
+        vy[v, rows[v]] = history[0, active[rows[v]], 1]
+
+
+@nb.njit(cache=True, nogil=True)
 def view_base(vx: np.ndarray, vy: np.ndarray, vr: np.ndarray, present: np.ndarray,
-              base: np.ndarray, moved: np.ndarray) -> None:
+              base: np.ndarray, mv_ptr: np.ndarray, guaranteed: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
     """The version of each agent most views hold (majority vote), and who differs from it.
 
     vx, vy, vr, present (V, N): each view's positions, radii and which agents it holds
-    (present of shape (0, 0): all). Writes base (N, 3) [x, y, r] and moved (V, N) bool: the
-    view holds the agent with another position or radius than the base.
+    (present of shape (0, 0): all). Writes base (N, 3) [x, y, r], mv_ptr (V + 1,) and
+    guaranteed (V,) (the view holds an agent with r > 0); returns (cols, mv): view v holds
+    the agents cols[mv_ptr[v]:mv_ptr[v + 1]] with another position or radius than the
+    base, at mv [x, y, r] (CSR, agents in order).
     """
     nv, n = vx.shape
     every = present.shape[0] == 0
     count = np.zeros(n, np.int64)
     base[:] = 0.0
-    if nv > 0:  # an agent no view holds keeps view 0's version, as before
+    if nv > 0:  # an agent no view holds keeps view 0's version
         base[:, 0], base[:, 1], base[:, 2] = vx[0], vy[0], vr[0]
     for v in range(nv):  # views in order, agents inner: the rows are read contiguously
         for j in range(n):
@@ -561,11 +580,30 @@ def view_base(vx: np.ndarray, vy: np.ndarray, vr: np.ndarray, present: np.ndarra
                 count[j] += 1
             else:
                 count[j] -= 1
+    moved = np.zeros((nv, n), np.bool_)
+    mv_ptr[0] = 0
     for v in range(nv):
+        k = 0
+        g = False
         for j in range(n):
-            moved[v, j] = ((every or present[v, j])
-                           and not (vx[v, j] == base[j, 0] and vy[v, j] == base[j, 1]
-                                    and vr[v, j] == base[j, 2]))
+            if every or present[v, j]:
+                g = g or vr[v, j] > 0.0
+                if not (vx[v, j] == base[j, 0] and vy[v, j] == base[j, 1]
+                        and vr[v, j] == base[j, 2]):
+                    moved[v, j] = True
+                    k += 1
+        mv_ptr[v + 1] = mv_ptr[v] + k
+        guaranteed[v] = g
+    cols = np.empty(mv_ptr[nv], np.int64)
+    mv = np.empty((mv_ptr[nv], 3))
+    for v in range(nv):
+        c = mv_ptr[v]
+        for j in range(n):
+            if moved[v, j]:
+                cols[c] = j
+                mv[c, 0], mv[c, 1], mv[c, 2] = vx[v, j], vy[v, j], vr[v, j]
+                c += 1
+    return cols, mv
 
 
 @nb.njit(cache=True, nogil=True)

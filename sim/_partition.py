@@ -485,14 +485,9 @@ def _view_cells(vx: np.ndarray, vy: np.ndarray, field: Field, density: Density,
     vr = np.ascontiguousarray(rr, dtype=np.float64)
     pres = np.zeros((0, 0), bool) if present is None else np.ascontiguousarray(present)
     base = np.empty((n, 3))
-    moved = np.empty((nv, n), bool)
-    _kernels.view_base(vx, vy, vr, pres, base, moved)
-    rows, cols = np.nonzero(moved)
-    mv_ptr = np.zeros(nv + 1, np.int64)
-    np.cumsum(np.bincount(rows, minlength=nv), out=mv_ptr[1:])
-    mv = np.column_stack([vx[rows, cols], vy[rows, cols], vr[rows, cols]])
-    held = vr > 0 if present is None else (vr > 0) & present
-    guaranteed = np.asarray(held.any(axis=1), dtype=bool)
+    mv_ptr = np.empty(nv + 1, np.int64)
+    guaranteed = np.empty(nv, bool)
+    cols, mv = _kernels.view_base(vx, vy, vr, pres, base, mv_ptr, guaranteed)
     dup_ptr, dup_idx = _coincident_groups(base, wk)
     iw = 1.0 / wk if weighted else np.ones(n)
     r_max = float(vr.max(initial=0.0))
@@ -504,7 +499,6 @@ def _view_cells(vx: np.ndarray, vy: np.ndarray, field: Field, density: Density,
                                      np.ascontiguousarray(base[:, 1]), grid.x0, grid.y0, size,
                                      gnx, gny)
     status = np.empty(nv, np.int8)
-    cols = cols.astype(np.int64, copy=False)
     _kernels.view_triage(base, iw, wk, pres, mv_ptr, cols, mv, focus, guaranteed, dup_ptr,
                          dup_idx, size, r_max, margin, grid.x0, grid.y0, grid.dx, grid.nx,
                          grid.ny, ptr, idx, gnx, gny, status)
