@@ -16,7 +16,8 @@ import numpy as np
 N_CHUNKS = 32
 TILE = 16
 SUPER = 4  # super-tile = SUPER x SUPER tiles
-QUARTER = TILE // 2  # the guaranteed rule culls its candidates again in each tile quarter
+PART = 4  # the guaranteed rule culls its candidates again in each PART x PART part of a tile
+PARTS = TILE // PART
 
 
 @nb.njit(cache=True, inline="always")
@@ -197,9 +198,10 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
         every = np.arange(n)
         cand_s = np.empty(n, np.int64)
         cand_t = np.empty(n, np.int64)
-        cand_q = np.empty((4, n), np.int64)
+        cand_q = np.empty((PARTS * PARTS, n), np.int64)
         tied = np.empty(n, np.int64)
-        kq = np.zeros(4, np.int64)
+        cand_n = np.empty(n, np.int64)
+        kq = np.zeros(PARTS * PARTS, np.int64)
         a = acc[chunk]
         for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
             sx, sy = s % nsx, s // nsx
@@ -235,14 +237,14 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                         for c in range(k):
                             g = g or r[cand_t[c]] > 0.0
                     if g:  # the dearer rule: cull again for each quarter of the tile
-                        for q in range(4):
-                            bx0 = ix0 + (q % 2) * QUARTER
-                            by0 = iy0 + (q // 2) * QUARTER
+                        for q in range(PARTS * PARTS):
+                            bx0 = ix0 + (q % PARTS) * PART
+                            by0 = iy0 + (q // PARTS) * PART
                             kq[q] = 0 if bx0 >= ix1 or by0 >= iy1 else _cull(
                                 cand_t, k, px, py, inv_w, r, x0 + (bx0 + 0.5) * dx,
-                                x0 + (min(bx0 + QUARTER, ix1) - 0.5) * dx,
+                                x0 + (min(bx0 + PART, ix1) - 0.5) * dx,
                                 y0 + (by0 + 0.5) * dx,
-                                y0 + (min(by0 + QUARTER, iy1) - 0.5) * dx, cand_q[q])
+                                y0 + (min(by0 + PART, iy1) - 0.5) * dx, cand_q[q])
                     for iy in range(iy0, iy1):
                         qy = y0 + (iy + 0.5) * dx
                         for ix in range(ix0, ix1):
@@ -253,11 +255,12 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             own = -1
                             tie = -1
                             ok = True
+                            q = 0
                             if not g:
                                 own, tie = _plain_owner(qx, qy, cand_t, k, px, py, inv_w)
                             else:  # (cand_q's rows indexed in place: a row view per
                                 # pixel would cost a reference count each)
-                                q = (iy - iy0) // QUARTER * 2 + (ix - ix0) // QUARTER
+                                q = (iy - iy0) // PART * PARTS + (ix - ix0) // PART
                                 best = np.inf
                                 l1 = np.inf
                                 l2 = np.inf
@@ -313,8 +316,12 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                 labels[iy, ix] = -1
                                 neutral[chunk] += m
                                 if with_cost:
+                                    # this part's candidates (fewer than the tile's),
+                                    # copied: a row view would cost a reference count
+                                    for c in range(kq[q]):
+                                        cand_n[c] = cand_q[q, c]
                                     h_neutral[chunk] += _pixel_cost(
-                                        qx, qy, iy, ix, cand_t, k, true_x, true_y, inv_w,
+                                        qx, qy, iy, ix, cand_n, kq[q], true_x, true_y, inv_w,
                                         coef, mass, cx, cy, inertia, tied)
 
 
