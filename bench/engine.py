@@ -8,7 +8,9 @@ gv / gmw also with 10 % and 30 % faulty agents (each with a view of its own): th
 against the same step with one focused partition per such view (``per_view=True``, the
 path the one-pass ``view_cells`` replaced; the same results to the bit), and against the
 fault-free step, timed in turn with it (round after round, so a slow spell of the
-machine slows both); "H ms" is what such a step adds for the metric H alone. Then
+machine slows both); "H ms" is what the metric H costs as a pass of its own
+(``sim.coverage_cost``), the pass the team's guaranteed partition now saves such a step
+while every true position lies in its disc (``team_cells``). Then
 10,000 agents fault-free, and the wall time of every preset run to its t_final. The load
 average is printed before and after: other processes sharing the cores slow every
 figure, so compare ratios measured in the same run.
@@ -84,9 +86,10 @@ def partition_ms(params: sim.Params, state: sim.SimState) -> float:
 
 
 def metric_ms(params: sim.Params, state: sim.SimState) -> float:
-    """What a step with delays adds for the metric H: the cost on the conventional
-    (MW-)Voronoi of the true positions (Figs. 4.8, 4.10; without delays the agents' own cells
-    serve), on the raster of the gv / gmw cells, without building those cells."""
+    """The metric H of a step with delays as a pass of its own: the cost on the
+    conventional (MW-)Voronoi of the true positions (Figs. 4.8, 4.10), on the raster of the
+    gv / gmw cells, without building those cells (the engine takes it from the team's
+    guaranteed pass instead when it can)."""
     p, coef = state.positions, params.cost_coefficient
     kind = "mw" if params.cost == "weighted" else "voronoi"
     w = 1.0 / np.sqrt(coef) if kind == "mw" else None

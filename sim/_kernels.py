@@ -107,18 +107,18 @@ def _rule_value(qx: float, qy: float, i: int, px: np.ndarray, py: np.ndarray,
 
 @nb.njit(cache=True)
 def _tied(qx: float, qy: float, own: int, cand: np.ndarray, k: int, px: np.ndarray,
-          py: np.ndarray, inv_w: np.ndarray, r: np.ndarray, guaranteed: bool, out: np.ndarray
-          ) -> int:
-    """The candidates cand[:k] exactly tied with the owner at q (own included) into out;
-    their number. Only called once a tie was seen, so the rules' loops stay lean."""
+          py: np.ndarray, inv_w: np.ndarray, r: np.ndarray, guaranteed: bool) -> np.ndarray:
+    """The candidates cand[:k] exactly tied with the owner at q (own included), in order.
+    Only called once a tie was seen, so the rules' loops stay lean."""
     best = _rule_value(qx, qy, own, px, py, inv_w, r, guaranteed)
+    out = np.empty(k, np.int64)
     nt = 0
     for c in range(k):
         i = cand[c]
         if _rule_value(qx, qy, i, px, py, inv_w, r, guaranteed) == best:
             out[nt] = i
             nt += 1
-    return nt
+    return out[:nt]
 
 
 @nb.njit(cache=True, inline="always")
@@ -132,17 +132,17 @@ def _has(cand: np.ndarray, k: int, i: int) -> bool:
 @nb.njit(cache=True, inline="always")
 def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int,
                 px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndarray,
-                mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray,
-                tied: np.ndarray) -> float:
+                mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray
+                ) -> float:
     """One pixel's coef_i int ||q - p_i||^2 phi, i its owner among cand[:k] by
-    ``raster_assign``'s rule (r = 0; a tie splits the pixel equally between the tied;
-    tied: scratch of k entries)."""
+    ``raster_assign``'s rule (r = 0; a tie splits the pixel equally between the tied)."""
     own, tie = _plain_owner(qx, qy, cand, k, px, py, inv_w)
     m = mass[iy, ix]
     ex, ey = cx[iy, ix] - px[own], cy[iy, ix] - py[own]
     e = coef[own] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
     if tie >= 0:
-        nt = _tied(qx, qy, own, cand, k, px, py, inv_w, inv_w, False, tied)
+        tied = _tied(qx, qy, own, cand, k, px, py, inv_w, inv_w, False)
+        nt = tied.shape[0]
         if nt == 2:
             ex, ey = cx[iy, ix] - px[tie], cy[iy, ix] - py[tie]
             e = 0.5 * (e + coef[tie] * (m * (ex * ex + ey * ey) + inertia[iy, ix]))
@@ -154,6 +154,33 @@ def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int
                 e += coef[i] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
             e /= nt
     return e
+
+
+@nb.njit(cache=True, inline="always")
+def _deposit(a: np.ndarray, own: int, tie: int, iy: int, ix: int, qx: float, qy: float,
+             cand: np.ndarray, k: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
+             r: np.ndarray, guaranteed: bool, focus: int, mass: np.ndarray, cx: np.ndarray,
+             cy: np.ndarray, inertia: np.ndarray) -> None:
+    """Add pixel (iy, ix) to its owner's moments; a centre exactly on a boundary
+    (grid-aligned input, tie >= 0) is split equally between the agents tied there (found
+    among cand[:k]), so relabelling agents relabels cells."""
+    m = mass[iy, ix]
+    if tie < 0:
+        _add(a, own, m, cx[iy, ix], cy[iy, ix], inertia[iy, ix], px[own], py[own])
+        return
+    tied = _tied(qx, qy, own, cand, k, px, py, inv_w, r, guaranteed)
+    nt = tied.shape[0]
+    if nt > 2:
+        share = 1.0 / nt
+        for c in range(nt):
+            i = tied[c]
+            _add(a, i, share * m, cx[iy, ix], cy[iy, ix], share * inertia[iy, ix], px[i],
+                 py[i])
+    elif focus < 0 or focus == own or focus == tie:
+        _add(a, own, 0.5 * m, cx[iy, ix], cy[iy, ix], 0.5 * inertia[iy, ix], px[own], py[own])
+        _add(a, tie, 0.5 * m, cx[iy, ix], cy[iy, ix], 0.5 * inertia[iy, ix], px[tie], py[tie])
+    else:
+        _add(a, own, m, cx[iy, ix], cy[iy, ix], inertia[iy, ix], px[own], py[own])
 
 
 @nb.njit(cache=True, parallel=True)
@@ -198,9 +225,11 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
         every = np.arange(n)
         cand_s = np.empty(n, np.int64)
         cand_t = np.empty(n, np.int64)
-        cand_q = np.empty((PARTS * PARTS, n), np.int64)
-        tied = np.empty(n, np.int64)
-        cand_n = np.empty(n, np.int64)
+        # the parts' lists, only for the guaranteed rule (at 10,000 agents they are
+        # megabytes per chunk, which a fault-free call should not pay for)
+        room = n if guaranteed else 1
+        cand_q = np.empty((PARTS * PARTS, room), np.int64)
+        cand_n = np.empty(room, np.int64)
         kq = np.zeros(PARTS * PARTS, np.int64)
         a = acc[chunk]
         for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
@@ -236,7 +265,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                     if guaranteed:
                         for c in range(k):
                             g = g or r[cand_t[c]] > 0.0
-                    if g:  # the dearer rule: cull again for each quarter of the tile
+                    if g:  # the dearer rule: cull again for each part of the tile
                         for q in range(PARTS * PARTS):
                             bx0 = ix0 + (q % PARTS) * PART
                             by0 = iy0 + (q // PARTS) * PART
@@ -245,6 +274,28 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                 x0 + (min(bx0 + PART, ix1) - 0.5) * dx,
                                 y0 + (by0 + 0.5) * dx,
                                 y0 + (min(by0 + PART, iy1) - 0.5) * dx, cand_q[q])
+                    if not g:  # the plain rule, in a loop of its own to stay lean
+                        for iy in range(iy0, iy1):
+                            qy = y0 + (iy + 0.5) * dx
+                            for ix in range(ix0, ix1):
+                                if not inside[iy, ix]:
+                                    labels[iy, ix] = -2
+                                    continue
+                                qx = x0 + (ix + 0.5) * dx
+                                own, tie = _plain_owner(qx, qy, cand_t, k, px, py, inv_w)
+                                ok = own >= 0
+                                if ok and clip2[own] < np.inf:
+                                    ex = qx - px[own]
+                                    ey = qy - py[own]
+                                    ok = ex * ex + ey * ey <= clip2[own]
+                                if ok:
+                                    labels[iy, ix] = own
+                                    _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px, py,
+                                             inv_w, r, False, focus, mass, cx, cy, inertia)
+                                else:
+                                    labels[iy, ix] = -1
+                                    neutral[chunk] += mass[iy, ix]
+                        continue
                     for iy in range(iy0, iy1):
                         qy = y0 + (iy + 0.5) * dx
                         for ix in range(ix0, ix1):
@@ -252,69 +303,47 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                 labels[iy, ix] = -2
                                 continue
                             qx = x0 + (ix + 0.5) * dx
+                            # (cand_q's rows indexed in place: a row view per pixel would
+                            # cost a reference count each)
+                            q = (iy - iy0) // PART * PARTS + (ix - ix0) // PART
                             own = -1
                             tie = -1
-                            ok = True
-                            q = 0
-                            if not g:
-                                own, tie = _plain_owner(qx, qy, cand_t, k, px, py, inv_w)
-                            else:  # (cand_q's rows indexed in place: a row view per
-                                # pixel would cost a reference count each)
-                                q = (iy - iy0) // PART * PARTS + (ix - ix0) // PART
-                                best = np.inf
-                                l1 = np.inf
-                                l2 = np.inf
-                                l1i = -1
-                                for c in range(kq[q]):
-                                    i = cand_q[q, c]
-                                    ddx = qx - px[i]
-                                    ddy = qy - py[i]
-                                    d = math.sqrt(ddx * ddx + ddy * ddy)
-                                    u = (d + r[i]) * inv_w[i]
-                                    lo = (d - r[i]) * inv_w[i]
-                                    if u < best:
-                                        best = u
-                                        own = i
-                                        tie = -1
-                                    elif u == best:
-                                        tie = i
-                                    if lo < l1:
-                                        l2 = l1
-                                        l1 = lo
-                                        l1i = i
-                                    elif lo < l2:
-                                        l2 = lo
-                                other = l2 if l1i == own else l1
-                                ok = best <= other
-                            m = mass[iy, ix]
-                            if own >= 0 and ok and clip2[own] < np.inf:
+                            best = np.inf
+                            l1 = np.inf
+                            l2 = np.inf
+                            l1i = -1
+                            for c in range(kq[q]):
+                                i = cand_q[q, c]
+                                ddx = qx - px[i]
+                                ddy = qy - py[i]
+                                d = math.sqrt(ddx * ddx + ddy * ddy)
+                                u = (d + r[i]) * inv_w[i]
+                                lo = (d - r[i]) * inv_w[i]
+                                if u < best:
+                                    best = u
+                                    own = i
+                                    tie = -1
+                                elif u == best:
+                                    tie = i
+                                if lo < l1:
+                                    l2 = l1
+                                    l1 = lo
+                                    l1i = i
+                                elif lo < l2:
+                                    l2 = lo
+                            other = l2 if l1i == own else l1
+                            ok = own >= 0 and best <= other
+                            if ok and clip2[own] < np.inf:
                                 ex = qx - px[own]
                                 ey = qy - py[own]
                                 ok = ex * ex + ey * ey <= clip2[own]
-                            if own >= 0 and ok:
+                            if ok:
                                 labels[iy, ix] = own
-                                # (the tile's candidates hold every quarter's)
-                                nt = 0 if tie < 0 else _tied(qx, qy, own, cand_t, k, px, py,
-                                                             inv_w, r, g, tied)
-                                if nt > 2:  # several agents tied: equal shares
-                                    share = 1.0 / nt
-                                    for c in range(nt):
-                                        i = tied[c]
-                                        _add(a, i, share * m, cx[iy, ix], cy[iy, ix],
-                                             share * inertia[iy, ix], px[i], py[i])
-                                elif tie >= 0 and (focus < 0 or focus == own or focus == tie):
-                                    # a centre exactly on a boundary (grid-aligned input):
-                                    # split the pixel so relabelling agents relabels cells
-                                    _add(a, own, 0.5 * m, cx[iy, ix], cy[iy, ix],
-                                         0.5 * inertia[iy, ix], px[own], py[own])
-                                    _add(a, tie, 0.5 * m, cx[iy, ix], cy[iy, ix],
-                                         0.5 * inertia[iy, ix], px[tie], py[tie])
-                                else:
-                                    _add(a, own, m, cx[iy, ix], cy[iy, ix], inertia[iy, ix],
-                                         px[own], py[own])
+                                _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px, py, inv_w,
+                                         r, True, focus, mass, cx, cy, inertia)
                             else:
                                 labels[iy, ix] = -1
-                                neutral[chunk] += m
+                                neutral[chunk] += mass[iy, ix]
                                 if with_cost:
                                     # this part's candidates (fewer than the tile's),
                                     # copied: a row view would cost a reference count
@@ -322,7 +351,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                         cand_n[c] = cand_q[q, c]
                                     h_neutral[chunk] += _pixel_cost(
                                         qx, qy, iy, ix, cand_n, kq[q], true_x, true_y, inv_w,
-                                        coef, mass, cx, cy, inertia, tied)
+                                        coef, mass, cx, cy, inertia)
 
 
 BLOCK = 4  # the pixel blocks of ``raster_cost`` inside a tile a boundary crosses
@@ -392,7 +421,6 @@ def raster_cost(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndar
         cand_s = np.empty(n, np.int64)
         cand_t = np.empty(n, np.int64)
         cand_b = np.empty(n, np.int64)
-        tied = np.empty(n, np.int64)
         h = 0.0
         for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
             sx, sy = s % nsx, s // nsx
@@ -432,7 +460,7 @@ def raster_cost(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndar
                                     if inside[iy, ix]:
                                         h += _pixel_cost(x0 + (ix + 0.5) * dx, qy, iy, ix,
                                                          cand_b, kb, px, py, inv_w, coef,
-                                                         mass, cx, cy, inertia, tied)
+                                                         mass, cx, cy, inertia)
         out[chunk] = h
 
 
