@@ -400,8 +400,8 @@ def raster_cost(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndar
                 y0: float, dx: float, out: np.ndarray) -> None:
     """H = sum_i coef_i int_{V_i} ||q - p_i||^2 phi on the (MW-)Voronoi raster [2.2, 3.1].
 
-    The pixels go to agents by ``raster_assign``'s rule with r = 0 (ties split the pixel
-    between both), but only the cost is summed: a tile, then a BLOCK x BLOCK block, that
+    The pixels go to agents by ``raster_assign``'s rule with r = 0 (a tie splits the pixel
+    equally between the tied), but only the cost is summed: a tile, then a BLOCK x BLOCK block, that
     ``_cull`` leaves to one agent adds its moments at once (``block_moments``: tiles
     (nty, ntx, 4), blocks (nby, nbx, 4)), so only the blocks a boundary crosses are visited
     pixel by pixel. Other arrays as in ``raster_assign``; out (N_CHUNKS,) gets each chunk's
