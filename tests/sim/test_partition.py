@@ -466,6 +466,16 @@ OBSTACLE_FIELD = Field.rectangle(0.0, 0.0, 1.0, 1.0, obstacles=[[(0.3, 0.3), (0.
                                                                   (0.6, 0.55)]])
 
 
+def _field_for(p, obstacles):
+    """SQUARE, or OBSTACLE_FIELD with the positions inside obstacles dropped (at least one
+    left, else the example is discarded)."""
+    if not obstacles:
+        return SQUARE, p
+    p = np.array([q for q in p if _free(OBSTACLE_FIELD, q)]).reshape(-1, 2)
+    assume(len(p) > 0)
+    return OBSTACLE_FIELD, p
+
+
 @settings(max_examples=40, deadline=None)
 @given(positions, st.sampled_from(["voronoi", "mw"]), st.integers(0, 2**31 - 1),
        st.sampled_from([RES, 100, 257]), st.booleans())
@@ -476,11 +486,7 @@ def test_coverage_cost_equals_the_cells_cost(p, kind, seed, res, obstacles):
     rng = np.random.default_rng(seed)
     if rng.random() < 0.3:  # coincident agents
         p = np.vstack([p, p[rng.integers(len(p), size=2)]])
-    field = SQUARE
-    if obstacles:
-        field = OBSTACLE_FIELD
-        p = np.array([q for q in p if _free(field, q)]).reshape(-1, 2)
-        assume(len(p) > 0)
+    field, p = _field_for(p, obstacles)
     n = len(p)
     w = rng.uniform(0.4, 1.6, n) if kind == "mw" else None
     coef = rng.uniform(0.2, 2.0, n)
@@ -500,11 +506,7 @@ def test_team_cells_give_the_true_positions_cost(p, kind, seed, res, obstacles):
     from sim._partition import team_cells
 
     rng = np.random.default_rng(seed)
-    field = SQUARE
-    if obstacles:
-        field = OBSTACLE_FIELD
-        p = np.array([q for q in p if _free(field, q)]).reshape(-1, 2)
-        assume(len(p) > 0)
+    field, p = _field_for(p, obstacles)
     n = len(p)
     r = np.where(rng.random(n) < 0.4, rng.uniform(0.0, 0.15, n), 0.0)
     ang = rng.uniform(0, 2 * np.pi, n)
