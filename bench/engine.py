@@ -10,10 +10,10 @@ path the one-pass ``view_cells`` replaced; the same results to the bit), and aga
 fault-free step, timed in turn with it (round after round, so a slow spell of the
 machine slows both); "H ms" is what the metric H costs as a pass of its own
 (``sim.coverage_cost``), the pass the team's guaranteed partition now saves such a step
-while every true position lies in its disc (``team_cells``). Then
-10,000 agents fault-free, and the wall time of every preset run to its t_final. The load
-average is printed before and after: other processes sharing the cores slow every
-figure, so compare ratios measured in the same run.
+while every true position lies in its disc (``team_cells``). Then 10,000 agents
+fault-free, and the wall time of every preset run to its t_final. The load average is
+printed before and after: other processes sharing the cores slow every figure, so
+compare ratios measured in the same run.
 """
 
 from __future__ import annotations
@@ -134,10 +134,10 @@ def main(argv: list[str] | None = None) -> int:
                 shares = (0.0, 0.1, 0.3) if kind in ("gv", "gmw") else (0.0,)
                 teams = [team(n, kind, controller, faulty_share=share) for share in shares]
                 reps = 10 if n >= 1000 else 20
-                by_share = dict(zip(shares, interleaved_ms(
-                    [stepper(*t) for t in teams], min_time=0.5 * len(teams), min_reps=reps,
-                    max_reps=reps * 10),
-                    strict=True))
+                times = interleaved_ms([stepper(*t) for t in teams],
+                                       min_time=0.5 * len(teams), min_reps=reps,
+                                       max_reps=reps * 10)
+                by_share = dict(zip(shares, times, strict=True))
                 clean = by_share[0.0]
                 for share, (params, state) in zip(shares, teams, strict=True):
                     ms = by_share[share]

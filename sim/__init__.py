@@ -5,8 +5,7 @@ The public API is what this package exports; everything in ``sim._*`` is private
 - **Engine**: :class:`Field`, densities (:class:`Uniform`, :class:`GaussianMixture`,
   :class:`GridDensity`), :func:`partition` into :class:`Cells` (their exact outlines:
   :class:`Boundaries`), H without the cells (:func:`coverage_cost`), each view's own cell
-  in one pass (:func:`view_cells`), vehicle
-  models (:func:`make_model`), the pure step
+  in one pass (:func:`view_cells`), vehicle models (:func:`make_model`), the pure step
   (:class:`Params`, :class:`SimState`, :func:`initial_state`, :func:`observe`,
   :func:`step`, :func:`add_agent`, :func:`remove_agent`), control laws, :data:`METRICS`,
   :func:`field_coverage`, polygon moments (:func:`gaussian_polygon_moments`,
@@ -214,10 +213,10 @@ __all__ = [
     "build",
     "build_density",
     "build_field",
+    "coverage_cost",
     "end_pool",
     "expand_grid",
     "field_coverage",
-    "coverage_cost",
     "gaussian_polygon_moments",
     "grid_sweep",
     "init_worker",

@@ -971,6 +971,17 @@ def _link_reach(params: Params) -> np.ndarray | float | None:
     return params.comm_range
 
 
+def _heard_tables(heard: np.ndarray | None, stamp: np.ndarray | None, p: np.ndarray, k: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The 'heard' tables (heard ``(N, N, 2)``, heard_k ``(N, N)``) as they are, or, before
+    the first exchange (None, or another team), everyone knowing everyone at ``p`` (N, 2)
+    as of step k."""
+    n = len(p)
+    if heard is None or stamp is None or heard.shape != (n, n, 2):
+        return np.repeat(p[None], n, axis=0), np.full((n, n), k, dtype=np.int64)
+    return heard, stamp
+
+
 def _gossip(state: SimState, params: Params, p: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray] | None:
     """The 'heard' reading of a communication range (SPEC A5): every agent keeps the last
@@ -982,9 +993,7 @@ def _gossip(state: SimState, params: Params, p: np.ndarray
     if params.limited != "heard":
         return None
     n, k = len(p), state.k
-    heard, stamp = state.heard, state.heard_k
-    if heard is None or stamp is None or heard.shape != (n, n, 2):
-        heard, stamp = np.repeat(p[None], n, axis=0), np.full((n, n), k, dtype=np.int64)
+    heard, stamp = _heard_tables(state.heard, state.heard_k, p, k)
     reach = _link_reach(params)
     if reach is None:
         reach = np.inf

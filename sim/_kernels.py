@@ -141,7 +141,7 @@ def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int
     ex, ey = cx[iy, ix] - px[own], cy[iy, ix] - py[own]
     e = coef[own] * (m * (ex * ex + ey * ey) + inertia[iy, ix])
     if tie >= 0:
-        tied = _tied(qx, qy, own, cand, k, px, py, inv_w, inv_w, False)
+        tied = _tied(qx, qy, own, cand, k, px, py, inv_w, inv_w, False)  # (no r: plain)
         nt = tied.shape[0]
         if nt == 2:
             ex, ey = cx[iy, ix] - px[tie], cy[iy, ix] - py[tie]
@@ -401,10 +401,10 @@ def raster_cost(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndar
     """H = sum_i coef_i int_{V_i} ||q - p_i||^2 phi on the (MW-)Voronoi raster [2.2, 3.1].
 
     The pixels go to agents by ``raster_assign``'s rule with r = 0 (a tie splits the pixel
-    equally between the tied), but only the cost is summed: a tile, then a BLOCK x BLOCK block, that
-    ``_cull`` leaves to one agent adds its moments at once (``block_moments``: tiles
-    (nty, ntx, 4), blocks (nby, nbx, 4)), so only the blocks a boundary crosses are visited
-    pixel by pixel. Other arrays as in ``raster_assign``; out (N_CHUNKS,) gets each chunk's
+    equally between the tied), but only the cost is summed: a tile, then a BLOCK x BLOCK
+    block, that ``_cull`` leaves to one agent adds its moments at once (``block_moments``:
+    tiles (nty, ntx, 4), blocks (nby, nbx, 4)), so only the blocks a boundary crosses are
+    visited pixel by pixel. Other arrays as in ``raster_assign``; out (N_CHUNKS,) gets each chunk's
     partial sum.
     """
     ny, nx = mass.shape
@@ -601,9 +601,10 @@ def view_base(vx: np.ndarray, vy: np.ndarray, vr: np.ndarray, present: np.ndarra
     nv, n = vx.shape
     every = present.shape[0] == 0
     count = np.zeros(n, np.int64)
-    base[:] = 0.0
     if nv > 0:  # an agent no view holds keeps view 0's version
         base[:, 0], base[:, 1], base[:, 2] = vx[0], vy[0], vr[0]
+    else:
+        base[:] = 0.0
     for v in range(nv):  # views in order, agents inner: the rows are read contiguously
         for j in range(n):
             if not every and not present[v, j]:

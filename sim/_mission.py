@@ -55,7 +55,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from ._density import Density, GridDensity
-from ._engine import Inputs, Observation, Params, SimState, observe, step
+from ._engine import Inputs, Observation, Params, SimState, _heard_tables, observe, step
 from ._partition import partition
 from ._search import (
     MapGrid,
@@ -204,8 +204,7 @@ def relay_positions(heard: np.ndarray | None, heard_k: np.ndarray | None,
     """
     p = np.asarray(service, dtype=np.float64).reshape(-1, 2)
     n = len(p)
-    if heard is None or heard_k is None or heard.shape != (n, n, 2):
-        heard, heard_k = np.repeat(p[None], n, axis=0), np.full((n, n), k, dtype=np.int64)
+    heard, heard_k = _heard_tables(heard, heard_k, p, k)
     if carried is None or carried_k is None or carried.shape != (n, 2):
         carried, carried_k = heard[0].copy(), heard_k[0].copy()
     heard, heard_k = heard.copy(), heard_k.copy()
@@ -252,18 +251,17 @@ def mission_step(state: MissionState, mp: MissionParams, rng: np.random.Generato
             search, _ = search_step(search, mp.search, mp.targets, rng, mp.table)
         maps[search.k] = search.maps
     versions = state.versions
-    if k % mp.push_steps == 0:
-        versions = exchange_maps(versions, state.coverage.positions, search.positions,
-                                 search.k, mp.receive_radius,
-                                 comm_ranges(mp.coverage if coverage is None else coverage))
     cover = state.coverage
     carried, carried_k = state.carried, state.carried_k
-    if k % mp.push_steps == 0 and (mp.coverage if coverage is None else coverage
-                                   ).limited == "heard":
-        heard, heard_k, carried, carried_k = relay_positions(
-            cover.heard, cover.heard_k, carried, carried_k, cover.positions,
-            search.positions, mp.receive_radius, k)
-        cover = replace(cover, heard=heard, heard_k=heard_k)
+    if k % mp.push_steps == 0:
+        cparams = mp.coverage if coverage is None else coverage
+        versions = exchange_maps(versions, cover.positions, search.positions, search.k,
+                                 mp.receive_radius, comm_ranges(cparams))
+        if cparams.limited == "heard":  # positions travel with the maps
+            heard, heard_k, carried, carried_k = relay_positions(
+                cover.heard, cover.heard_k, carried, carried_k, cover.positions,
+                search.positions, mp.receive_radius, k)
+            cover = replace(cover, heard=heard, heard_k=heard_k)
     keep = {int(v) for v in versions} | {search.k}  # the search team's maps: for later pushes
     maps = {v: m for v, m in maps.items() if v in keep}
     cache = {v: d for v, d in state.priority.items() if v in keep}

@@ -137,9 +137,8 @@ def partition(positions: np.ndarray, field: Field, density: Density,
     wk = w if kind in ("mw", "gmw") else np.ones(len(p))
     rk = r if kind in ("gv", "gmw") else np.zeros(len(p))
     # Coincident zero-radius agents: partition the distinct ones, then share.
-    xs = np.sort(p[:, 0])
     shared = None
-    if np.any(xs[1:] == xs[:-1]):  # agents can coincide only where two x are equal
+    if _may_coincide(p):
         key = np.column_stack([p, wk, np.where(rk > 0, np.arange(len(p)), -1.0)])
         _, first, inverse, counts = np.unique(key, axis=0, return_index=True,
                                               return_inverse=True, return_counts=True)
@@ -179,6 +178,13 @@ def _shared(p, w, r, clip, field, density, kind, resolution, focus, first, inver
                  second_moment=np.where(mass > 0, sub.second_moment[u_of] * share, 0.0),
                  neutral_mass=sub.neutral_mass, total_mass=sub.total_mass, polygons=polygons,
                  labels=labels, grid=sub.grid)
+
+
+def _may_coincide(p: np.ndarray) -> bool:
+    """Whether two of the positions ``(N, 2)`` may coincide: only where two x are equal
+    (a cheap test before the exact one)."""
+    xs = np.sort(p[:, 0])
+    return bool(np.any(xs[1:] == xs[:-1]))
 
 
 def _partition_distinct(p, w, r, clip, field, density, kind, resolution, focus) -> Cells:
@@ -247,9 +253,6 @@ def team_cells(positions: np.ndarray, field: Field, density: Density, kind: Part
     ``coverage_cost`` to rounding (1e-9 of r is allowed for the discs, whose radii come
     from v_max * age: a vehicle at its top speed reaches the rim).
     """
-    if kind not in ("gv", "gmw"):
-        return partition(positions, field, density, kind=kind, weights=weights,
-                         resolution=resolution), None
     p, w, r, _ = _check(positions, field, density, kind, weights, radii, None)
     t = np.asarray(truth, dtype=np.float64).reshape(p.shape)
     coef = np.broadcast_to(np.asarray(coef, dtype=np.float64), (len(p),))
@@ -257,11 +260,10 @@ def team_cells(positions: np.ndarray, field: Field, density: Density, kind: Part
     cw = coef * wk * wk  # the same for every agent when coef_i = c / w_i^2
     held = np.where(r > 0, np.linalg.norm(t - p, axis=1) <= r * (1.0 + 1e-9),
                     np.all(t == p, axis=1))
-    usable = bool(np.all(held) and np.allclose(cw, cw[0], rtol=1e-12, atol=0.0))
-    for q in (p, t):  # coincident agents share regions: the general path handles them
-        xs = np.sort(q[:, 0])
-        usable = usable and not np.any(xs[1:] == xs[:-1])
-    if not usable:
+    usable = bool(kind in ("gv", "gmw") and np.all(held)
+                  and np.allclose(cw, cw[0], rtol=1e-12, atol=0.0))
+    # coincident agents share regions: the general path handles them
+    if not usable or _may_coincide(p) or _may_coincide(t):
         return partition(p, field, density, kind=kind, weights=weights, radii=radii,
                          resolution=resolution), None
     grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
@@ -297,8 +299,7 @@ def coverage_cost(positions: np.ndarray, field: Field, density: Density, coef: n
     if resolution is None and exact_ok:
         return partition(p, field, density, kind, resolution=resolution).cost(coef)
     wk = w if kind == "mw" else np.ones(len(p))
-    xs = np.sort(p[:, 0])
-    if np.any(xs[1:] == xs[:-1]):  # agents can coincide only where two x are equal
+    if _may_coincide(p):
         uniq, inverse = np.unique(np.column_stack([p, wk]), axis=0, return_inverse=True)
         inverse = inverse.ravel()
         if len(uniq) < len(p):  # equal shares of one region: the group's mean coefficient
