@@ -16,7 +16,10 @@ import numpy as np
 N_CHUNKS = 32
 TILE = 16
 SUPER = 4  # super-tile = SUPER x SUPER tiles
-PART = 4  # the guaranteed rule culls its candidates again in each PART x PART part of a tile
+BLOCK = 4  # the pixel blocks of ``raster_cost`` inside a tile a boundary crosses
+# the guaranteed rule culls its candidates again in each PART x PART part of a tile (a
+# block of ``block_moments`` with size BLOCK, whose moments a neutral part adds)
+PART = BLOCK
 PARTS = TILE // PART
 
 
@@ -56,6 +59,43 @@ def _cull(cand_in: np.ndarray, n_in: int, px: np.ndarray, py: np.ndarray, inv_w:
             cand_out[k] = i
             k += 1
     return k
+
+
+@nb.njit(cache=True)
+def _part_neutral(cand: np.ndarray, k: int, px: np.ndarray, py: np.ndarray,
+                  inv_w: np.ndarray, r: np.ndarray, xa: float, xb: float, ya: float,
+                  yb: float) -> bool:
+    """Whether the guaranteed rule leaves every point of the rectangle neutral, judged by
+    the candidates cand[:k] alone (those the pixels' rule looks at).
+
+    It does when some agent a is held lower than everyone else's upper distance over the
+    whole rectangle, max lo_a < min_{i != a} min u_i (so no other agent is guaranteed a
+    point: a contests it), and some other j is held lower than a's upper distance, max lo_j
+    < min u_a (so a is not guaranteed one either). Rectangle bounds of a distance bound the
+    pixels' own (rounding is monotone), so the pixels' rule finds the same.
+    """
+    u1 = u2 = l1 = l2 = np.inf
+    u1i = l1i = -1
+    for c in range(k):
+        i = cand[c]
+        dmin, dmax = _rect_dist(px[i], py[i], xa, xb, ya, yb)
+        u = (dmin + r[i]) * inv_w[i]
+        lo = (dmax - r[i]) * inv_w[i]
+        if u < u1:
+            u2, u1, u1i = u1, u, i
+        elif u < u2:
+            u2 = u
+        if lo < l1:
+            l2, l1, l1i = l1, lo, i
+        elif lo < l2:
+            l2 = lo
+    for c in range(k):
+        a = cand[c]
+        dmin, dmax = _rect_dist(px[a], py[a], xa, xb, ya, yb)
+        if ((dmax - r[a]) * inv_w[a] < (u2 if a == u1i else u1)
+                and (l2 if a == l1i else l1) < (dmin + r[a]) * inv_w[a]):
+            return True
+    return False
 
 
 @nb.njit(cache=True, inline="always")
@@ -189,7 +229,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                   inertia: np.ndarray, inside: np.ndarray, x0: float, y0: float, dx: float,
                   guaranteed: bool, focus: int, labels: np.ndarray, acc: np.ndarray,
                   neutral: np.ndarray, true_x: np.ndarray, true_y: np.ndarray, coef: np.ndarray,
-                  h_neutral: np.ndarray) -> None:
+                  h_neutral: np.ndarray, blocks: np.ndarray) -> None:
     """Assign every pixel centre to at most one agent and accumulate cell moments.
 
     Pixel q goes to i = argmin_i (|q - p_i| + r_i) / w_i when that upper distance is <= the
@@ -211,7 +251,9 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     h_neutral (N_CHUNKS,), when not empty, gets the cost H of the neutral pixels on the
     (MW-)Voronoi of the true positions (true_x, true_y) (N,) with coefficients coef (N,), each
     pixel as ``_pixel_cost``: a guaranteed owner is also the owner on those cells when
-    every true position lies within r_i of p_i, so this completes H (``team_cells``).
+    every true position lies within r_i of p_i, so this completes H (``team_cells``). A part
+    of a tile that is wholly neutral (``_part_neutral``) and has one true owner adds its
+    moments from blocks (``block_moments`` with size PART) at once.
     """
     with_cost = h_neutral.shape[0] > 0
     ny, nx = labels.shape
@@ -221,6 +263,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     nsx = (ntx + SUPER - 1) // SUPER
     nsy = (nty + SUPER - 1) // SUPER
     ns = nsx * nsy
+    zero = np.zeros(n)
     for chunk in nb.prange(N_CHUNKS):
         every = np.arange(n)
         cand_s = np.empty(n, np.int64)
@@ -231,6 +274,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
         cand_q = np.empty((PARTS * PARTS, room), np.int64)
         cand_n = np.empty(room, np.int64)
         kq = np.zeros(PARTS * PARTS, np.int64)
+        nq = np.zeros(PARTS * PARTS, np.bool_)  # the parts wholly neutral
         a = acc[chunk]
         for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
             sx, sy = s % nsx, s // nsx
@@ -269,11 +313,32 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                         for q in range(PARTS * PARTS):
                             bx0 = ix0 + (q % PARTS) * PART
                             by0 = iy0 + (q // PARTS) * PART
-                            kq[q] = 0 if bx0 >= ix1 or by0 >= iy1 else _cull(
-                                cand_t, k, px, py, inv_w, r, x0 + (bx0 + 0.5) * dx,
-                                x0 + (min(bx0 + PART, ix1) - 0.5) * dx,
-                                y0 + (by0 + 0.5) * dx,
-                                y0 + (min(by0 + PART, iy1) - 0.5) * dx, cand_q[q])
+                            kq[q] = 0
+                            nq[q] = False
+                            if bx0 >= ix1 or by0 >= iy1:
+                                continue
+                            bx1, by1 = min(bx0 + PART, ix1), min(by0 + PART, iy1)
+                            xa, xb = x0 + (bx0 + 0.5) * dx, x0 + (bx1 - 0.5) * dx
+                            ya, yb = y0 + (by0 + 0.5) * dx, y0 + (by1 - 0.5) * dx
+                            kq[q] = _cull(cand_t, k, px, py, inv_w, r, xa, xb, ya, yb,
+                                          cand_q[q])
+                            nq[q] = _part_neutral(cand_q[q], kq[q], px, py, inv_w, r, xa, xb,
+                                                  ya, yb)
+                            if nq[q] and with_cost:  # H of the part, on the true cells
+                                kt = _cull(cand_q[q], kq[q], true_x, true_y, inv_w, zero, xa,
+                                           xb, ya, yb, cand_n)
+                                if kt == 1:
+                                    i = cand_n[0]
+                                    h_neutral[chunk] += coef[i] * _moment_about(
+                                        blocks, by0 // PART, bx0 // PART, true_x[i], true_y[i])
+                                    continue
+                                for iy in range(by0, by1):
+                                    for ix in range(bx0, bx1):
+                                        if inside[iy, ix]:
+                                            h_neutral[chunk] += _pixel_cost(
+                                                x0 + (ix + 0.5) * dx, y0 + (iy + 0.5) * dx,
+                                                iy, ix, cand_n, kt, true_x, true_y, inv_w,
+                                                coef, mass, cx, cy, inertia)
                     if not g:  # the plain rule, in a loop of its own to stay lean
                         for iy in range(iy0, iy1):
                             qy = y0 + (iy + 0.5) * dx
@@ -306,6 +371,10 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             # (cand_q's rows indexed in place: a row view per pixel would
                             # cost a reference count each)
                             q = (iy - iy0) // PART * PARTS + (ix - ix0) // PART
+                            if nq[q]:  # (its H, if wanted, is added above)
+                                labels[iy, ix] = -1
+                                neutral[chunk] += mass[iy, ix]
+                                continue
                             own = -1
                             tie = -1
                             best = np.inf
@@ -352,9 +421,6 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                     h_neutral[chunk] += _pixel_cost(
                                         qx, qy, iy, ix, cand_n, kq[q], true_x, true_y, inv_w,
                                         coef, mass, cx, cy, inertia)
-
-
-BLOCK = 4  # the pixel blocks of ``raster_cost`` inside a tile a boundary crosses
 
 
 @nb.njit(cache=True)

@@ -23,7 +23,7 @@ from scipy.spatial import Delaunay, QhullError
 
 from . import _kernels
 from ._cells import Cells
-from ._density import Density, GaussianMixture, Uniform
+from ._density import Density, GaussianMixture, PixelMoments, Uniform
 from ._field import Field
 from ._grid import RasterGrid
 from ._vocab import PartitionKind
@@ -212,11 +212,12 @@ def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Fie
     neutral = np.zeros(_kernels.N_CHUNKS)
     t, coef = (p, np.zeros(0)) if truth is None else truth
     h_neutral = np.zeros(0 if truth is None else _kernels.N_CHUNKS)
+    blocks = np.zeros((0, 0, 4)) if truth is None else _block_sums(pm, grid)[1]
     _kernels.raster_assign(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
                            inv_w, rr, clip2, pm.mass, pm.cx, pm.cy, pm.inertia, pm.inside,
                            grid.x0, grid.y0, grid.dx, bool(np.any(rr > 0)), focus, labels,
                            acc, neutral, np.ascontiguousarray(t[:, 0]),
-                           np.ascontiguousarray(t[:, 1]), coef, h_neutral)
+                           np.ascontiguousarray(t[:, 1]), coef, h_neutral, blocks)
     tot = acc.sum(axis=0)
     neutral_mass = float(neutral.sum())
     if focus >= 0:  # the others were seen only near the focus agent: drop their partials
@@ -278,6 +279,19 @@ def team_cells(positions: np.ndarray, field: Field, density: Density, kind: Part
 _BLOCK_SUMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+def _block_sums(pm: PixelMoments, grid: RasterGrid) -> tuple[np.ndarray, np.ndarray]:
+    """The density's moments over each tile and each block of the raster
+    (``block_moments``: ``(nty, ntx, 4)``, ``(nby, nbx, 4)``), kept while ``pm`` is."""
+    sums = _BLOCK_SUMS.get(pm)
+    if sums is None:
+        sums = tuple(np.empty((-(-grid.ny // size), -(-grid.nx // size), 4))
+                     for size in (_kernels.TILE, _kernels.BLOCK))
+        for size, a in zip((_kernels.TILE, _kernels.BLOCK), sums, strict=True):
+            _kernels.block_moments(pm.mass, pm.cx, pm.cy, pm.inertia, pm.inside, size, a)
+        _BLOCK_SUMS[pm] = sums
+    return sums
+
+
 def coverage_cost(positions: np.ndarray, field: Field, density: Density, coef: np.ndarray,
                   kind: PartitionKind = "voronoi", weights: np.ndarray | None = None,
                   resolution: int | None = None) -> float:
@@ -307,14 +321,7 @@ def coverage_cost(positions: np.ndarray, field: Field, density: Density, coef: n
             p, wk = uniq[:, :2], uniq[:, 2]
     grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
     pm = density.pixel_moments(field, grid)
-    sums = _BLOCK_SUMS.get(pm)
-    if sums is None:
-        sums = tuple(np.empty((-(-grid.ny // size), -(-grid.nx // size), 4))
-                     for size in (_kernels.TILE, _kernels.BLOCK))
-        for size, a in zip((_kernels.TILE, _kernels.BLOCK), sums, strict=True):
-            _kernels.block_moments(pm.mass, pm.cx, pm.cy, pm.inertia, pm.inside, size, a)
-        _BLOCK_SUMS[pm] = sums
-    tiles, blocks = sums
+    tiles, blocks = _block_sums(pm, grid)
     out = np.zeros(_kernels.N_CHUNKS)
     _kernels.raster_cost(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
                          1.0 / wk, np.ascontiguousarray(coef, dtype=float), pm.mass, pm.cx,

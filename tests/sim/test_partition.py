@@ -40,21 +40,22 @@ positions = st.integers(1, 25).flatmap(
 kinds = st.sampled_from(["voronoi", "mw", "gv", "gmw"])
 
 
-def kind_args(kind, n, rng):
+def kind_args(kind, n, rng, r_max=0.08):
     kw = {}
     if kind in ("mw", "gmw"):
         kw["weights"] = rng.uniform(0.4, 1.6, n)
     if kind in ("gv", "gmw"):
-        kw["radii"] = rng.uniform(0.0, 0.08, n)
+        kw["radii"] = rng.uniform(0.0, r_max, n)
     return kw
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(positions, kinds, st.integers(0, 2**31 - 1), st.booleans())
-def test_raster_labels_equal_brute_force(p, kind, seed, limited):
-    """Tile culling never changes an assignment (checked against all-agent evaluation)."""
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(positions, kinds, st.integers(0, 2**31 - 1), st.booleans(), st.sampled_from([0.08, 0.3]))
+def test_raster_labels_equal_brute_force(p, kind, seed, limited, r_max):
+    """Tile culling, and the parts found wholly neutral, never change an assignment
+    (checked against all-agent evaluation); discs up to 0.3 wide cover many parts."""
     rng = np.random.default_rng(seed)
-    kw = kind_args(kind, len(p), rng)
+    kw = kind_args(kind, len(p), rng, r_max)
     cr = 0.5 if limited else None
     cells = partition(p, SQUARE, Uniform(), kind=kind, resolution=RES, comm_range=cr, **kw)
     ref = brute_labels(p, cells.grid, kind, kw.get("weights"), kw.get("radii"), cr)
