@@ -41,7 +41,14 @@ from ._control import (
 from ._density import Density
 from ._field import Field
 from ._navigation import navigation_commands
-from ._partition import DEFAULT_RESOLUTION, _view_cells, coverage_cost, partition, team_cells
+from ._partition import (
+    DEFAULT_RESOLUTION,
+    _sparse_view_cells,
+    _view_cells,
+    coverage_cost,
+    partition,
+    team_cells,
+)
 from ._vocab import (
     LAW_KINDS,
     MODES,
@@ -233,6 +240,11 @@ class Params:
     @cached_property
     def _view_plans(self) -> dict[tuple[int, bytes], tuple]:
         """The views' delay structure of the latest (history depth, active agents)."""
+        return {}
+
+    @cached_property
+    def _view_moves(self) -> dict[tuple[int, bytes, bytes], tuple]:
+        """The lone views' ``view_moves`` of the latest (depth, active agents, views)."""
         return {}
 
     @cached_property
@@ -701,8 +713,9 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
                     radius_all if kind in ("gv", "gmw") else None, vis, w_all, kind, clip,
                     np.array(lone), centroid, mass, second, known)
     covered = 0.0
+    held = mass[active].tolist()
     for members in groups:  # in the groups' order, so the sum is the same either way
-        covered += mass[active[members]].sum()
+        covered += mass[active[members]].sum() if members.size > 1 else held[members[0]]
     total = team.total_mass if team is not None else 0.0
     conventional = (d is None and not (stale is not None and stale.any())
                     and (heard is None or not heard[1].any()))
@@ -761,6 +774,14 @@ def _lone_cells(params: Params, p: np.ndarray, history: np.ndarray, active: np.n
     View v holds every active agent j as agent ``active[rows[v]]`` hears it (history[d],
     r = radius_all) or where it last heard j (known ``(N, N, 2)``), itself exact, and for
     'neighbours' only those in range (vis)."""
+    w = np.ones(active.size) if w_all is None else w_all[active]
+    if known is None and sub_d is not None and vis is None and params.densities is None:
+        # delayed views (the common case): built from the delays, not as (V, A) arrays
+        m, c, s = _delayed_views(params, p, history, active, sub_d, radius_all, w, kind, clip,
+                                 rows)
+        idx = active[rows]
+        centroid[idx], mass[idx], second[idx] = c, m, s
+        return
     nv = len(rows)
     at = np.arange(nv)
     every = active.size == len(p)
@@ -780,7 +801,6 @@ def _lone_cells(params: Params, p: np.ndarray, history: np.ndarray, active: np.n
     if radius_all is not None:
         rad = radius_all[active[rows]] if every else radius_all[np.ix_(active[rows], active)]
         rad[at, rows] = 0.0
-    w = np.ones(active.size) if w_all is None else w_all[active]
     if params.densities is None:
         by_density = [at]
     else:  # agents holding the same density object share one pass
@@ -798,6 +818,36 @@ def _lone_cells(params: Params, p: np.ndarray, history: np.ndarray, active: np.n
                               None if vis is None else vis[rows[sub]])
         idx = active[rows[sub]]
         centroid[idx], mass[idx], second[idx] = c, m, s
+
+
+def _delayed_views(params: Params, p: np.ndarray, history: np.ndarray, active: np.ndarray,
+                   sub_d: np.ndarray, radius_all: np.ndarray | None, w: np.ndarray,
+                   kind: PartitionKind, clip: float | None, rows: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``_lone_cells`` of delayed views (mass, centroid, second moment of each agent
+    active[rows[v]]'s own cell): each view as the entries where its delays differ from
+    most views' (``view_moves``, kept for these delays and views), filled from the history
+    each step (``fill_views``); the same cells to the bit as the views in full."""
+    key = (len(history), active.tobytes(), rows.tobytes())
+    moves = params._view_moves.get(key)
+    if moves is None:
+        base_d = np.empty(active.size, np.int64)
+        rep = np.empty(active.size, np.int64)
+        mv_ptr = np.empty(len(rows) + 1, np.int64)
+        cols = _kernels.view_moves(sub_d, rows, base_d, rep, mv_ptr)
+        moves = (base_d, rep, mv_ptr, cols)
+        params._view_moves.clear()  # one: the views change only with the delays or faults
+        params._view_moves[key] = moves
+    base_d, rep, mv_ptr, cols = moves
+    base = np.empty((active.size, 3))
+    mv = np.empty((len(cols), 3))
+    guaranteed = np.empty(len(rows), bool)
+    _kernels.fill_views(np.ascontiguousarray(history), p,
+                        np.zeros((0, 0)) if radius_all is None else radius_all, sub_d, rows,
+                        active, base_d, rep, mv_ptr, cols, base, mv, guaranteed)
+    return _sparse_view_cells(base, mv_ptr, cols, mv, guaranteed, params.field, params.density,
+                              kind, w, clip, params.resolution, rows.astype(np.int64),
+                              np.zeros((0, 0), bool))
 
 
 def _true_cost(params: Params, p: np.ndarray, own: Cells | None,

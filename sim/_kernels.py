@@ -653,6 +653,89 @@ def gather_views(history: np.ndarray, sub_d: np.ndarray, rows: np.ndarray,
 
 
 @nb.njit(cache=True, nogil=True)
+def view_moves(sub_d: np.ndarray, rows: np.ndarray, base_d: np.ndarray, rep: np.ndarray,
+               mv_ptr: np.ndarray) -> np.ndarray:
+    """The delayed views' structure (``fill_views``): agent active[rows[v]] hears active
+    agent j sub_d[rows[v], j] steps late (sub_d (A, A), rows (V,)). Writes base_d (A,) the
+    delay most views hear j with (majority vote), rep (A,) a view that hears j so, not as
+    its own agent (-1: none), mv_ptr (V + 1,); returns cols: view v's agents with another
+    delay, and its own agent, in order (CSR)."""
+    nv, n = rows.shape[0], sub_d.shape[0]
+    count = np.zeros(n, np.int64)
+    base_d[:] = 0
+    for v in range(nv):
+        d = sub_d[rows[v]]
+        for j in range(n):
+            if count[j] == 0:
+                base_d[j] = d[j]
+                count[j] = 1
+            elif d[j] == base_d[j]:
+                count[j] += 1
+            else:
+                count[j] -= 1
+    rep[:] = -1
+    mv_ptr[0] = 0
+    for v in range(nv):
+        d = sub_d[rows[v]]
+        k = 0
+        for j in range(n):
+            if d[j] != base_d[j] or j == rows[v]:
+                k += 1
+            elif rep[j] < 0:
+                rep[j] = v
+        mv_ptr[v + 1] = mv_ptr[v] + k
+    cols = np.empty(mv_ptr[nv], np.int64)
+    for v in range(nv):
+        d = sub_d[rows[v]]
+        c = mv_ptr[v]
+        for j in range(n):
+            if d[j] != base_d[j] or j == rows[v]:
+                cols[c] = j
+                c += 1
+    return cols
+
+
+@nb.njit(cache=True, nogil=True)
+def fill_views(history: np.ndarray, p: np.ndarray, radius: np.ndarray, sub_d: np.ndarray,
+               rows: np.ndarray, active: np.ndarray, base_d: np.ndarray, rep: np.ndarray,
+               mv_ptr: np.ndarray, cols: np.ndarray, base: np.ndarray, mv: np.ndarray,
+               guaranteed: np.ndarray) -> None:
+    """The delayed views of ``view_moves`` as ``view_base`` gives them, without the (V, A)
+    arrays: base (A, 3) [x, y, r] as view rep[j] holds j (history[base_d[j]]), mv (M, 3) the
+    entries cols of each view (history[sub_d], its own agent exact: p, r = 0) and
+    guaranteed (V,) (the view holds an r > 0). history (D, N, 2), p (N, 2); radius (N, N):
+    r_j^i (shape (0, 0): none), the same for every agent i that hears j with one delay (a
+    function of the delay, or of j alone)."""
+    with_r = radius.shape[0] > 0
+    n = active.shape[0]
+    n_pos = 0
+    for j in range(n):
+        a = active[j]
+        base[j, 0] = history[base_d[j], a, 0]
+        base[j, 1] = history[base_d[j], a, 1]
+        base[j, 2] = radius[active[rows[rep[j]]], a] if with_r and rep[j] >= 0 else 0.0
+        if base[j, 2] > 0.0:
+            n_pos += 1
+    for v in range(rows.shape[0]):
+        i = active[rows[v]]
+        d = sub_d[rows[v]]
+        unmoved_pos = n_pos
+        g = False
+        for c in range(mv_ptr[v], mv_ptr[v + 1]):
+            j = cols[c]
+            if base[j, 2] > 0.0:
+                unmoved_pos -= 1
+            if j == rows[v]:
+                mv[c, 0], mv[c, 1], mv[c, 2] = p[i, 0], p[i, 1], 0.0
+            else:
+                mv[c, 0] = history[d[j], active[j], 0]
+                mv[c, 1] = history[d[j], active[j], 1]
+                mv[c, 2] = radius[i, active[j]] if with_r else 0.0
+            g = g or mv[c, 2] > 0.0
+        guaranteed[v] = g or unmoved_pos > 0
+
+
+@nb.njit(cache=True, nogil=True)
 def view_base(vx: np.ndarray, vy: np.ndarray, vr: np.ndarray, present: np.ndarray,
               base: np.ndarray, mv_ptr: np.ndarray, guaranteed: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray]:
@@ -748,6 +831,8 @@ def _min_upper(xa: float, xb: float, ya: float, yb: float, stop_below: float, ex
     """hi = min over the view's agents of the largest upper distance over the rectangle
     (as ``_cull``), exact; or any value below ``stop_below`` as soon as one is found. Not
     ``exact``: only whether there is one (a value >= stop_below, not hi, when there is not)."""
+    if not exact and 0.5 * math.hypot(xb - xa, yb - ya) * iw_min >= stop_below:
+        return stop_below  # no point is nearer than that to every corner: there is none
     best = np.inf
     for c in range(m0, m1):
         _, dmax = _rect_dist(mv[c, 0], mv[c, 1], xa, xb, ya, yb)
@@ -872,6 +957,25 @@ def _sort_by(keys: np.ndarray, order: np.ndarray, k: int) -> None:
         order[b + 1] = o
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _note(x: float, y: float, r: float, iw: float, fx: float, fy: float, fiw: float, g: bool,
+          out: np.ndarray, k: int, reach: float, lower_reach: float, extra: np.ndarray
+          ) -> tuple[int, float, float]:
+    """``_near_focus``'s look at one agent [x, y, r, 1 / w]: a covering agent into
+    out[k]; the reach; the heavier agent of least lower reach into extra."""
+    d = math.hypot(x - fx, y - fy)
+    if g and r > d:
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = x, y, r, iw
+        k += 1
+    if iw < fiw * (1.0 - 1e-6):
+        reach = min(reach, (d + r) * iw / (fiw - iw))
+        lr = (d - r) * iw / (fiw - iw)
+        if g and r <= d and lr < lower_reach:
+            lower_reach = lr
+            extra[0], extra[1], extra[2], extra[3] = x, y, r, iw
+    return k, reach, lower_reach
+
+
 @nb.njit(cache=True, nogil=True)
 def _near_focus(fx: float, fy: float, f: int, g: bool, base: np.ndarray, inv_w: np.ndarray,
                 ptr: np.ndarray, idx: np.ndarray, x0: float, y0: float, size: float, gnx: int,
@@ -880,26 +984,26 @@ def _near_focus(fx: float, fy: float, f: int, g: bool, base: np.ndarray, inv_w: 
                 out: np.ndarray) -> tuple[int, float]:
     """The view's agents near the focus agent f that bound its cell.
 
-    Covering agents (guaranteed rule only), whose disc holds f's position (r_j > D,
-    D = |p_j - p_f|): only they can contest f's whole cell; into out (N, 4) [x, y, r, 1 / w].
-    Reach: f owns no point farther than min_j (D + r_j) / (w_j (1/w_f - 1/w_j)) over the
-    heavier agents j (1/w_j < 1/w_f), since its upper distance must not exceed theirs
-    (d_f / w_f <= (d_f + D + r_j) / w_j); inf when there is none (plain or guaranteed
-    Voronoi). Returns (covering agents, reach with a margin over rounding).
+    Guards (guaranteed rule only), into out (N, 4) [x, y, r, 1 / w]: the covering agents,
+    whose disc holds f's position (r_j > D, D = |p_j - p_f|): only they can contest f's
+    whole cell; and the heavier agent (1/w_j < 1/w_f) of least lower reach (D - r_j) /
+    (w_j (1/w_f - 1/w_j)), beyond which its lower distance is below f's upper one (so f
+    gets at most ties with it there, ``_guarded``). Reach: f owns no point farther than
+    min_j (D + r_j) / (w_j (1/w_f - 1/w_j)) over the heavier agents j, since its upper
+    distance must not exceed theirs (d_f / w_f <= (d_f + D + r_j) / w_j); inf when there
+    is none (plain or guaranteed Voronoi). Returns (guards, reach with a margin over
+    rounding).
     """
     fiw = inv_w[f]
     reach = np.inf
+    lower_reach = np.inf
+    extra = np.empty(4)
     k = 0
     for c in range(m0, m1):
         j = mv_j[c]
-        if j == f:
-            continue
-        d = math.hypot(mv[c, 0] - fx, mv[c, 1] - fy)
-        if g and mv[c, 2] > d:
-            out[k, 0], out[k, 1], out[k, 2], out[k, 3] = mv[c, 0], mv[c, 1], mv[c, 2], inv_w[j]
-            k += 1
-        if inv_w[j] < fiw * (1.0 - 1e-6):
-            reach = min(reach, (d + mv[c, 2]) * inv_w[j] / (fiw - inv_w[j]))
+        if j != f:
+            k, reach, lower_reach = _note(mv[c, 0], mv[c, 1], mv[c, 2], inv_w[j], fx, fy, fiw,
+                                          g, out, k, reach, lower_reach, extra)
     every = present.shape[0] == 0
     bx, by = _bucket(fx, x0, size, gnx), _bucket(fy, y0, size, gny)
     # covering agents lie within r_max; a few buckets more find heavier agents (if any)
@@ -915,15 +1019,63 @@ def _near_focus(fx: float, fy: float, f: int, g: bool, base: np.ndarray, inv_w: 
                 j = idx[t]
                 if j == f or mark[j] >= 0 or not (every or present[v, j]):
                     continue
-                d = math.hypot(base[j, 0] - fx, base[j, 1] - fy)
-                if g and base[j, 2] > d:
-                    out[k, 0], out[k, 1], out[k, 2] = base[j, 0], base[j, 1], base[j, 2]
-                    out[k, 3] = inv_w[j]
-                    k += 1
-                if inv_w[j] < fiw * (1.0 - 1e-6):
-                    reach = min(reach, (d + base[j, 2]) * inv_w[j] / (fiw - inv_w[j]))
+                k, reach, lower_reach = _note(base[j, 0], base[j, 1], base[j, 2], inv_w[j], fx,
+                                              fy, fiw, g, out, k, reach, lower_reach, extra)
         ring += 1
+    if lower_reach < np.inf:
+        out[k] = extra
+        k += 1
     return k, reach * (1.0 + 1e-6) + 1e-9
+
+
+@nb.njit(cache=True, nogil=True)
+def _guarded(cov: np.ndarray, ncov: int, fdmin: float, fdmax: float, fr: float, fiw: float,
+             xa: float, xb: float, ya: float, yb: float) -> bool:
+    """Whether one guard j (``_near_focus``) leaves the focus agent no point of the
+    rectangle, f's distances to which lie in [fdmin, fdmax]: j's upper distance is below
+    f's there, or its lower one is below f's upper one and its upper one above (then f is
+    not guaranteed a point, and no owner ties with f: one would have to be guaranteed
+    against j). Rectangle bounds of a distance bound the pixels' own (rounding is
+    monotone), so the pixels' rule finds the same."""
+    uf_lo = (fdmin + fr) * fiw
+    uf_hi = (fdmax + fr) * fiw
+    for c in range(ncov):
+        dmin, dmax = _rect_dist(cov[c, 0], cov[c, 1], xa, xb, ya, yb)
+        r, iw = cov[c, 2], cov[c, 3]
+        if (dmax + r) * iw < uf_lo or ((dmax - r) * iw < uf_lo and (dmin + r) * iw > uf_hi):
+            return True
+    return False
+
+
+@nb.njit(cache=True, nogil=True)
+def _tie_free(cov: np.ndarray, ncov: int, fx: float, fy: float, fr: float, fiw: float,
+              fdmin: float, ix0: int, ix1: int, iy0: int, iy1: int, x0: float, y0: float,
+              dx: float, inside: np.ndarray) -> bool:
+    """Whether the focus agent gets no pixel of the tile [ix0, ix1) x [iy0, iy1) because a
+    guard j's lower distance is below f's upper one all over it (f is then guaranteed
+    nothing, and only an owner tied with f gives it a share: that owner must be j) and no
+    free pixel centre has j's upper distance exactly equal to f's (the same arithmetic as
+    the pixels' rule)."""
+    xa, xb = x0 + (ix0 + 0.5) * dx, x0 + (ix1 - 0.5) * dx
+    ya, yb = y0 + (iy0 + 0.5) * dx, y0 + (iy1 - 0.5) * dx
+    uf_lo = (fdmin + fr) * fiw
+    for c in range(ncov):
+        _, dmax = _rect_dist(cov[c, 0], cov[c, 1], xa, xb, ya, yb)
+        if not (dmax - cov[c, 2]) * cov[c, 3] < uf_lo:
+            continue
+        hx, hy, hr, hiw = cov[c, 0], cov[c, 1], cov[c, 2], cov[c, 3]
+        for iy in range(iy0, iy1):
+            qy = y0 + (iy + 0.5) * dx
+            for ix in range(ix0, ix1):
+                if inside[iy, ix]:
+                    qx = x0 + (ix + 0.5) * dx
+                    ddx, ddy = qx - fx, qy - fy
+                    ex, ey = qx - hx, qy - hy
+                    if ((math.sqrt(ddx * ddx + ddy * ddy) + fr) * fiw
+                            == (math.sqrt(ex * ex + ey * ey) + hr) * hiw):
+                        return False
+        return True
+    return False
 
 
 @nb.njit(cache=True, nogil=True)
@@ -1094,8 +1246,9 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, clip2: float, present: np
             syb = y0 + (min(ty1 * TILE, ny) - 0.5) * dx
             dmin, dmax = _rect_dist(fx, fy, sxa, sxb, sya, syb)
             lf = (dmin - fr) * fiw
-            if dmin > reach or ncov and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin,
-                                                   min(dmax, reach), margin):
+            if dmin > reach or ncov and (
+                    _guarded(cov, ncov, dmin, dmax, fr, fiw, sxa, sxb, sya, syb)
+                    or _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin, min(dmax, reach), margin)):
                 continue
             if _min_upper(sxa, sxb, sya, syb, lf, False, base, inv_w, ptr, idx, x0, y0,
                           size, gnx, gny, v, present, mark, mv_j, mv, m0, m1, iw_min,
@@ -1111,13 +1264,16 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, clip2: float, present: np
                     yb = y0 + (iy1 - 0.5) * dx
                     dmin, dmax = _rect_dist(fx, fy, xa, xb, ya, yb)
                     lf = (dmin - fr) * fiw
-                    if dmin > reach or ncov and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin,
-                                                           min(dmax, reach), margin):
+                    if dmin > reach or ncov and (
+                            _guarded(cov, ncov, dmin, dmax, fr, fiw, xa, xb, ya, yb)
+                            or _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin, min(dmax, reach),
+                                          margin)):
                         continue
                     hi = _min_upper(xa, xb, ya, yb, lf, True, base, inv_w, ptr, idx, x0,
                                     y0, size, gnx, gny, v, present, mark, mv_j, mv,
                                     m0, m1, iw_min, buf)
-                    if hi < lf:
+                    if hi < lf or ncov and _tie_free(cov, ncov, fx, fy, fr, fiw, dmin, ix0,
+                                                      ix1, iy0, iy1, x0, y0, dx, inside):
                         continue
                     k = _collect(xa, xb, ya, yb, hi, hi * reach_w + r_max, base,
                                  inv_w, ptr, idx, x0, y0, size, gnx, gny, v, present,

@@ -482,23 +482,38 @@ def _view_cells(vx: np.ndarray, vy: np.ndarray, field: Field, density: Density,
     """:func:`view_cells` on checked input (the engine's views: positions it validated),
     with the views' x and y ``(V, N)`` apart (C-contiguous)."""
     nv, n = vx.shape
-    grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
-    pm = density.pixel_moments(field, grid)
-    weighted = kind in ("mw", "gmw")
-    wk = w if weighted else np.ones(n)
     rr = r if kind in ("gv", "gmw") and r is not None else np.zeros((nv, n))
-    clip = np.inf if comm_range is None else float(comm_range)
-    if clip >= 2.0 * field.diameter:
-        clip = np.inf
     vr = np.ascontiguousarray(rr, dtype=np.float64)
     pres = np.zeros((0, 0), bool) if present is None else np.ascontiguousarray(present)
     base = np.empty((n, 3))
     mv_ptr = np.empty(nv + 1, np.int64)
     guaranteed = np.empty(nv, bool)
     cols, mv = _kernels.view_base(vx, vy, vr, pres, base, mv_ptr, guaranteed)
+    return _sparse_view_cells(base, mv_ptr, cols, mv, guaranteed, field, density, kind, w,
+                              comm_range, resolution, focus, pres)
+
+
+def _sparse_view_cells(base: np.ndarray, mv_ptr: np.ndarray, cols: np.ndarray,
+                       mv: np.ndarray, guaranteed: np.ndarray, field: Field,
+                       density: Density, kind: PartitionKind, w: np.ndarray,
+                       comm_range: float | None, resolution: int | None, focus: np.ndarray,
+                       pres: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`view_cells` of views given as ``view_base`` writes them: base ``(N, 3)`` [x,
+    y, r] and each view's other entries (mv_ptr, cols, mv: CSR), guaranteed ``(V,)``; pres
+    ``(V, N)`` bool or ``(0, 0)`` for all."""
+    nv, n = len(mv_ptr) - 1, len(base)
+    grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
+    pm = density.pixel_moments(field, grid)
+    weighted = kind in ("mw", "gmw")
+    wk = w if weighted else np.ones(n)
+    if kind not in ("gv", "gmw"):
+        guaranteed = np.zeros(nv, bool)
+    clip = np.inf if comm_range is None else float(comm_range)
+    if clip >= 2.0 * field.diameter:
+        clip = np.inf
     dup_ptr, dup_idx = _coincident_groups(base, wk)
     iw = 1.0 / wk if weighted else np.ones(n)
-    r_max = float(vr.max(initial=0.0))
+    r_max = float(max(base[:, 2].max(initial=0.0), mv[:, 2].max(initial=0.0)))
     margin = 1e-9 * (field.diameter + r_max) * float(iw.max())
     size = float(max(_kernels.TILE * grid.dx, grid.dx * np.sqrt(grid.nx * grid.ny / n)))
     gnx = int(np.floor(grid.nx * grid.dx / size)) + 1
@@ -518,18 +533,23 @@ def _view_cells(vx: np.ndarray, vy: np.ndarray, field: Field, density: Density,
     run(todo, base, iw, (clip / 2.0) ** 2 if np.isfinite(clip) else np.inf, pres, mv_ptr, cols,
         mv, focus, guaranteed, size, r_max, margin, pm.mass, pm.cx, pm.cy, pm.inertia,
         pm.inside, grid.x0, grid.y0, grid.dx, ptr, idx, gnx, gny, acc)
-    shared = status == 1
     tot = acc.sum(axis=0)  # over the chunks in order, as ``_raster``
     mass = tot[:, 0]
-    pf = np.column_stack([vx[np.arange(nv), focus], vy[np.arange(nv), focus]])
+    pf = base[focus, :2].copy()
+    for v in range(nv):  # the focus agent's position in its view (moved or not)
+        at = mv_ptr[v] + np.flatnonzero(cols[mv_ptr[v]:mv_ptr[v + 1]] == focus[v])
+        if at.size:
+            pf[v] = mv[at[0], :2]
     centroid = _centroids(pf, mass, tot[:, 1:3] - mass[:, None] * pf)
     second = tot[:, 3]
-    for k in np.flatnonzero(shared):  # coincident agents share their region: the reference
-        sel = np.arange(n) if present is None else np.flatnonzero(present[k])
+    for k in np.flatnonzero(status == 1):  # coincident agents share their region: the
+        view = base.copy()                  # reference
+        view[cols[mv_ptr[k]:mv_ptr[k + 1]]] = mv[mv_ptr[k]:mv_ptr[k + 1]]
+        sel = np.arange(n) if pres.shape[0] == 0 else np.flatnonzero(pres[k])
         i = int(np.searchsorted(sel, focus[k]))
-        cells = partition(np.column_stack([vx[k, sel], vy[k, sel]]), field, density, kind=kind,
+        cells = partition(view[sel, :2], field, density, kind=kind,
                           weights=w[sel] if weighted else None,
-                          radii=rr[k, sel] if kind in ("gv", "gmw") else None,
+                          radii=view[sel, 2] if kind in ("gv", "gmw") else None,
                           comm_range=comm_range, resolution=resolution, focus=i)
         mass[k], centroid[k], second[k] = cells.mass[i], cells.centroid[i], \
             cells.second_moment[i]

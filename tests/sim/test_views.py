@@ -119,6 +119,20 @@ def test_one_pass_where_a_covering_agent_rules_the_focus_out_only_near_it():
     assert np.all(got.mass > 0.05)  # a large cell, away from the agent itself
 
 
+def test_one_pass_keeps_the_exact_ties_where_a_heavier_guard_contests_the_focus():
+    """gmw: the disc of a heavier agent h holds the lighter focus f, so f is guaranteed
+    nothing; yet where h's upper distance equals f's exactly, h owns the pixel tied with f
+    (h first by index) and f gets half. On a 256-pixel raster with dyadic positions and
+    radii the tie falls on pixel centres, in tiles the skip for such a guard must search."""
+    c = (np.array([56, 64]) + 0.5) / 256  # h, f on the row of pixel centres 128
+    p = np.column_stack([c, np.full(2, 128.5 / 256)])
+    views = p[None]
+    radii = np.array([[40 / 256, 0.0]])  # u_h = d_h + 40/256 = 2 d_f at 48/256 from f
+    got = check_against_per_view(views, "gmw", np.array([1]), np.array([1.0, 0.5]), radii,
+                                 density=Uniform(), resolution=256)
+    assert got.mass[0] > 0.0  # only the tied pixel centres
+
+
 def test_view_cells_checks_its_input():
     v = np.full((2, 3, 2), 0.5)
     v[:, 1] = 0.2
@@ -193,15 +207,18 @@ def test_engine_one_pass_equals_the_per_view_path(kind, seed):
             assert a[3][m] == b[3][m] or (np.isnan(a[3][m]) and np.isnan(b[3][m])), m
 
 
-def test_engine_one_pass_with_neighbours_and_stale_external_poses():
-    """'neighbours' (each view holds the agents in range) and a stale external agent (a
-    disc for the others, exact for itself)."""
+@pytest.mark.parametrize("kind", ["gv", "gmw"])
+@pytest.mark.parametrize("neighbours", [True, False])
+def test_engine_one_pass_with_stale_external_poses(kind, neighbours):
+    """A stale external agent (a disc for the others, exact for itself) on top of the
+    delays, with 'neighbours' (each view holds the agents in range: the views in full) or
+    without (the views from their delays)."""
     model = sim.make_model("single", v_max=1.0)
     agents = tuple(sim.AgentParams(id=f"a{i}", model=model, faulty=i in (2, 5), delay=0.2,
-                                   external=i == 4) for i in range(9))
+                                   external=i == 4, health=1.0 - 0.07 * i) for i in range(9))
     params = sim.Params(field=Field.rectangle(0, 0, 10, 10), density=Uniform(), agents=agents,
-                        dt=0.1, kind="gv", comm_range=5.0, limited="neighbours",
-                        resolution=64)
+                        dt=0.1, kind=kind, comm_range=5.0 if neighbours else None,
+                        limited="neighbours" if neighbours else "clip", resolution=64)
     start = np.random.default_rng(4).uniform(1, 9, (9, 2))
     runs = []
     for per in (False, True):
