@@ -1101,114 +1101,84 @@ def _ruled_out(cov: np.ndarray, ncov: int, fx: float, fy: float, fr: float, fiw:
 
 
 @nb.njit(cache=True, nogil=True)
-def view_triage(base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, present: np.ndarray,
-                mv_ptr: np.ndarray, mv_j: np.ndarray, mv: np.ndarray, focus: np.ndarray,
-                guaranteed: np.ndarray, dup_ptr: np.ndarray, dup_idx: np.ndarray,
-                size: float, r_max: float, margin: float, x0: float, y0: float, dx: float,
-                nx: int, ny: int, ptr: np.ndarray, idx: np.ndarray, gnx: int, gny: int,
-                status: np.ndarray) -> None:
-    """What each view's focus cell needs (``view_cells``): status (V,) 0 nothing (one
-    covering agent leaves it no point of the field), 1 ``partition`` (two of the view's
-    agents coincide: it shares their region), 2 the pixels.
+def view_cells(base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: float,
+               present: np.ndarray, mv_ptr: np.ndarray, mv_j: np.ndarray, mv: np.ndarray,
+               focus: np.ndarray, guaranteed: np.ndarray, dup_ptr: np.ndarray,
+               dup_idx: np.ndarray, size: float, r_max: float, margin: float,
+               mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray,
+               inside: np.ndarray, x0: float, y0: float, dx: float, ptr: np.ndarray,
+               idx: np.ndarray, gnx: int, gny: int, status: np.ndarray, acc: np.ndarray) -> None:
+    """The focus agent's cell of each view, as ``raster_assign`` with ``focus``. In this
+    thread.
 
     base (N, 3) [x, y, r]: the agents' positions and radii that views hold unless moved;
     moved agents of view v: mv_j[mv_ptr[v]:mv_ptr[v+1]] with [x, y, r] in mv; present (V, N)
     bool or (0, 0) for all; focus (V,) agent index; guaranteed (V,): the view has radii > 0;
-    inv_w, wk (N,) the rule's 1 / w and w; dup_ptr / dup_idx: coincident base agents; size,
-    r_max: bucket side and the largest radius; margin: a distance well above rounding;
-    ptr, idx, gnx, gny: ``bucket_index`` of the base positions.
+    inv_w, wk (N,) the rule's 1 / w and w; clip2: the r-limited squared radius, inf for
+    none; dup_ptr / dup_idx: coincident base agents; size, r_max: bucket side and the
+    largest radius; margin: a distance well above rounding; mass ... inside (ny, nx): the
+    pixel moments; ptr, idx, gnx, gny: ``bucket_index`` of the base positions. Writes
+    status (V,): 0 nothing (a guard leaves the focus no point of the field), 1 left to
+    ``partition`` (two of the view's agents coincide: it shares their region), 2 the
+    pixels; and for those, acc (N_CHUNKS, V, 4): the focus agent's [mass, int x phi,
+    int y phi, int |q - p|^2 phi] per chunk.
     """
-    n = inv_w.shape[0]
-    mark = np.full(n, -1, np.int64)
-    buf = np.empty(gnx * gny, np.int64)
-    cov = np.empty((n, 4))
-    for v in range(focus.shape[0]):
-        m0, m1 = mv_ptr[v], mv_ptr[v + 1]
-        for c in range(m0, m1):
-            mark[mv_j[c]] = c
-        status[v] = 2
-        if _coincident(v, base, wk, ptr, idx, x0, y0, size, gnx, gny, present, mark, mv_j, mv,
-                       m0, m1, dup_ptr, dup_idx):
-            status[v] = 1
-        elif guaranteed[v]:
-            f = focus[v]
-            c = mark[f]
-            fx, fy, fr = (mv[c, 0], mv[c, 1], mv[c, 2]) if c >= 0 else \
-                (base[f, 0], base[f, 1], base[f, 2])
-            ncov, reach = _near_focus(fx, fy, f, True, base, inv_w, ptr, idx, x0, y0, size,
-                                      gnx, gny, v, present, mark, mv_j, mv, m0, m1, r_max,
-                                      buf, cov)
-            dmin, dmax = _rect_dist(fx, fy, x0 + 0.5 * dx, x0 + (nx - 0.5) * dx, y0 + 0.5 * dx,
-                                    y0 + (ny - 0.5) * dx)
-            if ncov and _ruled_out(cov, ncov, fx, fy, fr, inv_w[f], dmin, min(dmax, reach),
-                                   margin):
-                status[v] = 0
-        for c in range(m0, m1):
-            mark[mv_j[c]] = -1
-
-
-@nb.njit(cache=True, nogil=True)
-def view_cells(todo: np.ndarray, base: np.ndarray, inv_w: np.ndarray, clip2: float,
-               present: np.ndarray, mv_ptr: np.ndarray, mv_j: np.ndarray, mv: np.ndarray,
-               focus: np.ndarray, guaranteed: np.ndarray, size: float, r_max: float,
-               margin: float, mass: np.ndarray, cx: np.ndarray, cy: np.ndarray,
-               inertia: np.ndarray, inside: np.ndarray, x0: float, y0: float, dx: float,
-               ptr: np.ndarray, idx: np.ndarray, gnx: int, gny: int, acc: np.ndarray) -> None:
-    """The focus agent's cell of each view in ``todo``, as ``raster_assign`` with ``focus``
-    (inputs as ``view_triage``; clip2: the r-limited squared radius, inf for none; mass ...
-    inside (ny, nx): the pixel moments). Writes acc (N_CHUNKS, V, 4): the focus agent's
-    [mass, int x phi, int y phi, int |q - p|^2 phi] per chunk. In this thread."""
     n = inv_w.shape[0]
     mark = np.full(n, -1, np.int64)
     buf = np.empty(gnx * gny, np.int64)
     iscr = np.empty((4, n), np.int64)
     fscr = np.empty((5, n))
     cov = np.empty((n, 4))
-    for v in todo:
-        _view(v, base, inv_w, clip2, present, mv_ptr, mv_j, mv, focus[v], guaranteed[v], size,
-              r_max, margin, mass, cx, cy, inertia, inside, x0, y0, dx, ptr, idx, gnx, gny,
-              mark, buf, iscr, fscr, cov, acc)
+    for v in range(focus.shape[0]):
+        _view(v, base, inv_w, wk, clip2, present, mv_ptr, mv_j, mv, focus[v], guaranteed[v],
+              dup_ptr, dup_idx, size, r_max, margin, mass, cx, cy, inertia, inside, x0, y0,
+              dx, ptr, idx, gnx, gny, mark, buf, iscr, fscr, cov, status, acc)
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
-def view_cells_parallel(todo: np.ndarray, base: np.ndarray, inv_w: np.ndarray, clip2: float,
+def view_cells_parallel(base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: float,
                         present: np.ndarray, mv_ptr: np.ndarray, mv_j: np.ndarray,
                         mv: np.ndarray, focus: np.ndarray, guaranteed: np.ndarray,
-                        size: float, r_max: float, margin: float, mass: np.ndarray,
-                        cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray,
-                        inside: np.ndarray, x0: float, y0: float, dx: float, ptr: np.ndarray,
-                        idx: np.ndarray, gnx: int, gny: int, acc: np.ndarray) -> None:
+                        dup_ptr: np.ndarray, dup_idx: np.ndarray, size: float, r_max: float,
+                        margin: float, mass: np.ndarray, cx: np.ndarray, cy: np.ndarray,
+                        inertia: np.ndarray, inside: np.ndarray, x0: float, y0: float,
+                        dx: float, ptr: np.ndarray, idx: np.ndarray, gnx: int, gny: int,
+                        status: np.ndarray, acc: np.ndarray) -> None:
     """``view_cells`` over the threads; each view in one thread, so the result does not
     depend on their number."""
     n = inv_w.shape[0]
-    slots = min(todo.shape[0], 4 * N_CHUNKS)
+    nv = focus.shape[0]
+    slots = min(nv, 4 * N_CHUNKS)
     for slot in nb.prange(slots):
         mark = np.full(n, -1, np.int64)
         buf = np.empty(gnx * gny, np.int64)
         iscr = np.empty((4, n), np.int64)
         fscr = np.empty((5, n))
         cov = np.empty((n, 4))
-        for t in range(slot, todo.shape[0], slots):
-            v = todo[t]
-            _view(v, base, inv_w, clip2, present, mv_ptr, mv_j, mv, focus[v], guaranteed[v],
-                  size, r_max, margin, mass, cx, cy, inertia, inside, x0, y0, dx, ptr, idx,
-                  gnx, gny, mark, buf, iscr, fscr, cov, acc)
+        for v in range(slot, nv, slots):
+            _view(v, base, inv_w, wk, clip2, present, mv_ptr, mv_j, mv, focus[v],
+                  guaranteed[v], dup_ptr, dup_idx, size, r_max, margin, mass, cx, cy, inertia,
+                  inside, x0, y0, dx, ptr, idx, gnx, gny, mark, buf, iscr, fscr, cov, status,
+                  acc)
 
 
 @nb.njit(cache=True, nogil=True)
-def _view(v: int, base: np.ndarray, inv_w: np.ndarray, clip2: float, present: np.ndarray,
-          mv_ptr: np.ndarray, mv_j: np.ndarray, mv: np.ndarray, f: int, g: bool, size: float,
-          r_max: float, margin: float, mass: np.ndarray, cx: np.ndarray, cy: np.ndarray,
+def _view(v: int, base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: float,
+          present: np.ndarray, mv_ptr: np.ndarray, mv_j: np.ndarray, mv: np.ndarray, f: int,
+          g: bool, dup_ptr: np.ndarray, dup_idx: np.ndarray, size: float, r_max: float,
+          margin: float, mass: np.ndarray, cx: np.ndarray, cy: np.ndarray,
           inertia: np.ndarray, inside: np.ndarray, x0: float, y0: float, dx: float,
           ptr: np.ndarray, idx: np.ndarray, gnx: int, gny: int, mark: np.ndarray,
           buf: np.ndarray, iscr: np.ndarray, fscr: np.ndarray, cov: np.ndarray,
-          acc: np.ndarray) -> None:
-    """View v's focus cell f into acc[:, v] (``view_cells``; mark: all -1, scratch).
+          status: np.ndarray, acc: np.ndarray) -> None:
+    """View v's focus cell f into status[v] and acc[:, v] (``view_cells``; mark: all -1,
+    scratch).
 
-    Per tile: skipped beyond the focus agent's reach, where it is no candidate (``_cull``)
-    or where a covering agent rules it out; every free pixel is its own where no other
-    candidate can contest it; else pixel by pixel (``_focus_share``), with the candidates of
-    ``_cull`` in its order.
+    Coincident agents: left to ``partition``; a guard that rules the focus out over the
+    whole field: nothing. Else per tile: skipped beyond the focus agent's reach, where it is
+    no candidate (``_cull``) or where a guard rules it out; every free pixel is its own
+    where no other candidate can contest it; else pixel by pixel (``_focus_share``), with
+    the candidates of ``_cull`` in its order.
     """
     ny, nx = mass.shape
     ntx = (nx + TILE - 1) // TILE
@@ -1229,8 +1199,22 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, clip2: float, present: np
     else:
         fx, fy, fr = base[f, 0], base[f, 1], base[f, 2]
     fiw = inv_w[f]
-    ncov, reach = _near_focus(fx, fy, f, g, base, inv_w, ptr, idx, x0, y0, size, gnx, gny,
-                              v, present, mark, mv_j, mv, m0, m1, r_max, buf, cov)
+    status[v] = 1
+    ncov = 0
+    reach = 0.0
+    if not _coincident(v, base, wk, ptr, idx, x0, y0, size, gnx, gny, present, mark, mv_j, mv,
+                       m0, m1, dup_ptr, dup_idx):
+        ncov, reach = _near_focus(fx, fy, f, g, base, inv_w, ptr, idx, x0, y0, size, gnx,
+                                  gny, v, present, mark, mv_j, mv, m0, m1, r_max, buf, cov)
+        dmin, dmax = _rect_dist(fx, fy, x0 + 0.5 * dx, x0 + (nx - 0.5) * dx, y0 + 0.5 * dx,
+                                y0 + (ny - 0.5) * dx)
+        ruled = ncov > 0 and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin, min(dmax, reach),
+                                        margin)
+        status[v] = 0 if ruled else 2
+    if status[v] != 2:
+        for c in range(m0, m1):
+            mark[mv_j[c]] = -1
+        return
     for chunk in range(N_CHUNKS):
         s0 = 0.0
         s1 = 0.0

@@ -35,7 +35,7 @@ DEFAULT_RESOLUTION = 512
 
 KINDS: tuple[str, ...] = ("voronoi", "mw", "gv", "gmw")
 MAX_AGENTS = 100_000
-PARALLEL_VIEWS = 8  #: views with pixels to examine from which ``view_cells`` uses threads
+PARALLEL_VIEWS = 8  #: views from which ``view_cells`` uses threads
 PARALLEL_CELLS = 4000  #: exact cells from which ``clip_cells`` uses threads
 
 
@@ -522,24 +522,19 @@ def _sparse_view_cells(base: np.ndarray, mv_ptr: np.ndarray, cols: np.ndarray,
                                      np.ascontiguousarray(base[:, 1]), grid.x0, grid.y0, size,
                                      gnx, gny)
     status = np.empty(nv, np.int8)
-    _kernels.view_triage(base, iw, wk, pres, mv_ptr, cols, mv, focus, guaranteed, dup_ptr,
-                         dup_idx, size, r_max, margin, grid.x0, grid.y0, grid.dx, grid.nx,
-                         grid.ny, ptr, idx, gnx, gny, status)
-    todo = np.flatnonzero(status == 2)
     acc = np.zeros((_kernels.N_CHUNKS, nv, 4))
     # few views: this thread (a parallel launch costs more than it saves; from about 8 views
     # threads win, on a quiet machine and beside two CPU hogs alike)
-    run = _kernels.view_cells_parallel if len(todo) >= PARALLEL_VIEWS else _kernels.view_cells
-    run(todo, base, iw, (clip / 2.0) ** 2 if np.isfinite(clip) else np.inf, pres, mv_ptr, cols,
-        mv, focus, guaranteed, size, r_max, margin, pm.mass, pm.cx, pm.cy, pm.inertia,
-        pm.inside, grid.x0, grid.y0, grid.dx, ptr, idx, gnx, gny, acc)
+    run = _kernels.view_cells_parallel if nv >= PARALLEL_VIEWS else _kernels.view_cells
+    run(base, iw, wk, (clip / 2.0) ** 2 if np.isfinite(clip) else np.inf, pres, mv_ptr, cols,
+        mv, focus, guaranteed, dup_ptr, dup_idx, size, r_max, margin, pm.mass, pm.cx, pm.cy,
+        pm.inertia, pm.inside, grid.x0, grid.y0, grid.dx, ptr, idx, gnx, gny, status, acc)
     tot = acc.sum(axis=0)  # over the chunks in order, as ``_raster``
     mass = tot[:, 0]
-    pf = base[focus, :2].copy()
-    for v in range(nv):  # the focus agent's position in its view (moved or not)
-        at = mv_ptr[v] + np.flatnonzero(cols[mv_ptr[v]:mv_ptr[v + 1]] == focus[v])
-        if at.size:
-            pf[v] = mv[at[0], :2]
+    pf = base[focus, :2].copy()  # the focus agent's position in its view (moved or not)
+    owner = np.repeat(np.arange(nv), np.diff(mv_ptr))
+    hit = np.flatnonzero(cols == focus[owner])
+    pf[owner[hit]] = mv[hit, :2]
     centroid = _centroids(pf, mass, tot[:, 1:3] - mass[:, None] * pf)
     second = tot[:, 3]
     for k in np.flatnonzero(status == 1):  # coincident agents share their region: the
