@@ -827,20 +827,33 @@ def _min_upper(xa: float, xb: float, ya: float, yb: float, stop_below: float, ex
                base: np.ndarray, inv_w: np.ndarray, ptr: np.ndarray, idx: np.ndarray,
                x0: float, y0: float, size: float, gnx: int, gny: int, v: int,
                present: np.ndarray, mark: np.ndarray, mv_j: np.ndarray, mv: np.ndarray,
-               m0: int, m1: int, iw_min: float, buf: np.ndarray) -> float:
+               m0: int, m1: int, iw_min: float, buf: np.ndarray, f: int, uf_lo: float,
+               r_max: float) -> float:
     """hi = min over the view's agents of the largest upper distance over the rectangle
     (as ``_cull``), exact; or any value below ``stop_below`` as soon as one is found. Not
-    ``exact``: only whether there is one (a value >= stop_below, not hi, when there is not)."""
-    if not exact and 0.5 * math.hypot(xb - xa, yb - ya) * iw_min >= stop_below:
-        return stop_below  # no point is nearer than that to every corner: there is none
+    ``exact``: only whether there is one (a value >= stop_below, not hi, when there is not).
+
+    -inf when two agents other than f have lower distances below uf_lo (f's least upper
+    distance over the rectangle; -inf: not asked) all over it: f then gets no point there
+    (f is guaranteed none, and an owner tied with f is not guaranteed either, one of the
+    two being another agent)."""
+    reach = 0.5 * math.hypot(xb - xa, yb - ya) * iw_min  # no agent is nearer to all corners
+    if not exact and reach >= stop_below and (reach - r_max * iw_min) >= uf_lo:
+        return stop_below  # there is none
     best = np.inf
+    nc = 0
     for c in range(m0, m1):
+        j = mv_j[c]
         _, dmax = _rect_dist(mv[c, 0], mv[c, 1], xa, xb, ya, yb)
-        u = (dmax + mv[c, 2]) * inv_w[mv_j[c]]
+        u = (dmax + mv[c, 2]) * inv_w[j]
         if u < stop_below:
             return u
         if u < best:
             best = u
+        if j != f and (dmax - mv[c, 2]) * inv_w[j] < uf_lo:
+            nc += 1
+            if nc == 2:
+                return -np.inf
     every = present.shape[0] == 0
     bx0, bx1 = _bucket(xa, x0, size, gnx), _bucket(xb, x0, size, gnx)
     by0, by1 = _bucket(ya, y0, size, gny), _bucket(yb, y0, size, gny)
@@ -862,6 +875,10 @@ def _min_upper(xa: float, xb: float, ya: float, yb: float, stop_below: float, ex
                     return u
                 if u < best:
                     best = u
+                if j != f and (dmax - base[j, 2]) * inv_w[j] < uf_lo:
+                    nc += 1
+                    if nc == 2:
+                        return -np.inf
         k += 1
     return best
 
@@ -1235,9 +1252,9 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: fl
                     or _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin, min(dmax, reach), margin)):
                 continue
             if _min_upper(sxa, sxb, sya, syb, lf, False, base, inv_w, ptr, idx, x0, y0,
-                          size, gnx, gny, v, present, mark, mv_j, mv, m0, m1, iw_min,
-                          buf) < lf:
-                continue  # the focus agent is no candidate anywhere here
+                          size, gnx, gny, v, present, mark, mv_j, mv, m0, m1, iw_min, buf, f,
+                          (dmin + fr) * fiw if g else -np.inf, r_max) < lf:
+                continue  # the focus agent gets nothing here
             for ty in range(ty0, ty1):
                 for tx in range(tx0, tx1):
                     ix0, iy0 = tx * TILE, ty * TILE
@@ -1255,7 +1272,8 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: fl
                         continue
                     hi = _min_upper(xa, xb, ya, yb, lf, True, base, inv_w, ptr, idx, x0,
                                     y0, size, gnx, gny, v, present, mark, mv_j, mv,
-                                    m0, m1, iw_min, buf)
+                                    m0, m1, iw_min, buf, f, (dmin + fr) * fiw if g else -np.inf,
+                                    r_max)
                     if hi < lf or ncov and _tie_free(cov, ncov, fx, fy, fr, fiw, dmin, ix0,
                                                       ix1, iy0, iy1, x0, y0, dx, inside):
                         continue
