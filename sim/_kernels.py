@@ -976,21 +976,16 @@ def _sort_by(keys: np.ndarray, order: np.ndarray, k: int) -> None:
 
 @nb.njit(cache=True, nogil=True, inline="always")
 def _note(x: float, y: float, r: float, iw: float, fx: float, fy: float, fiw: float, g: bool,
-          out: np.ndarray, k: int, reach: float, lower_reach: float, extra: np.ndarray
-          ) -> tuple[int, float, float]:
+          out: np.ndarray, k: int, reach: float) -> tuple[int, float]:
     """``_near_focus``'s look at one agent [x, y, r, 1 / w]: a covering agent into
-    out[k]; the reach; the heavier agent of least lower reach into extra."""
+    out[k], and the reach."""
     d = math.hypot(x - fx, y - fy)
     if g and r > d:
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = x, y, r, iw
         k += 1
     if iw < fiw * (1.0 - 1e-6):
         reach = min(reach, (d + r) * iw / (fiw - iw))
-        lr = (d - r) * iw / (fiw - iw)
-        if g and r <= d and lr < lower_reach:
-            lower_reach = lr
-            extra[0], extra[1], extra[2], extra[3] = x, y, r, iw
-    return k, reach, lower_reach
+    return k, reach
 
 
 @nb.njit(cache=True, nogil=True)
@@ -1001,26 +996,21 @@ def _near_focus(fx: float, fy: float, f: int, g: bool, base: np.ndarray, inv_w: 
                 out: np.ndarray) -> tuple[int, float]:
     """The view's agents near the focus agent f that bound its cell.
 
-    Guards (guaranteed rule only), into out (N, 4) [x, y, r, 1 / w]: the covering agents,
-    whose disc holds f's position (r_j > D, D = |p_j - p_f|): only they can contest f's
-    whole cell; and the heavier agent (1/w_j < 1/w_f) of least lower reach (D - r_j) /
-    (w_j (1/w_f - 1/w_j)), beyond which its lower distance is below f's upper one (so f
-    gets at most ties with it there, ``_guarded``). Reach: f owns no point farther than
-    min_j (D + r_j) / (w_j (1/w_f - 1/w_j)) over the heavier agents j, since its upper
-    distance must not exceed theirs (d_f / w_f <= (d_f + D + r_j) / w_j); inf when there
-    is none (plain or guaranteed Voronoi). Returns (guards, reach with a margin over
-    rounding).
+    Covering agents (guaranteed rule only), whose disc holds f's position (r_j > D,
+    D = |p_j - p_f|): only they can contest f's whole cell; into out (N, 4) [x, y, r, 1 / w].
+    Reach: f owns no point farther than min_j (D + r_j) / (w_j (1/w_f - 1/w_j)) over the
+    heavier agents j (1/w_j < 1/w_f), since its upper distance must not exceed theirs
+    (d_f / w_f <= (d_f + D + r_j) / w_j); inf when there is none (plain or guaranteed
+    Voronoi). Returns (covering agents, reach with a margin over rounding).
     """
     fiw = inv_w[f]
     reach = np.inf
-    lower_reach = np.inf
-    extra = np.empty(4)
     k = 0
     for c in range(m0, m1):
         j = mv_j[c]
         if j != f:
-            k, reach, lower_reach = _note(mv[c, 0], mv[c, 1], mv[c, 2], inv_w[j], fx, fy, fiw,
-                                          g, out, k, reach, lower_reach, extra)
+            k, reach = _note(mv[c, 0], mv[c, 1], mv[c, 2], inv_w[j], fx, fy, fiw, g, out, k,
+                             reach)
     every = present.shape[0] == 0
     bx, by = _bucket(fx, x0, size, gnx), _bucket(fy, y0, size, gny)
     # covering agents lie within r_max; a few buckets more find heavier agents (if any)
@@ -1036,63 +1026,10 @@ def _near_focus(fx: float, fy: float, f: int, g: bool, base: np.ndarray, inv_w: 
                 j = idx[t]
                 if j == f or mark[j] >= 0 or not (every or present[v, j]):
                     continue
-                k, reach, lower_reach = _note(base[j, 0], base[j, 1], base[j, 2], inv_w[j], fx,
-                                              fy, fiw, g, out, k, reach, lower_reach, extra)
+                k, reach = _note(base[j, 0], base[j, 1], base[j, 2], inv_w[j], fx, fy, fiw, g,
+                                 out, k, reach)
         ring += 1
-    if lower_reach < np.inf:
-        out[k] = extra
-        k += 1
     return k, reach * (1.0 + 1e-6) + 1e-9
-
-
-@nb.njit(cache=True, nogil=True)
-def _guarded(cov: np.ndarray, ncov: int, fdmin: float, fdmax: float, fr: float, fiw: float,
-             xa: float, xb: float, ya: float, yb: float) -> bool:
-    """Whether one guard j (``_near_focus``) leaves the focus agent no point of the
-    rectangle, f's distances to which lie in [fdmin, fdmax]: j's upper distance is below
-    f's there, or its lower one is below f's upper one and its upper one above (then f is
-    not guaranteed a point, and no owner ties with f: one would have to be guaranteed
-    against j). Rectangle bounds of a distance bound the pixels' own (rounding is
-    monotone), so the pixels' rule finds the same."""
-    uf_lo = (fdmin + fr) * fiw
-    uf_hi = (fdmax + fr) * fiw
-    for c in range(ncov):
-        dmin, dmax = _rect_dist(cov[c, 0], cov[c, 1], xa, xb, ya, yb)
-        r, iw = cov[c, 2], cov[c, 3]
-        if (dmax + r) * iw < uf_lo or ((dmax - r) * iw < uf_lo and (dmin + r) * iw > uf_hi):
-            return True
-    return False
-
-
-@nb.njit(cache=True, nogil=True)
-def _tie_free(cov: np.ndarray, ncov: int, fx: float, fy: float, fr: float, fiw: float,
-              fdmin: float, ix0: int, ix1: int, iy0: int, iy1: int, x0: float, y0: float,
-              dx: float, inside: np.ndarray) -> bool:
-    """Whether the focus agent gets no pixel of the tile [ix0, ix1) x [iy0, iy1) because a
-    guard j's lower distance is below f's upper one all over it (f is then guaranteed
-    nothing, and only an owner tied with f gives it a share: that owner must be j) and no
-    free pixel centre has j's upper distance exactly equal to f's (the same arithmetic as
-    the pixels' rule)."""
-    xa, xb = x0 + (ix0 + 0.5) * dx, x0 + (ix1 - 0.5) * dx
-    ya, yb = y0 + (iy0 + 0.5) * dx, y0 + (iy1 - 0.5) * dx
-    uf_lo = (fdmin + fr) * fiw
-    for c in range(ncov):
-        _, dmax = _rect_dist(cov[c, 0], cov[c, 1], xa, xb, ya, yb)
-        if not (dmax - cov[c, 2]) * cov[c, 3] < uf_lo:
-            continue
-        hx, hy, hr, hiw = cov[c, 0], cov[c, 1], cov[c, 2], cov[c, 3]
-        for iy in range(iy0, iy1):
-            qy = y0 + (iy + 0.5) * dx
-            for ix in range(ix0, ix1):
-                if inside[iy, ix]:
-                    qx = x0 + (ix + 0.5) * dx
-                    ddx, ddy = qx - fx, qy - fy
-                    ex, ey = qx - hx, qy - hy
-                    if ((math.sqrt(ddx * ddx + ddy * ddy) + fr) * fiw
-                            == (math.sqrt(ex * ex + ey * ey) + hr) * hiw):
-                        return False
-        return True
-    return False
 
 
 @nb.njit(cache=True, nogil=True)
@@ -1135,9 +1072,9 @@ def view_cells(base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: float
     none; dup_ptr / dup_idx: coincident base agents; size, r_max: bucket side and the
     largest radius; margin: a distance well above rounding; mass ... inside (ny, nx): the
     pixel moments; ptr, idx, gnx, gny: ``bucket_index`` of the base positions. Writes
-    status (V,): 0 nothing (a guard leaves the focus no point of the field), 1 left to
-    ``partition`` (two of the view's agents coincide: it shares their region), 2 the
-    pixels; and for those, acc (N_CHUNKS, V, 4): the focus agent's [mass, int x phi,
+    status (V,): 0 nothing (a covering agent leaves the focus no point of the field), 1
+    left to ``partition`` (two of the view's agents coincide: it shares their region), 2
+    the pixels; and for those, acc (N_CHUNKS, V, 4): the focus agent's [mass, int x phi,
     int y phi, int |q - p|^2 phi] per chunk.
     """
     n = inv_w.shape[0]
@@ -1191,11 +1128,12 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: fl
     """View v's focus cell f into status[v] and acc[:, v] (``view_cells``; mark: all -1,
     scratch).
 
-    Coincident agents: left to ``partition``; a guard that rules the focus out over the
-    whole field: nothing. Else per tile: skipped beyond the focus agent's reach, where it is
-    no candidate (``_cull``) or where a guard rules it out; every free pixel is its own
-    where no other candidate can contest it; else pixel by pixel (``_focus_share``), with
-    the candidates of ``_cull`` in its order.
+    Coincident agents: left to ``partition``; a covering agent that rules the focus out
+    over the whole field: nothing. Else per super-tile and tile: skipped beyond the focus
+    agent's reach, where a covering agent rules it out, where another agent's upper
+    distance is below its lower one or two others' lower distances are below its upper one
+    (``_min_upper``); every free pixel is its own where no other candidate can contest it;
+    else pixel by pixel (``_focus_share``), with the candidates of ``_cull`` in its order.
     """
     ny, nx = mass.shape
     ntx = (nx + TILE - 1) // TILE
@@ -1247,9 +1185,8 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: fl
             syb = y0 + (min(ty1 * TILE, ny) - 0.5) * dx
             dmin, dmax = _rect_dist(fx, fy, sxa, sxb, sya, syb)
             lf = (dmin - fr) * fiw
-            if dmin > reach or ncov and (
-                    _guarded(cov, ncov, dmin, dmax, fr, fiw, sxa, sxb, sya, syb)
-                    or _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin, min(dmax, reach), margin)):
+            if dmin > reach or ncov and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin,
+                                                   min(dmax, reach), margin):
                 continue
             if _min_upper(sxa, sxb, sya, syb, lf, False, base, inv_w, ptr, idx, x0, y0,
                           size, gnx, gny, v, present, mark, mv_j, mv, m0, m1, iw_min, buf, f,
@@ -1265,17 +1202,14 @@ def _view(v: int, base: np.ndarray, inv_w: np.ndarray, wk: np.ndarray, clip2: fl
                     yb = y0 + (iy1 - 0.5) * dx
                     dmin, dmax = _rect_dist(fx, fy, xa, xb, ya, yb)
                     lf = (dmin - fr) * fiw
-                    if dmin > reach or ncov and (
-                            _guarded(cov, ncov, dmin, dmax, fr, fiw, xa, xb, ya, yb)
-                            or _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin, min(dmax, reach),
-                                          margin)):
+                    if dmin > reach or ncov and _ruled_out(cov, ncov, fx, fy, fr, fiw, dmin,
+                                                           min(dmax, reach), margin):
                         continue
                     hi = _min_upper(xa, xb, ya, yb, lf, True, base, inv_w, ptr, idx, x0,
                                     y0, size, gnx, gny, v, present, mark, mv_j, mv,
                                     m0, m1, iw_min, buf, f, (dmin + fr) * fiw if g else -np.inf,
                                     r_max)
-                    if hi < lf or ncov and _tie_free(cov, ncov, fx, fy, fr, fiw, dmin, ix0,
-                                                      ix1, iy0, iy1, x0, y0, dx, inside):
+                    if hi < lf:
                         continue
                     k = _collect(xa, xb, ya, yb, hi, hi * reach_w + r_max, base,
                                  inv_w, ptr, idx, x0, y0, size, gnx, gny, v, present,

@@ -119,11 +119,12 @@ def test_one_pass_where_a_covering_agent_rules_the_focus_out_only_near_it():
     assert np.all(got.mass > 0.05)  # a large cell, away from the agent itself
 
 
-def test_one_pass_keeps_the_exact_ties_where_a_heavier_guard_contests_the_focus():
+def test_one_pass_keeps_the_exact_ties_with_the_one_agent_contesting_the_focus():
     """gmw: the disc of a heavier agent h holds the lighter focus f, so f is guaranteed
     nothing; yet where h's upper distance equals f's exactly, h owns the pixel tied with f
     (h first by index) and f gets half. On a 256-pixel raster with dyadic positions and
-    radii the tie falls on pixel centres, in tiles the skip for such a guard must search."""
+    radii the tie falls on pixel centres: one agent contesting the focus does not rule it
+    out (two do)."""
     c = (np.array([56, 64]) + 0.5) / 256  # h, f on the row of pixel centres 128
     p = np.column_stack([c, np.full(2, 128.5 / 256)])
     views = p[None]
