@@ -713,9 +713,9 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
                     radius_all if kind in ("gv", "gmw") else None, vis, w_all, kind, clip,
                     np.array(lone), centroid, mass, second, known)
     covered = 0.0
-    held = mass[active].tolist()
     for members in groups:  # in the groups' order, so the sum is the same either way
-        covered += mass[active[members]].sum() if members.size > 1 else held[members[0]]
+        covered += (mass[active[members]].sum() if members.size > 1
+                    else float(mass[active[members[0]]]))
     total = team.total_mass if team is not None else 0.0
     conventional = (d is None and not (stale is not None and stale.any())
                     and (heard is None or not heard[1].any()))
