@@ -98,50 +98,6 @@ def _part_neutral(cand: np.ndarray, k: int, px: np.ndarray, py: np.ndarray,
     return False
 
 
-@nb.njit(cache=True)
-def _tile_parts(cand_t: np.ndarray, k: int, px: np.ndarray, py: np.ndarray,
-                inv_w: np.ndarray, r: np.ndarray, ix0: int, ix1: int, iy0: int, iy1: int,
-                x0: float, y0: float, dx: float, cand_q: np.ndarray, kq: np.ndarray,
-                nq: np.ndarray, with_cost: bool, true_x: np.ndarray, true_y: np.ndarray,
-                coef: np.ndarray, blocks: np.ndarray, mass: np.ndarray, cx: np.ndarray,
-                cy: np.ndarray, inertia: np.ndarray, inside: np.ndarray,
-                cand_n: np.ndarray) -> float:
-    """``raster_assign``'s guaranteed rule in the tile [ix0, ix1) x [iy0, iy1): each PART x
-    PART part's candidates among cand_t[:k] into cand_q[q][:kq[q]], nq[q] whether it is
-    wholly neutral (``_part_neutral``); with_cost: returns H of those parts on the true
-    cells (the moments of a part's block when one true owner holds it, else pixel by
-    pixel as ``_pixel_cost``)."""
-    h = 0.0
-    for q in range(PARTS * PARTS):
-        bx0 = ix0 + (q % PARTS) * PART
-        by0 = iy0 + (q // PARTS) * PART
-        kq[q] = 0
-        nq[q] = False
-        if bx0 >= ix1 or by0 >= iy1:
-            continue
-        bx1, by1 = min(bx0 + PART, ix1), min(by0 + PART, iy1)
-        xa, xb = x0 + (bx0 + 0.5) * dx, x0 + (bx1 - 0.5) * dx
-        ya, yb = y0 + (by0 + 0.5) * dx, y0 + (by1 - 0.5) * dx
-        kq[q] = _cull(cand_t, k, px, py, inv_w, r, xa, xb, ya, yb, cand_q[q])
-        nq[q] = _part_neutral(cand_q[q], kq[q], px, py, inv_w, r, xa, xb, ya, yb)
-        if not (nq[q] and with_cost):
-            continue
-        kt = _cull(cand_q[q], kq[q], true_x, true_y, inv_w, np.zeros_like(r), xa, xb, ya, yb,
-                   cand_n)
-        if kt == 1:
-            i = cand_n[0]
-            h += coef[i] * _moment_about(blocks, by0 // PART, bx0 // PART, true_x[i],
-                                         true_y[i])
-            continue
-        for iy in range(by0, by1):
-            for ix in range(bx0, bx1):
-                if inside[iy, ix]:
-                    h += _pixel_cost(x0 + (ix + 0.5) * dx, y0 + (iy + 0.5) * dx, iy, ix,
-                                     cand_n, kt, true_x, true_y, inv_w, coef, mass, cx, cy,
-                                     inertia)
-    return h
-
-
 @nb.njit(cache=True, inline="always")
 def _add(a: np.ndarray, i: int, m: float, x: float, y: float, inertia: float, px: float,
          py: float) -> None:
@@ -307,6 +263,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     nsx = (ntx + SUPER - 1) // SUPER
     nsy = (nty + SUPER - 1) // SUPER
     ns = nsx * nsy
+    zero = np.zeros(n)
     for chunk in nb.prange(N_CHUNKS):
         every = np.arange(n)
         cand_s = np.empty(n, np.int64)
@@ -353,12 +310,35 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                         for c in range(k):
                             g = g or r[cand_t[c]] > 0.0
                     if g:  # the dearer rule: cull again for each part of the tile
-                        h_neutral_part = _tile_parts(
-                            cand_t, k, px, py, inv_w, r, ix0, ix1, iy0, iy1, x0, y0, dx,
-                            cand_q, kq, nq, with_cost, true_x, true_y, coef, blocks, mass, cx,
-                            cy, inertia, inside, cand_n)
-                        if with_cost:
-                            h_neutral[chunk] += h_neutral_part
+                        for q in range(PARTS * PARTS):
+                            bx0 = ix0 + (q % PARTS) * PART
+                            by0 = iy0 + (q // PARTS) * PART
+                            kq[q] = 0
+                            nq[q] = False
+                            if bx0 >= ix1 or by0 >= iy1:
+                                continue
+                            bx1, by1 = min(bx0 + PART, ix1), min(by0 + PART, iy1)
+                            xa, xb = x0 + (bx0 + 0.5) * dx, x0 + (bx1 - 0.5) * dx
+                            ya, yb = y0 + (by0 + 0.5) * dx, y0 + (by1 - 0.5) * dx
+                            kq[q] = _cull(cand_t, k, px, py, inv_w, r, xa, xb, ya, yb,
+                                          cand_q[q])
+                            nq[q] = _part_neutral(cand_q[q], kq[q], px, py, inv_w, r, xa, xb,
+                                                  ya, yb)
+                            if nq[q] and with_cost:  # H of the part, on the true cells
+                                kt = _cull(cand_q[q], kq[q], true_x, true_y, inv_w, zero, xa,
+                                           xb, ya, yb, cand_n)
+                                if kt == 1:
+                                    i = cand_n[0]
+                                    h_neutral[chunk] += coef[i] * _moment_about(
+                                        blocks, by0 // PART, bx0 // PART, true_x[i], true_y[i])
+                                    continue
+                                for iy in range(by0, by1):
+                                    for ix in range(bx0, bx1):
+                                        if inside[iy, ix]:
+                                            h_neutral[chunk] += _pixel_cost(
+                                                x0 + (ix + 0.5) * dx, y0 + (iy + 0.5) * dx,
+                                                iy, ix, cand_n, kt, true_x, true_y, inv_w,
+                                                coef, mass, cx, cy, inertia)
                     if not g:  # the plain rule, in a loop of its own to stay lean
                         for iy in range(iy0, iy1):
                             qy = y0 + (iy + 0.5) * dx
