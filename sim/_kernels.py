@@ -21,6 +21,7 @@ BLOCK = 4  # the pixel blocks of ``raster_cost`` inside a tile a boundary crosse
 # block of ``block_moments`` with size BLOCK, whose moments a neutral part adds)
 PART = BLOCK
 PARTS = TILE // PART
+PART_CULL_MIN = 2
 
 
 @nb.njit(cache=True, inline="always")
@@ -111,6 +112,15 @@ def _add(a: np.ndarray, i: int, m: float, x: float, y: float, inertia: float, px
 
 
 @nb.njit(cache=True, inline="always")
+def _store(a: np.ndarray, i: int, s0: float, s1: float, s2: float, s3: float) -> None:
+    """Write back agent i's moments, summed in registers as ``_add`` sums them."""
+    a[i, 0] = s0
+    a[i, 1] = s1
+    a[i, 2] = s2
+    a[i, 3] = s3
+
+
+@nb.njit(cache=True, inline="always")
 def _plain_owner(qx: float, qy: float, cand: np.ndarray, k: int, px: np.ndarray,
                  py: np.ndarray, inv_w: np.ndarray) -> tuple[int, int]:
     """Owner of the point q among the candidates cand[:k] by the (MW-)Voronoi rule [2.1,
@@ -130,6 +140,72 @@ def _plain_owner(qx: float, qy: float, cand: np.ndarray, k: int, px: np.ndarray,
         elif d2 == best:
             tie = i
     return own, tie
+
+
+@nb.njit(cache=True, inline="always")
+def _row_owner(qx: float, p: int, cand: np.ndarray, kp: np.ndarray, gx: np.ndarray,
+               gy2: np.ndarray, gw: np.ndarray, unit: bool) -> tuple[int, int]:
+    """``_plain_owner`` for a point of a row in part p of a row of parts (``_plain_parts``):
+    its candidates cand[p, :kp[p]], with x, squared y offset and 1 / w in gx, gy2, gw (the
+    same values and arithmetic, so the same owner and ties; with unit weights the two
+    multiplications by 1.0 change nothing and are left out)."""
+    best = np.inf
+    own = tie = -1
+    for c in range(kp[p]):
+        ddx = qx - gx[p, c]
+        d2 = ddx * ddx + gy2[p, c]
+        if not unit:
+            d2 = d2 * gw[p, c] * gw[p, c]
+        if d2 < best:
+            best = d2
+            own = c
+            tie = -1
+        elif d2 == best:
+            tie = c
+    return (cand[p, own] if own >= 0 else -1), (cand[p, tie] if tie >= 0 else -1)
+
+
+@nb.njit(cache=True)
+def _plain_parts(cand: np.ndarray, k: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
+                 ix0: int, ix1: int, iy0: int, iy1: int, x0: float, y0: float, dx: float,
+                 cand_p: np.ndarray, kp: np.ndarray, gx: np.ndarray, gw: np.ndarray) -> None:
+    """Cull the candidates cand[:k] of a tile again for each PART-wide part of its pixel
+    rows iy0..iy1 - 1 (columns ix0..ix1 - 1) by the plain rule (``_cull`` with r = 0): part
+    p's into cand_p[p, :kp[p]], their x and 1 / w into gx[p], gw[p]. A culled agent owns no
+    pixel centre of its part and ties with no owner there, so owners and ties are the
+    tile's."""
+    ya, yb = y0 + (iy0 + 0.5) * dx, y0 + (iy1 - 0.5) * dx
+    for p in range(PARTS):
+        bx0 = ix0 + p * PART
+        kp[p] = 0
+        if bx0 >= ix1:
+            continue
+        if k <= PART_CULL_MIN:  # too few to gain by culling: the tile's
+            for c in range(k):
+                i = cand[c]
+                cand_p[p, c] = i
+                gx[p, c] = px[i]
+                gw[p, c] = inv_w[i]
+            kp[p] = k
+            continue
+        bx1 = min(bx0 + PART, ix1)
+        hi = np.inf
+        for c in range(k):
+            i = cand[c]
+            _, dmax = _rect_dist(px[i], py[i], x0 + (bx0 + 0.5) * dx, x0 + (bx1 - 0.5) * dx,
+                                 ya, yb)
+            hi = min(hi, dmax * inv_w[i])
+        m = 0
+        for c in range(k):
+            i = cand[c]
+            dmin, _ = _rect_dist(px[i], py[i], x0 + (bx0 + 0.5) * dx, x0 + (bx1 - 0.5) * dx,
+                                 ya, yb)
+            if dmin * inv_w[i] <= hi:
+                cand_p[p, m] = i
+                gx[p, m] = px[i]
+                gw[p, m] = inv_w[i]
+                m += 1
+        kp[p] = m
 
 
 @nb.njit(cache=True, inline="always")
@@ -264,10 +340,18 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     nsy = (nty + SUPER - 1) // SUPER
     ns = nsx * nsy
     zero = np.zeros(n)
+    unit = np.all(inv_w == 1.0)  # (x * 1.0 * 1.0 is x: the weights can be left out)
     for chunk in nb.prange(N_CHUNKS):
         every = np.arange(n)
         cand_s = np.empty(n, np.int64)
         cand_t = np.empty(n, np.int64)
+        # the plain rule's candidates for each part of a row of parts, with their x,
+        # squared y offset (from the row) and 1 / w side by side
+        cand_p = np.empty((PARTS, n), np.int64)
+        kp = np.zeros(PARTS, np.int64)
+        gx = np.empty((PARTS, n))
+        gy2 = np.empty((PARTS, n))
+        gw = np.empty((PARTS, n))
         # the parts' lists, only for the guaranteed rule (at 10,000 agents they are
         # megabytes per chunk, which a fault-free call should not pay for)
         room = n if guaranteed else 1
@@ -340,26 +424,57 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                                 iy, ix, cand_n, kt, true_x, true_y, inv_w,
                                                 coef, mass, cx, cy, inertia)
                     if not g:  # the plain rule, in a loop of its own to stay lean
+                        cur = -1  # the agent whose moments are in s0..s3
+                        s0 = s1 = s2 = s3 = cpx = cpy = 0.0
                         for iy in range(iy0, iy1):
                             qy = y0 + (iy + 0.5) * dx
-                            for ix in range(ix0, ix1):
-                                if not inside[iy, ix]:
-                                    labels[iy, ix] = -2
-                                    continue
-                                qx = x0 + (ix + 0.5) * dx
-                                own, tie = _plain_owner(qx, qy, cand_t, k, px, py, inv_w)
-                                ok = own >= 0
-                                if ok and clip2[own] < np.inf:
-                                    ex = qx - px[own]
-                                    ey = qy - py[own]
-                                    ok = ex * ex + ey * ey <= clip2[own]
-                                if ok:
+                            if (iy - iy0) % PART == 0:  # a row of parts: cull for each
+                                _plain_parts(cand_t, k, px, py, inv_w, ix0, ix1, iy,
+                                             min(iy + PART, iy1), x0, y0, dx, cand_p, kp, gx,
+                                             gw)
+                            for p in range(PARTS):
+                                for c in range(kp[p]):
+                                    ddy = qy - py[cand_p[p, c]]
+                                    gy2[p, c] = ddy * ddy
+                                for ix in range(ix0 + p * PART, min(ix0 + (p + 1) * PART, ix1)):
+                                    if not inside[iy, ix]:
+                                        labels[iy, ix] = -2
+                                        continue
+                                    qx = x0 + (ix + 0.5) * dx
+                                    own, tie = _row_owner(qx, p, cand_p, kp, gx, gy2, gw, unit)
+                                    ok = own >= 0
+                                    if ok and clip2[own] < np.inf:
+                                        ex = qx - px[own]
+                                        ey = qy - py[own]
+                                        ok = ex * ex + ey * ey <= clip2[own]
+                                    if not ok:
+                                        labels[iy, ix] = -1
+                                        neutral[chunk] += mass[iy, ix]
+                                        continue
                                     labels[iy, ix] = own
-                                    _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px, py,
-                                             inv_w, r, False, focus, mass, cx, cy, inertia)
-                                else:
-                                    labels[iy, ix] = -1
-                                    neutral[chunk] += mass[iy, ix]
+                                    if own != cur or tie >= 0:
+                                        if cur >= 0:
+                                            _store(a, cur, s0, s1, s2, s3)
+                                            cur = -1
+                                        if tie >= 0:
+                                            _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px,
+                                                     py, inv_w, r, False, focus, mass, cx, cy,
+                                                     inertia)
+                                            continue
+                                        cur = own
+                                        s0, s1, s2, s3 = a[cur, 0], a[cur, 1], a[cur, 2], a[cur, 3]
+                                        cpx, cpy = px[cur], py[cur]
+                                    # _add's sums, held in registers while the owner stays
+                                    m = mass[iy, ix]
+                                    x, y = cx[iy, ix], cy[iy, ix]
+                                    s0 += m
+                                    s1 += m * x
+                                    s2 += m * y
+                                    ex = x - cpx
+                                    ey = y - cpy
+                                    s3 += m * (ex * ex + ey * ey) + inertia[iy, ix]
+                        if cur >= 0:
+                            _store(a, cur, s0, s1, s2, s3)
                         continue
                     for iy in range(iy0, iy1):
                         qy = y0 + (iy + 0.5) * dx
