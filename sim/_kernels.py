@@ -165,6 +165,37 @@ def _row_owner(qx: float, p: int, cand: np.ndarray, kp: np.ndarray, gx: np.ndarr
     return (cand[p, own] if own >= 0 else -1), (cand[p, tie] if tie >= 0 else -1)
 
 
+@nb.njit(cache=True, inline="always")
+def _guaranteed_owner(qx: float, q: int, cand: np.ndarray, kq: np.ndarray, gx: np.ndarray,
+                      gy2: np.ndarray, gr: np.ndarray, gw: np.ndarray
+                      ) -> tuple[int, int, bool]:
+    """The guaranteed rule [4.3, 4.9] at a point of a pixel row in part q of a tile, among
+    its candidates cand[q, :kq[q]] (x, squared y offset, r and 1 / w in gx, gy2, gr, gw):
+    the agent of least upper distance (d + r_i) / w_i, the last one tied with it, and
+    whether that distance is <= every other agent's lower one (d - r_j) / w_j."""
+    own = tie = l1i = -1
+    best = l1 = l2 = np.inf
+    for c in range(kq[q]):
+        ddx = qx - gx[q, c]
+        d = math.sqrt(ddx * ddx + gy2[q, c])
+        u = (d + gr[q, c]) * gw[q, c]
+        lo = (d - gr[q, c]) * gw[q, c]
+        if u < best:
+            best = u
+            own = c
+            tie = -1
+        elif u == best:
+            tie = c
+        if lo < l1:
+            l2 = l1
+            l1 = lo
+            l1i = c
+        elif lo < l2:
+            l2 = lo
+    ok = own >= 0 and best <= (l2 if l1i == own else l1)
+    return (cand[q, own] if own >= 0 else -1), (cand[q, tie] if tie >= 0 else -1), ok
+
+
 @nb.njit(cache=True)
 def _plain_parts(cand: np.ndarray, k: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                  ix0: int, ix1: int, iy0: int, iy1: int, x0: float, y0: float, dx: float,
@@ -356,6 +387,12 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
         # megabytes per chunk, which a fault-free call should not pay for)
         room = n if guaranteed else 1
         cand_q = np.empty((PARTS * PARTS, room), np.int64)
+        # their x, y, r, 1 / w side by side, and squared y offsets from a pixel row
+        qx_ = np.empty((PARTS * PARTS, room))
+        qy_ = np.empty((PARTS * PARTS, room))
+        qr_ = np.empty((PARTS * PARTS, room))
+        qw_ = np.empty((PARTS * PARTS, room))
+        qy2 = np.empty((PARTS * PARTS, room))
         cand_n = np.empty(room, np.int64)
         kq = np.zeros(PARTS * PARTS, np.int64)
         nq = np.zeros(PARTS * PARTS, np.bool_)  # the parts wholly neutral
@@ -406,6 +443,12 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                             ya, yb = y0 + (by0 + 0.5) * dx, y0 + (by1 - 0.5) * dx
                             kq[q] = _cull(cand_t, k, px, py, inv_w, r, xa, xb, ya, yb,
                                           cand_q[q])
+                            for c in range(kq[q]):
+                                i = cand_q[q, c]
+                                qx_[q, c] = px[i]
+                                qy_[q, c] = py[i]
+                                qr_[q, c] = r[i]
+                                qw_[q, c] = inv_w[i]
                             nq[q] = _part_neutral(cand_q[q], kq[q], px, py, inv_w, r, xa, xb,
                                                   ya, yb)
                             if nq[q] and with_cost:  # H of the part, on the true cells
@@ -476,66 +519,68 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                         if cur >= 0:
                             _store(a, cur, s0, s1, s2, s3)
                         continue
+                    cur = -1  # as in the plain rule's loop
+                    s0 = s1 = s2 = s3 = cpx = cpy = 0.0
                     for iy in range(iy0, iy1):
                         qy = y0 + (iy + 0.5) * dx
-                        for ix in range(ix0, ix1):
-                            if not inside[iy, ix]:
-                                labels[iy, ix] = -2
-                                continue
-                            qx = x0 + (ix + 0.5) * dx
-                            # (cand_q's rows indexed in place: a row view per pixel would
-                            # cost a reference count each)
-                            q = (iy - iy0) // PART * PARTS + (ix - ix0) // PART
-                            if nq[q]:  # (its H, if wanted, is added above)
-                                labels[iy, ix] = -1
-                                neutral[chunk] += mass[iy, ix]
-                                continue
-                            own = -1
-                            tie = -1
-                            best = np.inf
-                            l1 = np.inf
-                            l2 = np.inf
-                            l1i = -1
-                            for c in range(kq[q]):
-                                i = cand_q[q, c]
-                                ddx = qx - px[i]
-                                ddy = qy - py[i]
-                                d = math.sqrt(ddx * ddx + ddy * ddy)
-                                u = (d + r[i]) * inv_w[i]
-                                lo = (d - r[i]) * inv_w[i]
-                                if u < best:
-                                    best = u
-                                    own = i
-                                    tie = -1
-                                elif u == best:
-                                    tie = i
-                                if lo < l1:
-                                    l2 = l1
-                                    l1 = lo
-                                    l1i = i
-                                elif lo < l2:
-                                    l2 = lo
-                            other = l2 if l1i == own else l1
-                            ok = own >= 0 and best <= other
-                            if ok and clip2[own] < np.inf:
-                                ex = qx - px[own]
-                                ey = qy - py[own]
-                                ok = ex * ex + ey * ey <= clip2[own]
-                            if ok:
+                        for q in range((iy - iy0) // PART * PARTS,
+                                       (iy - iy0) // PART * PARTS + PARTS):
+                            bx0 = ix0 + (q % PARTS) * PART
+                            bx1 = min(bx0 + PART, ix1)
+                            if not nq[q]:
+                                for c in range(kq[q]):
+                                    ddy = qy - qy_[q, c]
+                                    qy2[q, c] = ddy * ddy
+                            for ix in range(bx0, bx1):
+                                if not inside[iy, ix]:
+                                    labels[iy, ix] = -2
+                                    continue
+                                if nq[q]:  # (its H, if wanted, is added above)
+                                    labels[iy, ix] = -1
+                                    neutral[chunk] += mass[iy, ix]
+                                    continue
+                                qx = x0 + (ix + 0.5) * dx
+                                own, tie, ok = _guaranteed_owner(qx, q, cand_q, kq, qx_, qy2,
+                                                                 qr_, qw_)
+                                if ok and clip2[own] < np.inf:
+                                    ex = qx - px[own]
+                                    ey = qy - py[own]
+                                    ok = ex * ex + ey * ey <= clip2[own]
+                                if not ok:
+                                    labels[iy, ix] = -1
+                                    neutral[chunk] += mass[iy, ix]
+                                    if with_cost:
+                                        # this part's candidates (fewer than the tile's),
+                                        # copied: a row view would cost a reference count
+                                        for c in range(kq[q]):
+                                            cand_n[c] = cand_q[q, c]
+                                        h_neutral[chunk] += _pixel_cost(
+                                            qx, qy, iy, ix, cand_n, kq[q], true_x, true_y,
+                                            inv_w, coef, mass, cx, cy, inertia)
+                                    continue
                                 labels[iy, ix] = own
-                                _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px, py, inv_w,
-                                         r, True, focus, mass, cx, cy, inertia)
-                            else:
-                                labels[iy, ix] = -1
-                                neutral[chunk] += mass[iy, ix]
-                                if with_cost:
-                                    # this part's candidates (fewer than the tile's),
-                                    # copied: a row view would cost a reference count
-                                    for c in range(kq[q]):
-                                        cand_n[c] = cand_q[q, c]
-                                    h_neutral[chunk] += _pixel_cost(
-                                        qx, qy, iy, ix, cand_n, kq[q], true_x, true_y, inv_w,
-                                        coef, mass, cx, cy, inertia)
+                                if own != cur or tie >= 0:
+                                    if cur >= 0:
+                                        _store(a, cur, s0, s1, s2, s3)
+                                        cur = -1
+                                    if tie >= 0:
+                                        _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px,
+                                                 py, inv_w, r, True, focus, mass, cx, cy,
+                                                 inertia)
+                                        continue
+                                    cur = own
+                                    s0, s1, s2, s3 = a[cur, 0], a[cur, 1], a[cur, 2], a[cur, 3]
+                                    cpx, cpy = px[cur], py[cur]
+                                m = mass[iy, ix]
+                                x, y = cx[iy, ix], cy[iy, ix]
+                                s0 += m
+                                s1 += m * x
+                                s2 += m * y
+                                ex = x - cpx
+                                ey = y - cpy
+                                s3 += m * (ex * ex + ey * ey) + inertia[iy, ix]
+                    if cur >= 0:
+                        _store(a, cur, s0, s1, s2, s3)
 
 
 @nb.njit(cache=True)
