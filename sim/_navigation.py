@@ -78,18 +78,25 @@ def navigation_goal(field: Field, centroid: np.ndarray, p: np.ndarray, radius: n
     p_l), the nearest point of agent i's configuration space that keeps those clearances."""
     margin = r_col / 4.0
     goal = field.free_points(centroid, radius + margin)
-    reach = radius[:, None] + radius[None, :] + r_col / 12.0
-    near = np.linalg.norm(goal[:, None] - p[None], axis=-1) < reach
-    np.fill_diagonal(near, False)
-    for i in np.flatnonzero(near.any(axis=1)):
-        others = shapely.union_all([shapely.Point(p[j]).buffer(reach[i, j], quad_segs=16)
-                                    for j in np.flatnonzero(near[i])])
-        free = field.free_space(float(radius[i] + margin)).difference(others)
+    # the pairs (agent i's goal, another agent l) closer than r_i + r_l + R_col / 12, from a
+    # k-d tree (a little wider, then the same test as on all pairs)
+    most = 2.0 * float(radius.max(initial=0.0)) + r_col / 12.0
+    pairs = cKDTree(goal).sparse_distance_matrix(cKDTree(p), most * (1.0 + 1e-9) + 1e-12,
+                                                 output_type="ndarray")
+    order = np.lexsort((pairs["j"], pairs["i"]))
+    i, j = pairs["i"][order].astype(np.int64), pairs["j"][order].astype(np.int64)
+    reach = radius[i] + radius[j] + r_col / 12.0
+    near = (i != j) & (np.linalg.norm(goal[i] - p[j], axis=1) < reach)
+    i, j, reach = i[near], j[near], reach[near]
+    for a in np.unique(i):  # (i sorted: agent a's rows are one run)
+        lo, hi = np.searchsorted(i, [a, a + 1])
+        others = shapely.union_all([shapely.Point(p[b]).buffer(rb, quad_segs=16)
+                                    for b, rb in zip(j[lo:hi], reach[lo:hi], strict=True)])
+        free = field.free_space(float(radius[a] + margin)).difference(others)
         if not free.is_empty:
-            line = shapely.shortest_line(free, shapely.Point(goal[i]))
-            goal[i] = shapely.get_coordinates(line)[0]
+            line = shapely.shortest_line(free, shapely.Point(goal[a]))
+            goal[a] = shapely.get_coordinates(line)[0]
     return goal
-
 
 def navigation_commands(field: Field, p: np.ndarray, centroid: np.ndarray,
                         radius: np.ndarray, alpha: np.ndarray, v_max: np.ndarray,
