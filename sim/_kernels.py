@@ -386,7 +386,7 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
     nsy = (nty + SUPER - 1) // SUPER
     ns = nsx * nsy
     zero = np.zeros(n)
-    unit = np.all(inv_w == 1.0)  # (x * 1.0 * 1.0 is x: the weights can be left out)
+    unit = bool(np.all(inv_w == 1.0))  # (x * 1.0 * 1.0 is x: the weights can be left out)
     every = np.arange(n)
     cand_s = np.empty(n, np.int64)
     cand_t = np.empty(n, np.int64)
