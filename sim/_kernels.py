@@ -411,6 +411,7 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
     kq = np.zeros(PARTS * PARTS, np.int64)
     nq = np.zeros(PARTS * PARTS, np.bool_)  # the parts wholly neutral
     a = acc[chunk]
+    neu = neutral[chunk]  # (summed here, in the same order)
     for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
         sx, sy = s % nsx, s // nsx
         tx0, ty0 = sx * SUPER, sy * SUPER
@@ -490,15 +491,21 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                                          min(iy + PART, iy1), x0, y0, dx, cand_p, kp, gx,
                                          gw)
                         for p in range(PARTS):
-                            for c in range(kp[p]):
-                                ddy = qy - py[cand_p[p, c]]
-                                gy2[p, c] = ddy * ddy
+                            # a lone candidate owns every free centre in its range
+                            one = cand_p[p, 0] if kp[p] == 1 else -1
+                            if one < 0:
+                                for c in range(kp[p]):
+                                    ddy = qy - py[cand_p[p, c]]
+                                    gy2[p, c] = ddy * ddy
                             for ix in range(ix0 + p * PART, min(ix0 + (p + 1) * PART, ix1)):
                                 if not inside[iy, ix]:
                                     labels[iy, ix] = -2
                                     continue
                                 qx = x0 + (ix + 0.5) * dx
-                                own, tie = _row_owner(qx, p, cand_p, kp, gx, gy2, gw, unit)
+                                if one >= 0:
+                                    own, tie = one, -1
+                                else:
+                                    own, tie = _row_owner(qx, p, cand_p, kp, gx, gy2, gw, unit)
                                 ok = own >= 0
                                 if ok and clip2[own] < np.inf:
                                     ex = qx - px[own]
@@ -506,7 +513,7 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                                     ok = ex * ex + ey * ey <= clip2[own]
                                 if not ok:
                                     labels[iy, ix] = -1
-                                    neutral[chunk] += mass[iy, ix]
+                                    neu += mass[iy, ix]
                                     continue
                                 labels[iy, ix] = own
                                 if own != cur or tie >= 0:
@@ -551,7 +558,7 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                                 continue
                             if nq[q]:  # (its H, if wanted, is added above)
                                 labels[iy, ix] = -1
-                                neutral[chunk] += mass[iy, ix]
+                                neu += mass[iy, ix]
                                 continue
                             qx = x0 + (ix + 0.5) * dx
                             own, tie, ok = _guaranteed_owner(qx, q, cand_q, kq, qx_, qy2,
@@ -562,7 +569,7 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                                 ok = ex * ex + ey * ey <= clip2[own]
                             if not ok:
                                 labels[iy, ix] = -1
-                                neutral[chunk] += mass[iy, ix]
+                                neu += mass[iy, ix]
                                 if with_cost:
                                     # this part's candidates (fewer than the tile's),
                                     # copied: a row view would cost a reference count
@@ -596,6 +603,7 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                 if cur >= 0:
                     _store(a, cur, s0, s1, s2, s3)
 
+    neutral[chunk] = neu
 
 @nb.njit(cache=True)
 def block_moments(mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray,
