@@ -464,8 +464,9 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                             qy_[q, c] = py[i]
                             qr_[q, c] = r[i]
                             qw_[q, c] = inv_w[i]
-                        nq[q] = _part_neutral(cand_q[q], kq[q], px, py, inv_w, r, xa, xb,
-                                              ya, yb)
+                        # (a part needs two candidates to be neutral)
+                        nq[q] = kq[q] > 1 and _part_neutral(cand_q[q], kq[q], px, py, inv_w,
+                                                            r, xa, xb, ya, yb)
                         if nq[q] and with_cost:  # H of the part, on the true cells
                             kt = _cull(cand_q[q], kq[q], true_x, true_y, inv_w, zero, xa,
                                        xb, ya, yb, cand_n)
