@@ -276,7 +276,7 @@ def _has(cand: np.ndarray, k: int, i: int) -> bool:
     return False
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _pixel_cost(qx: float, qy: float, iy: int, ix: int, cand: np.ndarray, k: int,
                 px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, coef: np.ndarray,
                 mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray
@@ -362,21 +362,6 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     of a tile that is wholly neutral (``_part_neutral``) and has one true owner adds its
     moments from blocks (``block_moments`` with size PART) at once.
     """
-    for chunk in nb.prange(N_CHUNKS):  # (the body in a plain function: quicker to compile)
-        _assign_chunk(chunk, px, py, inv_w, r, clip2, mass, cx, cy, inertia, inside, x0, y0,
-                      dx, guaranteed, focus, labels, acc, neutral, true_x, true_y, coef,
-                      h_neutral, blocks)
-
-
-@nb.njit(cache=True)
-def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
-                  r: np.ndarray, clip2: np.ndarray, mass: np.ndarray, cx: np.ndarray,
-                  cy: np.ndarray, inertia: np.ndarray, inside: np.ndarray, x0: float,
-                  y0: float, dx: float, guaranteed: bool, focus: int, labels: np.ndarray,
-                  acc: np.ndarray, neutral: np.ndarray, true_x: np.ndarray,
-                  true_y: np.ndarray, coef: np.ndarray, h_neutral: np.ndarray,
-                  blocks: np.ndarray) -> None:
-    """``raster_assign``'s work on the super-tiles of one chunk."""
     with_cost = h_neutral.shape[0] > 0
     ny, nx = labels.shape
     n = px.shape[0]
@@ -387,127 +372,186 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
     ns = nsx * nsy
     zero = np.zeros(n)
     unit = bool(np.all(inv_w == 1.0))  # (x * 1.0 * 1.0 is x: the weights can be left out)
-    every = np.arange(n)
-    cand_s = np.empty(n, np.int64)
-    cand_t = np.empty(n, np.int64)
-    # the plain rule's candidates for each part of a row of parts, with their x,
-    # squared y offset (from the row) and 1 / w side by side
-    cand_p = np.empty((PARTS, n), np.int64)
-    kp = np.zeros(PARTS, np.int64)
-    gx = np.empty((PARTS, n))
-    gy2 = np.empty((PARTS, n))
-    gw = np.empty((PARTS, n))
-    # the parts' lists, only for the guaranteed rule (at 10,000 agents they are
-    # megabytes per chunk, which a fault-free call should not pay for)
-    room = n if guaranteed else 1
-    cand_q = np.empty((PARTS * PARTS, room), np.int64)
-    # their x, y, r, 1 / w side by side, and squared y offsets from a pixel row
-    qx_ = np.empty((PARTS * PARTS, room))
-    qy_ = np.empty((PARTS * PARTS, room))
-    qr_ = np.empty((PARTS * PARTS, room))
-    qw_ = np.empty((PARTS * PARTS, room))
-    qy2 = np.empty((PARTS * PARTS, room))
-    cand_n = np.empty(room, np.int64)
-    kq = np.zeros(PARTS * PARTS, np.int64)
-    nq = np.zeros(PARTS * PARTS, np.bool_)  # the parts wholly neutral
-    a = acc[chunk]
-    neu = neutral[chunk]  # (summed here, in the same order)
-    for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
-        sx, sy = s % nsx, s // nsx
-        tx0, ty0 = sx * SUPER, sy * SUPER
-        tx1, ty1 = min(tx0 + SUPER, ntx), min(ty0 + SUPER, nty)
-        # Bounds of pixel centres, not pixel edges: the assignment looks only at centres.
-        sxa = x0 + (tx0 * TILE + 0.5) * dx
-        sxb = x0 + (min(tx1 * TILE, nx) - 0.5) * dx
-        sya = y0 + (ty0 * TILE + 0.5) * dx
-        syb = y0 + (min(ty1 * TILE, ny) - 0.5) * dx
-        ks = _cull(every, n, px, py, inv_w, r, sxa, sxb, sya, syb, cand_s)
-        if focus >= 0 and not _has(cand_s, ks, focus):
-            for iy in range(ty0 * TILE, min(ty1 * TILE, ny)):
-                for ix in range(tx0 * TILE, min(tx1 * TILE, nx)):
-                    labels[iy, ix] = -3
-            continue
-        for ty in range(ty0, ty1):
-            for tx in range(tx0, tx1):
-                ix0, iy0 = tx * TILE, ty * TILE
-                ix1, iy1 = min(ix0 + TILE, nx), min(iy0 + TILE, ny)
-                k = _cull(cand_s, ks, px, py, inv_w, r,
-                          x0 + (ix0 + 0.5) * dx, x0 + (ix1 - 0.5) * dx,
-                          y0 + (iy0 + 0.5) * dx, y0 + (iy1 - 0.5) * dx, cand_t)
-                if focus >= 0 and not _has(cand_t, k, focus):
-                    for iy in range(iy0, iy1):
-                        for ix in range(ix0, ix1):
-                            labels[iy, ix] = -3
-                    continue
-                # with r = 0 for every candidate the guaranteed rule is the plain one
-                # (same owner, same ties), and that is cheaper per pixel
-                g = False
-                if guaranteed:
-                    for c in range(k):
-                        g = g or r[cand_t[c]] > 0.0
-                if g:  # the dearer rule: cull again for each part of the tile
-                    for q in range(PARTS * PARTS):
-                        bx0 = ix0 + (q % PARTS) * PART
-                        by0 = iy0 + (q // PARTS) * PART
-                        kq[q] = 0
-                        nq[q] = False
-                        if bx0 >= ix1 or by0 >= iy1:
-                            continue
-                        bx1, by1 = min(bx0 + PART, ix1), min(by0 + PART, iy1)
-                        xa, xb = x0 + (bx0 + 0.5) * dx, x0 + (bx1 - 0.5) * dx
-                        ya, yb = y0 + (by0 + 0.5) * dx, y0 + (by1 - 0.5) * dx
-                        kq[q] = _cull(cand_t, k, px, py, inv_w, r, xa, xb, ya, yb,
-                                      cand_q[q])
-                        for c in range(kq[q]):
-                            i = cand_q[q, c]
-                            qx_[q, c] = px[i]
-                            qy_[q, c] = py[i]
-                            qr_[q, c] = r[i]
-                            qw_[q, c] = inv_w[i]
-                        # (a part needs two candidates to be neutral)
-                        nq[q] = kq[q] > 1 and _part_neutral(cand_q[q], kq[q], px, py, inv_w,
-                                                            r, xa, xb, ya, yb)
-                        if nq[q] and with_cost:  # H of the part, on the true cells
-                            kt = _cull(cand_q[q], kq[q], true_x, true_y, inv_w, zero, xa,
-                                       xb, ya, yb, cand_n)
-                            if kt == 1:
-                                i = cand_n[0]
-                                h_neutral[chunk] += coef[i] * _moment_about(
-                                    blocks, by0 // PART, bx0 // PART, true_x[i], true_y[i])
+    # (the work stays in the parfor's body, which numba compiles with its arrays marked
+    # noalias: in a function of its own the team pass with H was 15-20 % slower)
+    for chunk in nb.prange(N_CHUNKS):
+        every = np.arange(n)
+        cand_s = np.empty(n, np.int64)
+        cand_t = np.empty(n, np.int64)
+        # the plain rule's candidates for each part of a row of parts, with their x,
+        # squared y offset (from the row) and 1 / w side by side
+        cand_p = np.empty((PARTS, n), np.int64)
+        kp = np.zeros(PARTS, np.int64)
+        gx = np.empty((PARTS, n))
+        gy2 = np.empty((PARTS, n))
+        gw = np.empty((PARTS, n))
+        # the parts' lists, only for the guaranteed rule (at 10,000 agents they are
+        # megabytes per chunk, which a fault-free call should not pay for)
+        room = n if guaranteed else 1
+        cand_q = np.empty((PARTS * PARTS, room), np.int64)
+        # their x, y, r, 1 / w side by side, and squared y offsets from a pixel row
+        qx_ = np.empty((PARTS * PARTS, room))
+        qy_ = np.empty((PARTS * PARTS, room))
+        qr_ = np.empty((PARTS * PARTS, room))
+        qw_ = np.empty((PARTS * PARTS, room))
+        qy2 = np.empty((PARTS * PARTS, room))
+        cand_n = np.empty(room, np.int64)
+        kq = np.zeros(PARTS * PARTS, np.int64)
+        nq = np.zeros(PARTS * PARTS, np.bool_)  # the parts wholly neutral
+        a = acc[chunk]
+        neu = neutral[chunk]  # (summed here, in the same order)
+        for s in range(chunk * ns // N_CHUNKS, (chunk + 1) * ns // N_CHUNKS):
+            sx, sy = s % nsx, s // nsx
+            tx0, ty0 = sx * SUPER, sy * SUPER
+            tx1, ty1 = min(tx0 + SUPER, ntx), min(ty0 + SUPER, nty)
+            # Bounds of pixel centres, not pixel edges: the assignment looks only at centres.
+            sxa = x0 + (tx0 * TILE + 0.5) * dx
+            sxb = x0 + (min(tx1 * TILE, nx) - 0.5) * dx
+            sya = y0 + (ty0 * TILE + 0.5) * dx
+            syb = y0 + (min(ty1 * TILE, ny) - 0.5) * dx
+            ks = _cull(every, n, px, py, inv_w, r, sxa, sxb, sya, syb, cand_s)
+            if focus >= 0 and not _has(cand_s, ks, focus):
+                for iy in range(ty0 * TILE, min(ty1 * TILE, ny)):
+                    for ix in range(tx0 * TILE, min(tx1 * TILE, nx)):
+                        labels[iy, ix] = -3
+                continue
+            for ty in range(ty0, ty1):
+                for tx in range(tx0, tx1):
+                    ix0, iy0 = tx * TILE, ty * TILE
+                    ix1, iy1 = min(ix0 + TILE, nx), min(iy0 + TILE, ny)
+                    k = _cull(cand_s, ks, px, py, inv_w, r,
+                              x0 + (ix0 + 0.5) * dx, x0 + (ix1 - 0.5) * dx,
+                              y0 + (iy0 + 0.5) * dx, y0 + (iy1 - 0.5) * dx, cand_t)
+                    if focus >= 0 and not _has(cand_t, k, focus):
+                        for iy in range(iy0, iy1):
+                            for ix in range(ix0, ix1):
+                                labels[iy, ix] = -3
+                        continue
+                    # with r = 0 for every candidate the guaranteed rule is the plain one
+                    # (same owner, same ties), and that is cheaper per pixel
+                    g = False
+                    if guaranteed:
+                        for c in range(k):
+                            g = g or r[cand_t[c]] > 0.0
+                    if g:  # the dearer rule: cull again for each part of the tile
+                        for q in range(PARTS * PARTS):
+                            bx0 = ix0 + (q % PARTS) * PART
+                            by0 = iy0 + (q // PARTS) * PART
+                            kq[q] = 0
+                            nq[q] = False
+                            if bx0 >= ix1 or by0 >= iy1:
                                 continue
-                            for iy in range(by0, by1):
-                                for ix in range(bx0, bx1):
-                                    if inside[iy, ix]:
-                                        h_neutral[chunk] += _pixel_cost(
-                                            x0 + (ix + 0.5) * dx, y0 + (iy + 0.5) * dx,
-                                            iy, ix, cand_n, kt, true_x, true_y, inv_w,
-                                            coef, mass, cx, cy, inertia)
-                if not g:  # the plain rule, in a loop of its own to stay lean
-                    cur = -1  # the agent whose moments are in s0..s3
+                            bx1, by1 = min(bx0 + PART, ix1), min(by0 + PART, iy1)
+                            xa, xb = x0 + (bx0 + 0.5) * dx, x0 + (bx1 - 0.5) * dx
+                            ya, yb = y0 + (by0 + 0.5) * dx, y0 + (by1 - 0.5) * dx
+                            kq[q] = _cull(cand_t, k, px, py, inv_w, r, xa, xb, ya, yb,
+                                          cand_q[q])
+                            for c in range(kq[q]):
+                                i = cand_q[q, c]
+                                qx_[q, c] = px[i]
+                                qy_[q, c] = py[i]
+                                qr_[q, c] = r[i]
+                                qw_[q, c] = inv_w[i]
+                            # (a part needs two candidates to be neutral)
+                            nq[q] = kq[q] > 1 and _part_neutral(cand_q[q], kq[q], px, py, inv_w,
+                                                                r, xa, xb, ya, yb)
+                            if nq[q] and with_cost:  # H of the part, on the true cells
+                                kt = _cull(cand_q[q], kq[q], true_x, true_y, inv_w, zero, xa,
+                                           xb, ya, yb, cand_n)
+                                if kt == 1:
+                                    i = cand_n[0]
+                                    h_neutral[chunk] += coef[i] * _moment_about(
+                                        blocks, by0 // PART, bx0 // PART, true_x[i], true_y[i])
+                                    continue
+                                for iy in range(by0, by1):
+                                    for ix in range(bx0, bx1):
+                                        if inside[iy, ix]:
+                                            h_neutral[chunk] += _pixel_cost(
+                                                x0 + (ix + 0.5) * dx, y0 + (iy + 0.5) * dx,
+                                                iy, ix, cand_n, kt, true_x, true_y, inv_w,
+                                                coef, mass, cx, cy, inertia)
+                    if not g:  # the plain rule, in a loop of its own to stay lean
+                        cur = -1  # the agent whose moments are in s0..s3
+                        s0 = s1 = s2 = s3 = cpx = cpy = 0.0
+                        for iy in range(iy0, iy1):
+                            qy = y0 + (iy + 0.5) * dx
+                            if (iy - iy0) % PART == 0:  # a row of parts: cull for each
+                                _plain_parts(cand_t, k, px, py, inv_w, ix0, ix1, iy,
+                                             min(iy + PART, iy1), x0, y0, dx, cand_p, kp, gx,
+                                             gw)
+                            for p in range(PARTS):
+                                # a lone candidate owns every free centre in its range
+                                one = cand_p[p, 0] if kp[p] == 1 else -1
+                                if one < 0:
+                                    for c in range(kp[p]):
+                                        ddy = qy - py[cand_p[p, c]]
+                                        gy2[p, c] = ddy * ddy
+                                for ix in range(ix0 + p * PART, min(ix0 + (p + 1) * PART, ix1)):
+                                    if not inside[iy, ix]:
+                                        labels[iy, ix] = -2
+                                        continue
+                                    qx = x0 + (ix + 0.5) * dx
+                                    if one >= 0:
+                                        own, tie = one, -1
+                                    else:
+                                        own, tie = _row_owner(qx, p, cand_p, kp, gx, gy2, gw, unit)
+                                    ok = own >= 0
+                                    if ok and clip2[own] < np.inf:
+                                        ex = qx - px[own]
+                                        ey = qy - py[own]
+                                        ok = ex * ex + ey * ey <= clip2[own]
+                                    if not ok:
+                                        labels[iy, ix] = -1
+                                        neu += mass[iy, ix]
+                                        continue
+                                    labels[iy, ix] = own
+                                    if own != cur or tie >= 0:
+                                        if cur >= 0:
+                                            _store(a, cur, s0, s1, s2, s3)
+                                            cur = -1
+                                        if tie >= 0:
+                                            _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px,
+                                                     py, inv_w, r, False, focus, mass, cx, cy,
+                                                     inertia)
+                                            continue
+                                        cur = own
+                                        s0, s1, s2, s3 = a[cur, 0], a[cur, 1], a[cur, 2], a[cur, 3]
+                                        cpx, cpy = px[cur], py[cur]
+                                    # _add's sums, held in registers while the owner stays
+                                    m = mass[iy, ix]
+                                    x, y = cx[iy, ix], cy[iy, ix]
+                                    s0 += m
+                                    s1 += m * x
+                                    s2 += m * y
+                                    ex = x - cpx
+                                    ey = y - cpy
+                                    s3 += m * (ex * ex + ey * ey) + inertia[iy, ix]
+                        if cur >= 0:
+                            _store(a, cur, s0, s1, s2, s3)
+                        continue
+                    cur = -1  # as in the plain rule's loop
                     s0 = s1 = s2 = s3 = cpx = cpy = 0.0
                     for iy in range(iy0, iy1):
                         qy = y0 + (iy + 0.5) * dx
-                        if (iy - iy0) % PART == 0:  # a row of parts: cull for each
-                            _plain_parts(cand_t, k, px, py, inv_w, ix0, ix1, iy,
-                                         min(iy + PART, iy1), x0, y0, dx, cand_p, kp, gx,
-                                         gw)
-                        for p in range(PARTS):
-                            # a lone candidate owns every free centre in its range
-                            one = cand_p[p, 0] if kp[p] == 1 else -1
-                            if one < 0:
-                                for c in range(kp[p]):
-                                    ddy = qy - py[cand_p[p, c]]
-                                    gy2[p, c] = ddy * ddy
-                            for ix in range(ix0 + p * PART, min(ix0 + (p + 1) * PART, ix1)):
+                        for q in range((iy - iy0) // PART * PARTS,
+                                       (iy - iy0) // PART * PARTS + PARTS):
+                            bx0 = ix0 + (q % PARTS) * PART
+                            bx1 = min(bx0 + PART, ix1)
+                            if not nq[q]:
+                                for c in range(kq[q]):
+                                    ddy = qy - qy_[q, c]
+                                    qy2[q, c] = ddy * ddy
+                            for ix in range(bx0, bx1):
                                 if not inside[iy, ix]:
                                     labels[iy, ix] = -2
                                     continue
+                                if nq[q]:  # (its H, if wanted, is added above)
+                                    labels[iy, ix] = -1
+                                    neu += mass[iy, ix]
+                                    continue
                                 qx = x0 + (ix + 0.5) * dx
-                                if one >= 0:
-                                    own, tie = one, -1
-                                else:
-                                    own, tie = _row_owner(qx, p, cand_p, kp, gx, gy2, gw, unit)
-                                ok = own >= 0
+                                own, tie, ok = _guaranteed_owner(qx, q, cand_q, kq, qx_, qy2,
+                                                                 qr_, qw_)
                                 if ok and clip2[own] < np.inf:
                                     ex = qx - px[own]
                                     ey = qy - py[own]
@@ -515,6 +559,14 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                                 if not ok:
                                     labels[iy, ix] = -1
                                     neu += mass[iy, ix]
+                                    if with_cost:
+                                        # this part's candidates (fewer than the tile's),
+                                        # copied: a row view would cost a reference count
+                                        for c in range(kq[q]):
+                                            cand_n[c] = cand_q[q, c]
+                                        h_neutral[chunk] += _pixel_cost(
+                                            qx, qy, iy, ix, cand_n, kq[q], true_x, true_y,
+                                            inv_w, coef, mass, cx, cy, inertia)
                                     continue
                                 labels[iy, ix] = own
                                 if own != cur or tie >= 0:
@@ -523,13 +575,12 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                                         cur = -1
                                     if tie >= 0:
                                         _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px,
-                                                 py, inv_w, r, False, focus, mass, cx, cy,
+                                                 py, inv_w, r, True, focus, mass, cx, cy,
                                                  inertia)
                                         continue
                                     cur = own
                                     s0, s1, s2, s3 = a[cur, 0], a[cur, 1], a[cur, 2], a[cur, 3]
                                     cpx, cpy = px[cur], py[cur]
-                                # _add's sums, held in registers while the owner stays
                                 m = mass[iy, ix]
                                 x, y = cx[iy, ix], cy[iy, ix]
                                 s0 += m
@@ -540,71 +591,9 @@ def _assign_chunk(chunk: int, px: np.ndarray, py: np.ndarray, inv_w: np.ndarray,
                                 s3 += m * (ex * ex + ey * ey) + inertia[iy, ix]
                     if cur >= 0:
                         _store(a, cur, s0, s1, s2, s3)
-                    continue
-                cur = -1  # as in the plain rule's loop
-                s0 = s1 = s2 = s3 = cpx = cpy = 0.0
-                for iy in range(iy0, iy1):
-                    qy = y0 + (iy + 0.5) * dx
-                    for q in range((iy - iy0) // PART * PARTS,
-                                   (iy - iy0) // PART * PARTS + PARTS):
-                        bx0 = ix0 + (q % PARTS) * PART
-                        bx1 = min(bx0 + PART, ix1)
-                        if not nq[q]:
-                            for c in range(kq[q]):
-                                ddy = qy - qy_[q, c]
-                                qy2[q, c] = ddy * ddy
-                        for ix in range(bx0, bx1):
-                            if not inside[iy, ix]:
-                                labels[iy, ix] = -2
-                                continue
-                            if nq[q]:  # (its H, if wanted, is added above)
-                                labels[iy, ix] = -1
-                                neu += mass[iy, ix]
-                                continue
-                            qx = x0 + (ix + 0.5) * dx
-                            own, tie, ok = _guaranteed_owner(qx, q, cand_q, kq, qx_, qy2,
-                                                             qr_, qw_)
-                            if ok and clip2[own] < np.inf:
-                                ex = qx - px[own]
-                                ey = qy - py[own]
-                                ok = ex * ex + ey * ey <= clip2[own]
-                            if not ok:
-                                labels[iy, ix] = -1
-                                neu += mass[iy, ix]
-                                if with_cost:
-                                    # this part's candidates (fewer than the tile's),
-                                    # copied: a row view would cost a reference count
-                                    for c in range(kq[q]):
-                                        cand_n[c] = cand_q[q, c]
-                                    h_neutral[chunk] += _pixel_cost(
-                                        qx, qy, iy, ix, cand_n, kq[q], true_x, true_y,
-                                        inv_w, coef, mass, cx, cy, inertia)
-                                continue
-                            labels[iy, ix] = own
-                            if own != cur or tie >= 0:
-                                if cur >= 0:
-                                    _store(a, cur, s0, s1, s2, s3)
-                                    cur = -1
-                                if tie >= 0:
-                                    _deposit(a, own, tie, iy, ix, qx, qy, cand_t, k, px,
-                                             py, inv_w, r, True, focus, mass, cx, cy,
-                                             inertia)
-                                    continue
-                                cur = own
-                                s0, s1, s2, s3 = a[cur, 0], a[cur, 1], a[cur, 2], a[cur, 3]
-                                cpx, cpy = px[cur], py[cur]
-                            m = mass[iy, ix]
-                            x, y = cx[iy, ix], cy[iy, ix]
-                            s0 += m
-                            s1 += m * x
-                            s2 += m * y
-                            ex = x - cpx
-                            ey = y - cpy
-                            s3 += m * (ex * ex + ey * ey) + inertia[iy, ix]
-                if cur >= 0:
-                    _store(a, cur, s0, s1, s2, s3)
 
-    neutral[chunk] = neu
+        neutral[chunk] = neu
+
 
 @nb.njit(cache=True)
 def block_moments(mass: np.ndarray, cx: np.ndarray, cy: np.ndarray, inertia: np.ndarray,
