@@ -569,6 +569,8 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
                                             inv_w, coef, mass, cx, cy, inertia)
                                     continue
                                 labels[iy, ix] = own
+                                # (the plain loop's sums, written out again: an inline
+                                # helper returning them made both loops 1.4-1.9x slower)
                                 if own != cur or tie >= 0:
                                     if cur >= 0:
                                         _store(a, cur, s0, s1, s2, s3)
