@@ -219,6 +219,8 @@ def _plain_parts(cand: np.ndarray, k: int, px: np.ndarray, py: np.ndarray, inv_w
                 gw[p, c] = inv_w[i]
             kp[p] = k
             continue
+        # (``_cull`` written out with r = 0: calling it on a row of cand_p and gathering
+        # after made the plain rule 1.04-1.07x slower at n = 100)
         bx1 = min(bx0 + PART, ix1)
         hi = np.inf
         for c in range(k):

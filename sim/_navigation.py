@@ -98,6 +98,7 @@ def navigation_goal(field: Field, centroid: np.ndarray, p: np.ndarray, radius: n
             goal[a] = shapely.get_coordinates(line)[0]
     return goal
 
+
 def navigation_commands(field: Field, p: np.ndarray, centroid: np.ndarray,
                         radius: np.ndarray, alpha: np.ndarray, v_max: np.ndarray,
                         r_col: float, k: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
