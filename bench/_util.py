@@ -102,7 +102,7 @@ def covcon_server(*flags: str, timeout: float = 60.0
     tmp = Path(tempfile.mkdtemp(prefix="covcon-bench-"))
     port = free_port()
     base = f"http://127.0.0.1:{port}"
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
+    proc = subprocess.Popen([sys.executable, "-m", "covcon", "serve", "--port", str(port),
                              "--db", str(tmp / "bench.sqlite"), "--no-default-run", *flags],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -16,8 +16,8 @@ from functools import partial
 
 import numpy as np
 
-import sim
 from bench._util import machine_header, report, run_main
+from covcon import sim
 
 FIELD = sim.Field.rectangle(0.0, 0.0, 20.0, 20.0)
 MIX = sim.GaussianMixture([(5, 5), (15, 12)], sigma=2.0)

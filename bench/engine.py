@@ -27,8 +27,8 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
-import sim
 from bench._util import interleaved_ms, machine_header, report, run_main, time_ms
+from covcon import sim
 
 
 def team(n: int, kind: str, controller: str, faulty_share: float = 0.0,

@@ -24,8 +24,8 @@ from dataclasses import replace
 
 import numpy as np
 
-import sim
 from bench._util import machine_header, run_main
+from covcon import sim
 
 NEW_PEAK = (7.5, 2.5)
 TOL = 0.2  # m: 2 % of the 10 m field

@@ -27,8 +27,8 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
-import sim
 from bench._util import machine_header, report, run_main, time_ms
+from covcon import sim
 
 FIELD = sim.Field.rectangle(0.0, 0.0, 1.0, 1.0)
 MIX = sim.GaussianMixture([(0.25, 0.3), (0.8, 0.7), (0.4, 0.85)], sigma=0.15)
@@ -104,7 +104,7 @@ def cold_compile_seconds() -> float:
 
 
 def accuracy() -> list[str]:
-    from sim import polygon_moments_quadrature
+    from covcon.sim import polygon_moments_quadrature
 
     rng = np.random.default_rng(7)
     n = 100

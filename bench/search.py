@@ -28,10 +28,10 @@ from dataclasses import replace
 import numpy as np
 from scipy.signal import fftconvolve
 
-import sim
-import sim.search as search
+import covcon.sim.search as search
 from bench._util import machine_header, report, run_main, time_ms
-from sim.mission import build_mission, mission_step
+from covcon import sim
+from covcon.sim.mission import build_mission, mission_step
 
 
 def mission_at(t: float, seed: int = 0):
@@ -172,8 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ch6-sim to {res.t[-1]:g} s headless: {wall:.2f} s ({res.steps} steps, "
               f"{1e3 * wall / res.steps:.1f} ms/step)")
         checks.append(("ch6-sim to 240 s <= 30 s", wall <= 30.0))
-        from sim import sweep
-        from sim.table2 import sweep_table2
+        from covcon.sim import sweep
+        from covcon.sim.table2 import sweep_table2
 
         t0 = time.perf_counter()
         if args.table2:

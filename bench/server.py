@@ -99,7 +99,7 @@ async def edit_latency(base: str, rid: str, trials: int = 20
 
 
 def ingest(tmp: Path, steps: int = 3000) -> tuple[float, float]:
-    from server.store import Store
+    from covcon.server.store import Store
 
     store = Store(tmp / "ingest.sqlite")
     ids = [str(i) for i in range(100)]

@@ -17,8 +17,8 @@ import argparse
 import os
 import time
 
-import sim
 from bench._util import machine_header, report, run_main
+from covcon import sim
 
 K1 = [1.0, 2.0, 3.0, 4.0]
 

@@ -25,8 +25,8 @@ import zenoh
 
 from bench._util import covcon_server, free_port, machine_header, report, run_main
 from bench.server import SCENARIO, pct
-from server.bridge import session_config
-from server.vehicle import fetch_scenario
+from covcon.server.bridge import session_config
+from covcon.server.vehicle import fetch_scenario
 
 SECONDS = 10.0
 N = 100

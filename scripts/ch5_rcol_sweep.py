@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 SPREADS = {"ch5-s1": (1.0, 1.5, 2.0), "ch5-s2": (1.0, 1.5)}
 ALPHAS = (2.0, 5.0, 10.0, 20.0)

@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
-import sim
-from sim import Scenario
+from covcon import sim
+from covcon.sim import Scenario
 
 from ._vocab import RunStatus
 

@@ -9,7 +9,7 @@ from pathlib import Path
 from pydantic import Field, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from sim import CLUSTER_EXTRA
+from covcon.sim import CLUSTER_EXTRA
 
 __all__ = ["Settings", "is_loopback"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Literal, get_args
 
 if TYPE_CHECKING:
-    from sim import ModelName
+    from covcon.sim import ModelName
 
 __all__ = ["AGENT_MODELS", "ENDED_STATUSES", "LIVE_STATUSES", "RUN_STATUSES", "EndedStatus",
            "LiveStatus", "RunStatus"]

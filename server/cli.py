@@ -18,7 +18,7 @@ from typing import NoReturn
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 from ._vocab import AGENT_MODELS
 
@@ -108,7 +108,7 @@ def _presets(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sim.report import plot_run, write_run
+    from covcon.sim.report import plot_run, write_run
 
     sc = _scenario(args)
     out = Path(args.out)
@@ -130,8 +130,8 @@ def _run(args: argparse.Namespace) -> int:
 def _table2(res, count: int, args: argparse.Namespace, out: Path) -> None:
     """Fig. 6.5 / Table 2: every range variant and the no-search baseline on the same seeds
     (``res`` is the ch6-sim sweep just run: the "no limit" row)."""
-    from sim.report import plot_variants, write_json
-    from sim.table2 import TABLE2_VARIANTS, sweep_table2
+    from covcon.sim.report import plot_variants, write_json
+    from covcon.sim.table2 import TABLE2_VARIANTS, sweep_table2
 
     text, results = sweep_table2(
         range(count), jobs=args.jobs, t_final=args.t_final, done={"no limit": res},
@@ -230,7 +230,7 @@ def _journal(path: Path) -> list[sim.RunRecord]:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from sim.report import plot_grid_sweep, write_grid_sweep, write_json
+    from covcon.sim.report import plot_grid_sweep, write_grid_sweep, write_json
 
     sc = _scenario(args)
     grid = _parse_grid(args.grid or [])
@@ -405,7 +405,7 @@ def _swarm(args: argparse.Namespace) -> int:
         model = args.model or spec.get("model", "single")
         if model not in AGENT_MODELS:
             raise ValueError(f"agent {aid} is a {model}; pass --model")
-        cmd = [sys.executable, "-m", "server.cli", "agent", "--fleet", args.fleet, "--id", aid,
+        cmd = [sys.executable, "-m", "covcon", "agent", "--fleet", args.fleet, "--id", aid,
                "--model", model, "--rate", str(args.rate)]
         for ep in args.connect or []:
             cmd += ["--connect", ep]

@@ -1,9 +1,9 @@
 """Exact outlines of a partition's cells and neutral regions [2.1, 3.3, 4.3, 4.9].
 
 Under every kind agent i's region is W_i = {q in Q : F_i(q) <= G_j(q) for all j != i}, and
-|q - p_i| <= r / 2 where cells are r-limited (SPEC A5), with the upper and lower (weighted)
+|q - p_i| <= r / 2 where cells are r-limited (docs/model.md A5), with the upper and lower (weighted)
 distances F_i(q) = (|q - p_i| + r_i) / w_i and G_j(q) = (|q - p_j| - r_j) / w_j [4.9]
-(SPEC A4). Its pairwise boundaries F_i = G_j are bisectors (voronoi), Apollonius circles of
+(docs/model.md A4). Its pairwise boundaries F_i = G_j are bisectors (voronoi), Apollonius circles of
 ratio w_i / w_j (mw), hyperbola branches |q - p_j| - |q - p_i| = r_i + r_j (gv) and their
 weighted analogues (gmw); W_i is where h_i(q) = max(F_i - min_{j != i} G_j, |q - p_i| - r/2)
 is <= 0.
@@ -45,7 +45,7 @@ NEUTRAL = -1
 FIELD = -2
 """Partner of a vertex on the free area's boundary (the field's edge or an obstacle's)."""
 RANGE = -3
-"""Partner of a vertex on the agent's comm-range circle |q - p_i| = r / 2 (SPEC A5)."""
+"""Partner of a vertex on the agent's comm-range circle |q - p_i| = r / 2 (docs/model.md A5)."""
 _BORDER = -4  # a vertex where a ring leaves the lattice: outside the field, clipped away
 _NEWTON = 8  # iterations of Newton on one pairwise function along a lattice edge
 _BISECT = 56  # bisection steps where several functions compete (2^-56 of a step)

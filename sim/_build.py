@@ -77,7 +77,8 @@ def _gains(spec: AgentSpec, default: GainsSpec) -> Gains:
 
 def _body_overlaps(field: Field, p: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """``(M,)`` index of the first obstacle each body (centre ``p (M, 2)``, ``radius (M,)``
-    m) overlaps, -1 where it is clear (SPEC A12: a body touching an obstacle is a crash)."""
+    m) overlaps, -1 where it is clear (docs/model.md A12: a body touching an obstacle is a
+    crash)."""
     dist, _ = field.obstacle_distances(p)
     hit = dist < radius[None, :]
     return np.where(hit.any(axis=0), np.argmax(hit, axis=0), -1)
@@ -269,7 +270,7 @@ def _whole_steps(name: str, seconds: float, dt: float, minimum: int) -> int:
 
 
 def _with_ranges(params: Params, search_range: float | list[float] | None) -> Params:
-    """The service vehicles' params with the mission's communication range (SPEC A9): it
+    """The service vehicles' params with the mission's communication range (docs/model.md A9): it
     limits their cells as well as the map relay. ``search.comm_range`` (one for all or one
     per vehicle) or ``partition.comm_range``, not two different ones."""
     if search_range is None:

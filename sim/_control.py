@@ -5,7 +5,7 @@ the vehicle model (velocity, acceleration or unicycle (v, w)); the models integr
 
 Two coverage laws for acceleration-commanded models (double integrators, quadrotors, the
 feedback-linearised UGV): the source's, whose gain on (C_i - p_i) is proportional to the
-cell mass M_i [3.11, 4.5, 6.8], and the mass-normalised one of Cortes et al. (2004) (SPEC
+cell mass M_i [3.11, 4.5, 6.8], and the mass-normalised one of Cortes et al. (2004) (docs/model.md
 A11). The single-integrator [4.11] and unicycle [2.21] laws of the source are already
 centroid-proportional, so both laws are the same there.
 """
@@ -82,7 +82,7 @@ def navigation_gradient(p: np.ndarray, C: np.ndarray, owner: np.ndarray, points:
         agent ``owner (P,)``: other agents and the nearest points of obstacles within R_col.
     r_col: collision-set radius R_col, m. k: the exponent of [5.3].
     offset: ``(P,)`` m subtracted from each distance ||p_owner - point|| before [5.6]: body
-        radii, so beta measures the gap between bodies (SPEC A12). Default 0 (points).
+        radii, so beta measures the gap between bodies (docs/model.md A12). Default 0 (points).
 
     Returns ``grad (N, 2)``, ``phi (N,)`` and ``beta (N,)``; the law is u = -alpha grad [5.7].
     The goal C is held fixed while differentiating, as in [5.9].

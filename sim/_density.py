@@ -1,4 +1,4 @@
-"""Priority densities phi(q) >= 0 over the field (SPEC section 1).
+"""Priority densities phi(q) >= 0 over the field (docs/model.md section 1).
 
 Every density can
 - evaluate itself at points (``density(points) -> (M,)``),
@@ -188,8 +188,8 @@ class GaussianMixture:
 
     phi(q) = sum_k w_k c_k exp(-||q - mu_k||^2 / (2 sigma_k^2)) with
     ``normalisation="source"``: c_k = 1 / (sigma_k sqrt(2 pi)), the 1-D factor the source
-    prints (SPEC A1; it only scales H and the masses), or ``"pdf"``: c_k = 1 / (2 pi sigma_k^2),
-    so each peak integrates to w_k over the plane.
+    prints (docs/model.md A1; it only scales H and the masses), or ``"pdf"``:
+    c_k = 1 / (2 pi sigma_k^2), so each peak integrates to w_k over the plane.
 
     Parameters
     ----------
@@ -277,7 +277,7 @@ class GaussianMixture:
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Exact ``(M (C,), int (q - ref) phi (C, 2), int ||q - ref||^2 phi (C,))`` per polygon.
 
-        Edge-wise closed forms with Owen's T (SPEC 9), with a quadrature fallback for
+        Edge-wise closed forms with Owen's T (docs/model.md 9), with a quadrature fallback for
         far-tail cells; ``ref (C, 2)`` is one reference point per polygon.
         """
         n = len(offsets) - 1

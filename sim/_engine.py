@@ -151,7 +151,7 @@ class Params:
     cost: "half" (f = 1/2 ||q - p||^2 [2.3]) or "weighted" (f = alpha_i / h_i ||q - p||^2
     [3.2, 4.8]).
     law: the coverage law of acceleration-commanded agents: "source", proportional to the
-    cell mass [3.11, 4.5, 6.8], or "normalised" (Cortes et al. 2004, SPEC A11; see
+    cell mass [3.11, 4.5, 6.8], or "normalised" (Cortes et al. 2004, docs/model.md A11; see
     :mod:`sim._control`). Single integrators, unicycles and the navigation law are the
     same under both.
     densities: optional per-agent priorities ``(N,)`` (chapter 6: each service vehicle
@@ -1034,7 +1034,7 @@ def _heard_tables(heard: np.ndarray | None, stamp: np.ndarray | None, p: np.ndar
 
 def _gossip(state: SimState, params: Params, p: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray] | None:
-    """The 'heard' reading of a communication range (SPEC A5): every agent keeps the last
+    """The 'heard' reading of a communication range (docs/model.md A5): every agent keeps the last
     position it heard of every other, with the step it is from. At each step the agents
     within range of each other form a graph; in each connected component everyone learns
     everyone's current position and, of the others, the newest any member holds (the

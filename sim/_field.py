@@ -1,9 +1,10 @@
 """The mission area: a convex polygon with optional polygon obstacles removed from it.
 
-Bodies (SPEC A12): an agent of body radius r is a disc, so its centre must keep r from every
-obstacle. :meth:`Field.obstacle_distances` gives the distances a body's clearance is measured
-from and :meth:`Field.free_points` the configuration space of such a body (the free area minus
-the obstacles inflated by r and a margin), where chapter 5's navigation function puts its goal.
+Bodies (docs/model.md A12): an agent of body radius r is a disc, so its centre must keep r
+from every obstacle. :meth:`Field.obstacle_distances` gives the distances a body's clearance is
+measured from and :meth:`Field.free_points` the configuration space of such a body (the free
+area minus the obstacles inflated by r and a margin), where chapter 5's navigation function puts
+its goal.
 """
 
 from __future__ import annotations
@@ -195,7 +196,7 @@ class Field:
                 raise ValueError(
                     f"{what}[{i}] = {pts[i].tolist()} lies inside obstacle {int(ob[i])}")
 
-    # --- bodies and configuration space (SPEC A12) ----------------------------------------
+    # --- bodies and configuration space (docs/model.md A12) ---------------------------------
     @cached_property
     def _obstacle_shapes(self) -> tuple[Polygon, ...]:
         shapes = tuple(Polygon(ob) for ob in self.obstacles)

@@ -344,7 +344,7 @@ def raster_assign(px: np.ndarray, py: np.ndarray, inv_w: np.ndarray, r: np.ndarr
     Pixel q goes to i = argmin_i (|q - p_i| + r_i) / w_i when that upper distance is <= the
     lower distance (|q - p_j| - r_j) / w_j of every other agent j (the guaranteed
     (MW-)Voronoi condition [4.3, 4.9]; with r = 0 it is the (MW-)Voronoi rule [2.1, 3.3]) and
-    |q - p_i|^2 <= clip2[i] (r-limited cells, SPEC A5); otherwise it is neutral. A centre
+    |q - p_i|^2 <= clip2[i] (r-limited cells, docs/model.md A5); otherwise it is neutral. A centre
     exactly tied between agents is labelled with the lowest index and its mass split
     equally between them (so the moments do not depend on the agents' order).
 

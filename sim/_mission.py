@@ -17,17 +17,17 @@ step of ``dt`` at ``t_k`` does, in this order:
    within ``R_r`` of a search vehicle hears the search team's maps; then the maps flood over
    the service vehicles' communication graph (a link when the distance is within both ends'
    ranges; no range: all linked). Every vehicle keeps the newest version it has heard and
-   otherwise its old one (SPEC A8);
+   otherwise its old one (docs/model.md A8);
 3. **cover**: each service vehicle's priority is :func:`sim.search.map_priority` of the
    maps it holds (computed once per version and shared, so agents with the same version share
    one partition in the engine: ``Params.densities``), and the coverage team takes one engine
    step.
 
 The communication range limits both the relay of step 2 and the service vehicles' own
-cells (SPEC A9): one range, the coverage params' (``Params.comm_range``, or each agent's
+cells (docs/model.md A9): one range, the coverage params' (``Params.comm_range``, or each agent's
 ``AgentParams.comm_range``), read every step (:func:`comm_ranges`), so an operator's edit
 of the range changes both. With ``partition.limited = "clip"`` each vehicle's cell is the
-r-limited Voronoi cell V_i cap B(p_i, r_i / 2) of the vehicles it hears (SPEC A5).
+r-limited Voronoi cell V_i cap B(p_i, r_i / 2) of the vehicles it hears (docs/model.md A5).
 
 Metrics per step (besides the engine's): ``H_exact`` (H on the Voronoi of the true positions
 with the true priority: a Gaussian mixture with the kernel sigma at the true targets; also
@@ -158,7 +158,7 @@ def comm_ranges(params: Params) -> np.ndarray | None:
 def exchange_maps(versions: np.ndarray, service: np.ndarray, searchers: np.ndarray,
                   search_version: int, receive_radius: float,
                   comm_range: np.ndarray | float | None) -> np.ndarray:
-    """One map push (SPEC A6.3, A8): the map version each service vehicle holds after it.
+    """One map push (docs/model.md A6.3, A8): the map version each service vehicle holds after it.
 
     ``versions (N,)``: held versions; ``service (N, 2)`` and ``searchers (V, 2)``: positions,
     m. A service vehicle within ``receive_radius`` of a search vehicle hears
@@ -190,7 +190,7 @@ def relay_positions(heard: np.ndarray | None, heard_k: np.ndarray | None,
                     carried: np.ndarray | None, carried_k: np.ndarray | None,
                     service: np.ndarray, searchers: np.ndarray, receive_radius: float, k: int
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One push of positions with the maps ('heard' reading, SPEC A5 / A8): the search team
+    """One push of positions with the maps ('heard' reading, docs/model.md A5 / A8): the search team
     carries where it last heard of each service vehicle, as it carries the maps.
 
     heard ``(N, N, 2)`` / heard_k ``(N, N)``: the service vehicles' tables

@@ -3,9 +3,9 @@
 The law is u_i = -alpha grad phi_i [5.7] with phi_i = gamma_i / (gamma_i^k + beta_i)^(1/k)
 [5.3] (:func:`sim._control.navigation_gradient`). Readings taken here:
 
-- **Bodies** (SPEC A12): distances are measured from the bodies, configuration-space style.
+- **Bodies** (docs/model.md A12): distances are measured from the bodies, configuration-space style.
   The collision set [5.1] and beta_il [5.6] use the gap ||p_i - p_l|| - r_i - r_l to another
-  agent and dist(p_i, O) - r_i to an obstacle (its nearest point; SPEC 5), i.e. the other
+  agent and dist(p_i, O) - r_i to an obstacle (its nearest point; docs/model.md 5), i.e. the other
   bodies and the obstacles inflated by agent i's radius r_i.
 - **Goal**: a navigation function needs its goal in the free space. The goal of [5.4] is the
   centroid C_i, or where C_i lies within r_i + R_col / 4 of an obstacle (the centroid of a

@@ -1,5 +1,5 @@
 """Partition of the field among agents: Voronoi [2.1], MW-Voronoi [3.3], guaranteed Voronoi
-[4.3] and guaranteed MW-Voronoi [4.9] (the definition, SPEC A4), optionally r-limited (A5).
+[4.3] and guaranteed MW-Voronoi [4.9] (the definition, docs/model.md A4), optionally r-limited (A5).
 
 Two implementations share one entry point, :func:`partition`:
 
@@ -107,11 +107,11 @@ def partition(positions: np.ndarray, field: Field, density: Density,
     density: priority phi (``Uniform``, ``GaussianMixture``, ``GridDensity``).
     kind: "voronoi" [2.1]; "mw" [3.3] with d_i = ||q - p_i|| / w_i; "gv" [4.3] with discs
         (p_i, r_i); "gmw" [4.9]: q in W_i iff (||q - p_i|| + r_i) / w_i <= (||q - p_j|| -
-        r_j) / w_j for all j != i (the definition, not the printed boundary; SPEC A4).
+        r_j) / w_j for all j != i (the definition, not the printed boundary; docs/model.md A4).
     weights: ``(N,)`` w_i > 0 for mw / gmw (alpha_i = 1 / w_i^2 in [3.2]; health h_i gives
         w_i = sqrt(h_i) in [4.8]). Default all 1.
     radii: ``(N,)`` r_i >= 0 for gv / gmw (r = v_max * age of the information). Default 0.
-    comm_range: r-limited cells W_i cap B(p_i, r/2) (SPEC A5); points outside every
+    comm_range: r-limited cells W_i cap B(p_i, r/2) (docs/model.md A5); points outside every
         agent's disc are neutral.
     resolution: raster pixels along the longer side. ``None`` uses the exact path where it
         applies (voronoi, no obstacles, no comm_range, Uniform or GaussianMixture) and

@@ -111,12 +111,12 @@ class PeakSpec(_Spec):
 
 
 class DensitySpec(_Spec):
-    """Priority phi: uniform, or a Gaussian mixture [3.14, 3.15] (SPEC 1)."""
+    """Priority phi: uniform, or a Gaussian mixture [3.14, 3.15] (docs/model.md 1)."""
 
     kind: DensityKind = "gaussian"
     peaks: list[PeakSpec] = Field(default_factory=list, max_length=MAX_PEAKS)
     normalisation: Normalisation = Field(
-        "source", description="'source': the 1-D factor 1/(sigma sqrt(2 pi)) (SPEC A1)")
+        "source", description="'source': the 1-D factor 1/(sigma sqrt(2 pi)) (docs/model.md A1)")
 
     @model_validator(mode="after")
     def _peaks(self) -> DensitySpec:
@@ -206,7 +206,8 @@ class ControllerSpec(_Spec):
     law: LawKind = Field(
         "source", description="coverage law of acceleration-commanded agents: 'source', "
         "proportional to the cell mass M_i [3.11, 4.5, 6.8]; 'normalised', k1 g (C_i - p_i) "
-        "- k2 p' (Cortes et al. 2004, SPEC A11). Single integrators and unicycles: the same")
+        "- k2 p' (Cortes et al. 2004, docs/model.md A11). Single integrators and unicycles: "
+        "the same")
     r_col: Positive = Field(0.8, description="collision-set radius R_col, m [5.1]")
     k: Positive = Field(1.0, description="navigation-function exponent k [5.3]")
 
@@ -316,7 +317,7 @@ class SearchSpec(_Spec):
                                      "search vehicles within it, m (A6.3)")
     sigma: Positive = Field(description="kernel spread of the priority [6.9], m")
     normalisation: Normalisation = Field(
-        "source", description="kernel factor: 'source' 1/(sigma sqrt(2 pi)) (SPEC A1)")
+        "source", description="kernel factor: 'source' 1/(sigma sqrt(2 pi)) (docs/model.md A1)")
     comm_range: Positive | Annotated[list[Positive], Field(max_length=MAX_AGENTS)] | None = (
         Field(None, description="service vehicles' communication range for relaying maps, m: "
               "one for all or one per agent (a link needs both ends in range); None: no "
@@ -532,7 +533,7 @@ def load_scenario(source: str | Path | dict) -> Scenario:
 
 
 def _preset_dir() -> Any:
-    return resources.files("sim") / "presets"
+    return resources.files("covcon.sim") / "presets"
 
 
 def list_presets() -> list[str]:

@@ -10,8 +10,8 @@ Pieces
   :class:`sim.GridDensity`.
 - :class:`ProbabilityMaps`: one map ``P(E_xy^l)`` per target, ``p (L, ny, nx)``, real targets
   first, then virtual ones (uniform over the whole terrain, pushing search into unexplored
-  areas, SPEC 6). :func:`bayes_update` applies the Bayes rules of section 6.3.1 to every map
-  at once; :func:`entropy` measures what is left to learn.
+  areas, docs/model.md 6). :func:`bayes_update` applies the Bayes rules of section 6.3.1 to
+  every map at once; :func:`entropy` measures what is left to learn.
 - Search vehicles (constant speed, one turn per decision step among
   ``SearchParams.turn_angles_deg``): :func:`footprint_cells` (cells swept by a segment),
   :func:`path_scores` / :func:`decide` (limited look-ahead DP [6.2] with gain [6.3] and the
@@ -1214,7 +1214,8 @@ def map_priority(maps: ProbabilityMaps, sigma: float,
 
     ``phi(q) = sum_l sum_cells (P(E_cell^l) / A_cell) int_cell phi_k(q, q_c) dq_c`` with the
     Gaussian kernel ``phi_k(q, q_c) = c exp(-||q - q_c||^2 / (2 sigma^2))``:
-    ``normalisation="source"``: ``c = 1 / (sigma sqrt(2 pi))`` as printed in [6.9] (SPEC A1);
+    ``normalisation="source"``: ``c = 1 / (sigma sqrt(2 pi))`` as printed in [6.9]
+    (docs/model.md A1);
     ``"pdf"``: ``c = 1 / (2 pi sigma^2)``, the normalised 2-D kernel.
     ``P / A_cell`` is the piecewise-constant target density that [6.7] discretises ([6.7] as
     printed omits the ``1/A_cell``, which only rescales phi by the cell area); with it a map

@@ -15,7 +15,7 @@ agents). All models share the small interface :class:`VehicleModel`:
                                 command turned into pitch/roll set-points as in [2.16]
 ``qball``       acceleration    Quanser Qball-X4 [3.16] with its PWM mixer [3.17]
 ``ugv_fbl``     acceleration    unicycle [2.14] under the dynamic feedback
-                                linearisation [6.10] (sign corrected, SPEC A6)
+                                linearisation [6.10] (sign corrected, docs/model.md A6)
 ==============  ==============  =========================================================
 
 The coverage laws of the engine produce the planar command (``u (n, 2)``): a velocity in
@@ -1043,7 +1043,7 @@ def fbl_ugv(theta: npt.ArrayLike, xi: npt.ArrayLike, u: npt.ArrayLike,
     ``xi' = u_x cos th + u_y sin th``  and  ``w = (u_y cos th - u_x sin th) / xi``
 
     gives ``p'' = u``. [6.10] prints ``w = (u_x cos th - u_y sin th)/xi``, which does not
-    linearise the model (SPEC A6); we use the derived form.
+    linearise the model (docs/model.md A6); we use the derived form.
 
     Parameters
     ----------

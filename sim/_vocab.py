@@ -63,7 +63,7 @@ CONTROLLER_KINDS: tuple[ControllerKind, ...] = get_args(ControllerKind)
 
 #: the coverage law's gain on (C_i - p_i): the source's, proportional to the cell mass M_i
 #: [3.11, 4.5, 6.8], or "normalised", the centroid-proportional law of Cortes et al. (2004)
-#: (SPEC A11)
+#: (docs/model.md A11)
 LawKind = Literal["source", "normalised"]
 LAW_KINDS: tuple[LawKind, ...] = get_args(LawKind)
 
@@ -79,7 +79,7 @@ COST_CHOICES: tuple[CostChoice, ...] = get_args(CostChoice)
 DensityKind = Literal["uniform", "gaussian"]
 DENSITY_KINDS: tuple[DensityKind, ...] = get_args(DensityKind)
 
-#: Gaussian factor: "source" 1 / (sigma sqrt(2 pi)) as printed (SPEC A1), or the 2-D pdf's
+#: Gaussian factor: "source" 1 / (sigma sqrt(2 pi)) as printed (docs/model.md A1), or the 2-D pdf's
 Normalisation = Literal["source", "pdf"]
 NORMALISATIONS: tuple[Normalisation, ...] = get_args(Normalisation)
 

@@ -4,7 +4,7 @@ pushed to the service vehicles, and those cover with the maps' priority (law [6.
 :func:`build_mission` builds a mission from a scenario with a ``search`` section;
 :func:`mission_step` is one pure step (search, push, cover); :func:`engine_params` and
 :func:`mission_metrics` give what the engine steps with and :data:`MISSION_METRICS`;
-:func:`comm_ranges` the service vehicles' communication ranges (cells and relay, SPEC A9);
+:func:`comm_ranges` the service vehicles' communication ranges (cells and relay, docs/model.md A9);
 :func:`exchange_maps` and, for the 'heard' reading, :func:`relay_positions` one push.
 Whole runs: :class:`sim.MissionRunner` and :func:`sim.simulate`.
 """

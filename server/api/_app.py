@@ -24,8 +24,8 @@ from .routes.meta import version
 
 __all__ = ["create_app"]
 
-#: the console's files: package data of ``web_assets`` (read from the installed package)
-WEB = "web_assets"
+#: the console's files: package data of ``covcon.web_assets`` (read from the installed package)
+WEB = "covcon.web_assets"
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

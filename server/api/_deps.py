@@ -19,7 +19,7 @@ from fastapi import Depends, HTTPException, Request, Response, WebSocketExceptio
 from fastapi.routing import APIRoute
 from starlette.requests import HTTPConnection
 
-import sim
+from covcon import sim
 
 from .._settings import Settings
 from ..runs import Busy, Conflict, FieldError, LiveRun, NotFound, RunManager, SweepManager

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from fastapi import FastAPI
 
-import sim
+from covcon import sim
 
 from ..runs import RunManager, SweepManager
 from ..store import DbLock, Store

@@ -21,7 +21,7 @@ from typing import Any
 
 from fastapi import HTTPException
 
-import sim
+from covcon import sim
 
 from ._errors import invalid
 

@@ -37,7 +37,7 @@ import numpy as np
 import zenoh
 from pydantic import ValidationError
 
-import sim
+from covcon import sim
 
 from .. import _schemas as S
 from .._settings import is_loopback

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 from .. import _schemas as S
 from .._vocab import LIVE_STATUSES

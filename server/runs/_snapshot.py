@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 from .. import _schemas as S
 

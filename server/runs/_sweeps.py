@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 from ..store import Store
 from ._live import Conflict, NotFound, new_id

@@ -27,7 +27,7 @@ import numpy as np
 import zenoh
 from pydantic import ValidationError
 
-import sim
+from covcon import sim
 
 from .._schemas import ZCmd
 from .._vocab import AGENT_MODELS

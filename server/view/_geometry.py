@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 __all__ = ["NEUTRAL", "PALETTE", "RED", "cell_areas", "circles", "colour", "colours",
            "comm_links", "density_raster", "density_texture", "downsample", "fan",

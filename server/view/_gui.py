@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 from ..runs import LiveRun
 from ._edits import Edit, Edits

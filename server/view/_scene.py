@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 from ..runs import LiveRun
 from . import _geometry as geo

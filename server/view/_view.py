@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-import sim
+from covcon import sim
 
 from .._vocab import LIVE_STATUSES
 from ..runs import LiveRun, RunManager

@@ -7,7 +7,7 @@ description: >-
 source: "Section 2.6, Figs. 2.5-2.10, Table 1; laws (2.16), (2.21)"
 choices: |-
   - Field [-1.5, 1.5]^2 m (the source: a convex set; its plots span about this square).
-    Priority as printed (mu1 = (-0.5, 0.4), mu2 = (1, 0), sigma = 0.2, 1-D factor, SPEC A1).
+    Priority as printed (mu1 = (-0.5, 0.4), mu2 = (1, 0), sigma = 0.2, 1-D factor, docs/model.md A1).
     One Voronoi partition of the whole team, cost f = 1/2 ||q - p||^2 (2.3).
   - Table 1: k1 = 10, k2 = 1, k_v = 3, k_w = 6, quadrotor m = 1.4 kg, l = 0.2 m,
     I = 0.03 kg m^2, LQR Q = diag(1, 0.001), R = 0.1 (the sim.Quadrotor defaults); desired

@@ -6,7 +6,7 @@ description: >-
 source: "Section 3.4, scenario 1, Figs. 3.3 and 3.5(a); law (3.11), Lyapunov function (3.12)"
 choices: |-
   - Field [0, 10]^2 m, priority (3.14) with mu = (5, 5), sigma = 0.6 and the source's 1-D
-    factor 1/(sigma sqrt(2 pi)) (SPEC A1), alpha as printed (source). Cost f_i =
+    factor 1/(sigma sqrt(2 pi)) (docs/model.md A1), alpha as printed (source). Cost f_i =
     alpha_i ||q - p_i||^2 (3.2) on the MW-Voronoi partition with w_i = 1/sqrt(alpha_i).
   - Gains (not in the source): k1 = 50, k2 = 3 1/s. Speed limit (not in the source): 2 m/s.
     dt = 0.05 s, t_final = 25 s (max ||p_i - C_i|| < 0.05 m from t = 8.7 s on).

@@ -6,7 +6,7 @@ description: >-
 source: "Section 3.4, scenario 2, Figs. 3.4 and 3.5(b); law (3.11)"
 choices: |-
   - Field [0, 10]^2 m, priority (3.15) with mu1 = (8, 2), mu2 = (2, 8), sigma = 0.6 and the
-    1-D factor (SPEC A1); alpha as scenario 1 (source).
+    1-D factor (docs/model.md A1); alpha as scenario 1 (source).
   - Gains (not in the source): k1 = 50, k2 = 3 1/s, speed limit 2 m/s, dt = 0.05 s,
     t_final = 25 s, as ch3-s1.
   - Start (the source says "from the border" and shows them only in Fig. 3.4): five agents

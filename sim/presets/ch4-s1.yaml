@@ -6,7 +6,7 @@ description: >-
 source: "Section 4.6, scenario 1, Figs. 4.4-4.8; Algorithm 1, law (4.5)"
 choices: |-
   - Field [0, 10]^2 m, priority (4.12) with mu1 = (2, 2), mu2 = (8, 8), sigma = 1 and the
-    1-D factor (SPEC A1), v_max = 2 m/s, cost f = 1/2 ||q - p||^2, guaranteed Voronoi cells
+    1-D factor (docs/model.md A1), v_max = 2 m/s, cost f = 1/2 ||q - p||^2, guaranteed Voronoi cells
     from the information vectors with r = v_max tau (source).
   - Faulty agents: source agents 3 and 5 = ids a3 and a5 = indices 2 and 4 (ids a1..a9
     follow the source's numbering, indices are 0-based), delays 0.5 s and 0.8 s on all

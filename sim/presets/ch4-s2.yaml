@@ -6,10 +6,10 @@ description: >-
 source: "Section 4.6, scenario 2, Figs. 4.9-4.10; Algorithm 2, law (4.11)"
 choices: |-
   - Field [0, 10]^2 m, priority (4.12) with mu1 = (2, 8), mu2 = (8, 2), sigma = 0.6 and the
-    1-D factor (SPEC A1); health h as printed; cost f_i = ||q - p_i||^2 / h_i (4.8) on GMW
-    cells (definition (4.9), SPEC A4) with weights sqrt(h_i); law (4.11).
+    1-D factor (docs/model.md A1); health h as printed; cost f_i = ||q - p_i||^2 / h_i (4.8) on GMW
+    cells (definition (4.9), docs/model.md A4) with weights sqrt(h_i); law (4.11).
   - Faulty agents: source agents 3 and 7 = ids a3 and a7 = indices 2 and 6, delays 0.5 s
-    and 0.25 s (SPEC A3 reads the printed tau_5 as tau_7), all their links, both ways. The
+    and 0.25 s (docs/model.md A3 reads the printed tau_5 as tau_7), all their links, both ways. The
     link between a3 and a7 takes the larger delay, 0.5 s, both ways (not in the source,
     which gives one delay per agent: a link is as late as its slower end).
   - Gains (not in the source): k1 = 1 1/s; speed limit v_max = 2 m/s (as scenario 1).

@@ -6,12 +6,12 @@ description: >-
 source: "Section 5.4, scenario 1, Figs. 5.3-5.6; navigation function (5.3)-(5.9)"
 choices: |-
   - Field [0, 10]^2 m, priority (5.15) with mu = (7.5, 3.5), sigma = 0.6 and the 1-D factor
-    (SPEC A1), R_col = 0.8 m, k = 1, Voronoi cells of the free area, f = ||q - p||^2 (5.2)
+    (docs/model.md A1), R_col = 0.8 m, k = 1, Voronoi cells of the free area, f = ||q - p||^2 (5.2)
     (cost 'weighted' with alpha = h = 1).
   - Obstacle (the source shows "a fixed square obstacle" only in Figs. 5.3-5.4): the square
     [3.8, 5.0] x [5.3, 6.5], on the straight way from the start to the peak. Obstacles enter
-    the collision set by their nearest point (SPEC 5).
-  - Bodies (not in the source, whose agents are points; SPEC A12): radius 0.2 m (R_col / 4),
+    the collision set by their nearest point (docs/model.md 5).
+  - Bodies (not in the source, whose agents are points; docs/model.md A12): radius 0.2 m (R_col / 4),
     and the collision set (5.1) and beta (5.6) measure the gap between bodies,
     ||p_i - p_l|| - r_i - r_l, and from the body to an obstacle, dist - r_i (obstacles and
     the other bodies inflated by r_i, configuration-space style), so beta = 1/2 at a gap of

@@ -6,13 +6,13 @@ description: >-
 source: "Section 5.4, scenario 2, Figs. 5.7-5.9; navigation function (5.3)-(5.9)"
 choices: |-
   - Field [0, 10]^2 m, priority (5.15) with mu = (5, 5), sigma = 0.6 and the 1-D factor
-    (SPEC A1), R_col = 0.8 m, k = 1 (as scenario 1), f = ||q - p||^2.
+    (docs/model.md A1), R_col = 0.8 m, k = 1 (as scenario 1), f = ||q - p||^2.
   - Obstacles (the source shows "two fixed obstacles" only in Figs. 5.7-5.8): unit squares
     centred at (3.6, 6.4) and (6.4, 3.6), their nearest corners 1.27 m from the peak.
   - Start (the source: "random initial positions"): uniform over the free area 0.3 m inside
     the edge, 1 m apart, every body clear of the obstacles (a draw whose body overlaps one
     is drawn again), seed 0.
-  - Bodies of radius 0.2 m measured from (SPEC A12), the goal kept clear of obstacles and
+  - Bodies of radius 0.2 m measured from (docs/model.md A12), the goal kept clear of obstacles and
     bodies, the flow of (5.7) over each step: as ch5-s1, whose choices say why.
   - Gain alpha = 10, speed limit 2 m/s, dt = 0.05 s, t_final = 25 s, raster resolution
     256 pixels (as ch5-s1; none in the source).

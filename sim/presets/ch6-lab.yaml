@@ -8,9 +8,9 @@ source: "Section 6.6, Figs. 6.5-6.6 (experiment); laws 6.8 and 6.10"
 choices: |-
   - From the source: 3 m x 3 m, 100 x 100 cells, 3 targets in 60 cm x 60 cm regions + the
     virtual target, 3 virtual search UAVs at 20 cm/s, horizon 5, actions straight / 15 deg
-    left / 15 deg right, gamma 0.9, eps 0.1, sigma = 20 cm with the 1-D factor (SPEC A1),
+    left / 15 deg right, gamma 0.9, eps 0.1, sigma = 20 cm with the 1-D factor (docs/model.md A1),
     7 virtual double integrators + 3 UGVs (ugv_fbl: the unicycle under the compensator
-    6.10, sign corrected, SPEC A6), search from t = 30 s, maps every 5 s.
+    6.10, sign corrected, docs/model.md A6), search from t = 30 s, maps every 5 s.
   - The three UGVs (ids ugv1..ugv3) are real in the lab (source external); here they are
     simulated so that the preset runs headless. The Zenoh bridge flips them to external.
   - Regions and targets (figure only): [0.3, 1.8, 0.9, 2.4] with the target at (0.6, 2.1),

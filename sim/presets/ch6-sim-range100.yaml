@@ -8,10 +8,10 @@ description: >-
 source: "Section 6.5, Table 2 (row 100 m)"
 choices: |-
   - Everything as ch6-sim; search.comm_range = 100 m for every service vehicle.
-  - The range limits the service vehicles' cooperation itself (SPEC A9: the base case
+  - The range limits the service vehicles' cooperation itself (docs/model.md A9: the base case
     assumes "no limit on communication between neighboring service vehicles") as well as
     the relay of the maps (A6.3, A8). The source does not say how a vehicle builds its cell
-    from the neighbours it hears; the reading taken (SPEC A5, partition.limited = clip) is
+    from the neighbours it hears; the reading taken (docs/model.md A5, partition.limited = clip) is
     the r-limited Voronoi cell of Cortes, Martinez and Bullo (2005), V_i cap B(p_i, 50 m),
     which a vehicle computes exactly from the vehicles within 100 m, under the source's law
     (6.8) with M and C of that cell. The other reading of A5, the Voronoi cell of the

@@ -9,7 +9,7 @@ choices: |-
   - Everything as ch6-sim; ranges (not in the source) spread evenly over [75, 200] m in
     the agents' order: 75, 89, 103, 117, 131, 144, 158, 172, 186, 200 m.
   - Two service UAVs hear each other when both are within range (the shorter range counts;
-    not in the source). As in ch6-sim-range200 the range limits both the cells (SPEC A5 /
+    not in the source). As in ch6-sim-range200 the range limits both the cells (docs/model.md A5 /
     A9, partition.limited = clip: vehicle i's cell is the Voronoi cell of the vehicles it
     hears cut by its own disc B(p_i, r_i / 2)) and the relay of the maps (A6.3, A8).
   - Measured (25 seeds, search from 100 s, as ch6-sim): H / H(no limit) = 5.23, 5.21,

@@ -11,7 +11,7 @@ choices: |-
     virtual target, 3 fixed-wing search UAVs from the south-west corner, 10 service UAVs
     from bases on the border, R_r = 150 m, horizon 5, actions straight / 15 deg left /
     15 deg right, gamma = 0.9, eps = 0.1, sigma = 70 m with the 1-D factor of (6.9)
-    (SPEC A1), a sensor footprint of about one cell (the cells swept in the last step),
+    (docs/model.md A1), a sensor footprint of about one cell (the cells swept in the last step),
     report times 0, 120, 160, 200, 240 s, t_final = 240 s. No limit on the service
     vehicles' communication (Table 2, first row).
   - Targets and regions come from the seed, as in Fig. 6.5's averages: each region a
@@ -34,12 +34,12 @@ choices: |-
     vehicles back to map mass beyond the 5-step horizon. Without it (the pure rolling
     horizon of 6.3.2) the UAVs rarely find the targets in 240 s, because with 15 deg turns
     a vehicle needs 12 steps to turn around.
-  - Search starts at t = 100 s (SPEC A10): the service vehicles first spread on the
+  - Search starts at t = 100 s (docs/model.md A10): the service vehicles first spread on the
     a-priori priority, Fig. 6.4(a) shows the end of that phase at t = 100 s, and "next,
     search UAVs start"; Table 2's times 120-240 s are 20-140 s into the search. Maps
     pushed every 5 s (the lab's period; the simulation says "on a regular basis"); maps
     flood instantly over the service graph within a push; each vehicle keeps the newest
-    version it has heard (SPEC A8).
+    version it has heard (docs/model.md A8).
   - Service UAVs as double integrators (the chapter's model; quadrotor altitude dynamics
     are not simulated): bases at 10 m from the border, (100, 10), (500, 10), (900, 10),
     (990, 300), (990, 700), (900, 990), (500, 990), (100, 990), (10, 700), (10, 300);

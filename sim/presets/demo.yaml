@@ -5,7 +5,7 @@ description: >-
   integrators with their operating costs and its Gaussian peak, starting anywhere in the
   field, under the mass-normalised law, so the team gathers from whole-field starts and
   re-forms within a few seconds wherever an operator drags the peak.
-source: "Section 3.4, scenario 1 (team, alpha, priority (3.14), MW partition (3.3)); law of Cortes et al. (2004) instead of (3.11), SPEC A11"
+source: "Section 3.4, scenario 1 (team, alpha, priority (3.14), MW partition (3.3)); law of Cortes et al. (2004) instead of (3.11), docs/model.md A11"
 choices: |-
   - Everything as ch3-s1 (field, priority, alpha, MW partition, cost alpha_i ||q - p_i||^2,
     speed limit 2 m/s, dt 0.05 s) except:

@@ -7,7 +7,7 @@ source: "Section 3.5.3, scenario 2, Figs. 3.11 and 3.14(b)"
 choices: |-
   - As lab3-1 (team, start at the south-west corner, gains k1 = 10, k2 = 2, k_v = 3, k_w = 6,
     speed limit 0.5 m/s, dt 0.05 s, t_final 25 s); priority (3.14) with mu = (1.2, 0.6),
-    sigma = 0.2 and the source's 1-D factor (SPEC A1).
+    sigma = 0.2 and the source's 1-D factor (docs/model.md A1).
 density:
   kind: gaussian
   peaks:

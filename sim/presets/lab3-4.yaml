@@ -6,7 +6,7 @@ description: >-
 source: "Section 3.5.3, scenario 4, Figs. 3.13 and 3.14(d)"
 choices: |-
   - As lab3-3 (team, alpha order, start, gains k1 = 40, k2 = 2, k_v = 3, k_w = 6, speed
-    limit, dt, t_final); priority (3.15) with the source's 1-D factor (SPEC A1).
+    limit, dt, t_final); priority (3.15) with the source's 1-D factor (docs/model.md A1).
 density:
   kind: gaussian
   peaks:

@@ -10,8 +10,8 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from server._settings import Settings
-from server.api import create_app
+from covcon.server._settings import Settings
+from covcon.server.api import create_app
 
 SMALL = {
     "name": "small",
@@ -60,7 +60,7 @@ def start_server(db: Path, port: int, *flags: str, timeout: float = 60.0
     """A real ``covcon serve`` on ``127.0.0.1:port`` with ``flags``; ``(process, base URL)``
     once it answers (its output, if it dies first, fails the test)."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db", str(db),
+        [sys.executable, "-m", "covcon", "serve", "--port", str(port), "--db", str(db),
          *flags], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"}, cwd=ROOT)
     base = f"http://127.0.0.1:{port}"

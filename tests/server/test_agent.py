@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from server.vehicle import CmdGate
+from covcon.server.vehicle import CmdGate
 
 DT = 0.05  # cmd period, s
 
@@ -94,8 +94,8 @@ def test_the_agents_law_is_the_engines_command(kind, law):
     under the weighted cost."""
     import numpy as np
 
-    import sim
-    from server.vehicle import VirtualAgent
+    from covcon import sim
+    from covcon.server.vehicle import VirtualAgent
 
     sc = sim.parse_scenario({
         "field": {"rectangle": [0, 0, 10, 10]},

@@ -6,7 +6,7 @@ import threading
 import pytest
 from fastapi.testclient import TestClient
 
-from server.api import create_app
+from covcon.server.api import create_app
 
 from .conftest import SMALL, settings, wait_for
 
@@ -310,15 +310,14 @@ def test_extreme_but_valid_values_do_not_break_the_run(client):
 
 
 def test_an_engine_failure_stops_that_run_only(client, monkeypatch):
-    import sim._runner
-
+    import covcon.sim._runner as sim_runner
     rid = make_run(client)["id"]
     other = make_run(client)["id"]
 
     def broken(*a, **k):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(sim._runner, "step", broken)  # the live runner's engine step
+    monkeypatch.setattr(sim_runner, "step", broken)  # the live runner's engine step
     client.post(f"/api/runs/{rid}/start")
     wait_for(lambda: client.get(f"/api/runs/{rid}").json()["status"] == "stopped")
     events = client.get(f"/api/runs/{rid}/events").json()
@@ -371,7 +370,7 @@ def test_a_search_mission_runs_live_like_headless(client):
     the mission's."""
     import numpy as np
 
-    import sim
+    from covcon import sim
 
     sc = sim.load_preset("ch6-lab").with_overrides({"search.start_delay": 1.0})
     body = sc.model_dump(mode="json", by_alias=True)

@@ -141,7 +141,7 @@ def _dismiss(page) -> None:
 def test_console_without_the_3d_view_says_so(tmp_path, browser):
     port = free_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
+        [sys.executable, "-m", "covcon", "serve", "--port", str(port), "--db",
          str(tmp_path / "n.sqlite"), "--no-viser", "--no-zenoh", "--no-default-run"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
     base = f"http://127.0.0.1:{port}"
@@ -194,7 +194,7 @@ def test_with_a_token_the_console_asks_once_and_sends_it(tmp_path, browser, monk
     monkeypatch.setenv("COVCON_READ_TOKEN", "browser-reader-0123456789")
     port = free_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
+        [sys.executable, "-m", "covcon", "serve", "--port", str(port), "--db",
          str(tmp_path / "t.sqlite"), "--no-viser", "--no-zenoh", "--no-default-run"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
     base = f"http://127.0.0.1:{port}"

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from server.cli import main
+from covcon.server.cli import main
 
 SCENARIO = {
     "name": "tiny",
@@ -96,7 +96,7 @@ def test_sweep_in_parallel_processes_matches_serial(scenario_file, tmp_path):
 ])
 def test_bad_input_gets_one_line_and_exit_code_2(argv, message, scenario_file, tmp_path):
     argv = [a.replace("{scenario}", str(scenario_file)) for a in argv]
-    proc = subprocess.run([sys.executable, "-m", "server.cli", *argv], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "covcon", *argv], capture_output=True,
                           text=True, cwd=tmp_path)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
@@ -110,11 +110,11 @@ def test_bad_scenario_file_names_the_field(tmp_path):
     import yaml
 
     path.write_text(yaml.safe_dump(bad))
-    proc = subprocess.run([sys.executable, "-m", "server.cli", "run", str(path), "--out",
+    proc = subprocess.run([sys.executable, "-m", "covcon", "run", str(path), "--out",
                            str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 2 and "agents.0.alpha" in proc.stderr
     path.write_text("field: [unclosed")
-    proc = subprocess.run([sys.executable, "-m", "server.cli", "run", str(path), "--out",
+    proc = subprocess.run([sys.executable, "-m", "covcon", "run", str(path), "--out",
                            str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 2 and "not valid YAML" in proc.stderr
 
@@ -157,7 +157,7 @@ GRID_ARGS = ["--grid", "gains.k1=1,3", "--grid", "partition.kind=voronoi,gv", "-
 
 
 def test_grid_values_are_json_lists_keep_their_commas_bare_words_are_strings():
-    from server.cli import _parse_grid
+    from covcon.server.cli import _parse_grid
 
     assert _parse_grid(["agents.0.p=[1, 2],[3.5, 4]", "partition.kind=gv,gmw",
                         "agents.1.health=0.5, 1", "x=true,null"]) == {
@@ -235,7 +235,7 @@ def test_a_cluster_without_dask_is_one_line_naming_the_extra(scenario_file, tmp_
 
 
 def test_the_sweep_progress_line_has_done_total_failed_and_an_eta():
-    from server.cli import _duration, _SweepProgress
+    from covcon.server.cli import _duration, _SweepProgress
 
     bar = _SweepProgress("sweep tiny")
     assert bar.line(0, 8).endswith("0/8 runs, ETA ?")

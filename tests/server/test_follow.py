@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-import sim
-from server._settings import Settings
-from server.api import create_app
+from covcon import sim
+from covcon.server._settings import Settings
+from covcon.server.api import create_app
 
 from .conftest import free_port, settings, start_server, stop_server, wait_for
 

@@ -7,8 +7,8 @@ import time
 import pytest
 import zenoh
 
-from server.bridge import session_config
-from server.bridge.ros2 import Ros2PoseBridge, decode_pose, encode_pose, topic_key
+from covcon.server.bridge import session_config
+from covcon.server.bridge.ros2 import Ros2PoseBridge, decode_pose, encode_pose, topic_key
 
 from .conftest import free_port, wait_for
 

@@ -8,9 +8,10 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-import sim
-import sim._runner  # the engine step the runner calls: where a test slows or breaks it
-from server.api import create_app
+# the engine step the runner calls: where a test slows or breaks it
+import covcon.sim._runner as sim_runner
+from covcon import sim
+from covcon.server.api import create_app
 
 from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
 
@@ -26,7 +27,7 @@ def slow_engine(monkeypatch):
         time.sleep(STEP_S)
         return real(*args, **kw)
 
-    monkeypatch.setattr(sim._runner, "step", step)  # the runner's engine step
+    monkeypatch.setattr(sim_runner, "step", step)  # the runner's engine step
 
 
 def timed(fn):
@@ -67,7 +68,7 @@ def test_a_command_the_worker_cannot_take_in_5_s_is_503_and_never_runs(tmp_path,
             time.sleep(6.5)  # one step longer than the command timeout
         return real(*args, **kw)
 
-    monkeypatch.setattr(sim._runner, "step", step)  # the runner's engine step
+    monkeypatch.setattr(sim_runner, "step", step)  # the runner's engine step
     with TestClient(create_app(settings(tmp_path))) as c:
         rid = c.post("/api/runs", json={"scenario": SMALL, "speed": 1.0}).json()["id"]
         hang.set()
@@ -133,7 +134,7 @@ def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path):
 
 
 def test_old_ended_runs_leave_memory_and_read_from_the_store(tmp_path, monkeypatch):
-    import server.runs._live as runs_mod
+    import covcon.server.runs._live as runs_mod
 
     monkeypatch.setattr(runs_mod, "KEEP_ENDED", 2)
     with TestClient(create_app(settings(tmp_path))) as c:
@@ -207,7 +208,7 @@ def test_speed_is_set_over_rest_and_recorded(client):
 
 
 def test_rest_the_stream_and_the_store_carry_one_typed_state(client):
-    from server import _schemas as S
+    from covcon.server import _schemas as S
 
     rid = client.post("/api/runs", json={"scenario": SMALL}).json()["id"]
     client.post(f"/api/runs/{rid}/step", json={"steps": 3})

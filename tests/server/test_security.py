@@ -9,8 +9,8 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-import sim
-from server.api import create_app
+from covcon import sim
+from covcon.server.api import create_app
 
 from .conftest import SMALL, free_port, settings
 
@@ -142,7 +142,7 @@ def test_loopback_without_a_token_stays_open(client):
 
 def test_with_a_token_the_3d_view_is_read_only(tmp_path):
     pytest.importorskip("viser")
-    from server.view._edits import Edits
+    from covcon.server.view._edits import Edits
 
     app = create_app(settings(tmp_path, token=TOKEN, viser=True, viser_port=free_port()))
     with TestClient(app) as c:

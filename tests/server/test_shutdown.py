@@ -126,7 +126,7 @@ def test_a_second_server_on_one_database_is_refused(tmp_path):
         rid = httpx.get(base + "/api/runs").json()[0]["id"]
         httpx.post(f"{base}/api/runs/{rid}/start")
         second = subprocess.run(
-            [sys.executable, "-m", "server.cli", "serve", "--port", str(free_port()), "--db",
+            [sys.executable, "-m", "covcon", "serve", "--port", str(free_port()), "--db",
              str(db), "--no-viser", "--no-zenoh"], capture_output=True, text=True, cwd=ROOT,
             timeout=120)
         assert second.returncode == 2
@@ -146,7 +146,7 @@ def test_a_second_server_on_one_database_is_refused(tmp_path):
 
 def test_ctrl_c_on_covcon_sweep_leaves_no_worker(tmp_path):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "sweep", "ch3-s1", "--seeds", "6", "--jobs", "2",
+        [sys.executable, "-m", "covcon", "sweep", "ch3-s1", "--seeds", "6", "--jobs", "2",
          "--t-final", "100000", "--out", str(tmp_path / "out")], cwd=ROOT,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
@@ -168,8 +168,8 @@ def test_sim_sweep_cancel_ends_its_workers(jobs):
     import multiprocessing as mp
     import threading
 
-    import sim
-    from sim._sweep import SweepCancelled, sweep
+    from covcon import sim
+    from covcon.sim._sweep import SweepCancelled, sweep
 
     cancel = threading.Event()
     done: list[int] = []

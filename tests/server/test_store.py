@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server.api import create_app
-from server.store import DatabaseInUse, DbLock, Store
+from covcon.server.api import create_app
+from covcon.server.store import DatabaseInUse, DbLock, Store
 
 from .conftest import SMALL, settings
 

@@ -10,9 +10,9 @@ import pytest
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 
-import sim
-from server._settings import Settings
-from server.api import create_app
+from covcon import sim
+from covcon.server._settings import Settings
+from covcon.server.api import create_app
 
 from .conftest import settings, wait_for
 
@@ -142,7 +142,7 @@ def test_ctrl_c_on_a_local_cluster_sweep_leaves_no_process(tmp_path):
     from .test_shutdown import alive, descendants, workers
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "sweep", "ch3-s1", "--seeds", "4", "--jobs", "2",
+        [sys.executable, "-m", "covcon", "sweep", "ch3-s1", "--seeds", "4", "--jobs", "2",
          "--t-final", "100000", "--cluster", "local", "--out", str(tmp_path / "out")],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server import _schemas as S
-from server.api import create_app
+from covcon.server import _schemas as S
+from covcon.server.api import create_app
 
 from .conftest import SMALL, free_port, settings, wait_for
 
@@ -229,7 +229,7 @@ def test_search_layers_follow_the_chapter_6_snapshot(app):
 def test_a_live_chapter_6_mission_draws_its_search_vehicles_and_maps(app):
     """A real ch6-lab run (search from t = 1 s): the view draws its three search vehicles,
     their look-ahead paths and the maps, and the map layer changes as the search senses."""
-    import sim
+    from covcon import sim
 
     client, view = app
     # the search UAVs start inside the uncertainty regions, so their reports reshape them

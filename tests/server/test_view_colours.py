@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server.api import create_app
-from server.view import _geometry as geo
+from covcon.server.api import create_app
+from covcon.server.view import _geometry as geo
 
 from .conftest import free_port, settings, wait_for
 from .test_browser import _dismiss, chromium

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-import sim
-from server.view import _geometry as geo
+from covcon import sim
+from covcon.server.view import _geometry as geo
 
 
 def test_colours_are_the_consoles_and_stable_per_agent_index():

@@ -10,11 +10,11 @@ from typing import Any
 
 import pytest
 
-import sim
-from server import _schemas as S
-from server import _vocab as V
-from server.cli import _build_parser
-from server.vehicle import AGENT_MODELS
+from covcon import sim
+from covcon.server import _schemas as S
+from covcon.server import _vocab as V
+from covcon.server.cli import _build_parser
+from covcon.server.vehicle import AGENT_MODELS
 
 
 def _choices(command: str, option: str) -> tuple[str, ...]:
@@ -61,8 +61,8 @@ class _Gui:
 
 
 def test_view_dropdowns_are_the_vocabularies():
-    from server.view._edits import Edits
-    from server.view._gui import Panel
+    from covcon.server.view._edits import Edits
+    from covcon.server.view._gui import Panel
 
     gui = _Gui()
     server = type("Server", (), {"gui": gui})()

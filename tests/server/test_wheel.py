@@ -5,8 +5,9 @@ The wheel is built from a copy of the sources (so the checkout gets no build/ or
 without network (``--no-build-isolation``: setuptools comes from the test environment) and
 installed with ``--no-deps`` into a fresh venv that reuses this environment's dependencies
 through a ``.pth`` line (a plain path: this environment's own ``.pth`` files, among them an
-editable install's finder, are not run there), so the installed copy is the only ``sim`` /
-``server`` / ``web_assets`` it can import.
+editable install's finder, are not run there), so the installed copy is the only ``covcon`` it
+can import. The wheel installs that one top-level name and nothing else (no ``sim``,
+``server``, ``bench`` or ``web_assets`` in site-packages).
 """
 
 import json
@@ -25,7 +26,7 @@ import pytest
 
 from .conftest import ROOT, free_port, wait_for
 
-SOURCES = ("pyproject.toml", "README.md", "sim", "server", "bench", "web_assets")
+SOURCES = ("pyproject.toml", "README.md", "covcon", "sim", "server", "bench", "web_assets")
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +39,7 @@ def installed(tmp_path_factory) -> Path:
     for name in SOURCES:
         path = ROOT / name
         if path.is_dir():
-            shutil.copytree(path, src / name, ignore=skip)
+            shutil.copytree(path, src / name, ignore=skip, symlinks=True)  # covcon/ links
         else:
             shutil.copy2(path, src / name)
     dist = tmp / "dist"
@@ -46,8 +47,11 @@ def installed(tmp_path_factory) -> Path:
          "-w", str(dist), str(src)])
     wheel = next(dist.glob("covcon-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
-    assert {"web_assets/index.html", "web_assets/console.js", "web_assets/console.css",
-            "sim/presets/ch3-s1.yaml"} <= set(names), names
+    assert {"covcon/web_assets/index.html", "covcon/web_assets/console.js",
+            "covcon/web_assets/console.css", "covcon/sim/presets/ch3-s1.yaml",
+            "covcon/sim/py.typed"} <= set(names), names
+    top = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
+    assert top == {"covcon"}, top  # one import namespace, no bench / tests / scripts
 
     venv = tmp / "venv"
     _ok([getattr(sys, "_base_executable", sys.executable), "-m", "venv", "--without-pip",
@@ -60,9 +64,16 @@ def installed(tmp_path_factory) -> Path:
                              capture_output=True, text=True, check=True).stdout.strip()
     deps = [*site.getsitepackages(), sysconfig.get_paths()["purelib"]]
     Path(purelib, "_covcon_test_deps.pth").write_text("\n".join(dict.fromkeys(deps)) + "\n")
-    where = _ok([str(py), "-c", "import server, sim, web_assets; print(server.__file__); "
-                 "print(sim.__file__); print(web_assets.__file__)"], cwd=tmp).splitlines()
+    where = _ok([str(py), "-c", "import covcon.server, covcon.sim, covcon.web_assets as w; "
+                 "print(covcon.server.__file__); print(covcon.sim.__file__); print(w.__file__)"],
+                cwd=tmp).splitlines()
     assert all(w.startswith(purelib) for w in where), where  # the installed copy, not ours
+    assert sorted(p.name for p in Path(purelib).iterdir()
+                  if not p.name.endswith((".dist-info", ".pth")) and p.name != "__pycache__"
+                  ) == ["covcon"]
+    generic = _ok([str(py), "-c", "import importlib.util as u; print([n for n in "
+                   "('sim', 'server', 'bench', 'web_assets') if u.find_spec(n)])"], cwd=tmp)
+    assert generic.strip() == "[]", generic
     return venv / "bin"
 
 

@@ -17,10 +17,10 @@ import pytest
 import zenoh
 from fastapi.testclient import TestClient
 
-import sim
-from server._schemas import ZAgentState, ZCmd, ZScenario, ZWorld
-from server.api import create_app
-from server.bridge import session_config
+from covcon import sim
+from covcon.server._schemas import ZAgentState, ZCmd, ZScenario, ZWorld
+from covcon.server.api import create_app
+from covcon.server.bridge import session_config
 
 from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
 
@@ -83,7 +83,7 @@ class Collector:
 
 def vehicle(endpoint, fleet, aid, *extra):
     return subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "agent", "--fleet", fleet, "--id", aid,
+        [sys.executable, "-m", "covcon", "agent", "--fleet", fleet, "--id", aid,
          "--connect", endpoint, *extra], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
@@ -321,7 +321,7 @@ def test_20_distributed_agents_match_the_central_engine(server):
     rid = make_run(base, "d20", external=[a["id"] for a in D20["agents"]], scenario=D20,
                    start=False)
     swarm = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "swarm", "--fleet", "d20", "--count", "20",
+        [sys.executable, "-m", "covcon", "swarm", "--fleet", "d20", "--count", "20",
          "--distributed", "--connect", endpoint, "--rate", "10"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
@@ -356,8 +356,8 @@ def test_20_distributed_agents_match_the_central_engine(server):
 def test_a_lab_ugv_drives_in_a_chapter_6_mission_and_the_maps_are_published(server, zs):
     """ch6-lab with its UGV ugv1 external: the vehicle's pose drives it, it gets track cmds,
     and covcon/<fleet>/maps carries the probability maps as the search senses."""
-    import sim
-    from server._schemas import ZMaps
+    from covcon import sim
+    from covcon.server._schemas import ZMaps
 
     base, _ = server
     # the search UAVs start inside the uncertainty regions: their reports reshape the maps
@@ -599,7 +599,7 @@ def test_shutdown_sends_the_hold_burst_before_the_session_closes(tmp_path):
 
 
 def test_the_zenoh_key_space_doc_is_generated_from_the_models():
-    from server.bridge.doc import DOC, render
+    from covcon.server.bridge.doc import DOC, render
 
     from .conftest import ROOT
 

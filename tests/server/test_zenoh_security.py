@@ -21,10 +21,10 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from fastapi.testclient import TestClient
 
-from server.api import create_app
-from server.bridge import endpoint_is_local, require_secure, session_config
-from server.cli import main
-from server.vehicle import VirtualAgent
+from covcon.server.api import create_app
+from covcon.server.bridge import endpoint_is_local, require_secure, session_config
+from covcon.server.cli import main
+from covcon.server.vehicle import VirtualAgent
 
 from .conftest import ROOT, SMALL, free_port, settings, wait_for
 

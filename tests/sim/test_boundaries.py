@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import shapely
 
-import sim
-from sim import Field, GaussianMixture, Uniform, partition
+from covcon import sim
+from covcon.sim import Field, GaussianMixture, Uniform, partition
 
 FIELD, NEUTRAL, RANGE = sim.Boundaries.FIELD, sim.Boundaries.NEUTRAL, sim.Boundaries.RANGE
 
@@ -20,7 +20,7 @@ TOL = 1e-6 * SIZE  # the issue's bound: 1e-6 of the field size
 
 
 def rule_values(cells, q):
-    """F_i and G_j of every agent at points ``q (M, 2)``, straight from [4.9] (SPEC A4)."""
+    """F_i and G_j of every agent at points ``q (M, 2)``, straight from [4.9] (docs/model.md A4)."""
     d = np.hypot(q[:, None, 0] - cells.positions[:, 0], q[:, None, 1] - cells.positions[:, 1])
     return (d + cells.radii) / cells.weights, (d - cells.radii) / cells.weights, d
 
@@ -118,7 +118,7 @@ def test_a_light_agent_inside_a_heavy_ones_cell_is_an_apollonius_circle():
     cells = partition(p, SQUARE, Uniform(), kind="mw", weights=w, resolution=256)
     b = cells.boundaries()
     check_vertices(cells, b, SQUARE)
-    # agent 1's cell is the disc [SPEC 9] of centre (w0^2 p1 - w1^2 p0) / (w0^2 - w1^2)
+    # agent 1's cell is the disc [docs/model.md 9] of centre (w0^2 p1 - w1^2 p0) / (w0^2 - w1^2)
     centre = (w[0] ** 2 * p[1] - w[1] ** 2 * p[0]) / (w[0] ** 2 - w[1] ** 2)
     radius = w[0] * w[1] * np.hypot(*(p[1] - p[0])) / (w[0] ** 2 - w[1] ** 2)
     (disc,) = [ring for ring, o in zip(b.rings, b.owner, strict=True) if o == 1]

@@ -11,7 +11,7 @@ import functools
 import numpy as np
 import pytest
 
-import sim
+from covcon import sim
 
 from .test_field import body_contacts
 
@@ -254,7 +254,7 @@ def _corner_starts(seed: int) -> sim.Scenario:
             "min_separation": 0.8}), "seed": seed})
 
 
-# ch5-s2's seeds whose bodies touched an obstacle before bodies were measured from (SPEC
+# ch5-s2's seeds whose bodies touched an obstacle before bodies were measured from (docs/model.md
 # A12: all at the start, drawn within 0.2 m of an obstacle), and ch5-s1 from corner starts.
 # Seeds 0-99 of both, full length: see the README's table of claims.
 @pytest.mark.parametrize(("name", "seed"), [("ch5-s2", s) for s in (3, 9, 15, 18, 19, 24, 30,

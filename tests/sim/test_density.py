@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim import Field, GaussianMixture, GridDensity, RasterGrid, Uniform
+from covcon.sim import Field, GaussianMixture, GridDensity, RasterGrid, Uniform
 
 
 def _brute_pixel(density, grid, iy, ix, k=84):

@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import sim
-from sim import AgentParams, Gains, Inputs, Params, Pose, initial_state, observe, step
+from covcon import sim
+from covcon.sim import AgentParams, Gains, Inputs, Params, Pose, initial_state, observe, step
 
 FIELD = sim.Field.rectangle(0, 0, 10, 10)
 MIX = sim.GaussianMixture([(2, 2), (8, 8)], sigma=1.0)

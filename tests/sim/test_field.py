@@ -4,8 +4,8 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import sim
-from sim import Field
+from covcon import sim
+from covcon.sim import Field
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
@@ -69,7 +69,7 @@ def test_validate_positions_names_the_agent():
         f.validate_positions(np.array([[3, 3]]))
 
 
-# --- bodies and configuration space (SPEC A12) ------------------------------------------------
+# --- bodies and configuration space (docs/model.md A12) -----------------------------------------
 
 SQUARE = [(4, 4), (6, 4), (6, 6), (4, 6)]
 
@@ -107,7 +107,7 @@ def test_free_points_stay_inside_the_field():
     assert f.obstacle_distances(out)[0].min() >= 0.5 * (1 - 3.1e-4)
 
 
-# --- the navigation law keeps bodies clear (chapter 5, SPEC A12) --------------------------------
+# --- the navigation law keeps bodies clear (chapter 5, docs/model.md A12) -------------------------
 
 def body_contacts(r) -> tuple[float, float]:
     """The smallest body-obstacle clearance and body-body gap over a run, m (from the

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
 from scipy.special import erf, ndtr
 
-from sim._gauss import gaussian_polygon_moments, polygon_moments_quadrature
+from covcon.sim._gauss import gaussian_polygon_moments, polygon_moments_quadrature
 
 
 def _pack(polys):

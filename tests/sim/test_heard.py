@@ -1,4 +1,4 @@
-"""The 'heard' reading of a communication range (``Params.limited = "heard"``, SPEC A5):
+"""The 'heard' reading of a communication range (``Params.limited = "heard"``, docs/model.md A5):
 every agent keeps the last position it heard of every other; agents in range of each other
 (directly or over a chain) share what they know, newest first."""
 
@@ -9,8 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import sim
-from sim import AgentParams, Gains, Params, initial_state, observe, step
+from covcon import sim
+from covcon.sim import AgentParams, Gains, Params, initial_state, observe, step
 
 FIELD = sim.Field.rectangle(0, 0, 20, 10)
 MIX = sim.GaussianMixture([(4, 5), (16, 5)], sigma=2.0)

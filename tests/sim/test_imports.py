@@ -3,7 +3,7 @@ import pathlib
 import subprocess
 import sys
 
-FORBIDDEN = {"server", "fastapi", "viser", "zenoh", "uvicorn", "starlette"}
+FORBIDDEN = {"covcon.server", "fastapi", "viser", "zenoh", "uvicorn", "starlette"}
 SIM = pathlib.Path(__file__).resolve().parents[2] / "sim"
 
 
@@ -17,12 +17,17 @@ def test_sim_source_imports_no_server_side_package():
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names = [node.module]
             for name in names:
-                assert name.split(".")[0] not in FORBIDDEN, f"{path.name} imports {name}"
+                assert not _forbidden(name), f"{path.name} imports {name}"
+
+
+def _forbidden(module: str) -> bool:
+    return any(module == f or module.startswith(f + ".") for f in FORBIDDEN)
 
 
 def test_importing_sim_loads_no_server_side_module():
-    code = ("import sys, sim; bad = sorted(m for m in sys.modules if m.split('.')[0] in "
-            f"{sorted(FORBIDDEN)!r}); print(bad); sys.exit(1 if bad else 0)")
+    code = ("import sys, covcon.sim; bad = sorted(m for m in sys.modules if any(m == f or "
+            f"m.startswith(f + '.') for f in {sorted(FORBIDDEN)!r})); print(bad); "
+            "sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
 
@@ -38,11 +43,11 @@ def _sim_imports(tree: ast.Module) -> set[str]:
                 out.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             parts = node.module.split(".")
-            if parts[0] == "sim" and len(parts) > 1:
-                out.add(parts[1])
+            if parts[:2] == ["covcon", "sim"] and len(parts) > 2:
+                out.add(parts[2])
         elif isinstance(node, ast.Import):
-            out.update(a.name.split(".")[1] for a in node.names
-                       if a.name.startswith("sim."))
+            out.update(a.name.split(".")[2] for a in node.names
+                       if a.name.startswith("covcon.sim."))
     return out
 
 
@@ -91,13 +96,14 @@ def test_sim_modules_import_sim_modules_at_the_top_only():
 
 
 def test_importing_sim_leaves_out_matplotlib_and_the_report():
-    code = ("import sys, sim; bad = sorted(m for m in sys.modules if m.split('.')[0] == "
-            "'matplotlib' or m == 'sim._report'); print(bad); sys.exit(1 if bad else 0)")
+    code = ("import sys, covcon.sim; bad = sorted(m for m in sys.modules if m.split('.')[0] == "
+            "'matplotlib' or m == 'covcon.sim._report'); print(bad); sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
 
 
-PUBLIC = ["sim", "sim.mission", "sim.search", "sim.table2", "sim.report"]
+PUBLIC = ["covcon.sim", "covcon.sim.mission", "covcon.sim.search", "covcon.sim.table2",
+          "covcon.sim.report"]
 
 
 def test_public_modules_export_what_they_list():
@@ -112,12 +118,8 @@ def test_public_modules_export_what_they_list():
 
 
 def test_what_the_server_and_bench_use_is_public():
-    import sim
-    import sim.mission
-    import sim.report
-    import sim.search
-    import sim.table2
-
+    from covcon import sim
+    from covcon.sim import mission, report, search, table2  # noqa: F401  (loads sim.x)
     wanted = {
         sim: ["apply_event", "build_density", "field_coverage", "parse_scenario_text",
               "DensitySpec", "sweep", "SweepCancelled", "SweepResult", "make_runner",

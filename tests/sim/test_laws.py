@@ -1,5 +1,5 @@
 """The two coverage laws: the source's (proportional to the cell mass [3.11, 4.5, 6.8]) and
-the mass-normalised one of Cortes et al. (2004) (``controller.law: normalised``, SPEC A11).
+the mass-normalised one of Cortes et al. (2004) (``controller.law: normalised``, docs/model.md A11).
 
 Convergence to the CMWV is measured as in tests/sim/test_claims.py: the largest
 ||p_i - C_i|| at the end of the run against 0.5 % of the field's side.
@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import sim
+from covcon import sim
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
 

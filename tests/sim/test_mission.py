@@ -7,10 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import sim
-from sim import GaussianMixture, mission
-from sim.mission import build_mission, exchange_maps, mission_step, relay_positions
-from sim.table2 import table2
+from covcon import sim
+from covcon.sim import GaussianMixture, mission
+from covcon.sim.mission import build_mission, exchange_maps, mission_step, relay_positions
+from covcon.sim.table2 import table2
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
@@ -236,7 +236,7 @@ def test_table2_formats_rows_and_gain():
                           "(1.20)", "1.00", "(1.08)"]
 
 
-# --- communication range: cells and relay (SPEC A5, A9) and the timeline (A10) -------------------
+# --- communication range: cells and relay (docs/model.md A5, A9) and the timeline (A10) ----------
 
 def test_search_starts_after_the_a_priori_spreading():
     mp, _, _ = build_mission(sim.load_preset("ch6-sim"), 0)

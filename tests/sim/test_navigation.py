@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-import sim
-from sim._navigation import navigation_goal
+from covcon import sim
+from covcon.sim._navigation import navigation_goal
 
 
 def _goal_on_all_pairs(field: sim.Field, centroid: np.ndarray, p: np.ndarray,

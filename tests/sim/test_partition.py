@@ -7,8 +7,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-import sim
-from sim import Field, GaussianMixture, GridDensity, RasterGrid, Uniform, partition
+from covcon import sim
+from covcon.sim import Field, GaussianMixture, GridDensity, RasterGrid, Uniform, partition
 
 SQUARE = Field.rectangle(0.0, 0.0, 1.0, 1.0)
 MIX = GaussianMixture([(0.25, 0.3), (0.8, 0.7), (0.4, 0.85)], sigma=0.15)
@@ -276,7 +276,7 @@ def test_exact_cells_match_an_independent_geometry_library():
 
 
 def test_exact_moments_match_high_order_quadrature():
-    from sim._gauss import polygon_moments_quadrature
+    from covcon.sim._gauss import polygon_moments_quadrature
 
     rng = np.random.default_rng(5)
     p = rng.random((40, 2))
@@ -293,7 +293,7 @@ def test_exact_moments_match_high_order_quadrature():
 
 
 def test_lloyd_reaches_the_hexagon_bound():
-    """p <- C (Lloyd) with uniform density: H / H_hex <= 1.03 at n = 100 (SPEC 9)."""
+    """p <- C (Lloyd) with uniform density: H / H_hex <= 1.03 at n = 100 (docs/model.md 9)."""
     n = 100
     p = np.random.default_rng(0).random((n, 2))
     for _ in range(300):
@@ -409,7 +409,7 @@ def test_comm_range_limits_cells_to_half_range_discs():
 
 
 def test_mw_cell_is_the_apollonian_disc():
-    """Against a heavier agent, the lighter one's cell is the SPEC 9 disc."""
+    """Against a heavier agent, the lighter one's cell is the docs/model.md 9 disc."""
     p = np.array([[0.4, 0.5], [0.6, 0.5]])
     w = np.array([1.0, 2.0])
     c = partition(p, SQUARE, Uniform(), kind="mw", weights=w, resolution=1024)
@@ -504,7 +504,7 @@ def test_team_cells_give_the_true_positions_cost(p, kind, seed, res, obstacles):
     true positions (each within its disc, some on the rim, the rest exact) as
     coverage_cost to rounding; when a true position leaves its disc or the cost
     coefficients are not 1 / w^2, no cost (the engine then uses coverage_cost)."""
-    from sim._partition import team_cells
+    from covcon.sim._partition import team_cells
 
     rng = np.random.default_rng(seed)
     field, p = _field_for(p, obstacles)

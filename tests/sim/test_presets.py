@@ -10,12 +10,12 @@ import typing
 import numpy as np
 import pytest
 
-import sim
-from sim import ScenarioError, parse_scenario
+from covcon import sim
+from covcon.sim import ScenarioError, parse_scenario
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
 
-#: One preset per scenario of SPEC section 7, chapters 2-5 (plus baselines / variants).
+#: One preset per scenario of docs/model.md section 7, chapters 2-5 (plus baselines / variants).
 EXPECTED = {
     "ch2-uav-ugv", "ch3-s1", "ch3-s2", "ch3-mc50", "lab3-1", "lab3-2", "lab3-3", "lab3-4",
     "lab3-all", "ch4-s1", "ch4-s1-conventional", "ch4-s2", "ch4-s2-conventional",
@@ -87,7 +87,7 @@ def test_faulty_agents_follow_the_source_numbering():
 def test_choices_say_which_values_are_not_in_the_source():
     """The values issue 15 found unrecorded, each stated as a choice where it is set."""
     ch6 = sim.load_preset("ch6-sim")
-    assert ch6.search.start_delay == 100.0 and "t = 100 s (SPEC A10)" in ch6.choices
+    assert ch6.search.start_delay == 100.0 and "t = 100 s (docs/model.md A10)" in ch6.choices
     for said in ("lambda = 0.9", "survival 1", "ignore_localised", "terminal_orbit"):
         assert said in ch6.choices, said
     assert (ch6.search.discount, ch6.search.survival) == (0.9, 1.0)
@@ -95,9 +95,9 @@ def test_choices_say_which_values_are_not_in_the_source():
         assert "the larger delay" in " ".join(sim.load_preset(name).choices.split()), name
     for name in ("ch6-sim-range200", "ch6-sim-range100", "ch6-sim-range75", "ch6-sim-rangehet"):
         sc = sim.load_preset(name)
-        assert sc.partition.limited == "clip" and "SPEC A5" in sc.choices, name
+        assert sc.partition.limited == "clip" and "docs/model.md A5" in sc.choices, name
     for name in ("ch5-s1", "ch5-s2"):
-        assert "SPEC A12" in sim.load_preset(name).choices
+        assert "docs/model.md A12" in sim.load_preset(name).choices
 
 
 def test_random_starts_keep_bodies_clear_of_obstacles():
@@ -241,7 +241,7 @@ def test_scenario_specs_use_the_engine_vocabularies(spec, field, values):
 
 
 def test_each_vocabulary_is_what_the_engine_accepts():
-    from sim._vehicles import MODEL_TYPES
+    from covcon.sim._vehicles import MODEL_TYPES
 
     assert tuple(MODEL_TYPES) == sim.MODEL_NAMES
     assert {sim.make_model(m).name for m in sim.MODEL_NAMES} == set(sim.MODEL_NAMES)

@@ -14,8 +14,8 @@ SCRIPT = textwrap.dedent("""
     import numpy as np
 
     matplotlib.use("svg")  # the caller's backend: the report must leave it alone
-    import sim
-    import sim.report as report
+    from covcon import sim
+    import covcon.sim.report as report
 
     out = Path(sys.argv[1])
     sc = {"field": {"rectangle": [0, 0, 4, 4]}, "dt": 0.1,

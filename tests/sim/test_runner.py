@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import sim
+from covcon import sim
 
 pytestmark = pytest.mark.usefixtures("one_numba_thread")
 

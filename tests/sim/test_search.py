@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from scipy.integrate import dblquad
 
-import sim._search as search
-from sim import GridDensity
-from sim._search import (
+import covcon.sim._search as search
+from covcon.sim import GridDensity
+from covcon.sim._search import (
     MapGrid,
     ProbabilityMaps,
     SearchParams,

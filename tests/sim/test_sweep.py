@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-import sim
+from covcon import sim
 
 TINY = {
     "name": "tiny",
@@ -156,7 +156,7 @@ def test_cancel_stops_a_grid_sweep(tiny):
 def test_grid_sweep_files(serial, tmp_path):
     import csv
 
-    from sim.report import plot_grid_sweep, write_grid_sweep
+    from covcon.sim.report import plot_grid_sweep, write_grid_sweep
 
     write_grid_sweep(serial, tmp_path)
     rows = json.loads((tmp_path / "summaries.json").read_text())
@@ -193,7 +193,7 @@ def test_a_cluster_without_dask_names_the_extra(tiny, monkeypatch):
 POOL_PARENT = """
 import multiprocessing as mp, os, time
 from concurrent.futures import ProcessPoolExecutor
-import sim
+from covcon import sim
 if __name__ == "__main__":
     pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
                                initializer=sim.init_worker)

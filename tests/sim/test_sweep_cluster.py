@@ -10,7 +10,7 @@ import distributed
 import numpy as np
 import pytest
 
-import sim
+from covcon import sim
 
 from .test_sweep import GRID, TINY
 

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from sim._vehicles import (
+from covcon.sim._vehicles import (
     FBLUGV,
     MODEL_TYPES,
     DoubleIntegrator,
@@ -372,7 +372,7 @@ def test_unicycle_limits_and_dynamics_lag() -> None:
 
 
 # ---------------------------------------------------------------------------------------
-# UGV by dynamic feedback linearisation [6.10] (SPEC A6)
+# UGV by dynamic feedback linearisation [6.10] (docs/model.md A6)
 # ---------------------------------------------------------------------------------------
 @SETTINGS
 @given(

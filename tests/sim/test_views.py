@@ -4,8 +4,8 @@ view, and the engine's one-pass path against its per-view reference: equal to th
 import numpy as np
 import pytest
 
-import sim
-from sim import Field, GaussianMixture, Uniform, partition, view_cells
+from covcon import sim
+from covcon.sim import Field, GaussianMixture, Uniform, partition, view_cells
 
 SQUARE = Field.rectangle(0.0, 0.0, 1.0, 1.0)
 MIX = GaussianMixture([(0.25, 0.3), (0.8, 0.7), (0.4, 0.85)], sigma=0.15)
@@ -79,7 +79,7 @@ def test_one_pass_equals_one_focused_partition_per_view(kind, lattice):
 @pytest.mark.parametrize("kind", KINDS)
 def test_one_pass_over_the_threads_equals_the_per_view_path(kind, monkeypatch):
     """The threaded kernel (each view in one thread) gives the same bits as the serial one."""
-    from sim import _partition
+    from covcon.sim import _partition
     monkeypatch.setattr(_partition, "PARALLEL_VIEWS", 1)
     rng = np.random.default_rng(100 + KINDS.index(kind))
     for trial in range(6):
@@ -239,7 +239,7 @@ def test_engine_one_pass_with_stale_external_poses(kind, neighbours):
 def test_view_groups_come_in_the_order_of_np_unique():
     """The engine groups agents by their keys as rows of bytes: the same groups, in the same
     order (which decides the team's partition and the sums), as np.unique(axis=0)."""
-    from sim._engine import _byte_rows, _row_groups
+    from covcon.sim._engine import _byte_rows, _row_groups
 
     rng = np.random.default_rng(0)
     for trial in range(50):

@@ -15,7 +15,7 @@ from fastapi import APIRouter, HTTPException, Query, WebSocket
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from starlette.websockets import WebSocketDisconnect
 
-import sim
+from covcon import sim
 
 from ... import _schemas as S
 from ...runs import Conflict, NotFound

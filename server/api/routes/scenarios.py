@@ -8,7 +8,7 @@ from typing import Any
 
 from fastapi import APIRouter, HTTPException
 
-import sim
+from covcon import sim
 
 from ... import _schemas as S
 from ...runs import new_id
