@@ -35,9 +35,10 @@ def _demo(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     p = rng.uniform(0.5, 9.5, size=(args.n, 2))
     kw: dict = {}
-    if args.kind in ("mw", "gmw"):
+    traits = sim.partition_traits(args.kind)
+    if traits.weighted:
         kw["weights"] = rng.uniform(0.6, 1.4, size=args.n)
-    if args.kind in ("gv", "gmw"):
+    if traits.guaranteed:
         kw["radii"] = np.full(args.n, args.radius)
     t0 = time.perf_counter()
     cells = sim.partition(p, field, density, kind=args.kind, resolution=args.resolution, **kw)

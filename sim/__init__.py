@@ -11,7 +11,9 @@ The public API is what this package exports; everything in ``sim._*`` is private
   :func:`field_coverage`, polygon moments (:func:`gaussian_polygon_moments`,
   :func:`polygon_moments_quadrature`).
 - **Vocabularies**: each a ``Literal`` with the tuple of its values (:data:`ModelName` /
-  :data:`MODEL_NAMES`, :data:`PartitionKind` / :data:`PARTITION_KINDS`, ...).
+  :data:`MODEL_NAMES`, :data:`PartitionKind` / :data:`PARTITION_KINDS`, ...); the partition
+  kinds with their traits (:data:`PARTITIONS`, :class:`PartitionTraits`,
+  :func:`partition_traits`, :func:`partition_kinds`).
 - **Scenarios**: :class:`Scenario` and its specs, :func:`parse_scenario`,
   :func:`parse_scenario_text`, :func:`load_scenario`, presets; building the engine from
   them (:func:`build`, :func:`build_field`, :func:`build_density`, :func:`apply_event`).
@@ -110,6 +112,7 @@ from ._vocab import (
     MODES,
     NORMALISATIONS,
     PARTITION_KINDS,
+    PARTITIONS,
     PLACEMENT_KINDS,
     SCENARIO_FORMATS,
     AgentSource,
@@ -126,8 +129,11 @@ from ._vocab import (
     ModelName,
     Normalisation,
     PartitionKind,
+    PartitionTraits,
     PlacementKind,
     ScenarioFormat,
+    partition_kinds,
+    partition_traits,
 )
 
 __all__ = [
@@ -148,6 +154,7 @@ __all__ = [
     "MODEL_NAMES",
     "MODES",
     "NORMALISATIONS",
+    "PARTITIONS",
     "PARTITION_KINDS",
     "PLACEMENT_KINDS",
     "SCENARIO_FORMATS",
@@ -184,6 +191,7 @@ __all__ = [
     "Observation",
     "Params",
     "PartitionKind",
+    "PartitionTraits",
     "PeakSpec",
     "PixelMoments",
     "PlacementKind",
@@ -232,6 +240,8 @@ __all__ = [
     "parse_scenario",
     "parse_scenario_text",
     "partition",
+    "partition_kinds",
+    "partition_traits",
     "point_stats",
     "polygon_moments_quadrature",
     "remove_agent",

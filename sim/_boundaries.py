@@ -36,7 +36,7 @@ from scipy import ndimage
 
 from ._field import Field
 from ._grid import RasterGrid
-from ._vocab import PartitionKind
+from ._vocab import PartitionKind, partition_traits
 
 __all__ = ["FIELD", "NEUTRAL", "RANGE", "Boundaries", "trace"]
 
@@ -705,7 +705,8 @@ def _h_cand(px: np.ndarray, py: np.ndarray, w: np.ndarray, r: np.ndarray, half: 
 
 def _straight(rule: _Rule, kind: PartitionKind) -> bool:
     """Whether every pairwise boundary is a straight line (bisectors)."""
-    return kind == "voronoi" or (bool(np.all(rule.w == rule.w[0])) and not rule.r.any())
+    return partition_traits(kind).polygonal or (bool(np.all(rule.w == rule.w[0]))
+                                                and not rule.r.any())
 
 
 def _drop_collinear(pts: np.ndarray, pair: np.ndarray, rid: np.ndarray

@@ -37,6 +37,7 @@ from ._search import (
     map_priority,
     presence_table,
 )
+from ._vocab import partition_traits
 
 __all__ = ["apply_event", "build", "build_density", "build_field", "build_mission", "horizon"]
 
@@ -161,7 +162,7 @@ def build(scenario: Scenario, seed: int | None = None
         links.append(((src, dst), link.delay))
     kind = scenario.partition.kind
     cost = scenario.cost if scenario.cost != "auto" else (
-        "weighted" if kind in ("mw", "gmw") else "half")
+        "weighted" if partition_traits(kind).weighted else "half")
     try:
         params = Params(
             field=field, density=build_density(scenario.density), agents=tuple(agents),

@@ -58,6 +58,7 @@ from ._vocab import (
     LimitedKind,
     Mode,
     PartitionKind,
+    partition_traits,
 )
 
 __all__ = [
@@ -75,10 +76,6 @@ __all__ = [
     "remove_agent",
     "step",
 ]
-
-
-#: the guaranteed partitions without their uncertainty discs [4.3, 4.9]
-_CERTAIN: dict[PartitionKind, PartitionKind] = {"gv": "voronoi", "gmw": "mw"}
 
 
 @dataclass(frozen=True)
@@ -278,7 +275,7 @@ class Params:
         partitions are the plain ones, gv -> voronoi [4.3], gmw -> mw [4.9]."""
         if self.uncertainty:
             return self.kind
-        return _CERTAIN.get(self.kind, self.kind)
+        return partition_traits(self.kind).certain
 
     # --- edits ----------------------------------------------------------------------------
     def with_agent(self, agent_id: str, **changes: Any) -> Params:
@@ -557,7 +554,7 @@ def mw_weights(params: Params) -> np.ndarray:
 
 
 def _weights(params: Params, kind: str) -> np.ndarray | None:
-    return mw_weights(params) if kind in ("mw", "gmw") else None
+    return mw_weights(params) if partition_traits(kind).weighted else None
 
 
 @dataclass(frozen=True, eq=False)
@@ -608,6 +605,7 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
     if active.size == 0:
         return _Views(centroid, mass, second, None, None, 0.0)
     kind = params.cell_kind
+    guaranteed = partition_traits(kind).guaranteed
     w_all = _weights(params, kind)
     clip = params.comm_range if params.limited == "clip" else None
     d, radius_all, sub_d, delay_rank = _delay_plan(params, len(history), active)
@@ -621,7 +619,7 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
         extra = np.broadcast_to(ages * ar["v_max"], (n, n)).copy()
         np.fill_diagonal(extra, 0.0)
         radius_all = extra if radius_all is None else np.maximum(radius_all, extra)
-        if kind in ("gv", "gmw"):  # only guaranteed partitions use the radii
+        if guaranteed:  # only guaranteed partitions use the radii
             stale = ages[active] > 0
 
     # Agents with identical incoming delays (and, for 'neighbours', identical visibility)
@@ -666,7 +664,7 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
     groups.sort(key=lambda m: -m.size)
     team: Cells | None = None
     team_cost: float | None = None
-    fused_cost = (kind in ("gv", "gmw") and vis is None and clip is None
+    fused_cost = (guaranteed and vis is None and clip is None
                   and own_range is None and params.densities is None
                   and np.array_equal(active, np.flatnonzero(ar["health"] > 0)))
     lone: list[int] = []
@@ -678,7 +676,7 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
         view = (known[active[row], active] if known is not None
                 else history[sub_d[row], active] if sub_d is not None else p[active])
         r = (radius_all[active[row], active]
-             if radius_all is not None and kind in ("gv", "gmw") else None)
+             if radius_all is not None and guaranteed else None)
         sel = np.arange(active.size) if vis is None else np.flatnonzero(vis[row])
         w = None if w_all is None else w_all[active][sel]
         pos = view[sel].copy()
@@ -710,7 +708,7 @@ def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
             team = cells
     if lone:
         _lone_cells(params, p, history, active, sub_d,
-                    radius_all if kind in ("gv", "gmw") else None, vis, w_all, kind, clip,
+                    radius_all if guaranteed else None, vis, w_all, kind, clip,
                     np.array(lone), centroid, mass, second, known)
     covered = 0.0
     for members in groups:  # in the groups' order, so the sum is the same either way
@@ -861,23 +859,24 @@ def _true_cost(params: Params, p: np.ndarray, own: Cells | None,
     if act.size == 0:
         return 0.0
     coef = params.cost_coefficient[act]
+    # H's rule: the certain partition that is optimal for the cost [2.3, 3.2, 4.8]
     kind: PartitionKind = "mw" if params.cost == "weighted" else "voronoi"
     # Without delays the agents' own cells are the conventional ones (gv / gmw with r = 0
     # are voronoi / mw), so they serve for H too (on the raster when the kind is gv / gmw).
-    same = {"voronoi": ("voronoi", "gv"), "mw": ("mw", "gmw")}[kind]
     fresh = (params.delay_steps is None and params.comm_range is None
              and params.agent_ranges is None and params.densities is None
              and np.all(ar["active"]) and own is not None
-             and own.kind in same and params.kind in same)
+             and partition_traits(own.kind).certain == kind
+             and partition_traits(params.kind).certain == kind)
     if fresh:
         assert own is not None  # checked in ``fresh``
         return own.cost(coef)
     # Otherwise the cost alone, on the raster the agents' cells use when they are gv / gmw
     # (so H does not change method when a delay appears), else as partition() would.
     res = params.resolution
-    if res is None and params.kind in ("gv", "gmw"):
+    if res is None and partition_traits(params.kind).guaranteed:
         res = DEFAULT_RESOLUTION
-    w = 1.0 / np.sqrt(coef) if kind == "mw" else None
+    w = 1.0 / np.sqrt(coef) if partition_traits(kind).weighted else None
     return coverage_cost(p[act], params.field, params.density, coef, kind=kind, weights=w,
                          resolution=res)
 

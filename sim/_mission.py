@@ -67,7 +67,7 @@ from ._search import (
     map_priority,
     search_step,
 )
-from ._vocab import Normalisation
+from ._vocab import Normalisation, partition_traits
 
 __all__ = [
     "MISSION_METRICS",
@@ -295,7 +295,7 @@ def mission_metrics(state: MissionState, mp: MissionParams, params: Params,
     newest = int(state.versions.max())
     if (obs is not None and obs.cells is not None and np.all(state.versions == newest)
             and params.delay_steps is None and comm_ranges(params) is None
-            and params.kind == "voronoi" and np.all(params.arrays["active"])):
+            and partition_traits(params.kind).polygonal and np.all(params.arrays["active"])):
         h_bel = obs.cells.cost(0.5)  # everyone's cells are the Voronoi with that priority
     else:
         cells = partition(p, params.field, state.priority[newest],

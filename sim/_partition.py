@@ -26,14 +26,13 @@ from ._cells import Cells
 from ._density import Density, GaussianMixture, PixelMoments, Uniform
 from ._field import Field
 from ._grid import RasterGrid
-from ._vocab import PartitionKind
+from ._vocab import PartitionKind, partition_kinds, partition_traits
 
 __all__ = ["DEFAULT_RESOLUTION", "ViewCells", "coverage_cost", "partition", "view_cells"]
 
 DEFAULT_RESOLUTION = 512
 """Raster pixels along the field's longer side when ``resolution`` is not given."""
 
-KINDS: tuple[str, ...] = ("voronoi", "mw", "gv", "gmw")
 MAX_AGENTS = 100_000
 PARALLEL_VIEWS = 8  #: views from which ``view_cells`` uses threads
 PARALLEL_CELLS = 4000  #: exact cells from which ``clip_cells`` uses threads
@@ -50,11 +49,16 @@ def _vector(values: object, n: int, name: str) -> np.ndarray:
     return arr
 
 
+def _names(*, weighted: bool | None = None, guaranteed: bool | None = None) -> str:
+    """The kinds with these traits for a message: 'mw' and 'gmw'."""
+    return " and ".join(repr(k) for k in partition_kinds(weighted=weighted,
+                                                          guaranteed=guaranteed))
+
+
 def _check(positions: object, field: Field, density: Density, kind: str, weights: object,
            radii: object, comm_range: float | None
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {', '.join(KINDS)}; got {kind!r}")
+    traits = partition_traits(kind)
     if not isinstance(field, Field):
         raise TypeError(f"field must be a sim.Field, got {type(field).__name__}")
     if not isinstance(density, Density):
@@ -72,15 +76,15 @@ def _check(positions: object, field: Field, density: Density, kind: str, weights
     if not np.all(field.contains(p)):  # inside the free area: valid (the quick test)
         field.validate_positions(p)
 
-    if weights is not None and kind not in ("mw", "gmw"):
-        raise ValueError(f"weights apply to kinds 'mw' and 'gmw', not {kind!r}")
+    if weights is not None and not traits.weighted:
+        raise ValueError(f"weights apply to kinds {_names(weighted=True)}, not {kind!r}")
     w = np.ones(n) if weights is None else _vector(weights, n, "weights")
     if np.any(w <= 0):
         i = int(np.flatnonzero(w <= 0)[0])
         raise ValueError(f"weights[{i}] = {w[i]} must be > 0 (an agent with health 0 leaves "
                          f"the partition: drop it before partitioning)")
-    if radii is not None and kind not in ("gv", "gmw"):
-        raise ValueError(f"radii apply to kinds 'gv' and 'gmw', not {kind!r}")
+    if radii is not None and not traits.guaranteed:
+        raise ValueError(f"radii apply to kinds {_names(guaranteed=True)}, not {kind!r}")
     r = np.zeros(n) if radii is None else _vector(radii, n, "radii")
     if np.any(r < 0):
         i = int(np.flatnonzero(r < 0)[0])
@@ -134,8 +138,9 @@ def partition(positions: np.ndarray, field: Field, density: Density,
         clip = np.inf
     if focus is not None and not (0 <= int(focus) < len(p)):
         raise ValueError(f"focus must be an agent index in 0..{len(p) - 1}, got {focus!r}")
-    wk = w if kind in ("mw", "gmw") else np.ones(len(p))
-    rk = r if kind in ("gv", "gmw") else np.zeros(len(p))
+    traits = partition_traits(kind)
+    wk = w if traits.weighted else np.ones(len(p))
+    rk = r if traits.guaranteed else np.zeros(len(p))
     # Coincident zero-radius agents: partition the distinct ones, then share.
     shared = None
     if _may_coincide(p):
@@ -188,7 +193,7 @@ def _may_coincide(p: np.ndarray) -> bool:
 
 
 def _partition_distinct(p, w, r, clip, field, density, kind, resolution, focus) -> Cells:
-    exact_ok = (kind == "voronoi" and clip == np.inf and not field.has_obstacles
+    exact_ok = (partition_traits(kind).polygonal and clip == np.inf and not field.has_obstacles
                 and isinstance(density, (Uniform, GaussianMixture)))
     if resolution is None and exact_ok and focus is None:
         return _exact_voronoi(p, field, density)
@@ -204,8 +209,9 @@ def _raster(p: np.ndarray, w: np.ndarray, r: np.ndarray, clip: float, field: Fie
     the cost on the (MW-)Voronoi of the true positions (``team_cells``), else NaN."""
     n = len(p)
     pm = density.pixel_moments(field, grid)
-    inv_w = 1.0 / w if kind in ("mw", "gmw") else np.ones(n)
-    rr = r if kind in ("gv", "gmw") else np.zeros(n)
+    traits = partition_traits(kind)
+    inv_w = 1.0 / w if traits.weighted else np.ones(n)
+    rr = r if traits.guaranteed else np.zeros(n)
     clip2 = np.full(n, (clip / 2.0) ** 2 if np.isfinite(clip) else np.inf)
     labels = np.empty(grid.shape, dtype=np.int32)
     acc = np.zeros((_kernels.N_CHUNKS, n, 4))
@@ -257,11 +263,12 @@ def team_cells(positions: np.ndarray, field: Field, density: Density, kind: Part
     p, w, r, _ = _check(positions, field, density, kind, weights, radii, None)
     t = np.asarray(truth, dtype=np.float64).reshape(p.shape)
     coef = np.broadcast_to(np.asarray(coef, dtype=np.float64), (len(p),))
-    wk = w if kind == "gmw" else np.ones(len(p))
+    traits = partition_traits(kind)
+    wk = w if traits.weighted else np.ones(len(p))
     cw = coef * wk * wk  # the same for every agent when coef_i = c / w_i^2
     held = np.where(r > 0, np.linalg.norm(t - p, axis=1) <= r * (1.0 + 1e-9),
                     np.all(t == p, axis=1))
-    usable = bool(kind in ("gv", "gmw") and np.all(held)
+    usable = bool(traits.guaranteed and np.all(held)
                   and np.allclose(cw, cw[0], rtol=1e-12, atol=0.0))
     # coincident agents share regions: the general path handles them
     if not usable or _may_coincide(p) or _may_coincide(t):
@@ -304,15 +311,17 @@ def coverage_cost(positions: np.ndarray, field: Field, density: Density, coef: n
     precomputed moments. ``kind`` "voronoi" or "mw" (``weights (N,)`` w_i); coincident
     agents share their region equally, as in ``partition``.
     """
-    if kind not in ("voronoi", "mw"):
-        raise ValueError(f"kind must be 'voronoi' or 'mw', got {kind!r}")
+    traits = partition_traits(kind)
+    if traits.guaranteed:
+        raise ValueError(f"kind must be {' or '.join(map(repr, partition_kinds(guaranteed=False)))}"
+                         f", got {kind!r}")
     p, w, _, _ = _check(positions, field, density, kind, weights, None, None)
     coef = np.broadcast_to(np.asarray(coef, dtype=float), (len(p),))
-    exact_ok = kind == "voronoi" and not field.has_obstacles and isinstance(
+    exact_ok = traits.polygonal and not field.has_obstacles and isinstance(
         density, (Uniform, GaussianMixture))
     if resolution is None and exact_ok:
         return partition(p, field, density, kind, resolution=resolution).cost(coef)
-    wk = w if kind == "mw" else np.ones(len(p))
+    wk = w if traits.weighted else np.ones(len(p))
     if _may_coincide(p):
         uniq, inverse = np.unique(np.column_stack([p, wk]), axis=0, return_inverse=True)
         inverse = inverse.ravel()
@@ -446,8 +455,9 @@ def view_cells(views: np.ndarray, field: Field, density: Density, focus: np.ndar
             raise ValueError("present: each view must hold its focus agent")
     # kind, field, density and comm_range as partition checks them, then every view
     _check(v[0][held[0]], field, density, kind, None, None, comm_range)
-    if weights is not None and kind not in ("mw", "gmw"):
-        raise ValueError(f"weights apply to kinds 'mw' and 'gmw', not {kind!r}")
+    traits = partition_traits(kind)
+    if weights is not None and not traits.weighted:
+        raise ValueError(f"weights apply to kinds {_names(weighted=True)}, not {kind!r}")
     w = np.ones(n) if weights is None else _vector(weights, n, "weights")
     if np.any(w <= 0):
         raise ValueError(f"weights[{int(np.flatnonzero(w <= 0)[0])}] must be > 0")
@@ -459,8 +469,8 @@ def view_cells(views: np.ndarray, field: Field, density: Density, focus: np.ndar
     v[~held] = pts[0]  # what a view does not hold is never looked at: any valid point
     r = None
     if radii is not None:
-        if kind not in ("gv", "gmw"):
-            raise ValueError(f"radii apply to kinds 'gv' and 'gmw', not {kind!r}")
+        if not traits.guaranteed:
+            raise ValueError(f"radii apply to kinds {_names(guaranteed=True)}, not {kind!r}")
         r = np.array(radii, dtype=np.float64)
         if r.shape != (nv, n):
             raise ValueError(f"radii must have shape ({nv}, {n}), got {r.shape}")
@@ -482,7 +492,7 @@ def _view_cells(vx: np.ndarray, vy: np.ndarray, field: Field, density: Density,
     """:func:`view_cells` on checked input (the engine's views: positions it validated),
     with the views' x and y ``(V, N)`` apart (C-contiguous)."""
     nv, n = vx.shape
-    rr = r if kind in ("gv", "gmw") and r is not None else np.zeros((nv, n))
+    rr = r if partition_traits(kind).guaranteed and r is not None else np.zeros((nv, n))
     vr = np.ascontiguousarray(rr, dtype=np.float64)
     pres = np.zeros((0, 0), bool) if present is None else np.ascontiguousarray(present)
     base = np.empty((n, 3))
@@ -504,9 +514,10 @@ def _sparse_view_cells(base: np.ndarray, mv_ptr: np.ndarray, cols: np.ndarray,
     nv, n = len(mv_ptr) - 1, len(base)
     grid = RasterGrid.for_field(field, DEFAULT_RESOLUTION if resolution is None else resolution)
     pm = density.pixel_moments(field, grid)
-    weighted = kind in ("mw", "gmw")
+    traits = partition_traits(kind)
+    weighted = traits.weighted
     wk = w if weighted else np.ones(n)
-    if kind not in ("gv", "gmw"):
+    if not traits.guaranteed:
         guaranteed = np.zeros(nv, bool)
     clip = np.inf if comm_range is None else float(comm_range)
     if clip >= 2.0 * field.diameter:
@@ -544,7 +555,7 @@ def _sparse_view_cells(base: np.ndarray, mv_ptr: np.ndarray, cols: np.ndarray,
         i = int(np.searchsorted(sel, focus[k]))
         cells = partition(view[sel, :2], field, density, kind=kind,
                           weights=w[sel] if weighted else None,
-                          radii=view[sel, 2] if kind in ("gv", "gmw") else None,
+                          radii=view[sel, 2] if traits.guaranteed else None,
                           comm_range=comm_range, resolution=resolution, focus=i)
         mass[k], centroid[k], second[k] = cells.mass[i], cells.centroid[i], \
             cells.second_moment[i]

@@ -1,8 +1,13 @@
 """The engine's vocabularies, each declared once: a ``Literal`` type and the tuple of its
-values (``typing.get_args``), for scenario specs, engine params and callers' choices."""
+values (``typing.get_args``), for scenario specs, engine params and callers' choices; the
+partition kinds also with their traits (:data:`PARTITIONS`), which every caller asks instead
+of comparing names."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Literal, get_args
 
 __all__ = [
@@ -19,6 +24,7 @@ __all__ = [
     "MODEL_NAMES",
     "MODES",
     "NORMALISATIONS",
+    "PARTITIONS",
     "PARTITION_KINDS",
     "PLACEMENT_KINDS",
     "SCENARIO_FORMATS",
@@ -36,8 +42,11 @@ __all__ = [
     "ModelName",
     "Normalisation",
     "PartitionKind",
+    "PartitionTraits",
     "PlacementKind",
     "ScenarioFormat",
+    "partition_kinds",
+    "partition_traits",
 ]
 
 #: vehicle models by name (``sim.make_model``): single / double integrator [2.16],
@@ -52,6 +61,67 @@ COMMAND_KINDS: tuple[CommandKind, ...] = get_args(CommandKind)
 #: Voronoi [2.1], multiplicatively weighted [3.3], guaranteed [4.3], guaranteed MW [4.9]
 PartitionKind = Literal["voronoi", "mw", "gv", "gmw"]
 PARTITION_KINDS: tuple[PartitionKind, ...] = get_args(PartitionKind)
+
+
+@dataclass(frozen=True)
+class PartitionTraits:
+    """What a partition kind is (docs/model.md 2): the one place that says it."""
+
+    name: PartitionKind
+    #: the rule's name for people
+    label: str
+    #: the source's definition
+    equation: str
+    #: distances divided by the agents' weights w_i: ||q - p_i|| / w_i (operating costs
+    #: [3.3], health [4.9]); the kind takes ``weights``
+    weighted: bool
+    #: agents are uncertainty discs (p_i, r_i) and cells leave neutral points [4.3, 4.9];
+    #: the kind takes ``radii``
+    guaranteed: bool
+    #: the same rule without discs, on which H is measured (Figs. 4.8, 4.10)
+    certain: PartitionKind
+
+    @property
+    def polygonal(self) -> bool:
+        """Cells are convex polygons with an exact construction (plain Voronoi)."""
+        return not (self.weighted or self.guaranteed)
+
+    @property
+    def needs(self) -> tuple[str, ...]:
+        """The arrays beyond the positions that the kind reads (``weights``, ``radii``)."""
+        return ("weights",) * self.weighted + ("radii",) * self.guaranteed
+
+
+#: every partition kind with its traits, in :data:`PARTITION_KINDS` order
+PARTITIONS: Mapping[PartitionKind, PartitionTraits] = MappingProxyType({
+    t.name: t for t in (
+        PartitionTraits("voronoi", "Voronoi", "[2.1]", weighted=False, guaranteed=False,
+                        certain="voronoi"),
+        PartitionTraits("mw", "multiplicatively weighted Voronoi", "[3.3]", weighted=True,
+                        guaranteed=False, certain="mw"),
+        PartitionTraits("gv", "guaranteed Voronoi", "[4.3]", weighted=False, guaranteed=True,
+                        certain="voronoi"),
+        PartitionTraits("gmw", "guaranteed multiplicatively weighted Voronoi", "[4.9]",
+                        weighted=True, guaranteed=True, certain="mw"),
+    )})
+assert tuple(PARTITIONS) == PARTITION_KINDS
+
+
+def partition_traits(kind: str) -> PartitionTraits:
+    """The traits of ``kind``; ValueError naming the choices for an unknown one."""
+    try:
+        return PARTITIONS[kind]  # type: ignore[index]
+    except KeyError:
+        raise ValueError(f"kind must be one of {', '.join(PARTITION_KINDS)}; "
+                         f"got {kind!r}") from None
+
+
+def partition_kinds(*, weighted: bool | None = None, guaranteed: bool | None = None,
+                    certain: str | None = None) -> tuple[PartitionKind, ...]:
+    """The kinds with the given traits (None: either), in :data:`PARTITION_KINDS` order."""
+    return tuple(t.name for t in PARTITIONS.values()
+                 if weighted in (None, t.weighted) and guaranteed in (None, t.guaranteed)
+                 and certain in (None, t.certain))
 
 #: r-limited cells (A5): V_i cut to B(p_i, r/2), or built from the agents in range only
 LimitedKind = Literal["clip", "neighbours", "heard"]

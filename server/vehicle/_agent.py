@@ -286,14 +286,15 @@ class VirtualAgent:
         ok[own] = True
         keep = np.flatnonzero(ok)
         own_k = int(np.searchsorted(keep, own))
+        traits = sim.partition_traits(kind)
         cells = sim.partition(
             pts[keep], params.field, params.density, kind=kind,
-            weights=np.array(wts)[keep] if kind in ("mw", "gmw") else None,
-            radii=np.array(rad)[keep] if kind in ("gv", "gmw") else None,
+            weights=np.array(wts)[keep] if traits.weighted else None,
+            radii=np.array(rad)[keep] if traits.guaranteed else None,
             comm_range=params.comm_range if params.limited == "clip" else None,
             # the engine's method: exact Voronoi stays exact (focus would rasterise it)
             resolution=params.resolution,
-            focus=own_k if (kind != "voronoi" or params.resolution is not None) else None)
+            focus=own_k if (not traits.polygonal or params.resolution is not None) else None)
         return cells.centroid[own_k], float(cells.mass[own_k])
 
     def step(self, dt: float) -> str:
