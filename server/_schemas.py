@@ -417,6 +417,45 @@ class HealthOut(_Out):
     version: str
 
 
+class PartitionKindOut(_Out):
+    name: sim.PartitionKind
+    label: str
+    equation: str = Field(description="the source's definition, e.g. [2.1]")
+    weighted: bool = Field(description="cells from the agents' weights (operating costs, "
+                                       "health): the kind takes weights")
+    guaranteed: bool = Field(description="cells from uncertainty discs, with neutral regions: "
+                                         "the kind takes radii")
+    certain: sim.PartitionKind = Field(description="the same rule without discs (H is "
+                                                   "measured on it)")
+
+
+class ModelOut(_Out):
+    name: sim.ModelName
+    command: sim.CommandKind = Field(description="what the model's planar command is")
+    airborne: bool = Field(description="a UAV: it flies at an altitude")
+    agent: bool = Field(description="offered by covcon agent / covcon swarm (--model)")
+
+
+class ChoiceOut(_Out):
+    name: str
+    label: str
+
+
+class VocabularyOut(_Out):
+    """Every choice the console offers, from the registries that define them."""
+
+    partition_kinds: list[PartitionKindOut]
+    laws: list[ChoiceOut]
+    controllers: list[sim.ControllerKind]
+    limited: list[sim.LimitedKind]
+    models: list[ModelOut]
+    speeds: list[float | Literal["max"]] = Field(description="paces offered, simulated s "
+                                                             "per wall s; any in (0, max_speed] "
+                                                             "is accepted")
+    max_speed: float
+    statuses: list[RunStatus]
+
+
 class ViewOut(_Out):
     enabled: bool = Field(description="false when the server runs without the 3D view")
     viser_url: str | None

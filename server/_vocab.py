@@ -12,8 +12,8 @@ from typing import TYPE_CHECKING, Literal, get_args
 if TYPE_CHECKING:
     from covcon.sim import ModelName
 
-__all__ = ["AGENT_MODELS", "ENDED_STATUSES", "LIVE_STATUSES", "RUN_STATUSES", "EndedStatus",
-           "LiveStatus", "RunStatus"]
+__all__ = ["AGENT_MODELS", "ENDED_STATUSES", "LAW_LABELS", "LIVE_STATUSES", "MAX_SPEED",
+           "RUN_STATUSES", "SPEED_CHOICES", "EndedStatus", "LiveStatus", "RunStatus"]
 
 #: a run that still has its engine: it can be started, paused, stepped and edited
 LiveStatus = Literal["created", "running", "paused"]
@@ -30,3 +30,15 @@ RUN_STATUSES: tuple[RunStatus, ...] = get_args(RunStatus)
 #: ``sim.MODEL_NAMES``, in its order (the Qball-X4 and the feedback-linearised UGV are not
 #: offered)
 AGENT_MODELS: tuple[ModelName, ...] = ("single", "double", "unicycle", "quadrotor")
+
+#: the fastest pace a run can be asked for, simulated s per wall s (or "max": no pacing)
+MAX_SPEED = 1000.0
+#: the paces the console offers (any other in (0, MAX_SPEED] is accepted too)
+SPEED_CHOICES: tuple[float | Literal["max"], ...] = (0.5, 1.0, 2.0, 5.0, 10.0, 100.0, 1000.0,
+                                                      "max")
+
+#: the coverage laws for people (``sim.LAW_KINDS``, docs/model.md A11)
+LAW_LABELS: dict[str, str] = {
+    "source": "the source's laws, proportional to the cell mass [3.11, 4.5, 6.8]",
+    "normalised": "centroid-proportional (Cortes et al. 2004): the team follows moved peaks",
+}

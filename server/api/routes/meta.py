@@ -1,5 +1,6 @@
 """The server itself: ``/api/health``, ``/api/config`` (versions, URLs, Zenoh, database,
-auth) and ``/api/view``, which live run the 3D view draws."""
+auth), ``/api/vocabulary`` (every choice the console offers) and ``/api/view``, which live run
+the 3D view draws."""
 
 from __future__ import annotations
 
@@ -8,7 +9,10 @@ from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request
 
+from covcon import sim
+
 from ... import _schemas as S
+from ... import _vocab as V
 from .._deps import AppState, Auth, Ctx, full_access, live_run
 
 __all__ = ["router", "version"]
@@ -27,6 +31,31 @@ def version() -> str:
 @router.get("/health", response_model=S.HealthOut, operation_id="health")
 async def health() -> dict[str, Any]:
     return {"status": "ok", "version": version()}
+
+
+def _airborne(model: str) -> bool:
+    return isinstance(sim.make_model(model), sim.Quadrotor | sim.QballX4)
+
+
+@router.get("/vocabulary", response_model=S.VocabularyOut, operation_id="vocabulary")
+async def vocabulary() -> dict[str, Any]:
+    """The partition kinds with their traits, the coverage laws, controllers, limited-range
+    readings, vehicle models, offered speeds and run statuses, from the registries that
+    define them (the console fills its choices from here)."""
+    return {
+        "partition_kinds": [
+            {"name": t.name, "label": t.label, "equation": t.equation, "weighted": t.weighted,
+             "guaranteed": t.guaranteed, "certain": t.certain}
+            for t in sim.PARTITIONS.values()],
+        "laws": [{"name": k, "label": V.LAW_LABELS[k]} for k in sim.LAW_KINDS],
+        "controllers": list(sim.CONTROLLER_KINDS),
+        "limited": list(sim.LIMITED_KINDS),
+        "models": [{"name": m, "command": sim.make_model(m).command, "airborne": _airborne(m),
+                    "agent": m in V.AGENT_MODELS} for m in sim.MODEL_NAMES],
+        "speeds": list(V.SPEED_CHOICES),
+        "max_speed": V.MAX_SPEED,
+        "statuses": list(V.RUN_STATUSES),
+    }
 
 
 @router.get("/config", response_model=S.ConfigOut, operation_id="config")
