@@ -35,7 +35,13 @@ The public API is what this package exports; everything in ``sim._*`` is private
 from ._boundaries import Boundaries
 from ._build import apply_event, build, build_density, build_field
 from ._cells import Cells
-from ._control import acceleration_law, normalised_acceleration_law, velocity_law
+from ._control import (
+    acceleration_law,
+    coverage_command,
+    hold_command,
+    normalised_acceleration_law,
+    velocity_law,
+)
 from ._density import Density, GaussianMixture, GridDensity, PixelMoments, Uniform
 from ._engine import (
     METRICS,
@@ -221,12 +227,14 @@ __all__ = [
     "build",
     "build_density",
     "build_field",
+    "coverage_command",
     "coverage_cost",
     "end_pool",
     "expand_grid",
     "field_coverage",
     "gaussian_polygon_moments",
     "grid_sweep",
+    "hold_command",
     "init_worker",
     "initial_state",
     "list_presets",

@@ -195,7 +195,7 @@ def build(scenario: Scenario, seed: int | None = None
     z_ref = np.zeros(len(agents))
     level = 0
     for i, s in enumerate(scenario.agents):
-        if s.model in ("quadrotor", "qball"):
+        if agents[i].model.airborne:
             z_ref[i] = s.z if s.z is not None else 1.0 + 0.5 * level
             level += 1
         elif s.z is not None:

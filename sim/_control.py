@@ -7,15 +7,24 @@ Two coverage laws for acceleration-commanded models (double integrators, quadrot
 feedback-linearised UGV): the source's, whose gain on (C_i - p_i) is proportional to the
 cell mass M_i [3.11, 4.5, 6.8], and the mass-normalised one of Cortes et al. (2004) (docs/model.md
 A11). The single-integrator [4.11] and unicycle [2.21] laws of the source are already
-centroid-proportional, so both laws are the same there.
+centroid-proportional, so both laws are the same there. :func:`coverage_command` picks
+the law by the model's ``command`` trait and :func:`hold_command` stops held agents: the
+engine's step and ``covcon agent`` both call them.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+
+from ._vehicles import AgentBatch, VehicleModel, unicycle_law
+from ._vocab import LawKind
 
 __all__ = [
     "acceleration_law",
+    "coverage_command",
+    "hold_command",
     "navigation_gradient",
     "navigation_value",
     "normalised_acceleration_law",
@@ -56,6 +65,48 @@ def normalised_acceleration_law(p: np.ndarray, v: np.ndarray, C: np.ndarray, k1:
     p, v, C: ``(N, 2)``; k1, k2, grad_scale: ``(N,)``. Returns ``(N, 2)`` m/s^2.
     """
     return (k1 * grad_scale)[:, None] * (C - p) - k2[:, None] * v
+
+
+def coverage_command(model: VehicleModel[Any], batch: AgentBatch, centroid: np.ndarray,
+                     mass: np.ndarray, *, k1: np.ndarray, k2: np.ndarray, kv: np.ndarray,
+                     kw: np.ndarray, cost_coefficient: np.ndarray, law: LawKind = "source"
+                     ) -> np.ndarray:
+    """The coverage law's command for ``n`` agents of one model, by its ``command`` trait.
+
+    The one dispatch the engine's step and ``covcon agent`` both apply:
+
+    * ``"velocity"``: u = k1 (C - p) [4.10, 4.11] (:func:`velocity_law`);
+    * ``"acceleration"``: u = k1 g M (C - p) - k2 p' [3.10, 3.11, 4.4, 4.5, 6.8]
+      (:func:`acceleration_law`), or for ``law="normalised"`` u = k1 g (C - p) - k2 p'
+      (:func:`normalised_acceleration_law`, docs/model.md A11);
+    * ``"unicycle"``: (v, w) of [2.21, 2.22] (:func:`sim.unicycle_law`).
+
+    model, batch: the vehicle model and its state of the ``n`` agents; centroid ``(n, 2)``
+    m and mass ``(n,)`` of their cells; k1, k2, kv, kw ``(n,)``: their gains (:class:`Gains`);
+    cost_coefficient ``(n,)``: a_i of f_i = a_i ||q - p_i||^2 (``Params.cost_coefficient``),
+    so dH_i/dp_i = 2 a_i M_i (p_i - C_i) and g = 2 a_i (1 for f = 1/2 ||.||^2 [2.3]).
+    Returns ``(n, 2)`` in the command's unit.
+    """
+    p = model.position(batch)
+    if model.command == "velocity":
+        return velocity_law(p, centroid, k1)
+    if model.command == "acceleration":
+        v = model.velocity(batch)
+        grad_scale = 2.0 * cost_coefficient
+        if law == "normalised":
+            return normalised_acceleration_law(p, v, centroid, k1, k2, grad_scale)
+        return acceleration_law(p, v, centroid, mass, k1, k2, grad_scale)
+    vv, ww = unicycle_law(p, model.heading(batch), centroid, kv, kw)
+    return np.stack([vv, ww], axis=1)
+
+
+def hold_command(model: VehicleModel[Any], batch: AgentBatch, k2: np.ndarray) -> np.ndarray:
+    """The command that stops ``n`` held agents (mode hold, health 0, a vehicle whose link
+    to the console is lost): no velocity, no unicycle motion, and acceleration-commanded
+    ones brake with u = -max(k2, 1) p'. k2 ``(n,)`` 1/s; returns ``(n, 2)``."""
+    if model.command == "acceleration":
+        return -np.maximum(k2, 1.0)[:, None] * model.velocity(batch)
+    return np.zeros((batch.n, 2))
 
 
 def _sigmoid_terms(d: np.ndarray, r_col: float) -> tuple[np.ndarray, np.ndarray]:

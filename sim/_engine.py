@@ -33,11 +33,7 @@ from scipy.spatial import cKDTree
 from . import _kernels
 from . import _vehicles as veh
 from ._cells import Cells
-from ._control import (
-    acceleration_law,
-    normalised_acceleration_law,
-    velocity_law,
-)
+from ._control import coverage_command, hold_command
 from ._density import Density
 from ._field import Field
 from ._navigation import navigation_commands
@@ -481,9 +477,8 @@ def initial_state(params: Params, positions: np.ndarray, altitudes: np.ndarray |
 
 def _initial(model: veh.VehicleModel, p: np.ndarray, z: np.ndarray, yaw: np.ndarray,
              z_ref: np.ndarray) -> veh.AgentBatch:
-    if isinstance(model, veh.Quadrotor | veh.QballX4):  # UAVs hold an altitude set-point
-        return model.initial_state(p, z=z, yaw=yaw, z_ref=z_ref)
-    return model.initial_state(p, z=z, yaw=yaw)
+    setpoint = {"z_ref": z_ref} if model.airborne else {}  # UAVs hold an altitude set-point
+    return model.initial_state(p, z=z, yaw=yaw, **setpoint)
 
 
 # --- one step ------------------------------------------------------------------------------
@@ -887,7 +882,6 @@ def _commands(params: Params, state: SimState, p: np.ndarray, v: np.ndarray,
     n = len(p)
     u = np.zeros((n, 2))
     coef = params.cost_coefficient
-    grad_scale = np.where(params.cost == "weighted", 2.0 * coef, 1.0)
     nav_v = nav_step = None
     if params.controller == "navigation":  # [5.7] with bodies (sim._navigation)
         nav_v, nav_step = navigation_commands(params.field, p, centroid, ar["radius"],
@@ -895,32 +889,18 @@ def _commands(params: Params, state: SimState, p: np.ndarray, v: np.ndarray,
                                               params.nav_k, params.dt)
     for g in state.groups:
         idx = g.index
-        kind = g.model.command
-        if kind == "velocity":
-            u[idx] = nav_step[idx] if nav_step is not None else velocity_law(
-                p[idx], centroid[idx], ar["k1"][idx])
-        elif kind == "acceleration":
-            if nav_v is not None:  # track the navigation velocity
-                u[idx] = np.maximum(ar["k2"][idx], 1.0)[:, None] * (nav_v[idx] - v[idx])
-            elif params.law == "normalised":
-                u[idx] = normalised_acceleration_law(p[idx], v[idx], centroid[idx],
-                                                     ar["k1"][idx], ar["k2"][idx],
-                                                     grad_scale[idx])
-            else:
-                u[idx] = acceleration_law(p[idx], v[idx], centroid[idx], mass[idx],
-                                          ar["k1"][idx], ar["k2"][idx], grad_scale[idx])
+        if nav_step is not None and g.model.command == "velocity":
+            u[idx] = nav_step[idx]
+        elif nav_v is not None and g.model.command == "acceleration":  # track nav's velocity
+            u[idx] = np.maximum(ar["k2"][idx], 1.0)[:, None] * (nav_v[idx] - v[idx])
         else:
-            theta = g.model.heading(g.state)
-            vv, ww = veh.unicycle_law(p[idx], theta, centroid[idx], ar["kv"][idx],
-                                      ar["kw"][idx])
-            u[idx] = np.stack([vv, ww], axis=1)
-    # Held or zero-health agents stop: no velocity, braking acceleration, no unicycle motion.
-    for g in state.groups:
-        hold = ~ar["active"][g.index]
-        if hold.any():
-            idx = g.index[hold]
-            u[idx] = -np.maximum(ar["k2"][idx], 1.0)[:, None] * v[idx] \
-                if g.model.command == "acceleration" else 0.0
+            u[idx] = coverage_command(g.model, g.state, centroid[idx], mass[idx],
+                                      k1=ar["k1"][idx], k2=ar["k2"][idx], kv=ar["kv"][idx],
+                                      kw=ar["kw"][idx], cost_coefficient=coef[idx],
+                                      law=params.law)
+        hold = ~ar["active"][idx]
+        if hold.any():  # held or zero-health agents stop
+            u[idx[hold]] = hold_command(g.model, g.state, ar["k2"][idx])[hold]
     bad = ~np.isfinite(u).all(axis=1)
     if bad.any():  # e.g. alpha or a gain so large that k M 2 alpha / h overflows
         ids = ", ".join(params.agents[i].id for i in np.flatnonzero(bad)[:5])

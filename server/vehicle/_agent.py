@@ -215,33 +215,17 @@ class VirtualAgent:
             return
 
     # --- control ---------------------------------------------------------------------
-    def _brake(self) -> np.ndarray:
-        if self.model.command == "acceleration":
-            v = self.model.velocity(self.batch)
-            return -max(self.gains.k2, 1.0) * v
-        return np.zeros((1, 2))
-
     def _law(self, C: np.ndarray, M: float) -> np.ndarray:
-        """The coverage law of this vehicle's model towards C (as the engine applies it)."""
-        p = self.model.position(self.batch)
-        g = self.gains
-        kind = self.model.command
-        if kind == "velocity":
-            return sim.velocity_law(p, C[None], np.array([g.k1]))
-        if kind == "acceleration":
-            # g of dH_i/dp_i = g M_i (p_i - C_i) for f_i = a_i ||q - p_i||^2: g = 2 a_i (1 for
-            # the cost 1/2 ||.||^2, 2 alpha_i / h_i weighted); without a scenario, 1
-            scale = (1.0 if self.params is None
-                     else 2.0 * float(self.params.cost_coefficient[self.index]))
-            v, k1, k2 = self.model.velocity(self.batch), np.array([g.k1]), np.array([g.k2])
-            if self.params is not None and self.params.law == "normalised":
-                return sim.normalised_acceleration_law(p, v, C[None], k1, k2,
-                                                       np.array([scale]))
-            return sim.acceleration_law(p, v, C[None], np.array([M]), k1, k2,
-                                        np.array([scale]))
-        vv, ww = sim.unicycle_law(p, self.model.heading(self.batch), C[None],
-                                  np.array([g.kv]), np.array([g.kw]))
-        return np.stack([vv, ww], axis=1)
+        """The coverage command of this vehicle towards C, with cell mass M: the engine's
+        (:func:`sim.coverage_command`), with the run's law and cost when there is one."""
+        g, params = self.gains, self.params
+        # a_i of f_i = a_i ||q - p_i||^2; without a scenario, the cost 1/2 ||q - p_i||^2
+        coef = (np.array([0.5]) if params is None
+                else params.cost_coefficient[self.index:self.index + 1])
+        return sim.coverage_command(
+            self.model, self.batch, C[None], np.array([M]), k1=np.array([g.k1]),
+            k2=np.array([g.k2]), kv=np.array([g.kv]), kw=np.array([g.kw]),
+            cost_coefficient=coef, law="source" if params is None else params.law)
 
     def own_cell(self, now: float) -> tuple[np.ndarray, float]:
         """Centroid and mass of this agent's cell from its information vector."""
@@ -302,7 +286,7 @@ class VirtualAgent:
         now = time.time()
         mode, cmd = self.cmd_gate.current(time.monotonic())
         if mode == "hold" or cmd is None:
-            u = self._brake()
+            u = sim.hold_command(self.model, self.batch, np.array([self.gains.k2]))
         elif self.distributed:
             C, M = self.own_cell(now)
             u = self._law(C, M)

@@ -27,8 +27,7 @@ from ._edits import Edits
 __all__ = ["Scene"]
 
 #: models drawn as UAVs: the engine's rotorcraft (the others drive on the ground)
-UAV_MODELS = frozenset(m for m in sim.MODEL_NAMES
-                       if isinstance(sim.make_model(m), sim.Quadrotor | sim.QballX4))
+UAV_MODELS = frozenset(m for m in sim.MODEL_NAMES if sim.make_model(m).airborne)
 CELL_PIXELS = 192  # label raster down-sampled to this many pixels along its longer side
 # curved boundaries traced on a lattice this fine, drawn within a quarter of its step (their
 # vertices exact: sim.Boundaries)

@@ -7,17 +7,29 @@ FORBIDDEN = {"covcon.server", "fastapi", "viser", "zenoh", "uvicorn", "starlette
 SIM = pathlib.Path(__file__).resolve().parents[2] / "sim"
 
 
+def _package(path: pathlib.Path) -> tuple[str, ...]:
+    """The package a sim source file is in: ``sim/_vehicles/_base.py`` -> covcon.sim._vehicles."""
+    return ("covcon", "sim", *path.parent.relative_to(SIM).parts)
+
+
+def _imported(node: ast.AST, package: tuple[str, ...]) -> list[str]:
+    """The absolute names an import statement of a module in ``package`` names: the modules,
+    and ``module.name`` for each ``from module import name`` (relative ones resolved)."""
+    if isinstance(node, ast.Import):
+        return [a.name for a in node.names]
+    if not isinstance(node, ast.ImportFrom):
+        return []
+    base = [*package[:len(package) - node.level + 1]] if node.level else []
+    module = [*base, *(node.module.split(".") if node.module else [])]
+    return [".".join([*module, a.name]) for a in node.names]
+
+
 def test_sim_source_imports_no_server_side_package():
     for path in SIM.rglob("*.py"):
         tree = ast.parse(path.read_text(), filename=str(path))
         for node in ast.walk(tree):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names = [node.module]
-            for name in names:
-                assert not _forbidden(name), f"{path.name} imports {name}"
+            for name in _imported(node, _package(path)):
+                assert not _forbidden(name), f"{path.relative_to(SIM)} imports {name}"
 
 
 def _forbidden(module: str) -> bool:
@@ -32,23 +44,31 @@ def test_importing_sim_loads_no_server_side_module():
     assert out.returncode == 0, out.stdout + out.stderr
 
 
-def _sim_imports(tree: ast.Module) -> set[str]:
-    """The sim modules a module imports anywhere in it (top level and inside functions)."""
+def _module(parts: list[str]) -> str | None:
+    """The sim module (``_engine``, ``_vehicles`` for its package, ``_vehicles._base``) that a
+    name below covcon.sim is or is an attribute of; None for covcon.sim itself."""
+    while parts and not (SIM.joinpath(*parts).with_suffix(".py").is_file()
+                         or (SIM.joinpath(*parts) / "__init__.py").is_file()):
+        parts = parts[:-1]
+    return ".".join(parts) or None
+
+
+def _sim_imports(tree: ast.Module, package: tuple[str, ...]) -> set[str]:
+    """The sim modules a module of ``package`` imports anywhere in it (top level and inside
+    functions), relative imports of any level included."""
     out: set[str] = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level == 1:
-            if node.module:
-                out.add(node.module.split(".")[0])
-            else:  # from . import _vehicles
-                out.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            parts = node.module.split(".")
-            if parts[:2] == ["covcon", "sim"] and len(parts) > 2:
-                out.add(parts[2])
-        elif isinstance(node, ast.Import):
-            out.update(a.name.split(".")[2] for a in node.names
-                       if a.name.startswith("covcon.sim."))
+        for name in _imported(node, package):
+            parts = name.split(".")
+            if parts[:2] == ["covcon", "sim"] and (m := _module(parts[2:])) is not None:
+                out.add(m)
     return out
+
+
+def _module_name(path: pathlib.Path) -> str:
+    """``sim/_engine.py`` -> ``_engine``; ``sim/_vehicles/__init__.py`` -> ``_vehicles``."""
+    parts = path.relative_to(SIM).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
 def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -80,19 +100,22 @@ def test_the_cycle_finder_finds_a_cycle():
 
 
 def test_sim_modules_import_each_other_without_a_cycle():
-    graph = {p.stem: _sim_imports(ast.parse(p.read_text(), filename=str(p)))
-             for p in SIM.glob("*.py") if p.stem != "__init__"}
+    graph = {_module_name(p): _sim_imports(ast.parse(p.read_text(), filename=str(p)),
+                                           _package(p))
+             for p in SIM.rglob("*.py") if p != SIM / "__init__.py"}
+    assert "_vehicles._base" in graph["_vehicles"] and "_vocab" in graph["_vehicles._base"]
     assert (cycle := _cycle(graph)) is None, " -> ".join(cycle)
 
 
 def test_sim_modules_import_sim_modules_at_the_top_only():
     """Imports inside functions would hide cycles from the graph above (and from Python)."""
-    for path in SIM.glob("*.py"):
+    for path in SIM.rglob("*.py"):
         tree = ast.parse(path.read_text(), filename=str(path))
         for fn in ast.walk(tree):
             if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
                 nested = ast.Module(body=fn.body, type_ignores=[])
-                assert not _sim_imports(nested), f"{path.name}: {fn.name} imports sim modules"
+                assert not _sim_imports(nested, _package(path)), \
+                    f"{path.relative_to(SIM)}: {fn.name} imports sim modules"
 
 
 def test_importing_sim_leaves_out_matplotlib_and_the_report():

@@ -33,8 +33,11 @@ async def health() -> dict[str, Any]:
     return {"status": "ok", "version": version()}
 
 
-def _airborne(model: str) -> bool:
-    return isinstance(sim.make_model(model), sim.Quadrotor | sim.QballX4)
+def _model_out(name: sim.ModelName) -> dict[str, Any]:
+    """A vehicle model with its traits, and whether ``covcon agent`` offers it."""
+    model = sim.make_model(name)
+    return {"name": name, "command": model.command, "airborne": model.airborne,
+            "agent": name in V.AGENT_MODELS}
 
 
 @router.get("/vocabulary", response_model=S.VocabularyOut, operation_id="vocabulary")
@@ -50,8 +53,7 @@ async def vocabulary() -> dict[str, Any]:
         "laws": [{"name": k, "label": V.LAW_LABELS[k]} for k in sim.LAW_KINDS],
         "controllers": list(sim.CONTROLLER_KINDS),
         "limited": list(sim.LIMITED_KINDS),
-        "models": [{"name": m, "command": sim.make_model(m).command, "airborne": _airborne(m),
-                    "agent": m in V.AGENT_MODELS} for m in sim.MODEL_NAMES],
+        "models": [_model_out(m) for m in sim.MODEL_NAMES],
         "speeds": list(V.SPEED_CHOICES),
         "max_speed": V.MAX_SPEED,
         "statuses": list(V.RUN_STATUSES),
