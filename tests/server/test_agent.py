@@ -91,7 +91,7 @@ def test_no_cmd_for_the_watchdog_holds():
 def test_the_agents_law_is_the_engines_command(kind, law):
     """A vehicle's own law (distributed mode, or steering to a target) gives the command
     the engine gives the same agent: same law per model, same gradient scale 2 alpha / h
-    under the weighted cost."""
+    under the weighted cost (both call sim.coverage_command), and the same hold rule."""
     import numpy as np
 
     from covcon import sim
@@ -115,5 +115,28 @@ def test_the_agents_law_is_the_engines_command(kind, law):
         agent.batch = a.model.initial_state(obs.positions[i:i + 1],
                                             yaw=np.array([sc.agents[i].yaw]))
         u = agent._law(obs.centroid[i], float(obs.mass[i]))
-        np.testing.assert_allclose(u[0], obs.command[i], rtol=1e-12, atol=1e-12,
-                                   err_msg=a.id)
+        np.testing.assert_array_equal(u[0], obs.command[i], err_msg=a.id)
+        held = sim.hold_command(a.model, agent.batch, np.array([a.gains.k2]))
+        np.testing.assert_array_equal(
+            held, -a.model.velocity(agent.batch) if a.model.command == "acceleration" else 0)
+
+
+def test_without_a_scenario_the_agent_steers_with_the_source_law_and_cost_one_half():
+    """A vehicle started without a console's run (``--p0``): Gains() and g = 1."""
+    import numpy as np
+
+    from covcon import sim
+    from covcon.server.vehicle import AGENT_MODELS, VirtualAgent
+
+    target, one = np.array([3.0, -1.0]), np.ones(1)
+    for name in AGENT_MODELS:
+        agent = object.__new__(VirtualAgent)
+        agent.params, agent.gains = None, sim.Gains()
+        agent.model = sim.make_model(name, v_max=2.0)
+        agent.batch = agent.model.initial_state(np.array([[1.0, 1.0]]), yaw=0.3)
+        g = agent.gains
+        expect = sim.coverage_command(agent.model, agent.batch, target[None], one,
+                                      k1=g.k1 * one, k2=g.k2 * one, kv=g.kv * one,
+                                      kw=g.kw * one, cost_coefficient=0.5 * one)
+        np.testing.assert_array_equal(agent._law(target, 1.0), expect, err_msg=name)
+        assert np.abs(expect).max() > 0

@@ -1,4 +1,4 @@
-"""Tests of the vehicle models and low-level laws in ``sim._vehicles``."""
+"""Tests of the vehicle models and low-level laws in the ``sim._vehicles`` package."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from covcon.sim import MODEL_NAMES
 from covcon.sim._vehicles import (
     FBLUGV,
     MODEL_TYPES,
@@ -73,16 +74,28 @@ def run_pd(model: Any, state: Any, C: np.ndarray, k1: float, k2: float, dt: floa
 # ---------------------------------------------------------------------------------------
 # interface
 # ---------------------------------------------------------------------------------------
-def test_every_model_meets_the_protocol() -> None:
-    expected = {
+def test_every_model_has_its_traits_on_the_class() -> None:
+    command = {
         "single": "velocity", "double": "acceleration", "unicycle": "unicycle",
         "quadrotor": "acceleration", "qball": "acceleration", "ugv_fbl": "acceleration",
     }
+    assert tuple(MODEL_TYPES) == MODEL_NAMES  # the registry is built from the name traits
+    assert {name: cls.command for name, cls in MODEL_TYPES.items()} == command
+    assert {name for name, cls in MODEL_TYPES.items() if cls.airborne} == {"quadrotor", "qball"}
+    for name, cls in MODEL_TYPES.items():
+        model = make_model(name)
+        assert type(model) is cls and issubclass(cls, VehicleModel)
+        assert (model.name, model.command, model.airborne) == (name, command[name],
+                                                               cls.airborne)
+        assert {"name", "command", "airborne"}.isdisjoint(vars(model))  # not per instance
+        assert isinstance(model.initial_state(np.zeros((1, 2))), cls.state_type)
+
+
+def test_every_model_meets_the_interface() -> None:
     for name, cls in MODEL_TYPES.items():
         model = cls()
         assert isinstance(model, VehicleModel)
         assert model.name == name
-        assert model.command == expected[name]
         s = model.initial_state(np.zeros((3, 2)))
         assert model.position(s).shape == (3, 2)
         assert model.velocity(s).shape == (3, 2)
