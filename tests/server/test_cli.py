@@ -93,6 +93,11 @@ def test_sweep_in_parallel_processes_matches_serial(scenario_file, tmp_path):
      "--grid dt: given twice"),
     (["sweep", "{scenario}", "--out", "x", "--cluster", "bogus"], "--cluster"),
     (["serve", "--sweep-cluster", "bogus"], "--sweep-cluster"),
+    (["sweep", "ch3-s1", "--out", "x", "--seeds", "0"], "--seeds: expected an integer >= 1"),
+    (["serve", "--hold-timeout", "nan"], "--hold-timeout"),
+    (["partition-demo", "--kind", "bogus"], "--kind: invalid choice"),
+    (["agent", "--fleet", "f", "--id", "a", "--model", "qball"], "--model: invalid choice"),
+    (["swarm", "--fleet", "f", "--count", "0"], "--count"),
 ])
 def test_bad_input_gets_one_line_and_exit_code_2(argv, message, scenario_file, tmp_path):
     argv = [a.replace("{scenario}", str(scenario_file)) for a in argv]
@@ -102,6 +107,39 @@ def test_bad_input_gets_one_line_and_exit_code_2(argv, message, scenario_file, t
     assert "Traceback" not in proc.stderr
     assert message in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+#: flags that users script against, by subcommand
+HELP_FLAGS = {
+    "partition-demo": ["--n", "--kind", "--seed", "--radius", "--resolution"],
+    "serve": ["--host", "--port", "--db", "--preset", "--no-default-run", "--no-viser",
+              "--no-zenoh", "--zenoh-listen", "--zenoh-config", "--max-sweeps",
+              "--sweep-cluster"],
+    "agent": ["--fleet", "--id", "--model", "--p", "--connect", "--distributed", "--rate",
+              "--duration"],
+    "swarm": ["--fleet", "--count", "--model", "--connect", "--zenoh-config", "--distributed"],
+    "presets": [],
+    "run": ["PRESET_OR_FILE", "--out", "--seed", "--set", "--t-final", "--plot"],
+    "sweep": ["PRESET_OR_FILE", "--out", "--seeds", "--grid", "--jobs", "--cluster", "--plot"],
+}
+
+
+@pytest.mark.parametrize("command", [None, *HELP_FLAGS])
+def test_help_exits_0_and_lists_the_flags(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"] if command else ["--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: covcon {command or ''}".rstrip())
+    expected = HELP_FLAGS[command] if command else list(HELP_FLAGS)  # covcon: the subcommands
+    for word in expected:
+        assert word in out, word
+
+
+def test_python_m_covcon_server_cli_is_the_covcon_command():
+    proc = subprocess.run([sys.executable, "-m", "covcon.server.cli", "presets", "--help"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.startswith("usage: covcon presets")
 
 
 def test_bad_scenario_file_names_the_field(tmp_path):
@@ -157,9 +195,9 @@ GRID_ARGS = ["--grid", "gains.k1=1,3", "--grid", "partition.kind=voronoi,gv", "-
 
 
 def test_grid_values_are_json_lists_keep_their_commas_bare_words_are_strings():
-    from covcon.server.cli import _parse_grid
+    from covcon.server.cli._sweep import parse_grid
 
-    assert _parse_grid(["agents.0.p=[1, 2],[3.5, 4]", "partition.kind=gv,gmw",
+    assert parse_grid(["agents.0.p=[1, 2],[3.5, 4]", "partition.kind=gv,gmw",
                         "agents.1.health=0.5, 1", "x=true,null"]) == {
         "agents.0.p": [[1, 2], [3.5, 4]], "partition.kind": ["gv", "gmw"],
         "agents.1.health": [0.5, 1], "x": [True, None]}
@@ -235,13 +273,13 @@ def test_a_cluster_without_dask_is_one_line_naming_the_extra(scenario_file, tmp_
 
 
 def test_the_sweep_progress_line_has_done_total_failed_and_an_eta():
-    from covcon.server.cli import _duration, _SweepProgress
+    from covcon.server.cli._common import SweepProgress, duration
 
-    bar = _SweepProgress("sweep tiny")
+    bar = SweepProgress("sweep tiny")
     assert bar.line(0, 8).endswith("0/8 runs, ETA ?")
     bar.t0 -= 10.0  # 10 s for 4 runs: 4 more take about 10 s
     bar.failed = 1
     line = bar.line(4, 8)
     assert "[############             ] 4/8 runs, 1 failed, ETA 10s" in line
-    assert (_duration(59.6), _duration(125), _duration(3 * 3600 + 61)) == ("1m00s", "2m05s",
+    assert (duration(59.6), duration(125), duration(3 * 3600 + 61)) == ("1m00s", "2m05s",
                                                                             "3h01m")
