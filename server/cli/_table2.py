@@ -21,7 +21,8 @@ NO_LIMIT = "no limit"
 def write_table2(res: sim.SweepResult, count: int, args: argparse.Namespace,
                  out: Path) -> None:
     """Run the other rows over ``count`` seeds (``res``: the sweep just run, the
-    :data:`NO_LIMIT` row) and write ``table2.txt`` / ``.csv`` / ``.json`` (``.png``)."""
+    :data:`NO_LIMIT` row); write table2.txt, table2_mean_H.csv, table2.json (and, with
+    ``--plot``, table2_mean_H.png) and print the table."""
     from covcon.sim.report import plot_variants, write_json
 
     text, results = sweep_table2(

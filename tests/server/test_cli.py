@@ -104,7 +104,7 @@ def test_bad_input_gets_one_line_and_exit_code_2(argv, message, scenario_file, t
     proc = subprocess.run([sys.executable, "-m", "covcon", *argv], capture_output=True,
                           text=True, cwd=tmp_path)
     assert proc.returncode == 2
-    assert "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("covcon: error: ") and "Traceback" not in proc.stderr
     assert message in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
 
@@ -198,7 +198,7 @@ def test_grid_values_are_json_lists_keep_their_commas_bare_words_are_strings():
     from covcon.server.cli._sweep import parse_grid
 
     assert parse_grid(["agents.0.p=[1, 2],[3.5, 4]", "partition.kind=gv,gmw",
-                        "agents.1.health=0.5, 1", "x=true,null"]) == {
+                       "agents.1.health=0.5, 1", "x=true,null"]) == {
         "agents.0.p": [[1, 2], [3.5, 4]], "partition.kind": ["gv", "gmw"],
         "agents.1.health": [0.5, 1], "x": [True, None]}
 
@@ -282,4 +282,4 @@ def test_the_sweep_progress_line_has_done_total_failed_and_an_eta():
     line = bar.line(4, 8)
     assert "[############             ] 4/8 runs, 1 failed, ETA 10s" in line
     assert (duration(59.6), duration(125), duration(3 * 3600 + 61)) == ("1m00s", "2m05s",
-                                                                            "3h01m")
+                                                                         "3h01m")
