@@ -54,14 +54,16 @@ def team(n: int, kind: str, controller: str, faulty_share: float = 0.0,
 
 def stepper(params: sim.Params, state: sim.SimState,
             per_view: bool = False) -> Callable[[], None]:
-    """One step per call, after enough steps for the delays' history to fill."""
+    """One step per call, after enough steps for the delays' history to fill; the steps
+    share one cache, as a run's do."""
     s = state
+    cache = sim.StepCache()
     for _ in range(6):  # warm up and leave the start (a 0.2 s delay is 4 steps of history)
-        s = sim.step(s, None, params)
+        s = sim.step(s, None, params, cache=cache)
 
     def run() -> None:
         nonlocal s
-        s = sim.step(s, None, params, per_view=per_view)
+        s = sim.step(s, None, params, per_view=per_view, cache=cache)
 
     return run
 

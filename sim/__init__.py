@@ -7,9 +7,9 @@ The public API is what this package exports; everything in ``sim._*`` is private
   :class:`Boundaries`), H without the cells (:func:`coverage_cost`), each view's own cell
   in one pass (:func:`view_cells`), vehicle models (:func:`make_model`), the pure step
   (:class:`Params`, :class:`SimState`, :func:`initial_state`, :func:`observe`,
-  :func:`step`, :func:`add_agent`, :func:`remove_agent`), control laws, :data:`METRICS`,
-  :func:`field_coverage`, polygon moments (:func:`gaussian_polygon_moments`,
-  :func:`polygon_moments_quadrature`).
+  :func:`step` with a run's :class:`StepCache`, :func:`add_agent`, :func:`remove_agent`),
+  control laws, :data:`METRICS`, :func:`field_coverage`, polygon moments
+  (:func:`gaussian_polygon_moments`, :func:`polygon_moments_quadrature`).
 - **Vocabularies**: each a ``Literal`` with the tuple of its values (:data:`ModelName` /
   :data:`MODEL_NAMES`, :data:`PartitionKind` / :data:`PARTITION_KINDS`, ...); the partition
   kinds with their traits (:data:`PARTITIONS`, :class:`PartitionTraits`,
@@ -46,6 +46,7 @@ from ._engine import (
     Params,
     Pose,
     SimState,
+    StepCache,
     add_agent,
     initial_state,
     mw_weights,
@@ -209,6 +210,7 @@ __all__ = [
     "SearchView",
     "SimState",
     "SingleIntegrator",
+    "StepCache",
     "SweepCancelled",
     "SweepResult",
     "Unicycle",

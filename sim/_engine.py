@@ -11,7 +11,8 @@ source's distributed algorithm (Algorithms 1 and 2, section 4): every agent
 3. applies its coverage law (or the navigation-function law of chapter 5);
 
 then every vehicle model integrates its command over dt. Agents that see the same
-information share one partition, so a fault-free team costs one partition per step.
+information share one partition, so a fault-free team costs one partition per step (the
+cells of step 2: :mod:`sim._views`; a run keeps what they reuse in a :class:`StepCache`).
 
 Operators change a run *between* steps by replacing ``params`` (see the ``with_*``
 helpers) or with :func:`add_agent` / :func:`remove_agent`; nothing here mutates.
@@ -30,7 +31,6 @@ import shapely
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from . import _kernels
 from . import _vehicles as veh
 from ._cells import Cells
 from ._control import (
@@ -41,14 +41,8 @@ from ._control import (
 from ._density import Density
 from ._field import Field
 from ._navigation import navigation_commands
-from ._partition import (
-    DEFAULT_RESOLUTION,
-    _sparse_view_cells,
-    _view_cells,
-    coverage_cost,
-    partition,
-    team_cells,
-)
+from ._partition import DEFAULT_RESOLUTION, coverage_cost
+from ._views import StepCache, Views, cells_for_views, link_reach, mw_weights
 from ._vocab import (
     LAW_KINDS,
     MODES,
@@ -69,6 +63,7 @@ __all__ = [
     "Params",
     "Pose",
     "SimState",
+    "StepCache",
     "add_agent",
     "initial_state",
     "mw_weights",
@@ -233,16 +228,6 @@ class Params:
         shared = math.inf if self.comm_range is None else self.comm_range
         return np.array([shared if a.comm_range is None else a.comm_range
                          for a in self.agents])
-
-    @cached_property
-    def _view_plans(self) -> dict[tuple[int, bytes], tuple]:
-        """The views' delay structure of the latest (history depth, active agents)."""
-        return {}
-
-    @cached_property
-    def _view_moves(self) -> dict[tuple[int, bytes, bytes], tuple]:
-        """The lone views' ``view_moves`` of the latest (depth, active agents, views)."""
-        return {}
 
     @cached_property
     def arrays(self) -> dict[str, np.ndarray]:
@@ -546,34 +531,6 @@ def _set_poses(batch: veh.AgentBatch, rows: list[tuple[int, Pose]]) -> veh.Agent
     return replace(batch, **changes)
 
 
-def mw_weights(params: Params) -> np.ndarray:
-    """The multiplicatively weighted partition's weights ``(N,)``: w_i = 1 / sqrt(alpha_i /
-    h_i) [3.3, 4.9], from each agent's operating cost alpha_i and health h_i."""
-    ar = params.arrays
-    return np.sqrt(ar["health"] / ar["alpha"])
-
-
-def _weights(params: Params, kind: str) -> np.ndarray | None:
-    return mw_weights(params) if partition_traits(kind).weighted else None
-
-
-@dataclass(frozen=True, eq=False)
-class _Views:
-    """Each agent's own cell: centroid (N, 2), mass (N,), second moment about p_i (N,);
-    radius (N, N) r_j^i or None; the largest view group's cells (for drawing); the mass no
-    agent covers; conventional: those cells are of the true positions without radii;
-    cost: H of the true positions when the team's pass gave it (``team_cells``)."""
-
-    centroid: np.ndarray
-    mass: np.ndarray
-    second: np.ndarray
-    radius: np.ndarray | None
-    team: Cells | None
-    neutral: float
-    conventional: bool = True
-    cost: float | None = None
-
-
 def _ages(params: Params, inputs: Inputs | None) -> np.ndarray | None:
     """``(N,)`` ages of the external poses in ``inputs`` (s); None when all are fresh."""
     if inputs is None or not inputs.poses:
@@ -582,270 +539,6 @@ def _ages(params: Params, inputs: Inputs | None) -> np.ndarray | None:
     for agent_id, pose in inputs.poses.items():
         age[params._require(agent_id)] = pose.age
     return age if age.any() else None
-
-
-def _cells_for_views(params: Params, p: np.ndarray, history: np.ndarray,
-                     ages: np.ndarray | None = None, per_view: bool = False,
-                     heard: tuple[np.ndarray, np.ndarray] | None = None) -> _Views:
-    """Each active agent's own cell from its information vector (Algorithms 1 and 2).
-
-    ages ``(N,)``: age of each external agent's newest pose; the others hold it with
-    r = v_max * age on top of any link delay (its own view stays exact). per_view: one
-    focused partition per lone view (the reference the one-pass path equals bit for bit).
-    heard: (positions ``(N, N, 2)``, age in steps ``(N, N)``) of the 'heard' reading
-    (:func:`_gossip`): agent i holds j where it last heard it, with r = v_max * age in
-    guaranteed partitions; that table is then the information vector (link delays do not
-    apply on top)."""
-    n = len(p)
-    ar = params.arrays
-    active = np.flatnonzero(ar["active"])
-    centroid = p.copy()
-    mass = np.zeros(n)
-    second = np.zeros(n)
-    if active.size == 0:
-        return _Views(centroid, mass, second, None, None, 0.0)
-    kind = params.cell_kind
-    guaranteed = partition_traits(kind).guaranteed
-    w_all = _weights(params, kind)
-    clip = params.comm_range if params.limited == "clip" else None
-    d, radius_all, sub_d, delay_rank = _delay_plan(params, len(history), active)
-    known = age = None
-    if heard is not None:
-        known, age = heard
-        d = sub_d = delay_rank = None
-        radius_all = (age * (params.dt * ar["v_max"][None, :]) if age.any() else None)
-    stale = None
-    if ages is not None:
-        extra = np.broadcast_to(ages * ar["v_max"], (n, n)).copy()
-        np.fill_diagonal(extra, 0.0)
-        radius_all = extra if radius_all is None else np.maximum(radius_all, extra)
-        if guaranteed:  # only guaranteed partitions use the radii
-            stale = ages[active] > 0
-
-    # Agents with identical incoming delays (and, for 'neighbours', identical visibility)
-    # have identical information vectors: one partition serves them all. The groups are in
-    # the order of their keys (delays, visibility, own disc, density), as rows of bytes.
-    keys = [] if delay_rank is None else [_byte_rows(delay_rank[:, None])]
-    vis = None
-    own_range = params.agent_ranges  # ranges of their own: links within min(r_i, r_j)
-    if known is not None:  # the heard table is the information vector: group equal rows
-        keys.append(_byte_rows(known[np.ix_(active, active)].reshape(active.size, -1)
-                               .view(np.int64).copy()))
-        if age is not None and age.any():
-            keys.append(_byte_rows(age[np.ix_(active, active)]))
-        own_range = None  # ranges only decide who hears whom (in _gossip): no own discs
-    elif own_range is not None or (params.comm_range is not None
-                                   and params.limited == "neighbours"):
-        pa = p[active]
-        reach = _link_reach(params)
-        if isinstance(reach, np.ndarray):
-            reach = reach[np.ix_(active, active)]
-        vis = np.linalg.norm(pa[:, None] - pa[None], axis=-1) <= reach
-        keys.append(np.packbits(vis, axis=1))
-        if own_range is not None:  # and its own disc
-            keys.append(_byte_rows(np.unique(own_range[active], return_inverse=True)[1]
-                                   .reshape(-1, 1)))
-    if stale is not None and stale.any():
-        # a stale agent sees itself exactly but the others see it as a disc: its view
-        # differs from everyone else's, so it gets a partition of its own
-        keys.append(_byte_rows(np.where(stale, np.arange(1, active.size + 1), 0)[:, None]))
-    if params.densities is not None:
-        # agents holding the same density object share one partition
-        slot: dict[int, int] = {}
-        dk = np.array([slot.setdefault(id(params.densities[i]), len(slot)) for i in active],
-                      dtype=np.int64)
-        keys.append(_byte_rows(dk[:, None]))
-    groups = [np.arange(active.size)] if not keys else \
-        _row_groups(np.concatenate(keys, axis=1))[1]
-
-    # The largest group's partition is computed in full (the team's cells, for drawing);
-    # lone agents with views of their own only need their own cell: all of those in one
-    # pass (``_lone_cells``), or one focused partition each (``per_view``, the reference).
-    groups.sort(key=lambda m: -m.size)
-    team: Cells | None = None
-    team_cost: float | None = None
-    fused_cost = (guaranteed and vis is None and clip is None
-                  and own_range is None and params.densities is None
-                  and np.array_equal(active, np.flatnonzero(ar["health"] > 0)))
-    lone: list[int] = []
-    for gi, members in enumerate(groups):
-        if members.size == 1 and gi > 0 and not per_view and own_range is None:
-            lone.append(int(members[0]))
-            continue
-        row = members[0]
-        view = (known[active[row], active] if known is not None
-                else history[sub_d[row], active] if sub_d is not None else p[active])
-        r = (radius_all[active[row], active]
-             if radius_all is not None and guaranteed else None)
-        sel = np.arange(active.size) if vis is None else np.flatnonzero(vis[row])
-        w = None if w_all is None else w_all[active][sel]
-        pos = view[sel].copy()
-        rad = None if r is None else r[sel].copy()
-        # each member knows its own position exactly (r = 0); members share the rest
-        own = np.searchsorted(sel, members)
-        pos[own] = p[active[members]]
-        if rad is not None:
-            rad[own] = 0.0
-        # a lone agent with its own view needs only its own cell
-        focus = int(own[0]) if members.size == 1 and gi > 0 else None
-        dens = params.density if params.densities is None else params.densities[active[row]]
-        if own_range is not None and params.limited == "clip":  # each its own disc r_i / 2
-            clip = float(own_range[active[row]]) if np.isfinite(own_range[active[row]]) \
-                else None
-        if gi == 0 and fused_cost and rad is not None and rad.any():
-            # the team's guaranteed cells also give H of the true positions (_true_cost)
-            cells, team_cost = team_cells(pos, params.field, dens, kind, w, rad,
-                                          params.resolution, p[active],
-                                          params.cost_coefficient[active])
-        else:
-            cells = partition(pos, params.field, dens, kind=kind, weights=w, radii=rad,
-                              comm_range=clip, resolution=params.resolution, focus=focus)
-        idx = active[members]
-        centroid[idx] = cells.centroid[own]
-        mass[idx] = cells.mass[own]
-        second[idx] = cells.second_moment[own]
-        if gi == 0:
-            team = cells
-    if lone:
-        _lone_cells(params, p, history, active, sub_d,
-                    radius_all if guaranteed else None, vis, w_all, kind, clip,
-                    np.array(lone), centroid, mass, second, known)
-    covered = 0.0
-    for members in groups:  # in the groups' order, so the sum is the same either way
-        covered += (mass[active[members]].sum() if members.size > 1
-                    else float(mass[active[members[0]]]))
-    total = team.total_mass if team is not None else 0.0
-    conventional = (d is None and not (stale is not None and stale.any())
-                    and (heard is None or not heard[1].any()))
-    return _Views(centroid, mass, second, radius_all, team, max(total - covered, 0.0),
-                  conventional, team_cost)
-
-
-def _byte_rows(a: np.ndarray) -> np.ndarray:
-    """``(R, 8 C)`` uint8: the rows of ``a (R, C)`` (ints >= 0) as big-endian bytes, whose
-    lexicographic order is that of the rows."""
-    return np.ascontiguousarray(a, dtype=">i8").view(np.uint8).reshape(len(a), -1)
-
-
-def _row_groups(rows: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Rank of each row of ``rows (R, B)`` uint8 among the distinct rows (in lexicographic
-    order, as ``np.unique(axis=0)``) and the groups of equal rows (ascending members)."""
-    flat = np.ascontiguousarray(rows).view(np.dtype((np.void, rows.shape[1]))).ravel()
-    _, inv = np.unique(flat, return_inverse=True)
-    inv = inv.ravel()
-    order = np.argsort(inv, kind="stable")
-    return inv, np.split(order, np.cumsum(np.bincount(inv))[:-1])
-
-
-def _delay_plan(params: Params, depth: int, active: np.ndarray
-                ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None,
-                           np.ndarray | None]:
-    """The views' delay structure for a history of ``depth`` steps, cached on ``params``:
-    d ``(N, N)`` steps of age (at most depth - 1: before enough history, the initial
-    positions), r_j^i = v_max,j d dt ``(N, N)``, d among the active agents, and each active
-    agent's rank among the distinct rows of that (None without delays)."""
-    d = params.delay_steps
-    if d is None:
-        return None, None, None, None
-    key = (depth, active.tobytes())
-    plan = params._view_plans.get(key)
-    if plan is None:
-        d = np.minimum(d, depth - 1)
-        sub_d = d if active.size == len(d) else d[np.ix_(active, active)]
-        rank = _row_groups(_byte_rows(sub_d))[0]
-        plan = (d, d * params.dt * params.arrays["v_max"][None, :], sub_d, rank)
-        for a in plan:
-            a.setflags(write=False)  # shared by every step of these params
-        params._view_plans.clear()  # one: the depth only grows while the history fills
-        params._view_plans[key] = plan
-    return plan
-
-
-def _lone_cells(params: Params, p: np.ndarray, history: np.ndarray, active: np.ndarray,
-                sub_d: np.ndarray | None, radius_all: np.ndarray | None,
-                vis: np.ndarray | None, w_all: np.ndarray | None, kind: PartitionKind,
-                clip: float | None, rows: np.ndarray, centroid: np.ndarray, mass: np.ndarray,
-                second: np.ndarray, known: np.ndarray | None = None) -> None:
-    """The own cells of the agents ``active[rows]`` whose views are their own, in one pass
-    per density (:func:`sim.view_cells`); written into centroid, mass, second.
-
-    View v holds every active agent j as agent ``active[rows[v]]`` hears it (history[d],
-    r = radius_all) or where it last heard j (known ``(N, N, 2)``), itself exact, and for
-    'neighbours' only those in range (vis)."""
-    w = np.ones(active.size) if w_all is None else w_all[active]
-    if known is None and sub_d is not None and vis is None and params.densities is None:
-        # delayed views (the common case): built from the delays, not as (V, A) arrays
-        m, c, s = _delayed_views(params, p, history, active, sub_d, radius_all, w, kind, clip,
-                                 rows)
-        idx = active[rows]
-        centroid[idx], mass[idx], second[idx] = c, m, s
-        return
-    nv = len(rows)
-    at = np.arange(nv)
-    every = active.size == len(p)
-    if known is not None:
-        vx = known[np.ix_(active[rows], active)][..., 0].copy()
-        vy = known[np.ix_(active[rows], active)][..., 1].copy()
-    elif sub_d is None:
-        vx = np.repeat(p[active, 0][None], nv, axis=0)
-        vy = np.repeat(p[active, 1][None], nv, axis=0)
-    else:  # agent active[rows[v]] holds j as it was sub_d[rows[v], j] steps ago
-        vx = np.empty((nv, active.size))
-        vy = np.empty((nv, active.size))
-        _kernels.gather_views(np.ascontiguousarray(history), sub_d, rows, active, vx, vy)
-    vx[at, rows] = p[active[rows], 0]
-    vy[at, rows] = p[active[rows], 1]
-    rad = None
-    if radius_all is not None:
-        rad = radius_all[active[rows]] if every else radius_all[np.ix_(active[rows], active)]
-        rad[at, rows] = 0.0
-    if params.densities is None:
-        by_density = [at]
-    else:  # agents holding the same density object share one pass
-        slot: dict[int, list[int]] = {}
-        for v in at:
-            slot.setdefault(id(params.densities[active[rows[v]]]), []).append(int(v))
-        by_density = [np.array(x) for x in slot.values()]
-    for sub in by_density:
-        dens = params.density if params.densities is None else \
-            params.densities[active[rows[sub[0]]]]
-        one = len(by_density) == 1  # then sub is every view: no copies
-        m, c, s = _view_cells(vx if one else vx[sub], vy if one else vy[sub], params.field,
-                              dens, kind, w, None if rad is None else rad if one else rad[sub],
-                              clip, params.resolution, rows[sub].astype(np.int64),
-                              None if vis is None else vis[rows[sub]])
-        idx = active[rows[sub]]
-        centroid[idx], mass[idx], second[idx] = c, m, s
-
-
-def _delayed_views(params: Params, p: np.ndarray, history: np.ndarray, active: np.ndarray,
-                   sub_d: np.ndarray, radius_all: np.ndarray | None, w: np.ndarray,
-                   kind: PartitionKind, clip: float | None, rows: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``_lone_cells`` of delayed views (mass, centroid, second moment of each agent
-    active[rows[v]]'s own cell): each view as the entries where its delays differ from
-    most views' (``view_moves``, kept for these delays and views), filled from the history
-    each step (``fill_views``); the same cells to the bit as the views in full."""
-    key = (len(history), active.tobytes(), rows.tobytes())
-    moves = params._view_moves.get(key)
-    if moves is None:
-        base_d = np.empty(active.size, np.int64)
-        rep = np.empty(active.size, np.int64)
-        mv_ptr = np.empty(len(rows) + 1, np.int64)
-        cols = _kernels.view_moves(sub_d, rows, base_d, rep, mv_ptr)
-        moves = (base_d, rep, mv_ptr, cols)
-        params._view_moves.clear()  # one: the views change only with the delays or faults
-        params._view_moves[key] = moves
-    base_d, rep, mv_ptr, cols = moves
-    base = np.empty((active.size, 3))
-    mv = np.empty((len(cols), 3))
-    guaranteed = np.empty(len(rows), bool)
-    _kernels.fill_views(np.ascontiguousarray(history), p,
-                        np.zeros((0, 0)) if radius_all is None else radius_all, sub_d, rows,
-                        active, base_d, rep, mv_ptr, cols, base, mv, guaranteed)
-    return _sparse_view_cells(base, mv_ptr, cols, mv, guaranteed, params.field, params.density,
-                              kind, w, clip, params.resolution, rows.astype(np.int64),
-                              np.zeros((0, 0), bool))
 
 
 def _true_cost(params: Params, p: np.ndarray, own: Cells | None,
@@ -929,7 +622,7 @@ def _commands(params: Params, state: SimState, p: np.ndarray, v: np.ndarray,
     return u
 
 
-def _metrics(params: Params, state: SimState, p: np.ndarray, views: _Views
+def _metrics(params: Params, state: SimState, p: np.ndarray, views: Views
              ) -> dict[str, float]:
     ar = params.arrays
     act = ar["active"]
@@ -986,38 +679,33 @@ def _metrics(params: Params, state: SimState, p: np.ndarray, views: _Views
     }
 
 
-def observe(state: SimState, params: Params, inputs: Inputs | None = None) -> Observation:
+def observe(state: SimState, params: Params, inputs: Inputs | None = None,
+            cache: StepCache | None = None) -> Observation:
     """Cells, commands and metrics at the state's time (pure; nothing is integrated).
 
     Exactly the observation :func:`step` acts on from this state (same information
-    vectors: the history it pushes), so a caller may hand it to that step.
+    vectors: the history it pushes), so a caller may hand it to that step. ``cache``: the
+    run's :class:`StepCache`, as for :func:`step`.
     """
     _check_ids(state, params)
     if inputs is not None:
         state = _apply_poses(state, params, inputs)
     p = state.positions
-    return _observe(state, params, p, _push(state.history, p, params), _ages(params, inputs))
+    return _observe(state, params, p, _push(state.history, p, params), _ages(params, inputs),
+                    cache=cache)
 
 
 def _observe(state: SimState, params: Params, p: np.ndarray, history: np.ndarray,
-             ages: np.ndarray | None = None, per_view: bool = False) -> Observation:
+             ages: np.ndarray | None = None, per_view: bool = False,
+             cache: StepCache | None = None) -> Observation:
     heard = _gossip(state, params, p)
-    views = _cells_for_views(params, p, history, ages, per_view,
-                             None if heard is None else (heard[0], state.k - heard[1]))
+    views = cells_for_views(params, p, history, ages, per_view,
+                            None if heard is None else (heard[0], state.k - heard[1]), cache)
     u = _commands(params, state, p, state.velocities, views.centroid, views.mass)
     return Observation(t=state.t, positions=p, centroid=views.centroid, mass=views.mass,
                        command=u, metrics=_metrics(params, state, p, views), cells=views.team,
                        radius=views.radius, heard=None if heard is None else heard[0],
                        heard_k=None if heard is None else heard[1])
-
-
-def _link_reach(params: Params) -> np.ndarray | float | None:
-    """How far agents i and j hear each other, m: ``(N, N)`` min(r_i, r_j) when agents have
-    ranges of their own, else ``Params.comm_range``; None when nobody's is limited."""
-    own = params.agent_ranges
-    if own is not None:
-        return np.minimum.outer(own, own)
-    return params.comm_range
 
 
 def _heard_tables(heard: np.ndarray | None, stamp: np.ndarray | None, p: np.ndarray, k: int
@@ -1043,7 +731,7 @@ def _gossip(state: SimState, params: Params, p: np.ndarray
         return None
     n, k = len(p), state.k
     heard, stamp = _heard_tables(state.heard, state.heard_k, p, k)
-    reach = _link_reach(params)
+    reach = link_reach(params)
     if reach is None:
         reach = np.inf
     adj = np.linalg.norm(p[:, None] - p[None], axis=-1) <= reach
@@ -1078,7 +766,8 @@ def _check_ids(state: SimState, params: Params) -> None:
 
 def step(state: SimState, inputs: Inputs | None, params: Params,
          rng: np.random.Generator | None = None,
-         observation: Observation | None = None, per_view: bool = False) -> SimState:
+         observation: Observation | None = None, per_view: bool = False,
+         cache: StepCache | None = None) -> SimState:
     """Advance one step of dt: observe at t_k, apply the commands, integrate to t_k+1.
 
     External agents take their poses from ``inputs`` and are not integrated (their command
@@ -1089,6 +778,9 @@ def step(state: SimState, inputs: Inputs | None, params: Params,
     is of this very instant and positions. ``per_view``: build the cells of agents with
     views of their own one focused partition each (the reference path, for tests and
     benchmarks) instead of all in one pass; the results are the same to the bit.
+    ``cache``: a :class:`StepCache` the caller keeps for the run and passes to every step,
+    so the views' delay structure is not rebuilt each step (None: rebuilt; the same
+    results to the bit).
     """
     del rng
     _check_ids(state, params)
@@ -1100,7 +792,7 @@ def step(state: SimState, inputs: Inputs | None, params: Params,
             and np.array_equal(observation.positions, p)):
         obs = observation
     else:
-        obs = _observe(state, params, p, history, _ages(params, inputs), per_view)
+        obs = _observe(state, params, p, history, _ages(params, inputs), per_view, cache)
     groups = []
     ext = np.array([a.external for a in params.agents], dtype=bool)
     for g in state.groups:

@@ -55,7 +55,16 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 
 from ._density import Density, GridDensity
-from ._engine import Inputs, Observation, Params, SimState, _heard_tables, observe, step
+from ._engine import (
+    Inputs,
+    Observation,
+    Params,
+    SimState,
+    StepCache,
+    _heard_tables,
+    observe,
+    step,
+)
 from ._partition import partition
 from ._search import (
     MapGrid,
@@ -234,14 +243,15 @@ def _priority(cache: dict[int, GridDensity], maps: Mapping[int, ProbabilityMaps]
 
 
 def mission_step(state: MissionState, mp: MissionParams, rng: np.random.Generator,
-                 coverage: Params | None = None, inputs: Inputs | None = None
-                 ) -> MissionState:
+                 coverage: Params | None = None, inputs: Inputs | None = None,
+                 step_cache: StepCache | None = None) -> MissionState:
     """Search (when due), push the maps (when due), one coverage step (module docstring).
 
     ``coverage``: the service vehicles' params if the caller changed them (events, operator
     edits); their ``densities`` are replaced by the maps' priorities. ``inputs``: poses of
-    external service vehicles (:func:`sim.step`). The new state's ``coverage.last`` is the
-    observation at ``t_k`` and ``last_metrics`` its mission metrics.
+    external service vehicles (:func:`sim.step`). ``step_cache``: the run's
+    :class:`sim.StepCache`. The new state's ``coverage.last`` is the observation at ``t_k``
+    and ``last_metrics`` its mission metrics.
     """
     k = state.coverage.k
     search = state.search
@@ -271,7 +281,7 @@ def mission_step(state: MissionState, mp: MissionParams, rng: np.random.Generato
                        priority=cache, last_metrics=state.last_metrics, carried=carried,
                        carried_k=carried_k)
     params = engine_params(mid, mp, coverage)
-    cov = step(cover, inputs, params, rng)
+    cov = step(cover, inputs, params, rng, cache=step_cache)
     metrics = mission_metrics(mid, mp, params, cov.last)
     return replace(mid, coverage=cov, last_metrics=metrics)
 

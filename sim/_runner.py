@@ -35,7 +35,7 @@ from typing import ClassVar
 import numpy as np
 
 from ._build import apply_event, build, build_mission, horizon
-from ._engine import METRICS, Inputs, Observation, Params, SimState, observe, step
+from ._engine import METRICS, Inputs, Observation, Params, SimState, StepCache, observe, step
 from ._mission import (
     MISSION_METRICS,
     MissionParams,
@@ -144,6 +144,9 @@ class Runner(ABC):
         self._events = sorted(scenario.events, key=lambda e: e.t)
         self._next_event = 0
         self._seen: _Seen | None = None
+        # what the engine reuses between steps; it serves only the params it was filled
+        # under, so events and edits (new params objects) need nothing here
+        self._cache = StepCache()
 
     # --- read access ------------------------------------------------------------------------
     @property
@@ -230,7 +233,7 @@ class Runner(ABC):
         observation (now the cached one)."""
         engine = self._engine_for(params)
         try:
-            obs = observe(self.state, engine, inputs)
+            obs = observe(self.state, engine, inputs, self._cache)
             metrics = self._metrics(obs, engine)
         except KeyError as exc:  # an agent the state or the maps do not know
             raise ValueError(str(exc)) from exc
@@ -264,7 +267,7 @@ class Runner(ABC):
         seen = self._seen
         if (seen is None or seen.state is not self.state or seen.engine is not engine
                 or seen.inputs != inputs):
-            obs = observe(self.state, engine, inputs)
+            obs = observe(self.state, engine, inputs, self._cache)
             seen = self._seen = _Seen(self.state, engine, inputs, obs,
                                       self._metrics(obs, engine))
         return seen
@@ -305,7 +308,8 @@ class CoverageRunner(Runner):
         # that it is of this instant and these positions)
         reuse = (seen.observation if seen is not None and seen.state is prev
                  and seen.engine is self._params else None)
-        self._state = step(prev, inputs, self._params, self.rng, observation=reuse)
+        self._state = step(prev, inputs, self._params, self.rng, observation=reuse,
+                           cache=self._cache)
         obs = self._state.last
         assert obs is not None  # a step always records what it acted on
         return Frame(state=prev, observation=obs, metrics=dict(obs.metrics), events=events)
@@ -383,7 +387,8 @@ class MissionRunner(Runner):
 
     def _advance(self, inputs: Inputs | None, events: tuple[EventSpec, ...]) -> Frame:
         prev = self._mission
-        new = self._mission = mission_step(prev, self._mp, self.rng, self._params, inputs)
+        new = self._mission = mission_step(prev, self._mp, self.rng, self._params, inputs,
+                                           self._cache)
         obs = new.coverage.last
         assert obs is not None  # a step always records what it acted on
         # t_k as the step used it: the search and maps after its search and push phases

@@ -239,7 +239,7 @@ def test_engine_one_pass_with_stale_external_poses(kind, neighbours):
 def test_view_groups_come_in_the_order_of_np_unique():
     """The engine groups agents by their keys as rows of bytes: the same groups, in the same
     order (which decides the team's partition and the sums), as np.unique(axis=0)."""
-    from covcon.sim._engine import _byte_rows, _row_groups
+    from covcon.sim._views import _byte_rows, _row_groups
 
     rng = np.random.default_rng(0)
     for trial in range(50):
