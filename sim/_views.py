@@ -178,6 +178,11 @@ class _Plan:
     own_range: np.ndarray | None
     conventional: bool
 
+    @property
+    def radii(self) -> np.ndarray | None:
+        """``(N, N)`` r_j^i as the cells use them: only guaranteed partitions hold discs."""
+        return self.radius if self.guaranteed else None
+
 
 def mw_weights(params: ViewParams) -> np.ndarray:
     """The multiplicatively weighted partition's weights ``(N,)``: w_i = 1 / sqrt(alpha_i /
@@ -320,8 +325,7 @@ def _solve_views(params: ViewParams, plan: _Plan, groups: list[np.ndarray], p: n
         view = (plan.known[active[row], active] if plan.known is not None
                 else history[plan.sub_d[row], active] if plan.sub_d is not None
                 else p[active])
-        r = (plan.radius[active[row], active]
-             if plan.radius is not None and plan.guaranteed else None)
+        r = None if plan.radii is None else plan.radii[active[row], active]
         sel = np.arange(active.size) if plan.vis is None else np.flatnonzero(plan.vis[row])
         w = None if plan.weights is None else plan.weights[active][sel]
         pos = view[sel].copy()
@@ -406,8 +410,7 @@ def _lone_cells(params: ViewParams, plan: _Plan, p: np.ndarray, history: np.ndar
     View v holds every active agent j as agent ``active[rows[v]]`` hears it (history[d],
     r = radius) or where it last heard j (known ``(N, N, 2)``), itself exact, and for
     'neighbours' only those in range (vis)."""
-    active, sub_d, vis, known = plan.active, plan.sub_d, plan.vis, plan.known
-    radius = plan.radius if plan.guaranteed else None
+    active, sub_d, vis, known, radius = plan.active, plan.sub_d, plan.vis, plan.known, plan.radii
     w = np.ones(active.size) if plan.weights is None else plan.weights[active]
     if known is None and sub_d is not None and vis is None and params.densities is None:
         # delayed views (the common case): built from the delays, not as (V, A) arrays
@@ -471,12 +474,11 @@ def _delayed_views(params: ViewParams, plan: _Plan, p: np.ndarray, history: np.n
         cols = _kernels.view_moves(sub_d, rows, base_d, rep, mv_ptr)
         cache._moves = (key, _ViewMoves(base_d=base_d, rep=rep, mv_ptr=mv_ptr, cols=cols))
     mv_of = cache._moves[1]
-    radius = plan.radius if plan.guaranteed else None
     base = np.empty((active.size, 3))
     mv = np.empty((len(mv_of.cols), 3))
     guaranteed = np.empty(len(rows), bool)
     _kernels.fill_views(np.ascontiguousarray(history), p,
-                        np.zeros((0, 0)) if radius is None else radius, sub_d, rows,
+                        np.zeros((0, 0)) if plan.radii is None else plan.radii, sub_d, rows,
                         active, mv_of.base_d, mv_of.rep, mv_of.mv_ptr, mv_of.cols, base, mv,
                         guaranteed)
     return _sparse_view_cells(base, mv_of.mv_ptr, mv_of.cols, mv, guaranteed, params.field,
