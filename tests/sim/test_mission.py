@@ -152,7 +152,7 @@ def test_heard_mission_relays_positions_over_the_search_team():
     hk = st.coverage.heard_k
     assert (apart & (hk > 0)).any()
     # without 'heard' the search team carries no positions
-    mp2, st2, rng2 = build_mission(_early("ch6-sim-range75"), 0)
+    mp2, st2, rng2 = build_mission(_early("ch6-sim-range75", **{"partition.limited": "clip"}), 0)
     assert mission_step(st2, mp2, rng2).carried is None
 
 
@@ -246,9 +246,11 @@ def test_search_starts_after_the_a_priori_spreading():
 
 @pytest.mark.parametrize(("name", "r"), [("ch6-sim-range75", 75.0), ("ch6-sim-range200", 200.0)])
 def test_the_range_limits_the_service_vehicles_cells(name, r):
-    """Each service vehicle's cell is the r-limited Voronoi cell V_i cap B(p_i, r / 2) (A5):
-    the engine's masses are those of that partition, and less than the unlimited ones."""
-    mp, st, _ = build_mission(sim.load_preset(name), 0)
+    """Under 'clip' (one override from the presets' 'heard', A13) each service vehicle's cell
+    is the r-limited Voronoi cell V_i cap B(p_i, r / 2) (A5): the engine's masses are those
+    of that partition, and less than the unlimited ones."""
+    mp, st, _ = build_mission(sim.load_preset(name).with_overrides(
+        {"partition.limited": "clip"}), 0)
     assert mp.coverage.comm_range == r and mp.coverage.limited == "clip"
     params = mission.engine_params(st, mp)
     obs = sim.observe(st.coverage, params)
@@ -262,7 +264,8 @@ def test_the_range_limits_the_service_vehicles_cells(name, r):
 
 
 def test_heterogeneous_ranges_clip_each_cell_to_its_own_disc():
-    mp, st, _ = build_mission(sim.load_preset("ch6-sim-rangehet"), 0)
+    mp, st, _ = build_mission(sim.load_preset("ch6-sim-rangehet").with_overrides(
+        {"partition.limited": "clip"}), 0)
     ranges = mission.comm_ranges(mp.coverage)
     np.testing.assert_allclose(ranges, sim.load_preset("ch6-sim-rangehet").search.comm_range)
     assert mp.coverage.comm_range is None

@@ -95,7 +95,12 @@ def test_choices_say_which_values_are_not_in_the_source():
         assert "the larger delay" in " ".join(sim.load_preset(name).choices.split()), name
     for name in ("ch6-sim-range200", "ch6-sim-range100", "ch6-sim-range75", "ch6-sim-rangehet"):
         sc = sim.load_preset(name)
-        assert sc.partition.limited == "clip" and "docs/model.md A5" in sc.choices, name
+        said = " ".join(sc.choices.split())
+        assert sc.partition.limited == "heard" and "docs/model.md A5" in said, name
+        # issue 26: why heard, and clip still one override away, with its figures
+        assert "docs/model.md A13" in said and "partition.limited = clip is still selectable" \
+            in said, name
+        assert sc.with_overrides({"partition.limited": "clip"}).partition.limited == "clip"
     for name in ("ch5-s1", "ch5-s2"):
         assert "docs/model.md A12" in sim.load_preset(name).choices
 
