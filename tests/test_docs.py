@@ -1,0 +1,45 @@
+"""The docs the code cites: README.md stays a short front door, and every "docs/model.md X"
+a comment, preset or test cites names a section or reading that docs/model.md has."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "docs" / "model.md"
+CITE = re.compile(r"docs/model\.md(?:\s+(?:section\s+)?(A\d+|\d+)\b)?")
+
+
+def _cited() -> set[str]:
+    labels: set[str] = set()
+    for top in ("sim", "server", "bench", "tests", "scripts", "web_assets"):
+        for path in (ROOT / top).rglob("*"):
+            if path.suffix in {".py", ".yaml", ".js"} and path.is_file():
+                labels |= {m for m in CITE.findall(path.read_text()) if m}
+    return labels
+
+
+def test_every_cited_label_of_the_model_exists():
+    text = MODEL.read_text()
+    sections = set(re.findall(r"^## (\d+)\. ", text, re.M))
+    readings = set(re.findall(r"^- \*\*(A\d+)\. ", text, re.M))
+    assert sections == {str(i) for i in range(10)}
+    assert readings == {f"A{i}" for i in range(1, 14)}
+    cited = _cited()
+    assert {"A5", "A12", "9"} <= cited  # the scan finds citations at all
+    missing = sorted(c for c in cited if c not in sections | readings)
+    assert not missing, missing
+
+
+def test_readme_is_a_short_front_door():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 200
+    first = "\n".join(lines[:60])
+    assert "python3 -m venv .venv && .venv/bin/pip install -q -e . && .venv/bin/covcon serve" \
+        in first
+    assert "./scripts/test" in first
+    assert "SPEC" not in "\n".join(lines)
+    for page in ("model", "security", "sweeps", "deploy", "benchmarks"):
+        assert f"docs/{page}.md" in "\n".join(lines), page
+        assert (ROOT / "docs" / f"{page}.md").is_file(), page
