@@ -59,7 +59,7 @@ __all__ = [
 ]
 
 # Caps on what one scenario may hold: a scenario may come from an untrusted upload, so
-# every list is bounded and parsing and building stay fast (README, "Hostile input").
+# every list is bounded and parsing and building stay fast (docs/security.md, "Hostile input").
 MAX_AGENTS = 5000
 MAX_PEAKS = 64
 MAX_VERTICES = 1000  # per polygon: the field's outline and each obstacle

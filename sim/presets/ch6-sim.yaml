@@ -51,7 +51,7 @@ choices: |-
     ch6-sim-nosearch (17.8 % lower; the source claims about 25 %; with search from 30 s it
     was 21.9 %), 1.92 of 3 targets detected on average. H(t) / H(0) = 0.111, 0.103, 0.095,
     0.088 at 120, 160, 200, 240 s (the source's 0.278, 0.256, 0.244, 0.224). The Table 2
-    rows with a range limit: see ch6-sim-range75 and the README's table of claims. With
+    rows with a range limit: see ch6-sim-range75 and docs/missions.md's table of claims. With
     the source's eps = 0.1 single runs can lose to the a-priori maps (false alarms pull an
     undetected target's map onto wrong cells).
   - dt = 0.5 s (not in the source); partition raster 128 pixels (7.8 m, about a map

@@ -256,7 +256,7 @@ def _corner_starts(seed: int) -> sim.Scenario:
 
 # ch5-s2's seeds whose bodies touched an obstacle before bodies were measured from (docs/model.md
 # A12: all at the start, drawn within 0.2 m of an obstacle), and ch5-s1 from corner starts.
-# Seeds 0-99 of both, full length: see the README's table of claims.
+# Seeds 0-99 of both, full length: see docs/missions.md's table of claims.
 @pytest.mark.parametrize(("name", "seed"), [("ch5-s2", s) for s in (3, 9, 15, 18, 19, 24, 30,
                                                                     33, 37)]
                          + [("ch5-s1-corner", s) for s in (1, 2, 3)])
