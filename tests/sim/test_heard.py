@@ -102,7 +102,8 @@ def test_runs_are_deterministic_and_a_scenario_can_ask_for_it():
     a = sim.simulate(sc, seed=3, t_final=20.0)
     b = sim.simulate(sc, seed=3, t_final=20.0)
     np.testing.assert_array_equal(a.positions, b.positions)
-    clip = sim.simulate(sim.load_preset("ch6-sim-range75"), seed=3, t_final=20.0)
+    clip = sim.simulate(sim.load_preset("ch6-sim-range75").with_overrides(
+        {"partition.limited": "clip"}), seed=3, t_final=20.0)
     assert not np.array_equal(a.positions, clip.positions)
     with pytest.raises(sim.ScenarioError, match="limited"):
         sim.load_preset("ch6-sim-range75").with_overrides({"partition.limited": "gossip"})
