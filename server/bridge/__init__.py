@@ -1,5 +1,5 @@
 """Vehicles on the wire: the Zenoh bridge of the live runs (``ZenohBridge``), its session
-configuration, the generated key-space document (``server.bridge.doc``) and the
+configuration, the generated key-space document (``covcon.server.bridge.doc``) and the
 experimental ROS 2 pose bridge (``server.bridge.ros2``, needs the ``ros2`` extra)."""
 
 from ._zenoh import (
