@@ -343,6 +343,10 @@ class StateOut(_Out):
     lag_s: float = Field(0.0, description="wall s the run is behind its asked pace since it "
                          "was last started or its speed changed (0 at speed max)")
     stepping: int = Field(0, description="steps still to take of a POST /step request")
+    revision: int = Field(0, description="counts the states this server has published for "
+                          "the run (a step, an edit, a command, a pace change): the same "
+                          "revision is the same state, so a client fetches the cells again "
+                          "only when it changes; it starts again from 0 on each server")
 
 
 class EventOut(_Out):

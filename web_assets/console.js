@@ -1,105 +1,61 @@
-// CovCon mission console: plain browser JavaScript, no build step, no external assets.
-"use strict";
+// CovCon mission console, the entry module: plain browser JavaScript in ES modules, no build
+// step, no external assets. It wires the panels (api, stream, field, charts, runs, agents,
+// sweeps) with the one state object `app`.
+import { API, api, askToken, command, hooks, mayAsk, token } from "./api.js";
+import { History } from "./charts.js";
+import { $, el, say, setClass, setOptions, setText, showValue } from "./dom.js";
+import { dragPeaks, drawField } from "./field.js";
+import { markSelected, showRuns } from "./runs.js";
+import { showAgents } from "./agents.js";
+import { Link } from "./stream.js";
+import { wireSweeps } from "./sweeps.js";
 
-const API = "/api";
-const $ = (id) => document.getElementById(id);
-const COLORS = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2", "#ca8a04",
-  "#db2777", "#4b5563", "#65a30d", "#7c3aed", "#0d9488"];
+export const REFRESH_MS = { runs: 1000 };  // the runs list's refresh (?refresh=ms sets it)
 
-let current = null;      // selected run id
-let ws = null;           // its stream
-let state = null;        // latest streamed state
-let cells = null;        // latest cells payload
-let history = { t: [], H: [], d: [] };
-let drag = null;         // peak being dragged: {index, mean}
-let viewOn = false;      // the server runs the 3D view (Viser)
+const app = {
+  run: null,             // the selected run's id
+  state: null,           // its newest state
+  cells: null,           // its cells, drawn under the state
+  cellsFor: null,        // what they were fetched for: {key, run, step}
+  cellsBusy: false,      // a /cells request is on its way
+  history: new History(),
+  drag: null,            // the peak being dragged: {index, mean}
+  vocab: null,           // GET /api/vocabulary
+  viewOn: false,         // the server runs the 3D view (Viser)
+  link: null,
+};
+window.covcon = app;     // for a look from the browser's tools (and the tests)
 
-// Every string from the server (names, ids, messages) goes into the page as text, never
-// as HTML: el() builds elements, and its string children become text nodes.
-function el(tag, props = {}, ...children) {
-  const e = document.createElement(tag);
-  for (const [k, v] of Object.entries(props)) {
-    if (k.startsWith("data-")) e.setAttribute(k, v); else e[k] = v;
-  }
-  e.append(...children);
-  return e;
+const shown = (v) => String(v);
+const sendSpeed = (v) => (v === "max" ? "max" : Number(v));
+
+// --- the choices, from GET /api/vocabulary ------------------------------------------------------
+async function loadVocabulary() {
+  const v = await api("GET", "/vocabulary");
+  app.vocab = v;
+  setOptions($("kind"), v.partition_kinds.map((k) => ({
+    value: k.name, text: k.name, title: `${k.label} ${k.equation}` })));
+  setOptions($("law"), v.laws.map((l) => ({ value: l.name, text: l.name, title: l.label })));
+  $("law").parentElement.title = v.laws.map((l) => `${l.name}: ${l.label}`).join("; ");
+  const speeds = v.speeds.map((s) => ({ value: shown(s), text: shown(s),
+    title: s === "max" ? "as fast as the engine steps" : `${s} simulated s per wall s` }));
+  setOptions($("speed"), speeds);
+  if (speeds.some((s) => s.value === "1")) $("speed").value = "1";
+  setOptions($("run-speed"), speeds);
+  if (app.state) showState(app.state);
 }
-
-// --- the access token -----------------------------------------------------------------------
-// With COVCON_TOKEN set the console asks for it once and keeps it in this tab's session
-// storage; it goes with every request (Authorization: Bearer) and, as a WebSocket cannot
-// carry headers, with the stream as the subprotocol "bearer.<base64url(token)>".
-const TOKEN_KEY = "covcon.token";
-const token = () => sessionStorage.getItem(TOKEN_KEY);
-let asking = null;       // the open sign-in dialog's promise
-let declined = false;    // the operator cancelled it: no asking again until "sign in"
-
-function askToken(why) {
-  if (!asking) {
-    asking = new Promise((resolve) => {
-      const dlg = $("auth-dlg");
-      say("auth-msg", why);
-      $("auth-token").value = "";
-      const done = (t) => {
-        dlg.close(); asking = null; declined = !t;
-        $("auth-btn").hidden = !!t;
-        if (t) { sessionStorage.setItem(TOKEN_KEY, t); if (current && !ws) openStream(current); }
-        resolve(t);
-      };
-      $("auth-form").onsubmit = (ev) => { ev.preventDefault(); done($("auth-token").value.trim() || null); };
-      $("auth-cancel").onclick = () => done(null);
-      dlg.showModal();
-    });
-  }
-  return asking;
-}
-$("auth-btn").addEventListener("click", () => { declined = false; askToken(""); });
-
-function b64url(text) {
-  const bytes = new TextEncoder().encode(text);
-  return btoa(String.fromCharCode(...bytes)).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
-}
-
-async function api(method, path, body, retried) {
-  const opts = { method, headers: {} };
-  const t = token();
-  if (t) opts.headers.authorization = `Bearer ${t}`;
-  if (body !== undefined) {
-    opts.headers["content-type"] = "application/json";
-    opts.body = JSON.stringify(body);
-  }
-  const r = await fetch(API + path, opts);
-  if (r.status === 401 && !retried && !declined) {  // ask (again), then try once more
-    if (t) sessionStorage.removeItem(TOKEN_KEY);
-    if (await askToken(t ? "that token was refused" : "")) return api(method, path, body, true);
-  }
-  if (r.status === 401) $("auth-btn").hidden = false;
-  const text = await r.text();
-  const data = text ? JSON.parse(text) : null;
-  if (!r.ok) {
-    const d = data && data.detail;
-    const msg = Array.isArray(d) ? d.map((e) => `${(e.loc || []).join(".")}: ${e.msg}`).join("; ")
-      : (d || r.statusText);
-    throw new Error(`${r.status} ${msg}`);
-  }
-  return data;
-}
-
-function say(id, text) { $(id).textContent = text || ""; }
 
 // --- presets, scenarios, runs ---------------------------------------------------------------
 async function loadPresets() {
   const presets = await api("GET", "/presets");
   for (const sel of [$("preset"), $("sweep-preset")]) {
-    sel.replaceChildren(...presets.map((p) =>
-      el("option", { value: p.id }, `${p.id} (${p.agents} agents, ${p.kind})`)));
+    setOptions(sel, presets.map((p) => ({ value: p.id, text: `${p.id} (${p.agents} agents, ${p.kind})` })));
   }
 }
 
 async function loadStored(selectId) {
   const rows = await api("GET", "/scenarios");
-  $("stored").replaceChildren(el("option", { value: "" }, "—"),
-    ...rows.map((s) => el("option", { value: s.id }, `${s.name} (${s.id})`)));
+  setOptions($("stored"), [{ value: "", text: "—" }, ...rows.map((s) => ({ value: s.id, text: `${s.name} (${s.id})` }))]);
   if (selectId) $("stored").value = selectId;
 }
 
@@ -108,420 +64,196 @@ $("upload").addEventListener("change", async (ev) => {
   if (!file) return;
   const text = await file.text();
   const format = /\.json$/i.test(file.name) ? "json" : "yaml";
-  try {
-    const out = await api("POST", "/scenarios", { content: text, format, name: file.name });
+  await command("create-msg", "POST", "/scenarios", { content: text, format, name: file.name }, async (out) => {
     await loadStored(out.id);
     say("create-msg", `stored ${out.name}`);
-  } catch (e) { say("create-msg", e.message); }
+  });
 });
 
 $("create").addEventListener("click", async () => {
-  const body = { seed: Number($("seed").value) || 0 };
-  const sp = $("speed").value;
-  body.speed = sp === "max" ? "max" : Number(sp);
+  const body = { seed: Number($("seed").value) || 0, speed: sendSpeed($("speed").value) };
   if ($("stored").value) body.scenario_id = $("stored").value; else body.preset = $("preset").value;
-  try {
-    const run = await api("POST", "/runs", body);
-    say("create-msg", "");
-    await refreshRuns();
-    select(run.id);
-  } catch (e) { say("create-msg", e.message); }
+  await command("create-msg", "POST", "/runs", body, async (run) => { await refreshRuns(); select(run.id); });
 });
 
+let runsBusy = false;
 async function refreshRuns() {
+  if (runsBusy || !app.link.online) return;
+  runsBusy = true;
   let runs;
-  try { runs = await api("GET", "/runs"); $("conn").textContent = "online"; }
-  catch (e) { $("conn").textContent = "offline"; return; }
-  const body = $("runs").querySelector("tbody");
-  body.replaceChildren(...runs.slice().reverse().map((r) => {
-    const tr = el("tr", { "data-id": r.id, className: r.id === current ? "sel" : "" },
-      el("td", {}, r.id.slice(0, 6)), el("td", {}, r.name),
-      el("td", {}, el("span", { className: `badge ${r.status}` }, r.status)),
-      el("td", {}, r.t.toFixed(2)), el("td", {}, String(r.steps)));
-    tr.onclick = () => select(r.id);
-    return tr;
-  }));
-  if (!current && runs.length) select(runs[runs.length - 1].id);
+  try { runs = await api("GET", "/runs"); } catch (e) { return; } finally { runsBusy = false; }
+  app.link.up();
+  if (!app.link.ws) app.link.attempt = 0;  // (with a stream, its frames say it holds)
+  showRuns($("runs"), runs, app.run, select);
+  const mine = runs.find((r) => r.id === app.run);
+  if (mine && !app.link.live) showStatus(mine.status);  // no stream: the list says
+  if (!app.run && runs.length) select(runs[runs.length - 1].id);
 }
 
 // --- the selected run -----------------------------------------------------------------------
-function select(id) {
-  if (id === current && ws) return;
-  current = id;
-  state = null; cells = null;
-  history = { t: [], H: [], d: [] };
-  if (ws) ws.close();
-  $("run-title").textContent = id;
+function select(id, again = false) {
+  if (id === app.run && app.link.live && !again) return;
+  if (id !== app.run) {
+    app.state = null; app.cells = null; app.cellsFor = null; app.drag = null;
+  }
+  app.run = id;
+  app.history = new History();
+  setText($("run-title"), id);
   $("exp-metrics").href = `${API}/runs/${id}/metrics?format=csv`;
   $("exp-traj").href = `${API}/runs/${id}/trajectory?format=csv`;
   $("exp-events").href = `${API}/runs/${id}/events`;
+  markSelected($("runs"), id);
+  api("GET", `/runs/${id}`).then((r) => { if (app.run === id && !app.state) showStatus(r.status); }).catch(() => {});
   api("GET", `/runs/${id}/metrics`).then((rows) => {
-    for (const m of rows) pushHistory(m.t, m.H, m.min_pairwise_distance);
+    if (app.run !== id) return;
+    for (const m of rows) app.history.push(m.t, m.H, m.min_pairwise_distance);
   }).catch(() => {});
-  openStream(id);
+  app.link.open(id);
   api("GET", `/runs/${id}/state`).then(onState).catch(() => {});
-  if (viewOn) api("PUT", "/view", { run_id: id }).catch(() => {});  // the 3D view follows
-  for (const tr of $("runs").querySelectorAll("tr")) tr.classList.toggle("sel", tr.dataset.id === id);
+  if (app.viewOn) api("PUT", "/view", { run_id: id }).catch(() => {});  // the 3D view follows
 }
 
-function openStream(id) {
-  const proto = location.protocol === "https:" ? "wss" : "ws";
-  const url = `${proto}://${location.host}${API}/runs/${id}/stream`;
-  const t = token();
-  ws = t ? new WebSocket(url, ["covcon", `bearer.${b64url(t)}`]) : new WebSocket(url);
-  ws.onmessage = (ev) => onState(JSON.parse(ev.data));
-  const mine = ws;
-  ws.onclose = () => { if (ws === mine) ws = null; };
+// the server answers again: everything the console shows comes back from it
+async function resync(id) {
+  app.cellsFor = app.cellsFor && { ...app.cellsFor, key: null };  // fetch the cells again
+  await loadView();
+  await refreshRuns();
+  if (id) select(id, true);
+}
+
+function showStatus(status) {
+  setText($("run-status"), status);
+  setClass($("run-status"), `badge ${status}`);
+}
+
+function showState(s) {
+  showStatus(s.status);
+  setText($("t-now"), `t = ${s.t.toFixed(2)} s, H = ${s.H == null ? "—" : s.H.toPrecision(5)}`);
+  if (document.activeElement !== $("kind")) $("kind").value = s.partition.kind;
+  if (s.controller && document.activeElement !== $("law")) $("law").value = s.controller.law;
+  showValue($("run-speed"), shown(s.speed));
+  // a run that cannot keep its pace says so rather than starving the operator's commands
+  setText($("pace"), s.status === "running" && s.achieved_speed != null && s.speed !== "max"
+    ? `${s.achieved_speed.toFixed(2)}x achieved${s.lag_s > 0.5 ? `, ${s.lag_s.toFixed(1)} s behind` : ""}`
+    : (s.stepping ? `${s.stepping} steps to go` : ""));
+}
+
+function onState(s) {
+  if (!s || s.run_id !== app.run) return;
+  app.state = s;
+  app.history.push(s.t, s.H, s.metrics.min_pairwise_distance);
+  showState(s);
+  draw();
+  app.history.draw($("chart-h"), $("chart-d"));
+  showAgents($("agents"), s.agents, editAgent);
+  wantCells();
+}
+
+function draw() { drawField($("field"), app.state, app.cells, app.drag); }
+
+// The cells change only with a new published state: they are fetched when the state's
+// (run, revision) is new, one request at a time (the newest revision wins).
+const cellsKey = (s) => `${s.run_id}@${s.revision}`;
+async function wantCells() {
+  const s = app.state;
+  if (!s || app.cellsBusy || !app.link.online) return;
+  const key = cellsKey(s);
+  if (app.cellsFor && app.cellsFor.key === key) return;
+  app.cellsBusy = true;
+  try {
+    const c = await api("GET", `/runs/${s.run_id}/cells?max_pixels=140`);
+    if (app.run === s.run_id) { app.cells = c; app.cellsFor = { key, run: s.run_id, step: s.step }; }
+  } catch (e) {
+    if (e.status === undefined) return;  // no answer: the reconnect fetches them again
+    // a stored-only run has no cells to give: the ones drawn stay if they are of this state
+    const had = app.cellsFor;
+    if (!(e.status === 409 && had && had.run === s.run_id && had.step === s.step)) app.cells = null;
+    app.cellsFor = { key, run: s.run_id, step: had && had.run === s.run_id ? had.step : null };
+  } finally {
+    app.cellsBusy = false;
+  }
+  draw();
+  wantCells();  // a newer state came meanwhile
 }
 
 // the exports are plain links; with a token they are fetched with it and saved from memory
 for (const a of [$("exp-metrics"), $("exp-traj"), $("exp-events")]) {
   a.addEventListener("click", async (ev) => {
     const t = token();
-    if (!t || !current) return;
+    if (!t || !app.run) return;
     ev.preventDefault();
     try {
       const r = await fetch(a.href, { headers: { authorization: `Bearer ${t}` } });
       if (!r.ok) throw new Error(`${r.status} ${r.statusText}`);
       const name = (/filename="([^"]+)"/.exec(r.headers.get("content-disposition") || "") || [])[1];
       const url = URL.createObjectURL(await r.blob());
-      el("a", { href: url, download: name || `${current}-${a.textContent}.json` }).click();
+      el("a", { href: url, download: name || `${app.run}-${a.textContent}.json` }).click();
       setTimeout(() => URL.revokeObjectURL(url), 10000);
     } catch (e) { say("run-msg", `export: ${e.message}`); }
   });
 }
 
-function pushHistory(t, H, d) {
-  const h = history;
-  if (h.t.length && t <= h.t[h.t.length - 1]) {
-    if (t < h.t[h.t.length - 1]) { h.t = []; h.H = []; h.d = []; } else return;  // reset
-  }
-  h.t.push(t); h.H.push(H); h.d.push(d);
-  if (h.t.length > 5000) { h.t.shift(); h.H.shift(); h.d.shift(); }
-}
-
-function onState(s) {
-  if (!s || s.run_id !== current) return;
-  state = s;
-  pushHistory(s.t, s.H, s.metrics.min_pairwise_distance);
-  $("run-status").textContent = s.status;
-  $("run-status").className = `badge ${s.status}`;
-  $("t-now").textContent = `t = ${s.t.toFixed(2)} s, H = ${s.H == null ? "—" : s.H.toPrecision(5)}`;
-  if (document.activeElement !== $("kind")) $("kind").value = s.partition.kind;
-  if (s.controller && document.activeElement !== $("law")) $("law").value = s.controller.law;
-  if (document.activeElement !== $("run-speed")) $("run-speed").value = String(s.speed);
-  // a run that cannot keep its pace says so rather than starving the operator's commands
-  $("pace").textContent = s.status === "running" && s.achieved_speed != null && s.speed !== "max"
-    ? `${s.achieved_speed.toFixed(2)}x achieved${s.lag_s > 0.5 ? `, ${s.lag_s.toFixed(1)} s behind` : ""}`
-    : (s.stepping ? `${s.stepping} steps to go` : "");
-  drawField();
-  chart($("chart-h"), history.t, history.H, "H", "#2563eb");
-  chart($("chart-d"), history.t, history.d, "min distance (m)", "#dc2626");
-  agentTable();
-}
-
-async function refreshCells() {
-  if (!current) return;
-  try { cells = await api("GET", `/runs/${current}/cells?max_pixels=140`); } catch (e) { cells = null; }
-  drawField();
-}
+// --- the run's commands and edits ----------------------------------------------------------
+const runCommand = (method, path, body, after) =>
+  (app.run ? command("run-msg", method, `/runs/${app.run}${path}`, body, after) : Promise.resolve());
 
 for (const b of document.querySelectorAll("button[data-cmd]")) {
-  b.addEventListener("click", async () => {
-    if (!current) return;
-    try { await api("POST", `/runs/${current}/${b.dataset.cmd}`); say("run-msg", ""); refreshRuns(); }
-    catch (e) { say("run-msg", e.message); }
-  });
+  b.addEventListener("click", () => runCommand("POST", `/${b.dataset.cmd}`, undefined, refreshRuns));
 }
-$("step").addEventListener("click", async () => {
-  try { await api("POST", `/runs/${current}/step`, { steps: 1 }); say("run-msg", ""); }
-  catch (e) { say("run-msg", e.message); }
+$("step").addEventListener("click", () => runCommand("POST", "/step", { steps: 1 }));
+$("run-speed").addEventListener("change", () => runCommand("PUT", "/speed", { speed: sendSpeed($("run-speed").value) }));
+$("kind").addEventListener("change", () => runCommand("PUT", "/partition", { kind: $("kind").value }));
+$("law").addEventListener("change", () => runCommand("PUT", "/controller", { law: $("law").value }));
+
+function editAgent(id, what, c) {
+  if (what === "health") return runCommand("PATCH", `/agents/${id}`, { health: Number(c.value) });
+  if (what === "faulty") return runCommand("PATCH", `/agents/${id}`, { faulty: c.checked, delay: c.checked ? 0.5 : 0 });
+  return runCommand("POST", `/agents/${id}/${what}`);
+}
+
+dragPeaks($("field"), {
+  get: () => ({ state: app.state, drag: app.drag }),
+  setDrag: (d) => { app.drag = d; },
+  redraw: draw,
+  drop: (peaks) => runCommand("PUT", "/density", { peaks }),
 });
-$("run-speed").addEventListener("change", async () => {
-  const v = $("run-speed").value;
-  try { await api("PUT", `/runs/${current}/speed`, { speed: v === "max" ? "max" : Number(v) }); say("run-msg", ""); }
-  catch (e) { say("run-msg", e.message); }
-});
-$("kind").addEventListener("change", async () => {
-  try { await api("PUT", `/runs/${current}/partition`, { kind: $("kind").value }); say("run-msg", ""); }
-  catch (e) { say("run-msg", e.message); }
-});
-$("law").addEventListener("change", async () => {
-  try { await api("PUT", `/runs/${current}/controller`, { law: $("law").value }); say("run-msg", ""); }
-  catch (e) { say("run-msg", e.message); }
-});
-
-// --- the field view -------------------------------------------------------------------------
-function frame() {
-  const poly = state.field.polygon;
-  let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
-  for (const [x, y] of poly) { x0 = Math.min(x0, x); y0 = Math.min(y0, y); x1 = Math.max(x1, x); y1 = Math.max(y1, y); }
-  const c = $("field");
-  const pad = 16, s = Math.min((c.width - 2 * pad) / (x1 - x0), (c.height - 2 * pad) / (y1 - y0));
-  return {
-    s, x0, y0,
-    px: (x, y) => [pad + (x - x0) * s, c.height - pad - (y - y0) * s],
-    world: (u, v) => [x0 + (u - pad) / s, y0 + (c.height - pad - v) / s],
-  };
-}
-
-function drawField() {
-  const c = $("field"), g = c.getContext("2d");
-  g.clearRect(0, 0, c.width, c.height);
-  if (!state) return;
-  const f = frame();
-  const index = Object.fromEntries(state.agents.map((a, i) => [a.id, i]));
-  if (cells && cells.boundaries) {       // exact outlines: each region's rings, even-odd
-    const regions = new Map();             // agent id (null: neutral) -> its rings
-    for (const r of cells.boundaries) {
-      if (!regions.has(r.agent)) regions.set(r.agent, []);
-      regions.get(r.agent).push(r.points);
-    }
-    for (const [agent, rings] of regions) {
-      g.beginPath();
-      for (const pts of rings) {
-        pts.forEach(([x, y], j) => { const [u, v] = f.px(x, y); j ? g.lineTo(u, v) : g.moveTo(u, v); });
-        g.closePath();
-      }
-      g.fillStyle = agent === null ? "#d1d5db" : COLORS[index[agent] % COLORS.length] + "33";
-      g.fill("evenodd");
-      g.strokeStyle = "#64748b"; g.lineWidth = 0.8; g.stroke();
-    }
-  } else if (cells && cells.labels) {    // raster cells: a coloured pixel per label
-    const [ex0, ey0, ex1, ey1] = cells.extent;
-    const rows = cells.labels, ny = rows.length, nx = rows[0].length;
-    const dw = (ex1 - ex0) / nx, dh = (ey1 - ey0) / ny;
-    for (let iy = 0; iy < ny; iy++) {
-      for (let ix = 0; ix < nx; ix++) {
-        const l = rows[iy][ix];
-        if (l === -2) continue;
-        const [u, v] = f.px(ex0 + ix * dw, ey0 + (iy + 1) * dh);
-        g.fillStyle = l < 0 ? "#d1d5db" : COLORS[index[cells.agents[l]] % COLORS.length] + "33";
-        g.fillRect(u, v, dw * f.s + 0.6, dh * f.s + 0.6);
-      }
-    }
-  } else if (cells && cells.polygons) {  // exact cells
-    cells.polygons.forEach((p, k) => {
-      if (!p.length) return;
-      g.beginPath();
-      p.forEach(([x, y], j) => { const [u, v] = f.px(x, y); j ? g.lineTo(u, v) : g.moveTo(u, v); });
-      g.closePath();
-      g.fillStyle = COLORS[index[cells.agents[k]] % COLORS.length] + "33";
-      g.fill();
-      g.strokeStyle = "#64748b"; g.lineWidth = 0.8; g.stroke();
-    });
-  }
-  const outline = (pts, fill) => {
-    g.beginPath();
-    pts.forEach(([x, y], j) => { const [u, v] = f.px(x, y); j ? g.lineTo(u, v) : g.moveTo(u, v); });
-    g.closePath();
-    if (fill) { g.fillStyle = fill; g.fill(); }
-    g.strokeStyle = "#111827"; g.lineWidth = 1.5; g.stroke();
-  };
-  outline(state.field.polygon);
-  for (const ob of state.field.obstacles) outline(ob, "#4b5563");
-  state.peaks.forEach((pk, k) => {       // priority peaks: draggable
-    const m = drag && drag.index === k ? drag.mean : pk.mean;
-    const [u, v] = f.px(m[0], m[1]);
-    g.beginPath(); g.arc(u, v, Math.max(6, pk.sigma * f.s), 0, 2 * Math.PI);
-    g.strokeStyle = "#f59e0b"; g.lineWidth = 2; g.stroke();
-  });
-  state.agents.forEach((a, i) => {
-    const col = COLORS[i % COLORS.length];
-    const [u, v] = f.px(a.p[0], a.p[1]);
-    const [cu, cv] = f.px(a.centroid[0], a.centroid[1]);
-    g.strokeStyle = col; g.setLineDash([3, 3]); g.beginPath(); g.moveTo(u, v); g.lineTo(cu, cv); g.stroke();
-    g.setLineDash([]);
-    if (a.uncertainty > 0) {
-      g.beginPath(); g.arc(u, v, a.uncertainty * f.s, 0, 2 * Math.PI);
-      g.strokeStyle = "#dc262688"; g.stroke();
-    }
-    g.fillStyle = a.mode === "hold" ? "#9ca3af" : col;
-    g.beginPath(); g.arc(u, v, 5, 0, 2 * Math.PI); g.fill();
-    g.fillStyle = "#111827"; g.fillText(a.id, u + 6, v - 6);
-    g.strokeStyle = "#111827"; g.strokeRect(cu - 2, cv - 2, 4, 4);
-  });
-}
-
-$("field").addEventListener("mousedown", (ev) => {
-  if (!state || !state.peaks.length) return;
-  const f = frame(), r = $("field").getBoundingClientRect();
-  const u = (ev.clientX - r.left) * $("field").width / r.width;
-  const v = (ev.clientY - r.top) * $("field").height / r.height;
-  state.peaks.forEach((pk, k) => {
-    const [pu, pv] = f.px(pk.mean[0], pk.mean[1]);
-    if (Math.hypot(pu - u, pv - v) < 14) drag = { index: k, mean: pk.mean.slice() };
-  });
-});
-$("field").addEventListener("mousemove", (ev) => {
-  if (!drag) return;
-  const f = frame(), r = $("field").getBoundingClientRect();
-  drag.mean = f.world((ev.clientX - r.left) * $("field").width / r.width,
-    (ev.clientY - r.top) * $("field").height / r.height);
-  drawField();
-});
-window.addEventListener("mouseup", async () => {
-  if (!drag) return;
-  const peaks = state.peaks.map((pk, k) => ({ ...pk, mean: k === drag.index ? drag.mean : pk.mean }));
-  drag = null;
-  try { await api("PUT", `/runs/${current}/density`, { peaks }); say("run-msg", ""); refreshCells(); }
-  catch (e) { say("run-msg", e.message); }
-});
-
-// --- agents ---------------------------------------------------------------------------------
-let agentEditing = false;
-function agentTable() {
-  if (agentEditing) return;
-  const body = $("agents").querySelector("tbody");
-  body.replaceChildren(...state.agents.map((a) => {
-    const act = a.mode === "hold" ? "resume" : "hold";
-    const health = el("input", { type: "range", min: 0, max: 1, step: 0.05, value: a.health, "data-f": "health" });
-    const faulty = el("input", { type: "checkbox", checked: a.faulty, "data-f": "faulty" });
-    const button = el("button", { "data-f": act }, act);
-    for (const c of [health, faulty, button]) {
-      c.addEventListener("pointerdown", () => { agentEditing = true; });
-      c.addEventListener("change", () => edit(a.id, c));
-    }
-    button.addEventListener("click", () => edit(a.id, button));
-    return el("tr", { "data-id": a.id }, el("td", {}, a.id), el("td", {}, a.model), el("td", {}, a.source),
-      el("td", {}, health, ` ${a.health.toFixed(2)}`), el("td", {}, faulty, ` ${a.delay.toFixed(2)}`),
-      el("td", {}, a.mode), el("td", {}, a.last_seen ? new Date(a.last_seen * 1000).toLocaleTimeString() : "—"),
-      el("td", {}, button));
-  }));
-}
-
-async function edit(id, el) {
-  agentEditing = false;
-  const f = el.dataset.f;
-  try {
-    if (f === "health") await api("PATCH", `/runs/${current}/agents/${id}`, { health: Number(el.value) });
-    else if (f === "faulty") await api("PATCH", `/runs/${current}/agents/${id}`, { faulty: el.checked, delay: el.checked ? 0.5 : 0 });
-    else await api("POST", `/runs/${current}/agents/${id}/${f}`);
-    say("run-msg", "");
-  } catch (e) { say("run-msg", e.message); }
-}
-
-// --- charts ---------------------------------------------------------------------------------
-function chart(canvas, xs, ys, label, color, band) {
-  const g = canvas.getContext("2d"), W = canvas.width, Hh = canvas.height, pad = 28;
-  g.clearRect(0, 0, W, Hh);
-  g.fillStyle = "#374151"; g.fillText(label, pad, 10);
-  const pts = xs.map((x, i) => [x, ys[i]]).filter(([x, y]) => y != null && isFinite(y));
-  if (pts.length < 2) return;
-  let xmin = pts[0][0], xmax = pts[pts.length - 1][0], ymin = Infinity, ymax = -Infinity;
-  for (const [, y] of pts) { ymin = Math.min(ymin, y); ymax = Math.max(ymax, y); }
-  if (band) for (let i = 0; i < pts.length; i++) { ymax = Math.max(ymax, ys[i] + band[i]); ymin = Math.min(ymin, ys[i] - band[i]); }
-  if (ymax === ymin) ymax = ymin + 1;
-  const X = (x) => pad + (x - xmin) / (xmax - xmin || 1) * (W - pad - 6);
-  const Y = (y) => Hh - 14 - (y - ymin) / (ymax - ymin) * (Hh - 30);
-  g.strokeStyle = "#e5e7eb"; g.strokeRect(pad, 16, W - pad - 6, Hh - 30);
-  g.fillStyle = "#6b7280";
-  g.fillText(ymax.toPrecision(3), 0, 22); g.fillText(ymin.toPrecision(3), 0, Hh - 14);
-  g.fillText(`${xmax.toFixed(1)} s`, W - 40, Hh - 2);
-  if (band) {
-    g.fillStyle = color + "33"; g.beginPath();
-    pts.forEach(([x], i) => { const u = X(x), v = Y(ys[i] + band[i]); i ? g.lineTo(u, v) : g.moveTo(u, v); });
-    for (let i = pts.length - 1; i >= 0; i--) g.lineTo(X(pts[i][0]), Y(ys[i] - band[i]));
-    g.fill();
-  }
-  g.strokeStyle = color; g.lineWidth = 1.5; g.beginPath();
-  pts.forEach(([x, y], i) => { i ? g.lineTo(X(x), Y(y)) : g.moveTo(X(x), Y(y)); });
-  g.stroke();
-}
-
-// --- sweeps ---------------------------------------------------------------------------------
-// "PATH=V1,V2,..." a line -> {path: [values]}: JSON values (a list keeps its commas), else
-// comma-separated, each JSON or a bare string (as covcon sweep --grid)
-function parseGrid(text) {
-  const grid = {};
-  for (const line of text.split("\n").map((l) => l.trim()).filter(Boolean)) {
-    const at = line.indexOf("=");
-    if (at < 1) throw new Error(`grid line "${line}": expected PATH=V1,V2,...`);
-    const raw = line.slice(at + 1);
-    let values;
-    try { values = JSON.parse(`[${raw}]`); } catch (e) {
-      values = raw.split(",").map((v) => { try { return JSON.parse(v); } catch (e2) { return v.trim(); } });
-    }
-    grid[line.slice(0, at).trim()] = values;
-  }
-  return grid;
-}
-
-let sweepId = null, sweepPoint = 0;
-$("sweep-start").addEventListener("click", async () => {
-  const body = { preset: $("sweep-preset").value, count: Number($("sweep-count").value) || 1 };
-  const tf = Number($("sweep-tfinal").value);
-  if (tf > 0) body.t_final = tf;
-  try {
-    const grid = parseGrid($("sweep-grid").value);
-    if (Object.keys(grid).length) body.grid = grid;
-    const sw = await api("POST", "/sweeps", body);
-    say("sweep-msg", "");
-    sweepId = sw.id; sweepPoint = 0;
-    pollSweep(sw.id);
-  } catch (e) { say("sweep-msg", e.message); }
-});
-$("sweep-cancel").addEventListener("click", async () => {
-  try { if (sweepId) await api("POST", `/sweeps/${sweepId}/cancel`); } catch (e) { say("sweep-msg", e.message); }
-});
-
-function sweepPoints(sw) {
-  const body = $("sweep-points").tBodies[0];
-  $("sweep-points").hidden = sw.points.length < 2;
-  body.replaceChildren(...sw.points.map((p) => {
-    const h = p.metrics.H_final || {};
-    const text = h.mean == null ? "—" : `${h.mean.toPrecision(4)} +- ${(h.std || 0).toPrecision(2)}`;
-    const vals = Object.entries(p.values).map(([k, v]) => `${k}=${JSON.stringify(v)}`).join(", ");
-    const tr = el("tr", { className: p.point === sweepPoint ? "sel" : "" }, el("td", {}, vals),
-                  el("td", {}, `${p.runs}${p.failed ? ` (+${p.failed} failed)` : ""}`), el("td", {}, text));
-    tr.addEventListener("click", () => { sweepPoint = p.point; sweepPoints(sw); sweepChart(sw); });
-    return tr;
-  }));
-}
-
-function sweepChart(sw) {
-  const p = sw.points.find((q) => q.point === sweepPoint);
-  const m = sw.points.length > 1 ? p && p.mean : sw.mean;
-  const what = sw.points.length > 1 ? `point ${sweepPoint}: mean H over ${p ? p.runs : 0} runs` : `mean H over ${sw.done} runs`;
-  if (m) chart($("sweep-chart"), m.t, m.mean_H, what, "#16a34a", m.std_H);
-}
-
-async function pollSweep(id) {
-  const sw = await api("GET", `/sweeps/${id}`);
-  if (id !== sweepId) return;  // a newer sweep took the panel
-  const open = sw.status === "running" || sw.status === "queued";
-  $("sweep-progress").value = sw.progress;
-  $("sweep-cancel").hidden = !open;
-  $("sweep-status").textContent = `${sw.status}: ${sw.done} / ${sw.total} runs` + (sw.failed ? `, ${sw.failed} failed` : "")
-    + (sw.points.length > 1 ? ` over ${sw.points.length} grid points` : "");
-  sweepPoints(sw);
-  sweepChart(sw);
-  if (open) setTimeout(() => pollSweep(id), 500);
-  else say("sweep-msg", sw.status === "finished" ? "" : `${sw.status}: ${sw.error || ""}`);
-}
 
 // --- the 3D view ----------------------------------------------------------------------------
 async function loadView() {
   const cfg = await api("GET", "/config");
-  if (cfg.auth && !token() && !declined) askToken("");  // changes need the token
+  if (cfg.auth && mayAsk()) askToken("");  // changes need the token
   if (!cfg.viser_url) {
+    app.viewOn = false;
     $("view3d").hidden = true;
     $("view-open").hidden = true;
     say("view-msg", "the 3D view is off (the server runs with --no-viser)");
     return;
   }
-  viewOn = true;
+  app.viewOn = true;
   const view = await api("GET", "/view");
   if (view.read_only) say("view-msg", "the 3D view is read-only (a token guards the edits, or the server listens beyond loopback): edit here");
-  $("view3d").src = cfg.viser_url + "/";
+  $("view3d").hidden = false;
+  $("view-open").hidden = false;
+  $("view3d").src = cfg.viser_url + "/";  // (set again after a reconnect: the view reloads)
   $("view-open").href = cfg.viser_url + "/";
-  if (current) api("PUT", "/view", { run_id: current }).catch(() => {});
+  if (app.run) api("PUT", "/view", { run_id: app.run }).catch(() => {});
 }
 
 // --- start ----------------------------------------------------------------------------------
+app.link = new Link($("conn"), {
+  onState,
+  resync,
+  onAuth: () => { if (mayAsk()) askToken(""); },
+});
+hooks.unreachable = () => app.link.lost();
+hooks.signedIn = () => { if (app.run && !app.link.ws) app.link.open(app.run); };
+const every = Number(new URLSearchParams(location.search).get("refresh"));
+if (every >= 50) REFRESH_MS.runs = every;
+
+wireSweeps();
+loadVocabulary().catch((e) => say("run-msg", e.message));
 loadView().catch((e) => say("view-msg", e.message));
 loadPresets().catch((e) => say("create-msg", e.message));
 loadStored().catch(() => {});
 refreshRuns();
-setInterval(refreshRuns, 1000);
-setInterval(refreshCells, 400);
+setInterval(refreshRuns, REFRESH_MS.runs);

@@ -441,7 +441,8 @@ class LiveRun:
         return cached[1]
 
     def _publish(self, out: S.StateOut) -> None:
-        self.state_out = out
+        # the state first, then its version: a reader never caches an old state as new
+        self.state_out = out.model_copy(update={"revision": self.version + 1})
         self.version += 1
 
     def _set_status(self, status: str) -> None:

@@ -99,7 +99,7 @@ def test_console_runs_a_preset_with_live_metrics_and_the_3d_view(server, browser
     first = t_now()
     page.wait_for_timeout(700)
     assert t_now() > first  # the metrics keep coming
-    points = page.evaluate("() => history.t.length")
+    points = page.evaluate("() => covcon.history.t.length")
     assert points > 5  # the H(t) chart has a line
     assert page.locator("#agents tbody tr").count() == 10  # ch3-s1's team
     page.click("button[data-cmd='pause']")

@@ -115,7 +115,7 @@ def test_covcon_serve_from_an_unrelated_directory(installed, tmp_path):
         wait_for(up, timeout=90)
         page = httpx.get(base + "/")
         assert page.status_code == 200 and "/assets/console.js" in page.text
-        js = httpx.get(base + "/assets/console.js")
+        js = httpx.get(base + "/assets/field.js")
         assert js.status_code == 200 and "drawField" in js.text
         presets = httpx.get(base + "/api/presets").json()
         assert "ch3-s1" in [p["id"] for p in presets]

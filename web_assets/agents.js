@@ -1,0 +1,49 @@
+// The agents table: a row per agent, kept by agent id and updated in place, with its health
+// slider, the faulty box and hold / resume. A control the operator is touching (pointer down
+// on it, a value moved but not yet sent, or its edit still on its way) is not overwritten;
+// everything else in the table follows every state.
+import { el, setText, syncRows } from "./dom.js";
+
+const busy = new Set();  // controls not to overwrite now
+window.addEventListener("pointerup", () => { for (const c of [...busy]) if (!c.dataset.moved && !c.dataset.sending) busy.delete(c); });
+window.addEventListener("pointercancel", () => { for (const c of [...busy]) if (!c.dataset.sending) { delete c.dataset.moved; busy.delete(c); } });
+
+// `edit(agentId, what, control)`: what is "health", "faulty", "hold" or "resume"; a promise
+export function showAgents(table, agents, edit) {
+  syncRows(table.tBodies[0], agents, (a) => a.id,
+    (id) => {
+      const health = el("input", { type: "range", min: 0, max: 1, step: 0.05, "data-f": "health" });
+      const faulty = el("input", { type: "checkbox", "data-f": "faulty" });
+      const button = el("button", { "data-f": "hold" }, "hold");
+      const send = async (c, what) => {
+        c.dataset.sending = "1";
+        busy.add(c);
+        try { await edit(id, what, c); } finally {
+          delete c.dataset.sending; delete c.dataset.moved; busy.delete(c);
+        }
+      };
+      for (const c of [health, faulty, button]) {
+        c.addEventListener("pointerdown", () => busy.add(c));
+        c.addEventListener("blur", () => { if (!c.dataset.sending) { delete c.dataset.moved; busy.delete(c); } });
+      }
+      health.addEventListener("input", () => { health.dataset.moved = "1"; busy.add(health); });
+      health.addEventListener("change", () => send(health, "health"));
+      faulty.addEventListener("change", () => send(faulty, "faulty"));
+      button.addEventListener("click", () => send(button, button.dataset.f));
+      return el("tr", {}, el("td"), el("td"), el("td"), el("td", {}, health, el("span")),
+        el("td", {}, faulty, el("span")), el("td"), el("td"), el("td", {}, button));
+    },
+    (tr, a) => {
+      const [id, model, source, health, delay, mode, seen, act] = tr.cells;
+      setText(id, a.id); setText(model, a.model); setText(source, a.source);
+      const slider = health.firstChild, box = delay.firstChild, button = act.firstChild;
+      if (!busy.has(slider) && Number(slider.value) !== a.health) slider.value = a.health;
+      setText(health.lastChild, ` ${a.health.toFixed(2)}`);
+      if (!busy.has(box) && box.checked !== a.faulty) box.checked = a.faulty;
+      setText(delay.lastChild, ` ${a.delay.toFixed(2)}`);
+      setText(mode, a.mode);
+      setText(seen, a.last_seen ? new Date(a.last_seen * 1000).toLocaleTimeString() : "—");
+      const next = a.mode === "hold" ? "resume" : "hold";
+      if (!busy.has(button) && button.dataset.f !== next) { button.dataset.f = next; setText(button, next); }
+    });
+}
