@@ -4,10 +4,11 @@
 // s)" ("offline" once the wait is at its cap); when the server answers again the badge says
 // "online" and `resync` brings the console back (runs, the selected run, its cells, the 3D
 // view), which reopens the stream.
-import { API, b64url, token } from "./api.js";
+import { API, api, b64url, token } from "./api.js";
 import { setClass, setText } from "./dom.js";
 
 export const BACKOFF = { first: 0.5, cap: 10 };  // s
+const LIVE = ["created", "running", "paused"];  // a run with a stream
 
 export class Link {
   constructor(badge, { onState, resync, onAuth }) {
@@ -20,6 +21,7 @@ export class Link {
     this.live = false;       // it has a stream (a stored-only run has none)
     this.status = "connecting";
     this.attempt = 0;        // failed tries since the server last answered
+    this.refusals = 0;       // handshakes refused since the last frame
     this.timer = null;
     this.tick = null;
   }
@@ -37,6 +39,7 @@ export class Link {
   // open the stream of run `id` (null: none), closing the one before
   open(id) {
     this.drop();
+    if (id !== this.run) this.refusals = 0;
     this.run = id;
     this.live = false;
     if (!id || !this.online) return;
@@ -46,9 +49,12 @@ export class Link {
     const ws = t ? new WebSocket(url, ["covcon", `bearer.${b64url(t)}`]) : new WebSocket(url);
     this.ws = ws;
     this.live = true;
+    let opened = false;
+    ws.onopen = () => { opened = true; };
     ws.onmessage = (ev) => {
       if (this.ws !== ws) return;
       this.attempt = 0;
+      this.refusals = 0;
       this.up();
       this.onState(JSON.parse(ev.data));
     };
@@ -56,16 +62,30 @@ export class Link {
       if (this.ws !== ws) return;  // one this console closed itself
       this.ws = null;
       this.live = false;
+      if (!opened) { this.refused(id); return; }
       if (ev.code === 4404) return;  // a stored-only run: its state comes by REST
       if (ev.code === 4401 || ev.code === 4403) { this.onAuth(); return; }
       this.lost();
     };
   }
 
+  // A stream refused at its handshake (the browser tells no reason): the server is gone
+  // (the request fails, and the reconnect starts), it has no stream for a stored-only run
+  // (none is wanted), or the run is live and the stream is tried again a little later.
+  async refused(id) {
+    this.refusals += 1;
+    let row;
+    try { row = await api("GET", `/runs/${id}`); } catch (e) { return; }
+    if (this.run !== id || this.ws || !this.online) return;
+    if (LIVE.includes(row.status) && this.refusals <= 5) {
+      setTimeout(() => { if (this.run === id && !this.ws && this.online) this.open(id); }, 500 * this.refusals);
+    }
+  }
+
   drop() {
     const ws = this.ws;
     this.ws = null;
-    if (ws) { ws.onmessage = null; ws.onclose = null; ws.close(); }
+    if (ws) { ws.onopen = null; ws.onmessage = null; ws.onclose = null; ws.close(); }
   }
 
   // the server went away (the stream dropped, or a request got no answer)
