@@ -5,11 +5,14 @@
 import { el, setText, syncRows } from "./dom.js";
 
 const busy = new Set();  // controls not to overwrite now
-window.addEventListener("pointerup", () => { for (const c of [...busy]) if (!c.dataset.moved && !c.dataset.sending) busy.delete(c); });
-window.addEventListener("pointercancel", () => { for (const c of [...busy]) if (!c.dataset.sending) { delete c.dataset.moved; busy.delete(c); } });
+let last = null;         // the newest agents shown: a control let go shows their value
+const release = (c) => { delete c.dataset.moved; busy.delete(c); if (last) showAgents(...last); };
+window.addEventListener("pointerup", () => { for (const c of [...busy]) if (!c.dataset.moved && !c.dataset.sending) release(c); });
+window.addEventListener("pointercancel", () => { for (const c of [...busy]) if (!c.dataset.sending) release(c); });
 
 // `edit(agentId, what, control)`: what is "health", "faulty", "hold" or "resume"; a promise
 export function showAgents(table, agents, edit) {
+  last = [table, agents, edit];
   syncRows(table.tBodies[0], agents, (a) => a.id,
     (id) => {
       const health = el("input", { type: "range", min: 0, max: 1, step: 0.05, "data-f": "health" });
@@ -18,13 +21,11 @@ export function showAgents(table, agents, edit) {
       const send = async (c, what) => {
         c.dataset.sending = "1";
         busy.add(c);
-        try { await edit(id, what, c); } finally {
-          delete c.dataset.sending; delete c.dataset.moved; busy.delete(c);
-        }
+        try { await edit(id, what, c); } finally { delete c.dataset.sending; release(c); }
       };
       for (const c of [health, faulty, button]) {
         c.addEventListener("pointerdown", () => busy.add(c));
-        c.addEventListener("blur", () => { if (!c.dataset.sending) { delete c.dataset.moved; busy.delete(c); } });
+        c.addEventListener("blur", () => { if (!c.dataset.sending && busy.has(c)) release(c); });
       }
       health.addEventListener("input", () => { health.dataset.moved = "1"; busy.add(health); });
       health.addEventListener("change", () => send(health, "health"));

@@ -1,6 +1,7 @@
 // CovCon mission console, the entry module: plain browser JavaScript in ES modules, no build
 // step, no external assets. It wires the panels (api, stream, field, charts, runs, agents,
-// sweeps) with the one state object `app`.
+// sweeps) with the one state object `app`; the selected run's state comes over its
+// WebSocket stream (stream.js), everything else by REST (api.js).
 import { API, api, askToken, command, hooks, mayAsk, token } from "./api.js";
 import { History } from "./charts.js";
 import { $, el, say, setClass, setOptions, setText, showValue } from "./dom.js";

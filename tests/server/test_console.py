@@ -183,18 +183,39 @@ def test_cells_follow_the_state_and_a_touched_slider_leaves_the_table_live(serve
     page.wait_for_timeout(3000)  # a paused run: its state does not change
     assert len(asked) == n
 
+    def thumb(agent: str):  # (health 1: the thumb at the slider's right end)
+        box = page.query_selector(f"#agents tbody tr[data-id='{agent}'] input").bounding_box()
+        page.mouse.move(box["x"] + box["width"] - 3, box["y"] + box["height"] / 2)
+
+    def health(agent: str) -> tuple[str, str]:
+        cell = f"#agents tbody tr[data-id='{agent}'] td:nth-child(4)"
+        return page.input_value(cell + " input"), text(page, cell + " span")
+
+    def patch(agent: str, value: float) -> None:
+        r = httpx.patch(f"{server}/api/runs/{rid}/agents/{agent}", json={"health": value},
+                        timeout=30)
+        assert r.status_code == 200, r.text
+
     # a click on a0's slider without moving it (the old console froze the table here)
     row = page.query_selector("#agents tbody tr[data-id='a0']")
-    slider = row.query_selector("input[type=range]")
-    slider.dispatch_event("pointerdown")
-    slider.dispatch_event("pointerup")
-    r = httpx.patch(f"{server}/api/runs/{rid}/agents/a0", json={"health": 0.5}, timeout=30)
-    assert r.status_code == 200, r.text
+    thumb("a0")
+    page.mouse.down()
+    page.mouse.up()
+    assert health("a0") == ("1", " 1.00")
+    patch("a0", 0.5)
     seen(page, lambda: len(asked) == n + 1)  # the edit's new state: its cells
-    wait_for(lambda: row.query_selector("td:nth-child(4) span").text_content() == " 0.50")
-    assert slider.input_value() == "0.5"
+    wait_for(lambda: health("a0") == ("0.5", " 0.50"))  # the table is live
     assert page.evaluate("(tr) => tr === document.querySelector("
                          "\"#agents tbody tr[data-id='a0']\")", row)  # the same row
+    # a slider held down is not moved under the operator's hand; let go, it shows the state
+    thumb("a1")
+    page.mouse.down()
+    patch("a1", 0.3)
+    wait_for(lambda: health("a1")[1] == " 0.30")
+    assert health("a1")[0] == "1"
+    page.mouse.up()
+    wait_for(lambda: health("a1") == ("0.3", " 0.30"))
+    seen(page, lambda: len(asked) == n + 2)
     page.wait_for_timeout(1500)
-    assert len(asked) == n + 1
+    assert len(asked) == n + 2
     page.close()
