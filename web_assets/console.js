@@ -117,7 +117,7 @@ function select(id, again = false) {
 // the server answers again: everything the console shows comes back from it
 async function resync(id) {
   app.cellsFor = app.cellsFor && { ...app.cellsFor, key: null };  // fetch the cells again
-  await loadView();
+  await loadView().catch((e) => say("view-msg", e.message));
   await refreshRuns();
   if (id) select(id, true);
 }
@@ -153,13 +153,19 @@ function onState(s) {
 function draw() { drawField($("field"), app.state, app.cells, app.drag); }
 
 // The cells change only with a new published state: they are fetched when the state's
-// (run, revision) is new, one request at a time (the newest revision wins).
+// (run, revision) is new, one request at a time and at most every CELLS_MS while a running
+// run keeps changing (the newest revision wins).
+const CELLS_MS = 200;
 const cellsKey = (s) => `${s.run_id}@${s.revision}`;
+let cellsLast = -Infinity, cellsTimer = null;
 async function wantCells() {
   const s = app.state;
-  if (!s || app.cellsBusy || !app.link.online) return;
+  if (!s || app.cellsBusy || cellsTimer || !app.link.online) return;
   const key = cellsKey(s);
   if (app.cellsFor && app.cellsFor.key === key) return;
+  const wait = cellsLast + CELLS_MS - performance.now();
+  if (wait > 0) { cellsTimer = setTimeout(() => { cellsTimer = null; wantCells(); }, wait); return; }
+  cellsLast = performance.now();
   app.cellsBusy = true;
   try {
     const c = await api("GET", `/runs/${s.run_id}/cells?max_pixels=140`);
