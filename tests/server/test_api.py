@@ -1,6 +1,7 @@
 """REST routes through the app with its lifespan (TestClient)."""
 
 import math
+import re
 import threading
 
 import pytest
@@ -329,9 +330,17 @@ def test_an_engine_failure_stops_that_run_only(client, monkeypatch):
 def test_console_page_assets_and_cells(client):
     page = client.get("/")
     assert page.status_code == 200 and "/assets/console.js" in page.text
-    js = client.get("/assets/console.js")
-    assert js.status_code == 200 and "WebSocket" in js.text
-    assert "http://" not in js.text and "https://" not in js.text  # no CDN, nothing remote
+    # every ES module the entry module reaches is served, and none loads anything remote
+    todo, seen = ["console.js"], {}
+    while todo:
+        name = todo.pop()
+        js = client.get(f"/assets/{name}")
+        assert js.status_code == 200, name
+        assert "http://" not in js.text and "https://" not in js.text, name  # no CDN
+        seen[name] = js.text
+        todo += [m for m in re.findall(r"""from\s+["']\./([\w.-]+\.js)["']""", js.text)
+                 if m not in seen]
+    assert len(seen) > 3 and any("new WebSocket" in t for t in seen.values()), sorted(seen)
     rid = make_run(client)["id"]
     exact = client.get(f"/api/runs/{rid}/cells").json()
     assert exact["method"] == "exact" and len(exact["polygons"]) == 4
