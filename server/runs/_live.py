@@ -169,11 +169,13 @@ class LiveRun:
             [(0, obs.t, self.state.ids, self._traj_rows(obs))], t=obs.t, steps=0,
             snapshot=self.snapshot)
 
-    def submit(self, fn: Callable[[], Any], timeout: float = COMMAND_TIMEOUT) -> Any:
+    def submit(self, fn: Callable[[], Any], timeout: float | None = None) -> Any:
         """Run ``fn`` on the worker between steps and return its result (or raise).
 
-        :class:`Busy` when the worker has not taken it within ``timeout`` s: it is then
+        :class:`Busy` when the worker has not taken it within ``timeout`` s (default: the
+        module's ``COMMAND_TIMEOUT``, read at each call so a test can shorten it): it is then
         cancelled and never runs. An ended run (no worker) runs it on the caller's thread."""
+        timeout = COMMAND_TIMEOUT if timeout is None else timeout
         fut = self._enqueue(fn)
         if fut is None:
             return self._inline(fn)
@@ -185,9 +187,9 @@ class LiveRun:
         except CancelledError:
             raise Busy(f"run {self.id} closed before the command ran") from None
 
-    async def submit_async(self, fn: Callable[[], Any],
-                           timeout: float = COMMAND_TIMEOUT) -> Any:
+    async def submit_async(self, fn: Callable[[], Any], timeout: float | None = None) -> Any:
         """:meth:`submit` for the event loop: waiting holds no thread."""
+        timeout = COMMAND_TIMEOUT if timeout is None else timeout
         fut = self._enqueue(fn)
         if fut is None:
             return await asyncio.to_thread(self._inline, fn)

@@ -15,25 +15,64 @@ from covcon.server.api import create_app
 
 from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
 
-STEP_S = 0.15  # wall s per engine step in the slow-engine tests
+STEP_S = 0.15  # wall s per engine step in the slow-engine tests (at least)
+
+
+class Steps:
+    """The runner's engine steps, counted as they start, and per command run on the worker
+    the steps started between its queueing and its run: how many steps a command waited
+    for, whatever the machine's speed."""
+
+    def __init__(self) -> None:
+        self.started = 0
+        self.delay = 0.0  # wall s each step sleeps first (a slow engine)
+        self.waited: list[int] = []
 
 
 @pytest.fixture
-def slow_engine(monkeypatch):
-    """Every engine step takes at least STEP_S (a big team on a slow machine)."""
-    real = sim.step
+def steps(monkeypatch) -> Steps:
+    """Counts the runner's engine steps and the steps each worker command waited for."""
+    import covcon.server.runs._live as runs_mod
+
+    real, count = sim.step, Steps()
 
     def step(*args, **kw):
-        time.sleep(STEP_S)
+        count.started += 1
+        if count.delay:
+            time.sleep(count.delay)
         return real(*args, **kw)
 
+    enqueue = runs_mod.LiveRun._enqueue
+
+    def counted_enqueue(self, fn):
+        at = count.started
+
+        def run():
+            count.waited.append(count.started - at)
+            return fn()
+        return enqueue(self, run)
+
     monkeypatch.setattr(sim_runner, "step", step)  # the runner's engine step
+    monkeypatch.setattr(runs_mod.LiveRun, "_enqueue", counted_enqueue)
+    return count
 
 
-def timed(fn):
-    t0 = time.monotonic()
-    out = fn()
-    return out, time.monotonic() - t0
+@pytest.fixture
+def slow_engine(steps) -> Steps:
+    """Every engine step takes at least STEP_S (a big team on a slow machine); counted."""
+    steps.delay = STEP_S
+    return steps
+
+
+def answered(fn, timeout: float = 60.0):
+    """``fn()``'s result, called on a thread; fails if it has not returned in ``timeout`` s
+    (an upper bound for "never answers", far above any machine's slowness)."""
+    box: dict = {}
+    th = threading.Thread(target=lambda: box.update(out=fn()), daemon=True)
+    th.start()
+    th.join(timeout)
+    assert "out" in box, f"no answer in {timeout} s"
+    return box["out"]
 
 
 def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, slow_engine):
@@ -42,45 +81,61 @@ def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, s
         rid = c.post("/api/runs", json=body).json()["id"]
         wait_for(lambda: c.get(f"/api/runs/{rid}").json()["steps"] >= 3)
         st = c.get(f"/api/runs/{rid}/state").json()
-        # 1000x asked, ~0.05 / 0.15 = 0.33x achieved: the snapshot says so
+        # 1000x asked, at most 0.05 / 0.15 = 0.33x possible: the snapshot says so
         assert st["speed"] == 1000 and st["lag_s"] > 0.2
         assert 0 < st["achieved_speed"] < 5
-        r = c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.5})
+        r = answered(lambda: c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.5}))
         assert r.status_code == 200
-        r, took = timed(lambda: c.post(f"/api/runs/{rid}/pause"))
+        assert slow_engine.waited[-1] <= 1  # it waited for one step at most
+        r = answered(lambda: c.post(f"/api/runs/{rid}/pause"))
         assert r.status_code == 200 and r.json()["status"] == "paused"
-        assert took < 2 * STEP_S + 1.0  # one step at most, plus a busy machine's slack
+        assert slow_engine.waited[-1] <= 1  # one step at most, however slow a step
+        started = slow_engine.started
         steps = c.get(f"/api/runs/{rid}").json()["steps"]
-        time.sleep(3 * STEP_S)
-        assert c.get(f"/api/runs/{rid}").json()["steps"] == steps  # no step after pause
+        time.sleep(3 * STEP_S)  # time for three more steps, if any were taken
+        assert slow_engine.started == started  # no step after pause
+        assert c.get(f"/api/runs/{rid}").json()["steps"] == steps
         st = c.get(f"/api/runs/{rid}/state").json()
         assert st["achieved_speed"] is None and st["lag_s"] == 0
 
 
-def test_a_command_the_worker_cannot_take_in_5_s_is_503_and_never_runs(tmp_path,
-                                                                       monkeypatch):
+def test_a_command_the_worker_cannot_take_in_time_is_503_and_never_runs(tmp_path,
+                                                                        monkeypatch):
+    """The worker is inside a step that ends only once the command has its answer: the
+    answer can only be the timeout's 503, never a late run of the command."""
+    import covcon.server.runs._live as runs_mod
+
+    assert runs_mod.COMMAND_TIMEOUT == 5.0  # the documented timeout; shortened below
+    monkeypatch.setattr(runs_mod, "COMMAND_TIMEOUT", 1.0)
     real = sim.step
-    hang = threading.Event()
+    hang, inside, release = threading.Event(), threading.Event(), threading.Event()
 
     def step(*args, **kw):
         if hang.is_set():
             hang.clear()
-            time.sleep(6.5)  # one step longer than the command timeout
+            inside.set()
+            release.wait(60)  # until the test has its answer
         return real(*args, **kw)
 
     monkeypatch.setattr(sim_runner, "step", step)  # the runner's engine step
     with TestClient(create_app(settings(tmp_path))) as c:
-        rid = c.post("/api/runs", json={"scenario": SMALL, "speed": 1.0}).json()["id"]
-        hang.set()
-        box: dict = {}
-        th = threading.Thread(target=lambda: box.update(
-            r=c.post(f"/api/runs/{rid}/step", json={"steps": 2})))
-        th.start()
-        wait_for(lambda: not hang.is_set())  # the worker is inside the long step
-        r, took = timed(lambda: c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.2}))
+        try:
+            rid = c.post("/api/runs", json={"scenario": SMALL, "speed": 1.0}).json()["id"]
+            hang.set()
+            box: dict = {}
+            th = threading.Thread(target=lambda: box.update(
+                r=c.post(f"/api/runs/{rid}/step", json={"steps": 2})))
+            th.start()
+            assert inside.wait(30)  # the worker is inside the long step
+            t0 = time.monotonic()
+            r = answered(lambda: c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.2}))
+            waited = time.monotonic() - t0
+            assert not release.is_set()  # answered while the worker was still busy
+        finally:
+            release.set()
         assert r.status_code == 503 and "cancelled" in r.json()["detail"]
-        assert r.headers["retry-after"] == "1"
-        assert 4.5 < took < 6.5
+        assert "within 1 s" in r.json()["detail"] and r.headers["retry-after"] == "1"
+        assert waited >= 1.0  # not before the timeout (a lower bound: slowness only adds)
         th.join(timeout=30)
         assert box["r"].status_code == 200 and box["r"].json()["steps"] == 2
         st = c.get(f"/api/runs/{rid}/state").json()
@@ -89,7 +144,7 @@ def test_a_command_the_worker_cannot_take_in_5_s_is_503_and_never_runs(tmp_path,
         assert kinds == ["step"]
 
 
-def test_a_long_step_request_runs_in_chunks_and_a_pause_ends_it(tmp_path):
+def test_a_long_step_request_runs_in_chunks_and_a_pause_ends_it(tmp_path, steps):
     with TestClient(create_app(settings(tmp_path))) as c:
         body = {"scenario": {**SMALL, "t_final": 100_000}, "speed": 1.0}
         rid = c.post("/api/runs", json=body).json()["id"]
@@ -100,9 +155,10 @@ def test_a_long_step_request_runs_in_chunks_and_a_pause_ends_it(tmp_path):
         wait_for(lambda: c.get(f"/api/runs/{rid}/state").json()["stepping"] > 0)
         wait_for(lambda: c.get(f"/api/runs/{rid}").json()["steps"] >= 20)
         assert c.post(f"/api/runs/{rid}/step", json={"steps": 1}).status_code == 409
-        r, took = timed(lambda: c.post(f"/api/runs/{rid}/pause"))
-        assert r.status_code == 200 and took < 2.0
-        th.join(timeout=30)
+        r = answered(lambda: c.post(f"/api/runs/{rid}/pause"))
+        assert r.status_code == 200
+        assert steps.waited[-1] <= 1  # the pause waited for one step, not for the chunk
+        th.join(timeout=60)
         taken = box["r"].json()["steps"]
         assert box["r"].status_code == 200 and 20 <= taken < 100_000
         st = c.get(f"/api/runs/{rid}/state").json()
@@ -171,24 +227,31 @@ def test_the_live_run_cap_holds_under_concurrent_creates(tmp_path):
 
 
 def test_a_real_server_over_budget_answers_pause_and_stop(tmp_path):
-    """The issue's measurement: ch3-s1 with t_final 100000 at speed 1000 on `covcon serve`."""
+    """The issue's case: ch3-s1 with t_final 100000 at speed 1000 on `covcon serve`. Every
+    command is taken (200, not the timeout's 503) and takes effect; how fast, under load,
+    is bench/server.py's target ("command p99 <= 150 ms under load")."""
     proc, base = start_server(tmp_path / "c.sqlite", free_port(), "--no-viser", "--no-zenoh",
                               "--no-default-run")
     try:
         sc = sim.load_preset("ch3-s1").model_dump(mode="json", by_alias=True)
         body = {"scenario": {**sc, "t_final": 100_000}, "speed": 1000, "start": True}
         rid = httpx.post(base + "/api/runs", json=body, timeout=60).json()["id"]
-        wait_for(lambda: httpx.get(f"{base}/api/runs/{rid}").json()["steps"] >= 50, 30)
+        wait_for(lambda: httpx.get(f"{base}/api/runs/{rid}").json()["steps"] >= 50, 60)
         for k in range(5):
-            r, took = timed(lambda k=k: httpx.patch(
-                f"{base}/api/runs/{rid}/agents/{k + 1}", json={"health": 0.6}, timeout=10))
-            assert r.status_code == 200 and took < 2.0
-        r, took = timed(lambda: httpx.post(f"{base}/api/runs/{rid}/pause", timeout=10))
-        assert r.status_code == 200 and r.json()["status"] == "paused" and took < 2.0
-        r = httpx.post(f"{base}/api/runs/{rid}/start", timeout=10)
+            r = httpx.patch(f"{base}/api/runs/{rid}/agents/{k + 1}", json={"health": 0.6},
+                            timeout=60)
+            assert r.status_code == 200, r.text
+            assert next(a for a in r.json()["agents"] if a["id"] == str(k + 1))["health"] == 0.6
+        r = httpx.post(f"{base}/api/runs/{rid}/pause", timeout=60)
+        assert r.status_code == 200 and r.json()["status"] == "paused"
+        st = httpx.get(f"{base}/api/runs/{rid}/state").json()
+        assert st["status"] == "paused" and st["stepping"] == 0
+        r = httpx.post(f"{base}/api/runs/{rid}/start", timeout=60)
         assert r.status_code == 200
-        r, took = timed(lambda: httpx.post(f"{base}/api/runs/{rid}/stop", timeout=10))
-        assert r.status_code == 200 and r.json()["status"] == "stopped" and took < 2.0
+        r = httpx.post(f"{base}/api/runs/{rid}/stop", timeout=60)
+        assert r.status_code == 200 and r.json()["status"] == "stopped"
+        kinds = [e["kind"] for e in httpx.get(f"{base}/api/runs/{rid}/events").json()]
+        assert kinds == ["start"] + ["agent"] * 5 + ["pause", "start", "stop"]
     finally:
         stop_server(proc)
 
