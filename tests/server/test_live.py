@@ -2,7 +2,6 @@
 
 import json
 import signal
-import time
 
 import httpx
 import pytest
@@ -65,6 +64,10 @@ def test_serve_prints_the_console_url_and_stops_cleanly(tmp_path, port):
 
 
 def test_websocket_clients_do_not_slow_the_run(tmp_path, port):
+    """Six clients that do not read (one of them never does) leave the run stepping; then
+    each reader gets states in order, up to one at least as new as the run's step at that
+    moment, and newer ones after it. The stream's frame rate and the run's rate beside 10
+    clients are bench/server.py's targets."""
     import asyncio
 
     import websockets
@@ -73,33 +76,37 @@ def test_websocket_clients_do_not_slow_the_run(tmp_path, port):
     try:
         rid = httpx.post(base + "/api/runs", json={"scenario": SMALL, "speed": 1.0}).json()["id"]
 
+        def steps():
+            return httpx.get(f"{base}/api/runs/{rid}").json()["steps"]
+
+        async def read_until(conn, target, timeout=60.0):
+            seen = []
+            async with asyncio.timeout(timeout):
+                while not seen or seen[-1] < target:
+                    seen.append(json.loads(await conn.recv())["step"])
+            return seen
+
         async def clients():
             url = f"ws://127.0.0.1:{port}/api/runs/{rid}/stream"
             conns = [await websockets.connect(url) for _ in range(5)]
             slow = await websockets.connect(url)  # never reads: must not stall anything
             httpx.post(f"{base}/api/runs/{rid}/start")
-            t0 = time.monotonic()
-            counts = [0] * 5
-            last = [None] * 5
-            while time.monotonic() - t0 < 2.0:
-                for k, c in enumerate(conns):
-                    try:
-                        msg = json.loads(await asyncio.wait_for(c.recv(), 0.05))
-                        counts[k] += 1
-                        last[k] = msg["step"]
-                    except TimeoutError:
-                        pass
-            elapsed = time.monotonic() - t0
-            steps = httpx.get(f"{base}/api/runs/{rid}").json()["steps"]
+            async with asyncio.timeout(60):  # none of them reads meanwhile
+                while await asyncio.to_thread(steps) < 40:
+                    await asyncio.sleep(0.05)
+            target = await asyncio.to_thread(steps)
+            seen = await asyncio.gather(*(read_until(c, target) for c in conns))
+            more = await asyncio.gather(*(read_until(c, target + 10) for c in conns))
             for c in [*conns, slow]:
                 await c.close()
-            return counts, last, elapsed, steps
+            return target, seen, more
 
-        counts, last, elapsed, steps = asyncio.run(clients())
-        # 20 Hz run for ~2 s: the run kept its rate and every client saw fresh states
-        assert steps >= 0.7 * 20 * elapsed
-        assert all(c >= 10 for c in counts), counts
-        assert all(s is not None and s >= steps - 10 for s in last), (last, steps)
+        target, seen, more = asyncio.run(clients())
+        for s, m in zip(seen, more, strict=True):
+            got = s + m
+            assert got == sorted(got), got  # in order (a start is a new state, same step)
+            assert got[-1] >= target + 10  # fresh states, the run went on
+        assert httpx.get(f"{base}/api/runs/{rid}/state").json()["status"] == "running"
     finally:
         proc.terminate()
         proc.wait(timeout=20)
