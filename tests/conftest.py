@@ -1,6 +1,15 @@
 import logging
+import os
 
 import pytest
+from hypothesis import settings
+
+# CI runs are reproducible: the same examples every run (derandomize), no example database
+# carried between runs, and a failing example printed as a blob to replay. Local runs keep
+# Hypothesis' random exploration; HYPOTHESIS_PROFILE=ci gives the CI behaviour anywhere.
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+CI = os.environ.get("CI", "").lower() in ("1", "true")
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if CI else "default"))
 
 
 @pytest.fixture(scope="module")

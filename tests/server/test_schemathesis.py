@@ -1,9 +1,9 @@
 """Schemathesis against a live ``covcon serve``'s OpenAPI: every phase (examples, coverage,
 fuzzing, and stateful on the schema's links, so edits and exports reach real runs, agents
 and epochs), at least 25 examples per operation, and a seed that changes with the date
-(printed; ``COVCON_SCHEMATHESIS_SEED=N`` replays one). No response is a 5xx and every
-documented one conforms to its schema. ``_schemathesis_hooks.py`` keeps the work per
-request (steps, sweep seeds) small enough for CI."""
+(printed; ``COVCON_SCHEMATHESIS_SEED=N`` replays one; fixed under ``CI=true``). No response
+is a 5xx and every documented one conforms to its schema. ``_schemathesis_hooks.py`` keeps
+the work per request (steps, sweep seeds) small enough for CI."""
 
 import os
 import re
@@ -19,6 +19,7 @@ import pytest
 from .conftest import free_port, start_server, stop_server
 
 MAX_EXAMPLES = 25
+CI_SEED = 20260101  #: the seed under CI=true (COVCON_SCHEMATHESIS_SEED still overrides it)
 HOOKS = Path(__file__).with_name("_schemathesis_hooks.py")
 # stateful scenarios long enough to go run -> state -> agent / link edits -> exports
 CONFIG = "[phases.stateful]\nmax-steps = 12\n"
@@ -26,7 +27,10 @@ CONFIG = "[phases.stateful]\nmax-steps = 12\n"
 
 def test_generated_requests_get_no_server_error_and_match_the_schema(tmp_path, monkeypatch):
     exe = shutil.which("schemathesis") or str(Path(sys.executable).parent / "schemathesis")
-    seed = int(os.environ.get("COVCON_SCHEMATHESIS_SEED") or date.today().strftime("%Y%m%d"))
+    # CI: one fixed seed, so a red run replays; elsewhere the date's, to explore over days
+    ci = os.environ.get("CI", "").lower() in ("1", "true")
+    seed = int(os.environ.get("COVCON_SCHEMATHESIS_SEED")
+               or (CI_SEED if ci else date.today().strftime("%Y%m%d")))
     print(f"schemathesis seed {seed} (COVCON_SCHEMATHESIS_SEED={seed} replays it)")
     # fewer live runs than the default 32: each one the fuzzer starts at speed max takes
     # a core until it is stopped or ends
