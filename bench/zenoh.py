@@ -8,7 +8,10 @@ Measured over ``SECONDS``:
   simulated and no vehicle traffic, measured first in the same server;
 - cmd latency (console timestamp -> arrival here, one clock) p50 / p99, against a bare
   Zenoh put -> callback on loopback measured in this process;
-- lost commands (gaps in each agent's cmd sequence numbers), and states received / s.
+- lost commands (gaps in each agent's cmd sequence numbers), and states received / s;
+- then the vehicles go silent: how long after the hold timeout (``HOLD_S`` from each
+  agent's newest pose) the console holds it (its ``hold`` event; target: one tick plus
+  the watchdog's period, which tests/server/test_zenoh.py does not time).
 """
 
 from __future__ import annotations
@@ -30,6 +33,20 @@ from covcon.server.vehicle import fetch_scenario
 
 SECONDS = 10.0
 N = 100
+HOLD_S = 2.0  #: the server's default hold timeout
+
+
+def _hold_lateness(base: str, rid: str, last_pose: float, timeout: float = 30.0
+                   ) -> list[float]:
+    """s past ``last_pose + HOLD_S`` (this process's clock, the console's too on loopback)
+    at which each agent's zenoh ``hold`` event was written, once all N are held."""
+    end = time.monotonic() + timeout
+    while True:
+        evs = httpx.get(f"{base}/api/runs/{rid}/events", params={"limit": 10_000}).json()
+        held = [e for e in evs if e["kind"] == "hold" and e["source"] == "zenoh"]
+        if len(held) >= N or time.monotonic() > end:
+            return [e["wall"] - last_pose - HOLD_S for e in held]
+        time.sleep(0.1)
 
 
 def _cpu_s(pid: int) -> float:
@@ -109,6 +126,7 @@ def main() -> int:
                 for a in ids]
         stop = threading.Event()
         sent = [0]
+        last_pose = [0.0]
 
         def vehicles() -> None:
             k, t0 = 0, time.monotonic()
@@ -119,6 +137,7 @@ def main() -> int:
                 for i, pub in enumerate(pubs):
                     x, y = p0[i] + off
                     pub.put(f'{{"seq":{k},"t":{now},"p":[{x},{y},0.0],"yaw":0.0}}')
+                last_pose[0] = now
                 sent[0] += len(pubs)
                 k += 1
                 wait = t0 + k * 0.02 - time.monotonic()
@@ -145,6 +164,7 @@ def main() -> int:
         counters = httpx.get(base + "/api/config").json()["zenoh"]["counters"]
         held = [a["id"] for a in httpx.get(f"{base}/api/runs/{rid}/state").json()["agents"]
                 if a["mode"] == "hold"]
+        late = _hold_lateness(base, rid, last_pose[0])
         for sub in subs:
             sub.undeclare()
         s.close()
@@ -163,12 +183,17 @@ def main() -> int:
     print(f"cmd latency p50 {pct(lat_a, 50):.2f} ms, p99 {pct(lat_a, 99):.2f} ms "
           f"({len(lat_a)} cmds, {len(lat_a) / wall / N:.1f} Hz per agent; bare p99 ratio "
           f"{pct(lat_a, 99) / max(pct(bare, 99), 1e-9):.1f}); lost {lost[0]}; held {held}")
+    print(f"hold after the vehicles went silent: {len(late)} of {N} held, "
+          f"{max(late, default=float('nan')) * 1e3:.0f} ms at most past the {HOLD_S:g} s hold "
+          f"timeout (target: one tick {SCENARIO['dt'] * 1e3:.0f} ms + 100 ms)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     report([
         ("server <= 1 core with 100 agents x 50 Hz in and states out", cpu <= 1.0),
         ("cmd latency p99 <= 20 ms on loopback", pct(lat_a, 99) <= 20.0),
         ("zero lost commands", lost[0] == 0 and len(lat_a) > 0),
         ("cmds >= 10 Hz per agent", len(lat_a) / wall / N >= 10.0),
+        ("held within the hold timeout + one tick + 100 ms of the newest pose",
+         len(late) == N and max(late) <= SCENARIO["dt"] + 0.1),
     ])
     return 0
 
