@@ -3,6 +3,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -50,6 +51,17 @@ def wait_for(fn, timeout=10.0, interval=0.02):
             return value
         time.sleep(interval)
     raise AssertionError("condition not met in time")
+
+
+def answered(fn, timeout: float = 60.0):
+    """``fn()``'s result, called on a thread; fails if it has not returned in ``timeout`` s
+    (an upper bound for "never answers", far above any machine's slowness)."""
+    box: dict = {}
+    th = threading.Thread(target=lambda: box.update(out=fn()), daemon=True)
+    th.start()
+    th.join(timeout)
+    assert "out" in box, f"no answer in {timeout} s"
+    return box["out"]
 
 
 ROOT = Path(__file__).resolve().parents[2]

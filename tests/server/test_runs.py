@@ -13,7 +13,7 @@ import covcon.sim._runner as sim_runner
 from covcon import sim
 from covcon.server.api import create_app
 
-from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
+from .conftest import SMALL, answered, free_port, settings, start_server, stop_server, wait_for
 
 STEP_S = 0.15  # wall s per engine step in the slow-engine tests (at least)
 
@@ -62,17 +62,6 @@ def slow_engine(steps) -> Steps:
     """Every engine step takes at least STEP_S (a big team on a slow machine); counted."""
     steps.delay = STEP_S
     return steps
-
-
-def answered(fn, timeout: float = 60.0):
-    """``fn()``'s result, called on a thread; fails if it has not returned in ``timeout`` s
-    (an upper bound for "never answers", far above any machine's slowness)."""
-    box: dict = {}
-    th = threading.Thread(target=lambda: box.update(out=fn()), daemon=True)
-    th.start()
-    th.join(timeout)
-    assert "out" in box, f"no answer in {timeout} s"
-    return box["out"]
 
 
 def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, slow_engine):

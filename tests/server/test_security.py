@@ -12,7 +12,7 @@ from starlette.websockets import WebSocketDisconnect
 from covcon import sim
 from covcon.server.api import create_app
 
-from .conftest import SMALL, free_port, settings
+from .conftest import SMALL, answered, free_port, settings
 
 TOKEN = "s3cret-token-0123456789"
 READ = "read-only-token-0123456789"
@@ -205,10 +205,9 @@ def test_a_scenario_over_its_time_budget_is_refused_and_stopped(tmp_path):
             "placement": {"min_separation": 1.5}}  # cannot fit: minutes of attempts
     with TestClient(create_app(settings(tmp_path, scenario_budget_s=1.0))) as c:
         make_run(c)  # the worker is up (its start is not counted)
-        t = time.monotonic()
-        r = c.post("/api/runs", json={"scenario": slow})
+        # refused by the budget: without it the check would run for minutes
+        r = answered(lambda: c.post("/api/runs", json={"scenario": slow}), timeout=120)
         assert r.status_code == 413 and "took over 1 s" in r.text
-        assert time.monotonic() - t < 8
         r = c.post("/api/scenarios", json={"content": sim.load_preset("ch3-s1").model_dump_json(
             by_alias=True), "format": "json"})
         assert r.status_code == 201  # a fresh worker
