@@ -1,3 +1,4 @@
+import copy
 import os
 import signal
 import socket
@@ -14,6 +15,9 @@ from fastapi.testclient import TestClient
 from covcon.server._settings import Settings
 from covcon.server.api import create_app
 
+#: the small test scenario most server tests run: four double integrators on a 10 m
+#: square, two peaks, dt 0.05 s, t_final 20 s. Tests take it from the ``small`` fixture (a
+#: fresh copy each); helpers and module constants that build on it read SMALL itself.
 SMALL = {
     "name": "small",
     "field": {"rectangle": [0, 0, 10, 10]},
@@ -23,6 +27,13 @@ SMALL = {
     "dt": 0.05,
     "t_final": 20,
 }
+
+
+@pytest.fixture
+def small() -> dict:
+    """A fresh deep copy of :data:`SMALL`, the shared small test scenario: a test may
+    change it (``small["t_final"] = 1``, ``{**small, ...}``) without touching others."""
+    return copy.deepcopy(SMALL)
 
 
 def free_port() -> int:

@@ -30,8 +30,8 @@ def test_health_config_and_presets(client):
     assert client.get("/api/presets/nope").status_code == 404
 
 
-def test_scenarios_are_validated_and_stored(client):
-    r = client.post("/api/scenarios", json={"scenario": SMALL, "name": "mine"})
+def test_scenarios_are_validated_and_stored(client, small):
+    r = client.post("/api/scenarios", json={"scenario": small, "name": "mine"})
     assert r.status_code == 201
     sid = r.json()["id"]
     assert client.get(f"/api/scenarios/{sid}").json()["scenario"]["name"] == "small"
@@ -39,7 +39,7 @@ def test_scenarios_are_validated_and_stored(client):
     assert client.post("/api/scenarios", json={"content": yaml_text}).status_code == 201
     bad = client.post("/api/scenarios", json={"content": "field: [", "format": "yaml"})
     assert bad.status_code == 422 and "not valid YAML" in bad.text
-    bad = client.post("/api/scenarios", json={"scenario": {**SMALL, "dt": -1}})
+    bad = client.post("/api/scenarios", json={"scenario": {**small, "dt": -1}})
     assert bad.status_code == 422
     assert bad.json()["detail"][0]["loc"][-1] == "dt"
     assert len(client.get("/api/scenarios").json()) == 2
@@ -72,8 +72,8 @@ def test_run_lifecycle_step_pause_stop_reset(client):
     assert kinds == ["step", "start", "pause", "reset", "stop"]  # every command recorded
 
 
-def test_run_finishes_at_t_final(client):
-    rid = make_run(client, scenario={**SMALL, "t_final": 1.0}, start=True)["id"]
+def test_run_finishes_at_t_final(client, small):
+    rid = make_run(client, scenario={**small, "t_final": 1.0}, start=True)["id"]
     wait_for(lambda: client.get(f"/api/runs/{rid}").json()["status"] == "finished")
     run = client.get(f"/api/runs/{rid}").json()
     assert run["steps"] == 20 and run["t"] == pytest.approx(1.0)
@@ -156,7 +156,7 @@ def test_bad_edits_get_422_naming_the_field_and_change_nothing(client, method, p
     assert client.get(f"/api/runs/{rid}/events").json() == []
 
 
-def test_nan_malformed_json_and_unknown_fields(client):
+def test_nan_malformed_json_and_unknown_fields(client, small):
     rid = make_run(client)["id"]
     url = f"/api/runs/{rid}/agents/a0"
     for raw in ('{"health": NaN}', '{"health": Infinity}', '{"health": 0.5', "[]", ""):
@@ -164,16 +164,16 @@ def test_nan_malformed_json_and_unknown_fields(client):
         assert r.status_code == 422, raw
     r = client.post("/api/runs", json={"preset": "ch3-s1", "extra": 1})
     assert r.status_code == 422
-    r = client.post("/api/runs", json={"preset": "ch3-s1", "scenario": SMALL})
+    r = client.post("/api/runs", json={"preset": "ch3-s1", "scenario": small})
     assert r.status_code == 422
-    bad = {**SMALL, "agents": [{"model": "double", "p": [20, 1]}]}
+    bad = {**small, "agents": [{"model": "double", "p": [20, 1]}]}
     r = client.post("/api/runs", json={"scenario": bad})
     assert r.status_code == 422 and "outside the field" in r.text
     state = client.get(f"/api/runs/{rid}/state").json()
     assert all(math.isfinite(a["p"][0]) for a in state["agents"])
 
 
-def test_unknown_ids_and_sizes(client):
+def test_unknown_ids_and_sizes(client, small):
     assert client.get("/api/runs/nope").status_code == 404
     assert client.get("/api/runs/nope/state").status_code == 404
     assert client.post("/api/runs/nope/start").status_code == 404
@@ -181,7 +181,7 @@ def test_unknown_ids_and_sizes(client):
     rid = make_run(client)["id"]
     assert client.patch(f"/api/runs/{rid}/agents/zz", json={"health": 1}).status_code == 404
     assert client.put(f"/api/runs/{rid}/links/a0/zz", json={"delay": 1}).status_code == 404
-    big = {**SMALL, "agents": [{"model": "single"}] * 6000}
+    big = {**small, "agents": [{"model": "single"}] * 6000}
     assert client.post("/api/runs", json={"scenario": big}).status_code == 422
     huge = "x" * 5_000_000
     r = client.post("/api/scenarios", content=huge, headers={"content-type": "application/json"})
@@ -196,9 +196,9 @@ def test_unknown_ids_and_sizes(client):
     assert r.status_code == 413
 
 
-def test_fleet_conflict(client):
+def test_fleet_conflict(client, small):
     make_run(client, fleet="lab")
-    r = client.post("/api/runs", json={"scenario": SMALL, "fleet": "lab"})
+    r = client.post("/api/runs", json={"scenario": small, "fleet": "lab"})
     assert r.status_code == 409
 
 
@@ -224,8 +224,8 @@ def test_stream_sends_the_latest_state_and_edits_show_up(client):
         assert msg["peaks"][0]["mean"] == [8.0, 2.0]
 
 
-def test_many_clients_poll_and_stream_while_edits_arrive(client):
-    rid = make_run(client, scenario={**SMALL, "t_final": 600}, speed=5.0, start=True)["id"]
+def test_many_clients_poll_and_stream_while_edits_arrive(client, small):
+    rid = make_run(client, scenario={**small, "t_final": 600}, speed=5.0, start=True)["id"]
     errors: list = []
     stop = threading.Event()
 
@@ -267,7 +267,7 @@ def test_sweep_runs_in_the_background(client):
                                             "overrides": {"nope": 1}}).status_code == 422
 
 
-def test_token_rule(tmp_path):
+def test_token_rule(tmp_path, small):
     with pytest.raises(ValueError, match="COVCON_TOKEN"):
         create_app(settings(tmp_path, host="0.0.0.0"))
     token = "s3cret-token-0123456789"
@@ -275,11 +275,11 @@ def test_token_rule(tmp_path):
     with TestClient(app) as c:
         assert c.get("/api/runs").status_code == 401  # beyond loopback reads need it too
         assert c.get("/api/runs", headers={"Authorization": f"Bearer {token}"}).status_code == 200
-        assert c.post("/api/runs", json={"scenario": SMALL}).status_code == 401
+        assert c.post("/api/runs", json={"scenario": small}).status_code == 401
         bad = {"Authorization": "Bearer wrong-token-0123456789"}
-        assert c.post("/api/runs", json={"scenario": SMALL}, headers=bad).status_code == 401
+        assert c.post("/api/runs", json={"scenario": small}, headers=bad).status_code == 401
         ok = {"Authorization": f"Bearer {token}"}
-        assert c.post("/api/runs", json={"scenario": SMALL}, headers=ok).status_code == 201
+        assert c.post("/api/runs", json={"scenario": small}, headers=ok).status_code == 201
 
 
 def test_cors_is_closed_unless_listed(tmp_path):

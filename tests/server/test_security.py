@@ -194,8 +194,8 @@ def test_yaml_aliases_and_deep_nesting_are_refused(client):
     ("agents", [{"model": "single"}] * 5001, ["agents"]),
     ("density", {"peaks": [{"mean": [1, 1], "sigma": 1}] * 65}, ["density", "peaks"]),
     ("description", "x" * 10_001, ["description"])])
-def test_every_list_has_a_cap(client, path, value, loc):
-    r = client.post("/api/runs", json={"scenario": {**SMALL, path: value}})
+def test_every_list_has_a_cap(client, path, value, loc, small):
+    r = client.post("/api/runs", json={"scenario": {**small, path: value}})
     assert r.status_code == 422
     assert r.json()["detail"][0]["loc"][2:] == loc
 
@@ -231,7 +231,7 @@ def test_integer_queries_and_override_paths_are_bounded(client):
     assert r.status_code == 422
 
 
-def test_a_large_body_is_decoded_off_the_event_loop(client, monkeypatch):
+def test_a_large_body_is_decoded_off_the_event_loop(client, monkeypatch, small):
     import asyncio
     import json
 
@@ -248,6 +248,6 @@ def test_a_large_body_is_decoded_off_the_event_loop(client, monkeypatch):
         isinstance(b, bytes) and seen.append(on_loop())) or real(b, **kw))
     agents = [{"model": "single", "p": [0.5 + i % 45 * 0.2, 0.5 + i // 45 * 0.2]}
               for i in range(2000)]  # about 100 KB of JSON
-    r = client.post("/api/scenarios", json={"scenario": {**SMALL, "agents": agents}})
+    r = client.post("/api/scenarios", json={"scenario": {**small, "agents": agents}})
     assert r.status_code == 201, r.text[:300]
     assert seen == [False]  # the request body, decoded in a thread

@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 from covcon.server.api import create_app
 from covcon.server.store import DatabaseInUse, DbLock, Store
 
-from .conftest import SMALL, settings
+from .conftest import settings
 
 
 def _fill(store: Store, rid: str = "r", steps: int = 50, agents: int = 3, events: int = 12
@@ -101,9 +101,9 @@ def test_a_reader_is_not_held_up_by_an_open_write_transaction(store):
     assert store.metrics("r", 0)[-1]["step"] == 99
 
 
-def test_the_api_reads_while_the_writer_is_held(tmp_path):
+def test_the_api_reads_while_the_writer_is_held(tmp_path, small):
     with TestClient(create_app(settings(tmp_path))) as c:
-        rid = c.post("/api/runs", json={"scenario": SMALL, "speed": "max"}).json()["id"]
+        rid = c.post("/api/runs", json={"scenario": small, "speed": "max"}).json()["id"]
         c.post(f"/api/runs/{rid}/step", json={"steps": 3})
         store = c.app.state.covcon.store
         holding, release = threading.Event(), threading.Event()
@@ -131,9 +131,9 @@ def test_the_api_reads_while_the_writer_is_held(tmp_path):
             th.join()
 
 
-def test_paging_over_http_json_and_csv(tmp_path):
+def test_paging_over_http_json_and_csv(tmp_path, small):
     with TestClient(create_app(settings(tmp_path))) as c:
-        rid = c.post("/api/runs", json={"scenario": SMALL, "speed": "max"}).json()["id"]
+        rid = c.post("/api/runs", json={"scenario": small, "speed": "max"}).json()["id"]
         c.post(f"/api/runs/{rid}/step", json={"steps": 20})
         full = c.get(f"/api/runs/{rid}/metrics")
         assert "x-next-since-step" not in full.headers and len(full.json()) == 21
@@ -165,8 +165,8 @@ def test_paging_over_http_json_and_csv(tmp_path):
 @pytest.mark.parametrize("query", ["epoch=99999999999999999999", f"epoch={2**63}",
                                    f"since_step={2**63}", "since_step=-1", "limit=0",
                                    "limit=1000001"])
-def test_huge_query_integers_get_422(client, query):
-    rid = client.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+def test_huge_query_integers_get_422(client, query, small):
+    rid = client.post("/api/runs", json={"scenario": small}).json()["id"]
     for what in ("metrics", "trajectory"):
         assert client.get(f"/api/runs/{rid}/{what}?{query}").status_code == 422
     ev_query = query.replace("since_step", "since_seq").replace("epoch", "since_seq")
@@ -190,9 +190,9 @@ def test_one_lock_per_database_file(tmp_path):
     DbLock(":memory:").acquire().release()
 
 
-def test_a_second_app_on_one_database_fails_and_changes_nothing(tmp_path):
+def test_a_second_app_on_one_database_fails_and_changes_nothing(tmp_path, small):
     with TestClient(create_app(settings(tmp_path))) as first:
-        rid = first.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+        rid = first.post("/api/runs", json={"scenario": small}).json()["id"]
         first.post(f"/api/runs/{rid}/start")
         with pytest.raises(DatabaseInUse, match=f"in use by another covcon serve \\(pid "
                                                 f"{os.getpid()}"):

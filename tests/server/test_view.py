@@ -76,9 +76,9 @@ def test_view_route_without_viser(client):
     assert client.put("/api/view", json={"run_id": None}).status_code == 409
 
 
-def test_scene_has_every_layer(app):
+def test_scene_has_every_layer(app, small):
     client, view = app
-    sc = {**SMALL, "agents": [{**a, "body_radius": 0.2} for a in SMALL["agents"]],
+    sc = {**small, "agents": [{**a, "body_radius": 0.2} for a in small["agents"]],
           "field": {"polygon": [[0, 0], [10, 0], [10, 10], [0, 10]],
                     "obstacles": [[[4, 4], [6, 4], [5, 6]]]},
           "partition": {"kind": "gv"}}
@@ -122,9 +122,9 @@ def test_a_moved_peak_moves_the_density_layer(app):
     assert np.allclose(view.nodes["peaks/0"].position[:2], [3, 7])
 
 
-def test_a_health_change_changes_the_cells(app):
+def test_a_health_change_changes_the_cells(app, small):
     client, view = app
-    rid = make_run(client, {**SMALL, "partition": {"kind": "mw"}})
+    rid = make_run(client, {**small, "partition": {"kind": "mw"}})
     client.post(f"/api/runs/{rid}/step", json={"steps": 5})
     run = drawn(view, rid, client)
     view.gui["agent"].value = "a1"
