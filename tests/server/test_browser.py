@@ -17,7 +17,9 @@ from pathlib import Path
 import httpx
 import pytest
 
-from .conftest import ROOT, SMALL, free_port, start_server, stop_server, wait_for
+from .conftest import ROOT, free_port, start_server, stop_server, wait_for
+
+pytestmark = pytest.mark.slow  # a browser (not in scripts/test --quick)
 
 CHROMIUM = os.environ.get("COVCON_CHROMIUM", "/usr/bin/chromium")
 
@@ -166,10 +168,10 @@ def test_console_without_the_3d_view_says_so(tmp_path, browser):
 XSS = '<img src=x onerror="window.pwned=1">'
 
 
-def test_user_strings_are_shown_as_text_never_run(server, browser):
+def test_user_strings_are_shown_as_text_never_run(server, browser, small):
     """A stored scenario (and its run) named as an HTML payload: the console lists both,
     shows the name as it is, and runs nothing (every user string goes in as text)."""
-    r = httpx.post(server + "/api/scenarios", json={"scenario": {**SMALL, "name": XSS}})
+    r = httpx.post(server + "/api/scenarios", json={"scenario": {**small, "name": XSS}})
     assert r.status_code == 201, r.text
     sid = r.json()["id"]
     rid = httpx.post(server + "/api/runs", json={"scenario_id": sid}).json()["id"]

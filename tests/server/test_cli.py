@@ -68,6 +68,7 @@ def test_sweep_writes_per_seed_summaries_and_mean_h(scenario_file, tmp_path):
     assert float(rows[0]["mean_H"]) == pytest.approx(mean0, rel=1e-8)
 
 
+@pytest.mark.slow  # worker processes (not in scripts/test --quick)
 def test_sweep_in_parallel_processes_matches_serial(scenario_file, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     main(["sweep", str(scenario_file), "--seeds", "2", "--jobs", "1", "--out", str(a),
@@ -77,6 +78,7 @@ def test_sweep_in_parallel_processes_matches_serial(scenario_file, tmp_path):
     assert (a / "mean_H.csv").read_text() == (b / "mean_H.csv").read_text()
 
 
+@pytest.mark.slow  # another process (not in scripts/test --quick)
 @pytest.mark.parametrize(("argv", "message"), [
     (["run", "no-such-preset", "--out", "x"], "no such file or preset"),
     (["run", "{scenario}", "--out", "x", "--set", "partition.kind=bogus"], "partition.kind"),
@@ -104,6 +106,7 @@ def test_bad_input_gets_one_line_and_exit_code_2(argv, message, scenario_file, t
     assert len(proc.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow  # another process (not in scripts/test --quick)
 def test_bad_scenario_file_names_the_field(tmp_path):
     bad = dict(SCENARIO, agents=[{"model": "single", "alpha": -1}])
     path = tmp_path / "bad.yaml"
@@ -119,6 +122,7 @@ def test_bad_scenario_file_names_the_field(tmp_path):
     assert proc.returncode == 2 and "not valid YAML" in proc.stderr
 
 
+@pytest.mark.slow  # the chapter 6 sweep: tens of seconds (not in scripts/test --quick)
 def test_sweep_ch6_sim_writes_the_table2_comparison(tmp_path):
     """`covcon sweep ch6-sim` also runs every Table 2 variant and the no-search baseline on
     the same seeds (short runs here: the table keeps the report times up to t_final)."""
@@ -201,6 +205,7 @@ def test_grid_sweep_writes_its_tables_and_resumes_where_it_stopped(scenario_file
     assert len(journal.read_text().splitlines()) == 5 + 1 + 3 + 4
 
 
+@pytest.mark.slow  # worker processes (not in scripts/test --quick)
 def test_sweep_on_a_local_dask_cluster_gives_the_pools_files(scenario_file, tmp_path):
     """``--cluster local``: a LocalCluster of 2 worker processes on loopback."""
     a, b = tmp_path / "pool", tmp_path / "dask"

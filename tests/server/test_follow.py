@@ -164,6 +164,7 @@ def test_the_law_dropdown_of_the_3d_view(tmp_path):
         assert len(c.get(f"/api/runs/{rid}/events").json()) == 2
 
 
+@pytest.mark.slow  # a real server and a browser (not in scripts/test --quick)
 def test_the_law_selector_of_the_console(tmp_path):
     """In Chromium (skipped without it, as tests/server/test_browser.py): the console shows
     the selected run's law and switches it with PUT /controller."""

@@ -6,7 +6,9 @@ import signal
 import httpx
 import pytest
 
-from .conftest import SMALL, free_port, start_server, wait_for
+from .conftest import free_port, start_server, wait_for
+
+pytestmark = pytest.mark.slow  # real servers (not in scripts/test --quick)
 
 
 def serve(tmp_path, port, *extra):
@@ -18,15 +20,15 @@ def port():
     return free_port()
 
 
-def test_kill_9_and_restart_keeps_every_run(tmp_path, port):
+def test_kill_9_and_restart_keeps_every_run(tmp_path, port, small):
     proc, base = serve(tmp_path, port, "--no-default-run")
     try:
-        rid = httpx.post(base + "/api/runs", json={"scenario": SMALL, "speed": 4.0,
+        rid = httpx.post(base + "/api/runs", json={"scenario": small, "speed": 4.0,
                                                     "start": True}).json()["id"]
         httpx.patch(f"{base}/api/runs/{rid}/agents/a1", json={"health": 0.4})
         wait_for(lambda: httpx.get(f"{base}/api/runs/{rid}").json()["steps"] >= 20)
         reported = httpx.get(f"{base}/api/runs/{rid}/state").json()["step"]
-        done = httpx.post(base + "/api/runs", json={"scenario": {**SMALL, "t_final": 0.5},
+        done = httpx.post(base + "/api/runs", json={"scenario": {**small, "t_final": 0.5},
                                                      "speed": "max", "start": True}).json()
         wait_for(lambda: httpx.get(f"{base}/api/runs/{done['id']}").json()["status"]
                  == "finished")
@@ -63,7 +65,7 @@ def test_serve_prints_the_console_url_and_stops_cleanly(tmp_path, port):
     assert proc.returncode == 0
 
 
-def test_websocket_clients_do_not_slow_the_run(tmp_path, port):
+def test_websocket_clients_do_not_slow_the_run(tmp_path, port, small):
     """Six clients that do not read (one of them never does) leave the run stepping; then
     each reader gets states in order, up to one at least as new as the run's step at that
     moment, and newer ones after it. The stream's frame rate and the run's rate beside 10
@@ -74,7 +76,7 @@ def test_websocket_clients_do_not_slow_the_run(tmp_path, port):
 
     proc, base = serve(tmp_path, port, "--no-default-run")
     try:
-        rid = httpx.post(base + "/api/runs", json={"scenario": SMALL, "speed": 1.0}).json()["id"]
+        rid = httpx.post(base + "/api/runs", json={"scenario": small, "speed": 1.0}).json()["id"]
 
         def steps():
             return httpx.get(f"{base}/api/runs/{rid}").json()["steps"]

@@ -13,7 +13,7 @@ import covcon.sim._runner as sim_runner
 from covcon import sim
 from covcon.server.api import create_app
 
-from .conftest import SMALL, answered, free_port, settings, start_server, stop_server, wait_for
+from .conftest import answered, free_port, settings, start_server, stop_server, wait_for
 
 STEP_S = 0.15  # wall s per engine step in the slow-engine tests (at least)
 
@@ -64,9 +64,9 @@ def slow_engine(steps) -> Steps:
     return steps
 
 
-def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, slow_engine):
+def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, slow_engine, small):
     with TestClient(create_app(settings(tmp_path))) as c:
-        body = {"scenario": {**SMALL, "t_final": 1000}, "speed": 1000, "start": True}
+        body = {"scenario": {**small, "t_final": 1000}, "speed": 1000, "start": True}
         rid = c.post("/api/runs", json=body).json()["id"]
         wait_for(lambda: c.get(f"/api/runs/{rid}").json()["steps"] >= 3)
         st = c.get(f"/api/runs/{rid}/state").json()
@@ -89,7 +89,7 @@ def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, s
 
 
 def test_a_command_the_worker_cannot_take_in_time_is_503_and_never_runs(tmp_path,
-                                                                        monkeypatch):
+                                                                        monkeypatch, small):
     """The worker is inside a step that ends only once the command has its answer: the
     answer can only be the timeout's 503, never a late run of the command."""
     import covcon.server.runs._live as runs_mod
@@ -109,7 +109,7 @@ def test_a_command_the_worker_cannot_take_in_time_is_503_and_never_runs(tmp_path
     monkeypatch.setattr(sim_runner, "step", step)  # the runner's engine step
     with TestClient(create_app(settings(tmp_path))) as c:
         try:
-            rid = c.post("/api/runs", json={"scenario": SMALL, "speed": 1.0}).json()["id"]
+            rid = c.post("/api/runs", json={"scenario": small, "speed": 1.0}).json()["id"]
             hang.set()
             box: dict = {}
             th = threading.Thread(target=lambda: box.update(
@@ -133,9 +133,9 @@ def test_a_command_the_worker_cannot_take_in_time_is_503_and_never_runs(tmp_path
         assert kinds == ["step"]
 
 
-def test_a_long_step_request_runs_in_chunks_and_a_pause_ends_it(tmp_path, steps):
+def test_a_long_step_request_runs_in_chunks_and_a_pause_ends_it(tmp_path, steps, small):
     with TestClient(create_app(settings(tmp_path))) as c:
-        body = {"scenario": {**SMALL, "t_final": 100_000}, "speed": 1.0}
+        body = {"scenario": {**small, "t_final": 100_000}, "speed": 1.0}
         rid = c.post("/api/runs", json=body).json()["id"]
         box: dict = {}
         th = threading.Thread(target=lambda: box.update(
@@ -159,9 +159,9 @@ def test_a_long_step_request_runs_in_chunks_and_a_pause_ends_it(tmp_path, steps)
         assert events[1]["body"]["steps_left"] == 100_000 - taken
 
 
-def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path):
+def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path, small):
     with TestClient(create_app(settings(tmp_path))) as c:
-        body = {"scenario": {**SMALL, "t_final": 0.5}, "speed": "max", "start": True}
+        body = {"scenario": {**small, "t_final": 0.5}, "speed": "max", "start": True}
         rid = c.post("/api/runs", json=body).json()["id"]
         wait_for(lambda: c.get(f"/api/runs/{rid}").json()["status"] == "finished")
         run = c.app.state.covcon.runs.live[rid]
@@ -178,17 +178,17 @@ def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path):
         assert len(c.get(f"/api/runs/{rid}/metrics?epoch=0").json()) == 11
 
 
-def test_old_ended_runs_leave_memory_and_read_from_the_store(tmp_path, monkeypatch):
+def test_old_ended_runs_leave_memory_and_read_from_the_store(tmp_path, monkeypatch, small):
     import covcon.server.runs._live as runs_mod
 
     monkeypatch.setattr(runs_mod, "KEEP_ENDED", 2)
     with TestClient(create_app(settings(tmp_path))) as c:
         ids = []
         for _ in range(4):
-            rid = c.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+            rid = c.post("/api/runs", json={"scenario": small}).json()["id"]
             assert c.post(f"/api/runs/{rid}/stop").status_code == 200
             ids.append(rid)
-        c.post("/api/runs", json={"scenario": SMALL})
+        c.post("/api/runs", json={"scenario": small})
         live = c.app.state.covcon.runs.live
         assert ids[0] not in live and ids[1] not in live and ids[3] in live
         st = c.get(f"/api/runs/{ids[0]}/state")
@@ -197,13 +197,13 @@ def test_old_ended_runs_leave_memory_and_read_from_the_store(tmp_path, monkeypat
         assert c.post(f"/api/runs/{ids[0]}/reset").status_code == 409
 
 
-def test_the_live_run_cap_holds_under_concurrent_creates(tmp_path):
+def test_the_live_run_cap_holds_under_concurrent_creates(tmp_path, small):
     with TestClient(create_app(settings(tmp_path, max_live_runs=3))) as c:
         codes: list[int] = []
         lock = threading.Lock()
 
         def create():
-            r = c.post("/api/runs", json={"scenario": SMALL})
+            r = c.post("/api/runs", json={"scenario": small})
             with lock:
                 codes.append(r.status_code)
 
@@ -215,6 +215,7 @@ def test_the_live_run_cap_holds_under_concurrent_creates(tmp_path):
         assert sorted(codes) == [201] * 3 + [409] * 5
 
 
+@pytest.mark.slow  # a real `covcon serve` (not in scripts/test --quick)
 def test_a_real_server_over_budget_answers_pause_and_stop(tmp_path):
     """The issue's case: ch3-s1 with t_final 100000 at speed 1000 on `covcon serve`. Every
     command is taken (200, not the timeout's 503) and takes effect; how fast, under load,
@@ -245,8 +246,8 @@ def test_a_real_server_over_budget_answers_pause_and_stop(tmp_path):
         stop_server(proc)
 
 
-def test_speed_is_set_over_rest_and_recorded(client):
-    rid = client.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+def test_speed_is_set_over_rest_and_recorded(client, small):
+    rid = client.post("/api/runs", json={"scenario": small}).json()["id"]
     r = client.put(f"/api/runs/{rid}/speed", json={"speed": 4})
     assert r.status_code == 200 and r.json()["speed"] == "4.0"
     assert client.get(f"/api/runs/{rid}/state").json()["speed"] == 4.0
@@ -259,10 +260,10 @@ def test_speed_is_set_over_rest_and_recorded(client):
                                                                ("speed", "max")]
 
 
-def test_rest_the_stream_and_the_store_carry_one_typed_state(client):
+def test_rest_the_stream_and_the_store_carry_one_typed_state(client, small):
     from covcon.server import _schemas as S
 
-    rid = client.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+    rid = client.post("/api/runs", json={"scenario": small}).json()["id"]
     client.post(f"/api/runs/{rid}/step", json={"steps": 3})
     rest = client.get(f"/api/runs/{rid}/state").json()
     with client.websocket_connect(f"/api/runs/{rid}/stream") as ws:
@@ -276,10 +277,10 @@ def test_rest_the_stream_and_the_store_carry_one_typed_state(client):
     assert S.StateOut.model_validate(stored).status == "stopped"
 
 
-def test_live_state_fast_path_answers_what_the_route_answers(client):
+def test_live_state_fast_path_answers_what_the_route_answers(client, small):
     """A live run's GET /state is served before routing (server.api._fast) with the same
     bytes the documented route sends; a stored run and an unknown id reach the route."""
-    rid = client.post("/api/runs", json={"scenario": SMALL}).json()["id"]
+    rid = client.post("/api/runs", json={"scenario": small}).json()["id"]
     client.post(f"/api/runs/{rid}/step", json={"steps": 2})
     run = client.app.state.covcon.runs.live[rid]
     fast = client.get(f"/api/runs/{rid}/state")

@@ -18,6 +18,8 @@ import pytest
 
 from .conftest import free_port, start_server, stop_server
 
+pytestmark = pytest.mark.slow  # fuzzes a real server (not in scripts/test --quick)
+
 MAX_EXAMPLES = 25
 CI_SEED = 20260101  #: the seed under CI=true (COVCON_SCHEMATHESIS_SEED still overrides it)
 HOOKS = Path(__file__).with_name("_schemathesis_hooks.py")

@@ -16,6 +16,8 @@ import pytest
 
 from .conftest import ROOT, free_port, start_server, stop_server, wait_for
 
+pytestmark = pytest.mark.slow  # real servers (not in scripts/test --quick)
+
 LONG = {"preset": "ch3-s1", "count": 6, "jobs": 2, "t_final": 100_000}  # runs for hours
 
 

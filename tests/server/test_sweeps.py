@@ -107,6 +107,7 @@ def test_sweep_cluster_setting(monkeypatch, tmp_path):
         Settings()
 
 
+@pytest.mark.slow  # Dask worker processes (not in scripts/test --quick)
 def test_a_grid_sweep_on_the_servers_dask_cluster(cluster, tmp_path, expected):
     address, dask = cluster
     with TestClient(create_app(settings(tmp_path, sweep_cluster=address))) as client:
@@ -132,6 +133,7 @@ def test_a_grid_sweep_on_the_servers_dask_cluster(cluster, tmp_path, expected):
                                     if str(k).startswith("covcon-run-")])
 
 
+@pytest.mark.slow  # Dask worker processes (not in scripts/test --quick)
 def test_ctrl_c_on_a_local_cluster_sweep_leaves_no_process(tmp_path):
     import os
     import signal

@@ -10,6 +10,8 @@ import pytest
 from .conftest import free_port, start_server, stop_server
 from .test_browser import ARGS, CHROMIUM
 
+pytestmark = pytest.mark.slow  # a browser (not in scripts/test --quick)
+
 if not Path(CHROMIUM).exists():  # (test_browser skips itself, naming why)
     pytest.skip(f"no Chromium at {CHROMIUM}", allow_module_level=True)
 playwright = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")

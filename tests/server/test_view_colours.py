@@ -22,6 +22,8 @@ from covcon.server.view import _geometry as geo
 from .conftest import free_port, settings, wait_for
 from .test_browser import _dismiss, chromium
 
+pytestmark = pytest.mark.slow  # a browser (not in scripts/test --quick)
+
 Image = pytest.importorskip("PIL.Image")
 
 # six agents, their cells curved (mw with unequal health), nothing symmetric in y

@@ -26,6 +26,8 @@ import pytest
 
 from .conftest import ROOT, free_port, wait_for
 
+pytestmark = pytest.mark.slow  # builds and installs the wheel (not in scripts/test --quick)
+
 SOURCES = ("pyproject.toml", "README.md", "covcon", "sim", "server", "bench", "web_assets")
 
 

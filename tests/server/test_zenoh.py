@@ -24,6 +24,8 @@ from covcon.server.bridge import session_config
 
 from .conftest import SMALL, free_port, settings, start_server, stop_server, wait_for
 
+pytestmark = pytest.mark.slow  # real server, vehicle processes (not in scripts/test --quick)
+
 HOLD = 2.0  # the server's default hold timeout, s
 # one client with a generous timeout: a busy machine makes a request slow, not a failure
 http = httpx.Client(timeout=60.0)
@@ -102,7 +104,7 @@ def vehicle(endpoint, fleet, aid, *extra):
          "--connect", endpoint, *extra], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
-def test_a_pose_moves_the_agent_and_cmds_arrive_in_sequence(server, zs):
+def test_a_pose_moves_the_agent_and_cmds_arrive_in_sequence(server, zs, small):
     """Poses move the agent; its cmds come in sequence (their 10 Hz rate is bench/zenoh.py's
     target, "cmds >= 10 Hz per agent")."""
     base, endpoint = server
@@ -139,7 +141,7 @@ def test_a_pose_moves_the_agent_and_cmds_arrive_in_sequence(server, zs):
     assert info["enabled"] and info["listen"] == [endpoint] and info["lease_ms"] <= 1000
     assert info["fleets"]["move"]["alive"] == ["a2"]
     # two live runs may not share a fleet
-    r = http.post(base + "/api/runs", json={"scenario": SMALL, "fleet": "move"})
+    r = http.post(base + "/api/runs", json={"scenario": small, "fleet": "move"})
     assert r.status_code == 409
     token.undeclare()
     http.post(f"{base}/api/runs/{rid}/stop")
@@ -286,9 +288,9 @@ def test_a_hung_loop_with_a_live_session_is_caught_by_timestamps(server, zs):
     http.post(f"{base}/api/runs/{rid}/stop")
 
 
-def test_no_command_is_lost_while_telemetry_floods(server, zs):
+def test_no_command_is_lost_while_telemetry_floods(server, zs, small):
     base, _ = server
-    big = {**SMALL, "agents": [{"id": f"a{i}", "model": "double", "p": [0.5 + (i % 8) * 1.2,
+    big = {**small, "agents": [{"id": f"a{i}", "model": "double", "p": [0.5 + (i % 8) * 1.2,
                                                                         0.5 + (i // 8) * 1.5]}
                                for i in range(40)], "dt": 0.02}
     ids = [a["id"] for a in big["agents"]]
@@ -431,13 +433,13 @@ def _after_track(cmds):
     return items[last + 1:]
 
 
-def test_stop_and_finish_end_the_cmd_stream_with_a_hold_burst(server, zs):
+def test_stop_and_finish_end_the_cmd_stream_with_a_hold_burst(server, zs, small):
     base, _ = server
     stopped = Collector(zs, "covcon/bstop/agents/a2/cmd")
     finished = Collector(zs, "covcon/bfin/agents/a2/cmd")
     time.sleep(0.2)  # the subscriptions reach the console
     rid = make_run(base, "bstop")
-    fin = make_run(base, "bfin", scenario={**SMALL, "t_final": 1.0})
+    fin = make_run(base, "bfin", scenario={**small, "t_final": 1.0})
     wait_for(lambda: any(c["mode"] == "track" for _, c in stopped.items), timeout=30)
     http.post(f"{base}/api/runs/{rid}/stop")
     wait_for(lambda: state(base, fin)["status"] == "finished", timeout=30)

@@ -210,6 +210,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow  # other processes (not in scripts/test --quick)
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
 def test_pool_workers_end_when_their_parent_is_killed(tmp_path):
     """A parent killed by SIGKILL (no clean-up runs) leaves no engine worker behind."""

@@ -14,6 +14,8 @@ from covcon import sim
 
 from .test_sweep import GRID, TINY
 
+pytestmark = pytest.mark.slow  # Dask worker processes (not in scripts/test --quick)
+
 LONGER = {**TINY, "t_final": 3.0}  # 30 steps a run: time to cancel mid-sweep
 
 
