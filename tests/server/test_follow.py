@@ -93,10 +93,12 @@ def follows_a_drag(client, sc: sim.Scenario, create: dict) -> None:
     assert kinds == [("rest", "step"), ("rest", "density"), ("rest", "step")]
 
 
+@pytest.mark.slow  # long runs to the new centroidal configuration (not in scripts/test --quick)
 def test_the_demo_team_follows_a_dragged_peak(client):
     follows_a_drag(client, sim.load_preset("demo"), {"preset": "demo"})
 
 
+@pytest.mark.slow  # long runs to the new centroidal configuration (not in scripts/test --quick)
 def test_the_demo_team_with_a_faulty_agent_follows_under_guaranteed_voronoi(client):
     """10 % faulty agents (one of ten, links delayed 0.25 s both ways: r = v_max tau = 0.5
     m, about the team's spacing) with guaranteed Voronoi cells [4.3] and the cost they are

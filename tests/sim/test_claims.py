@@ -15,7 +15,8 @@ from covcon import sim
 
 from .test_field import body_contacts
 
-pytestmark = pytest.mark.usefixtures("one_numba_thread")
+# the source's figures reproduced by full-length runs: over a minute (not in --quick)
+pytestmark = [pytest.mark.usefixtures("one_numba_thread"), pytest.mark.slow]
 
 
 @functools.cache

@@ -200,6 +200,7 @@ def test_engine_groups_agents_by_density():
     assert p3.densities == (ga, gb, gb, ga)
 
 
+@pytest.mark.slow  # a long mission run (not in scripts/test --quick)
 def test_search_lowers_exact_H_against_nosearch_low_false_alarms():
     """Search beats the a-priori maps. With the source's eps = 0.1 it does on average (25
     seeds: H(240 s) 1.463e6 vs 1.872e6, -22 %) but single seeds can lose (false alarms pull
