@@ -28,6 +28,8 @@ from covcon.server.vehicle import VirtualAgent
 
 from .conftest import ROOT, SMALL, free_port, settings, wait_for
 
+pytestmark = pytest.mark.slow  # Zenoh sessions with TLS (not in scripts/test --quick)
+
 LAB = ROOT / "docs" / "zenoh-lab.json5"
 VEHICLE = ROOT / "docs" / "zenoh-vehicle.json5"
 FORGED = 10**9  # the seq of every forged message: never reached by a real stream
@@ -312,7 +314,9 @@ def test_a_vehicle_speaks_only_for_itself(lab, pki):
             pubs["ugv2/cmd"].put(forged_cmd())
             k += 1
             time.sleep(0.02)
-        time.sleep(0.2)
+        time.sleep(0.2)  # what A forged had time to arrive, if it could
+        wait_for(lambda: agent_state(client, rid, "ugv1")["p"] == [6.0, 6.5]
+                 and len(b_cmds.items) >= 10 and world.items, timeout=30)
         ugv1, ugv2 = agent_state(client, rid, "ugv1"), agent_state(client, rid, "ugv2")
         assert ugv1["p"] == [6.0, 6.5] and ugv1["last_seen"] is not None  # its own: taken
         assert ugv2["p"] == [4.0, 4.0]  # A's (newer seq, inside the field) never arrived
