@@ -160,12 +160,13 @@ def test_malformed_non_finite_unknown_and_outside_poses_are_rejected(server, zs)
                                 b'{"seq": 4, "t": 1.0, "p": [1, Infinity, 0]}'],
         "rejected_outside_field": [pose(5, (12.0, 5.0)), pose(6, (-0.5, 5.0))],
     }
-    for payloads in bad.values():
-        for raw in payloads:
-            zs.put("covcon/bad/agents/a2/pose", raw)
-    zs.put("covcon/bad/agents/nobody/pose", pose(7, (5.0, 5.0)))
-    zs.put("covcon/bad/agents/a0/pose", pose(8, (5.0, 5.0)))  # simulated: not external
-    zs.put("covcon/nofleet/agents/a2/pose", pose(9, (5.0, 5.0)))
+    def send():  # again until counted: a put before the session's routes are up is lost
+        for payloads in bad.values():
+            for raw in payloads:
+                zs.put("covcon/bad/agents/a2/pose", raw)
+        zs.put("covcon/bad/agents/nobody/pose", pose(7, (5.0, 5.0)))
+        zs.put("covcon/bad/agents/a0/pose", pose(8, (5.0, 5.0)))  # simulated: not external
+        zs.put("covcon/nofleet/agents/a2/pose", pose(9, (5.0, 5.0)))
 
     def counted():
         now = zinfo(base)["counters"]
@@ -174,7 +175,7 @@ def test_malformed_non_finite_unknown_and_outside_poses_are_rejected(server, zs)
             now["rejected_not_external"] > before["rejected_not_external"] and \
             now["rejected_unknown_fleet"] > before["rejected_unknown_fleet"]
 
-    wait_for(counted, timeout=30)
+    wait_for(lambda: counted() or send(), timeout=30, interval=0.2)
     time.sleep(0.2)
     st = state(base, rid)
     assert st["status"] == "running"  # nothing reached the engine
