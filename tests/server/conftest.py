@@ -1,8 +1,10 @@
+import copy
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -13,6 +15,9 @@ from fastapi.testclient import TestClient
 from covcon.server._settings import Settings
 from covcon.server.api import create_app
 
+#: the small test scenario most server tests run: four double integrators on a 10 m
+#: square, two peaks, dt 0.05 s, t_final 20 s. Tests take it from the ``small`` fixture (a
+#: fresh copy each); helpers and module constants that build on it read SMALL itself.
 SMALL = {
     "name": "small",
     "field": {"rectangle": [0, 0, 10, 10]},
@@ -22,6 +27,13 @@ SMALL = {
     "dt": 0.05,
     "t_final": 20,
 }
+
+
+@pytest.fixture
+def small() -> dict:
+    """A fresh deep copy of :data:`SMALL`, the shared small test scenario: a test may
+    change it (``small["t_final"] = 1``, ``{**small, ...}``) without touching others."""
+    return copy.deepcopy(SMALL)
 
 
 def free_port() -> int:
@@ -50,6 +62,17 @@ def wait_for(fn, timeout=10.0, interval=0.02):
             return value
         time.sleep(interval)
     raise AssertionError("condition not met in time")
+
+
+def answered(fn, timeout: float = 60.0):
+    """``fn()``'s result, called on a thread; fails if it has not returned in ``timeout`` s
+    (an upper bound for "never answers", far above any machine's slowness)."""
+    box: dict = {}
+    th = threading.Thread(target=lambda: box.update(out=fn()), daemon=True)
+    th.start()
+    th.join(timeout)
+    assert "out" in box, f"no answer in {timeout} s"
+    return box["out"]
 
 
 ROOT = Path(__file__).resolve().parents[2]

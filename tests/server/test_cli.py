@@ -68,6 +68,7 @@ def test_sweep_writes_per_seed_summaries_and_mean_h(scenario_file, tmp_path):
     assert float(rows[0]["mean_H"]) == pytest.approx(mean0, rel=1e-8)
 
 
+@pytest.mark.slow  # worker processes (not in scripts/test --quick)
 def test_sweep_in_parallel_processes_matches_serial(scenario_file, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     main(["sweep", str(scenario_file), "--seeds", "2", "--jobs", "1", "--out", str(a),
@@ -77,6 +78,7 @@ def test_sweep_in_parallel_processes_matches_serial(scenario_file, tmp_path):
     assert (a / "mean_H.csv").read_text() == (b / "mean_H.csv").read_text()
 
 
+@pytest.mark.slow  # another process (not in scripts/test --quick)
 @pytest.mark.parametrize(("argv", "message"), [
     (["run", "no-such-preset", "--out", "x"], "no such file or preset"),
     (["run", "{scenario}", "--out", "x", "--set", "partition.kind=bogus"], "partition.kind"),
@@ -136,12 +138,14 @@ def test_help_exits_0_and_lists_the_flags(command, capsys):
         assert word in out, word
 
 
+@pytest.mark.slow  # another process (not in scripts/test --quick)
 def test_python_m_covcon_server_cli_is_the_covcon_command():
     proc = subprocess.run([sys.executable, "-m", "covcon.server.cli", "presets", "--help"],
                           capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout.startswith("usage: covcon presets")
 
 
+@pytest.mark.slow  # another process (not in scripts/test --quick)
 def test_bad_scenario_file_names_the_field(tmp_path):
     bad = dict(SCENARIO, agents=[{"model": "single", "alpha": -1}])
     path = tmp_path / "bad.yaml"
@@ -157,6 +161,7 @@ def test_bad_scenario_file_names_the_field(tmp_path):
     assert proc.returncode == 2 and "not valid YAML" in proc.stderr
 
 
+@pytest.mark.slow  # the chapter 6 sweep: tens of seconds (not in scripts/test --quick)
 def test_sweep_ch6_sim_writes_the_table2_comparison(tmp_path):
     """`covcon sweep ch6-sim` also runs every Table 2 variant and the no-search baseline on
     the same seeds (short runs here: the table keeps the report times up to t_final)."""
@@ -239,6 +244,7 @@ def test_grid_sweep_writes_its_tables_and_resumes_where_it_stopped(scenario_file
     assert len(journal.read_text().splitlines()) == 5 + 1 + 3 + 4
 
 
+@pytest.mark.slow  # worker processes (not in scripts/test --quick)
 def test_sweep_on_a_local_dask_cluster_gives_the_pools_files(scenario_file, tmp_path):
     """``--cluster local``: a LocalCluster of 2 worker processes on loopback."""
     a, b = tmp_path / "pool", tmp_path / "dask"

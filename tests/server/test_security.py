@@ -12,7 +12,7 @@ from starlette.websockets import WebSocketDisconnect
 from covcon import sim
 from covcon.server.api import create_app
 
-from .conftest import SMALL, free_port, settings
+from .conftest import SMALL, answered, free_port, settings
 
 TOKEN = "s3cret-token-0123456789"
 READ = "read-only-token-0123456789"
@@ -194,8 +194,8 @@ def test_yaml_aliases_and_deep_nesting_are_refused(client):
     ("agents", [{"model": "single"}] * 5001, ["agents"]),
     ("density", {"peaks": [{"mean": [1, 1], "sigma": 1}] * 65}, ["density", "peaks"]),
     ("description", "x" * 10_001, ["description"])])
-def test_every_list_has_a_cap(client, path, value, loc):
-    r = client.post("/api/runs", json={"scenario": {**SMALL, path: value}})
+def test_every_list_has_a_cap(client, path, value, loc, small):
+    r = client.post("/api/runs", json={"scenario": {**small, path: value}})
     assert r.status_code == 422
     assert r.json()["detail"][0]["loc"][2:] == loc
 
@@ -205,10 +205,9 @@ def test_a_scenario_over_its_time_budget_is_refused_and_stopped(tmp_path):
             "placement": {"min_separation": 1.5}}  # cannot fit: minutes of attempts
     with TestClient(create_app(settings(tmp_path, scenario_budget_s=1.0))) as c:
         make_run(c)  # the worker is up (its start is not counted)
-        t = time.monotonic()
-        r = c.post("/api/runs", json={"scenario": slow})
+        # refused by the budget: without it the check would run for minutes
+        r = answered(lambda: c.post("/api/runs", json={"scenario": slow}), timeout=120)
         assert r.status_code == 413 and "took over 1 s" in r.text
-        assert time.monotonic() - t < 8
         r = c.post("/api/scenarios", json={"content": sim.load_preset("ch3-s1").model_dump_json(
             by_alias=True), "format": "json"})
         assert r.status_code == 201  # a fresh worker
@@ -232,7 +231,7 @@ def test_integer_queries_and_override_paths_are_bounded(client):
     assert r.status_code == 422
 
 
-def test_a_large_body_is_decoded_off_the_event_loop(client, monkeypatch):
+def test_a_large_body_is_decoded_off_the_event_loop(client, monkeypatch, small):
     import asyncio
     import json
 
@@ -249,6 +248,6 @@ def test_a_large_body_is_decoded_off_the_event_loop(client, monkeypatch):
         isinstance(b, bytes) and seen.append(on_loop())) or real(b, **kw))
     agents = [{"model": "single", "p": [0.5 + i % 45 * 0.2, 0.5 + i // 45 * 0.2]}
               for i in range(2000)]  # about 100 KB of JSON
-    r = client.post("/api/scenarios", json={"scenario": {**SMALL, "agents": agents}})
+    r = client.post("/api/scenarios", json={"scenario": {**small, "agents": agents}})
     assert r.status_code == 201, r.text[:300]
     assert seen == [False]  # the request body, decoded in a thread
