@@ -114,8 +114,8 @@ export class Link {
   async try() {
     clearInterval(this.tick);
     let answered = false;
-    try {  // any answer will do (a 401 too: the server is up)
-      await fetch(`${API}/health`, { cache: "no-store" });
+    try {  // any answer will do (a 401 too: the server is up); a hung one counts as none
+      await fetch(`${API}/health`, { cache: "no-store", signal: AbortSignal.timeout(5000) });
       answered = true;
     } catch (e) { answered = false; }
     if (!answered) { this.retry(); return; }
