@@ -21,6 +21,8 @@ from pydantic import (
 )
 
 from ._vocab import (
+    ROS2_POSE_TYPES,
+    ROS2_SETPOINTS,
     AgentSource,
     ControllerKind,
     Corner,
@@ -28,11 +30,18 @@ from ._vocab import (
     DensityKind,
     LawKind,
     LimitedKind,
+    MapConvention,
     ModelName,
     Normalisation,
     PartitionKind,
     PlacementKind,
+    Ros2Dialect,
+    Ros2Distro,
+    Ros2PoseType,
+    Ros2Profile,
+    Ros2Setpoint,
     ScenarioFormat,
+    StampSource,
 )
 
 __all__ = [
@@ -41,11 +50,13 @@ __all__ = [
     "DensitySpec",
     "EventSpec",
     "FieldSpec",
+    "FrameSpec",
     "GainsSpec",
     "LinkSpec",
     "PartitionSpec",
     "PeakSpec",
     "PlacementSpec",
+    "Ros2LinkSpec",
     "Scenario",
     "ScenarioError",
     "SearchSpec",
@@ -137,6 +148,72 @@ class GainsSpec(_Spec):
     nav: Positive = Field(1.0, description="navigation-function gain alpha [5.7]")
 
 
+#: a ROS 2 name: a namespace (``/cf1``, ``/``) or a relative topic (``cmd_vel``, ``ap/pose``)
+RosNamespace = Annotated[str, Field(max_length=200,
+                                    pattern=r"^/$|^(/[A-Za-z_][A-Za-z0-9_]*)+$")]
+RosTopic = Annotated[str, Field(max_length=200,
+                                pattern=r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")]
+FrameId = Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9_./-]+$")]
+
+
+class Ros2LinkSpec(_Spec):
+    """A real vehicle spoken to over ROS 2 topics on Zenoh (docs/ros2.md). The engine
+    ignores it; an agent with a link is external. Topics are relative to ``namespace``."""
+
+    namespace: RosNamespace = Field(description="the vehicle's ROS namespace, e.g. /cf1")
+    profile: Ros2Profile = Field(description="kind of vehicle: its pose in, setpoint out")
+    dialect: Ros2Dialect = Field("rmw_zenoh", description="rmw_zenoh (ROS 2's Zenoh "
+                                 "middleware) or ros2dds (zenoh-bridge-ros2dds)")
+    domain_id: int = Field(0, ge=0, le=232, description="ROS_DOMAIN_ID (rmw_zenoh keys)")
+    distro: Ros2Distro = Field("kilted", description="the robot's ROS 2 distribution")
+    bridge_namespace: RosNamespace | None = Field(
+        None, description="ros2dds: the bridge's own namespace option (key prefix)")
+    pose_type: Ros2PoseType | None = Field(None, description="default: the profile's first")
+    setpoint: Ros2Setpoint | None = Field(None, description="default: the profile's first")
+    pose_topic: RosTopic | None = Field(None, description="default: the profile's")
+    cmd_topic: RosTopic | None = Field(None, description="default: the profile's")
+    frame_id: FrameId | None = Field(None, description="frame_id a pose must carry "
+                                     "(default: the scenario frame's)")
+    stamp: StampSource = Field("header", description="a pose's time: its header stamp "
+                               "(robot clock, synchronised) or its arrival")
+
+    @model_validator(mode="after")
+    def _fits_profile(self) -> Ros2LinkSpec:
+        poses, setpoints = ROS2_POSE_TYPES[self.profile], ROS2_SETPOINTS[self.profile]
+        if self.pose_type is not None and self.pose_type not in poses:
+            raise ValueError(f"profile {self.profile} reads {' or '.join(poses)}, "
+                             f"not {self.pose_type}")
+        if self.setpoint is not None and self.setpoint not in setpoints:
+            raise ValueError(f"profile {self.profile} sends {' or '.join(setpoints)} "
+                             f"setpoints, not {self.setpoint}")
+        if self.bridge_namespace is not None and self.dialect != "ros2dds":
+            raise ValueError("bridge_namespace is zenoh-bridge-ros2dds's option: dialect "
+                             "ros2dds")
+        return self
+
+    @property
+    def pose_kind(self) -> Ros2PoseType:
+        return self.pose_type or ROS2_POSE_TYPES[self.profile][0]
+
+    @property
+    def setpoint_kind(self) -> Ros2Setpoint:
+        return self.setpoint or ROS2_SETPOINTS[self.profile][0]
+
+
+class FrameSpec(_Spec):
+    """Where the field sits in the lab's map frame (docs/ros2.md, "Frames"): a ROS pose
+    is taken from the map to the field, a setpoint from the field to the map."""
+
+    x: Finite = Field(0.0, description="the field origin in the map frame, m")
+    y: Finite = Field(0.0, description="m")
+    z: Finite = Field(0.0, description="the field's ground in the map frame (altitude 0), m")
+    yaw: Finite = Field(0.0, description="heading of the field's x axis in the map frame, "
+                        "rad, in the map's convention (enu: from x toward y; ned: from north "
+                        "toward east)")
+    convention: MapConvention = Field("enu", description="the map's axes: enu or ned")
+    frame_id: FrameId = Field("map", description="frame_id of the poses and setpoints")
+
+
 class AgentSpec(_Spec):
     """One vehicle. Unset fields take the scenario's defaults."""
 
@@ -156,8 +233,20 @@ class AgentSpec(_Spec):
     gains: GainsSpec | None = None
     faulty: bool = Field(False, description="all links of this agent delayed both ways")
     delay: NonNeg = Field(0.0, description="link delay of a faulty agent, s")
-    source: AgentSource = "simulated"
+    source: AgentSource = Field("simulated", description="external: a real vehicle "
+                                "reports its pose (default external with a ros2 link)")
+    ros2: Ros2LinkSpec | None = Field(None, description="the vehicle's ROS 2 link")
     dynamics: bool = Field(False, description="unicycle: include the dynamics [2.15]")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _ros2_is_external(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("ros2") is not None:
+            if data.get("source", "external") != "external":
+                raise ValueError("an agent with a ros2 link is a real vehicle: source "
+                                 "external")
+            data = {**data, "source": "external"}
+        return data
 
 
 class PlacementSpec(_Spec):
@@ -359,6 +448,8 @@ class Scenario(_Spec):
                                     description="seeds a sweep of this preset runs by default")
     search: SearchSpec | None = Field(None, description="chapter 6 search mission (the "
                                       "agents are its service vehicles)")
+    frame: FrameSpec = Field(default_factory=FrameSpec, description="the field in the lab's "
+                             "map frame, for the agents' ROS 2 links")
 
     @field_validator("agents")
     @classmethod

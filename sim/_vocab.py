@@ -28,6 +28,11 @@ __all__ = [
     "PARTITION_KINDS",
     "PLACEMENT_KINDS",
     "SCENARIO_FORMATS",
+    "ROS2_DIALECTS",
+    "ROS2_DISTROS",
+    "ROS2_POSE_TYPES",
+    "ROS2_PROFILES",
+    "ROS2_SETPOINTS",
     "AgentSource",
     "CellMethod",
     "CommandKind",
@@ -40,11 +45,18 @@ __all__ = [
     "LimitedKind",
     "Mode",
     "ModelName",
+    "MapConvention",
     "Normalisation",
     "PartitionKind",
     "PartitionTraits",
     "PlacementKind",
+    "Ros2Dialect",
+    "Ros2Distro",
+    "Ros2PoseType",
+    "Ros2Profile",
+    "Ros2Setpoint",
     "ScenarioFormat",
+    "StampSource",
     "partition_kinds",
     "partition_traits",
 ]
@@ -156,6 +168,39 @@ NORMALISATIONS: tuple[Normalisation, ...] = get_args(Normalisation)
 #: who moves an agent: the engine, or a real vehicle reporting its pose
 AgentSource = Literal["simulated", "external"]
 AGENT_SOURCES: tuple[AgentSource, ...] = get_args(AgentSource)
+
+#: ROS 2 links of external agents (the engine ignores them; the server's bridge speaks them,
+#: docs/ros2.md). A profile is a kind of vehicle: the pose it publishes and the setpoint it takes
+Ros2Profile = Literal["twist", "twist_stamped", "crazyswarm2", "px4", "pose_goal"]
+ROS2_PROFILES: tuple[Ros2Profile, ...] = get_args(Ros2Profile)
+#: how ROS 2 topics sit on Zenoh: zenoh-bridge-ros2dds's keys, or ROS 2's own rmw_zenoh
+Ros2Dialect = Literal["rmw_zenoh", "ros2dds"]
+ROS2_DIALECTS: tuple[Ros2Dialect, ...] = get_args(Ros2Dialect)
+#: the robot's ROS 2 distribution (its type hashes and rmw_zenoh's attachment layout)
+Ros2Distro = Literal["humble", "jazzy", "kilted", "rolling"]
+ROS2_DISTROS: tuple[Ros2Distro, ...] = get_args(Ros2Distro)
+#: the pose message a vehicle publishes, and the setpoint a profile sends
+Ros2PoseType = Literal["PoseStamped", "Odometry", "VehicleLocalPosition"]
+Ros2Setpoint = Literal["velocity", "position"]
+#: per profile: the pose types it reads (first: the default) and the setpoints it sends
+ROS2_POSE_TYPES: dict[Ros2Profile, tuple[Ros2PoseType, ...]] = {
+    "twist": ("Odometry", "PoseStamped"),
+    "twist_stamped": ("PoseStamped",),
+    "crazyswarm2": ("PoseStamped",),
+    "px4": ("VehicleLocalPosition",),
+    "pose_goal": ("PoseStamped", "Odometry"),
+}
+ROS2_SETPOINTS: dict[Ros2Profile, tuple[Ros2Setpoint, ...]] = {
+    "twist": ("velocity",),
+    "twist_stamped": ("velocity",),
+    "crazyswarm2": ("velocity", "position"),
+    "px4": ("velocity", "position"),
+    "pose_goal": ("position",),
+}
+#: the axes of a lab's map frame: x east, y north, z up; or x north, y east, z down
+MapConvention = Literal["enu", "ned"]
+#: a ROS pose's time: its header stamp (the robot's clock), or when the console received it
+StampSource = Literal["header", "receipt"]
 
 #: an agent tracks its centroid, or holds still outside the partition
 Mode = Literal["track", "hold"]
