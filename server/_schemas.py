@@ -153,6 +153,17 @@ class AgentPatch(_In):
     source: sim.AgentSource | None = None
     body_radius: NonNeg | None = Field(None, le=1000.0, description="m")
     gains: GainsPatch | None = None
+    ros2: sim.Ros2LinkSpec | None = Field(None, description="link the agent to a ROS 2 "
+                                          "vehicle (it becomes external; docs/ros2.md)")
+    clear_ros2: bool = Field(False, description="drop the agent's ROS 2 link (it stays "
+                             "external; its vehicle gets the hold burst)")
+
+    @model_validator(mode="after")
+    def _ros2(self) -> AgentPatch:
+        if self.ros2 is not None and (self.clear_ros2 or self.source == "simulated"):
+            raise ValueError("ros2 links the agent to a real vehicle: not with clear_ros2 "
+                             "or source simulated")
+        return self
 
 
 class LinkPut(_In):
@@ -193,6 +204,13 @@ class SpeedPut(_In):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"speed": 2}]})
     speed: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] | Literal["max"] = Field(
         description="simulated seconds per wall second; 'max': as fast as possible")
+
+
+class FramePut(sim.FrameSpec):
+    """Where the field sits in the lab's map frame (the ROS 2 links' transform)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, json_schema_extra={
+        "examples": [{"x": 1.5, "y": -2.0, "yaw": 1.5708, "convention": "enu"}]})
 
 
 class ViewFollow(_In):
@@ -281,6 +299,24 @@ class AgentOut(_Out):
                                "they hold for this agent j, m")
     command: tuple[float, float]
     gains: GainsOut
+    link: AgentLinkOut | None = None
+
+
+class AgentLinkOut(_Out):
+    """How the console hears and commands one agent, and what the link has carried."""
+
+    kind: Literal["simulated", "zenoh", "ros2"] = Field(
+        description="simulated; zenoh: CovCon's JSON keys; ros2: ROS 2 topics on Zenoh")
+    dialect: sim.Ros2Dialect | None = None
+    profile: sim.Ros2Profile | None = None
+    namespace: str | None = None
+    pose_topic: str | None = Field(None, description="ROS topic (zenoh: the pose key)")
+    cmd_topics: list[str] = Field(default_factory=list, description="ROS topics (zenoh: "
+                                  "the cmd key)")
+    age: float | None = Field(None, description="age of the newest accepted pose, s")
+    accepted: int = Field(0, description="poses accepted")
+    rejected: int = Field(0, description="samples rejected (GET /api/config: why)")
+    sent: int = Field(0, description="commands / setpoints sent")
 
 
 class LinkOut(_Out):
@@ -337,6 +373,7 @@ class StateOut(_Out):
     controller: ControllerOut
     field: dict[str, Any]
     search: SearchOut | None = None
+    frame: sim.FrameSpec | None = Field(None, description="the field in the lab's map frame")
     speed: float | Literal["max"] = Field(description="asked pace: simulated s per wall s")
     achieved_speed: float | None = Field(
         None, description="pace achieved over the last ~2 s of running (null: not running)")

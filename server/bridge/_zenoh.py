@@ -43,6 +43,9 @@ from .. import _schemas as S
 from .._settings import is_loopback
 from .._vocab import LIVE_STATUSES
 from ..runs import LiveRun, RunManager
+from ._outlet import Outlet
+from ._outlet import PoseSample as _Link
+from ._ros2 import Ros2Side
 
 __all__ = ["HOLD_BURST", "HOLD_BURST_S", "LEASE_MS", "SKEW_TOLERANCE", "ZenohBridge",
            "endpoint_is_local", "require_secure", "session_config"]
@@ -52,7 +55,7 @@ SKEW_TOLERANCE = 0.05  #: s; a sender timestamp further ahead of our clock is fl
 HOLD_BURST = 5  #: hold cmds at least, to each agent whose commands end
 HOLD_BURST_S = 0.25  #: s the final hold burst spans at least
 REJECT_REASONS = ("malformed", "non_finite", "unknown_fleet", "unknown_id", "not_external",
-                  "outside_field", "stale_seq")
+                  "outside_field", "stale_seq", "wrong_link", "frame_id", "type_hash")
 
 
 _DEFAULTS = json.loads(str(zenoh.Config()))  # Zenoh's own: a peer listens on tcp/[::]:0
@@ -133,25 +136,29 @@ def session_config(*, listen: list[str] | None = None, connect: list[str] | None
 
 
 @dataclass
-class _Link:
-    """The newest accepted pose of one agent."""
-
-    seq: int
-    t: float  # sender clock, s
-    recv: float  # our clock at arrival, s
-    p: tuple[float, float, float]
-    yaw: float
-    v: tuple[float, float] | None
-    skew: bool
-    session: str | None  # the sender's zid, when it says
-
-
-@dataclass
 class _Burst:
     """The final hold cmds one agent still gets before its publisher goes."""
 
     left: int = HOLD_BURST
     until: float = field(default_factory=lambda: time.monotonic() + HOLD_BURST_S)
+
+
+class JsonOutlet(Outlet):
+    """An agent's commands on CovCon's JSON cmd key (docs/zenoh.md)."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self.topics = (key_expr,)
+        self._pub = session.declare_publisher(
+            key_expr, congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.REAL_TIME)
+
+    def send(self, cmd: S.ZCmd, pose: _Link | None, agent: sim.AgentParams, run: LiveRun,
+             last: bool) -> int:
+        self._pub.put(cmd.model_dump_json())
+        return 1
+
+    def close(self) -> None:
+        self._pub.undeclare()
 
 
 @dataclass
@@ -161,7 +168,7 @@ class _RunLink:
     epoch: int
     lock: threading.Lock = field(default_factory=threading.Lock)
     mail: dict[str, _Link] = field(default_factory=dict)
-    cmd_pubs: dict[str, Any] = field(default_factory=dict)
+    cmd_pubs: dict[str, Outlet] = field(default_factory=dict)  # agent id -> its commands
     state_pubs: dict[str, Any] = field(default_factory=dict)
     cmd_seq: dict[str, int] = field(default_factory=dict)
     state_seq: int = 0
@@ -169,6 +176,8 @@ class _RunLink:
     pending: set[str] = field(default_factory=set)  # holds submitted, not yet applied
     fresh: set[str] = field(default_factory=set)  # new liveliness token: any seq goes next
     bursts: dict[str, _Burst] = field(default_factory=dict)  # agent id -> final holds
+    # outlets replaced by another (the agent's link changed): final holds, then they close
+    leaving: list[tuple[str, Outlet, _Burst]] = field(default_factory=list)
     retired: bool = False  # the run ended: final holds, then the link goes
     version: int = -1
     next_world: float = 0.0
@@ -232,6 +241,7 @@ class ZenohBridge:
         self._threads: list[threading.Thread] = []
         self._decl: list[Any] = []
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="zenoh-hold")
+        self._ros = Ros2Side(self)
 
     # --- life ------------------------------------------------------------------------
     def start(self) -> ZenohBridge:
@@ -242,6 +252,7 @@ class ZenohBridge:
             s.liveliness().declare_subscriber("covcon/*/alive/*", self._on_alive,
                                               history=True),
             s.declare_queryable("covcon/*/scenario", self._on_scenario),
+            *self._ros.start(s),
         ]
         for name, fn in (("zenoh-cmd", self._cmd_loop), ("zenoh-telemetry", self._tm_loop)):
             th = threading.Thread(target=fn, name=name, daemon=True)
@@ -266,9 +277,11 @@ class ZenohBridge:
                     except Exception:  # no endless shutdown for a broken run
                         self._count("errors")
                         rl.bursts.clear()
-                if not any(rl.bursts for rl in links):
+                        rl.leaving.clear()
+                if not any(rl.bursts or rl.leaving for rl in links):
                     break
                 time.sleep(self.cmd_period)
+            self._ros.close()
             self.session.close()
             self.session = None
 
@@ -299,7 +312,7 @@ class ZenohBridge:
                 "hold_timeout": self.hold_timeout, "lease_ms": LEASE_MS,
                 "cmd_rate": 1.0 / self.cmd_period, "counters": counters,
                 "last_error": self._last_error, "stalled_runs": sorted(self._stalled),
-                "fleets": fleets}
+                "fleets": fleets, "ros2": self._ros.info(self._links.values())}
 
     def _count(self, key: str, n: int = 1) -> None:
         with self._count_lock:
@@ -342,7 +355,9 @@ class ZenohBridge:
     def _drop(self, rl: _RunLink) -> None:
         """Forget an ended run once its final holds are out."""
         self._links.pop(rl.run.id, None)
-        for pub in (*rl.cmd_pubs.values(), *rl.state_pubs.values()):
+        for out in (*rl.cmd_pubs.values(), *(o for _, o, _ in rl.leaving)):
+            out.close()
+        for pub in rl.state_pubs.values():
             pub.undeclare()
 
     def _stall(self, run: LiveRun) -> str | None:
@@ -389,41 +404,70 @@ class ZenohBridge:
             msg = S.ZPose.model_validate_json(sample.payload.to_bytes())
         except ValidationError as exc:
             finite = any(e["type"] == "finite_number" for e in exc.errors())
-            self._count("rejected_non_finite" if finite else "rejected_malformed")
+            self._reject(self._fleets.get(fleet), aid,
+                         "non_finite" if finite else "malformed")
             return
         rl = self._fleets.get(fleet)
         if rl is None:
             self._count("rejected_unknown_fleet")
             return
+        if aid in rl.run.ros2:  # its vehicle speaks ROS 2: one source of poses per agent
+            self._reject(rl, aid, "wrong_link")
+            return
+        v = None if msg.v is None else (msg.v[0], msg.v[1])
+        self.admit(rl, aid, seq=msg.seq, t=msg.t, p=msg.p, yaw=msg.yaw, v=v,
+                   session=msg.session, recv=recv)
+
+    def _reject(self, rl: _RunLink | None, aid: str, reason: str) -> None:
+        self._count(f"rejected_{reason}")
+        if rl is not None and aid in rl.run.params.index:
+            rl.run.link_of(aid).rejected += 1
+
+    def admit(self, rl: _RunLink, aid: str, *, seq: int, t: float,
+              p: tuple[float, float, float], yaw: float, v: tuple[float, float] | None,
+              session: str | None, recv: float) -> bool:
+        """Take a vehicle's pose (field frame, m / rad / m/s; ``t`` its sender time, unix s)
+        as the newest of agent ``aid`` of the run, or count why not. Both links (CovCon's
+        JSON keys and ROS 2 topics) come through here, so every rule is the same for both.
+        Any thread (Zenoh's callbacks)."""
         params = rl.run.params
         i = params.index.get(aid)
         if i is None:
             self._count("rejected_unknown_id")
-            return
+            return False
         if not params.agents[i].external:
-            self._count("rejected_not_external")
-            return
-        if not _inside(params.field, msg.p[0], msg.p[1]):
-            self._count("rejected_outside_field")
-            return
-        skew = msg.t > recv + SKEW_TOLERANCE
-        v = None if msg.v is None else (msg.v[0], msg.v[1])
-        link = _Link(seq=msg.seq, t=min(msg.t, recv), recv=recv, p=msg.p, yaw=msg.yaw, v=v,
-                     skew=skew, session=msg.session)
+            self._reject(rl, aid, "not_external")
+            return False
+        if not all(math.isfinite(x) for x in (t, *p, yaw, *(v or ()))):
+            self._reject(rl, aid, "non_finite")
+            return False
+        if not _inside(params.field, p[0], p[1]):
+            self._reject(rl, aid, "outside_field")
+            return False
+        skew = t > recv + SKEW_TOLERANCE
+        link = _Link(seq=seq, t=min(t, recv), recv=recv, p=p, yaw=yaw, v=v, skew=skew,
+                     session=session)
         with rl.lock:
             old = rl.mail.get(aid)
             # a restarted vehicle (a new session, or a new liveliness token for senders that
             # do not name theirs) counts from 0 again; within one, an old seq is a replay
-            restarted = aid in rl.fresh or (old is not None and msg.session is not None
-                                            and msg.session != old.session)
-            stale = old is not None and not restarted and msg.seq <= old.seq
+            restarted = aid in rl.fresh or (old is not None and session is not None
+                                            and session != old.session)
+            stale = old is not None and not restarted and seq <= old.seq
             if not stale:
                 rl.mail[aid] = link
                 rl.fresh.discard(aid)
                 rl.since.pop(aid, None)
-        self._count("rejected_stale_seq" if stale else "accepted")
+        if stale:
+            self._reject(rl, aid, "stale_seq")
+            return False
+        self._count("accepted")
+        stats = rl.run.link_of(aid)
+        stats.accepted += 1
+        stats.last_recv, stats.last_t = recv, link.t
         if skew:
             self._count("skewed")
+        return True
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         parts = str(sample.key_expr).split("/")
@@ -486,13 +530,14 @@ class ZenohBridge:
             if not rl.retired:
                 self._watchdog(rl, now)
             self._send_cmds(rl)
-            if rl.retired and not rl.bursts:
+            if rl.retired and not rl.bursts and not rl.leaving:
                 self._drop(rl)
 
     def _send_cmds(self, rl: _RunLink) -> None:
         """A cmd to each external agent: its mode while the run runs with a working worker,
         else hold. An agent whose commands end (the run ended or was reset, the agent is no
-        longer external) gets the hold burst first; then its publisher goes."""
+        longer external) gets the hold burst first; then its outlet goes. So does an outlet
+        that another takes over from (the agent's link changed)."""
         run = rl.run
         obs, params = run.obs, run.obs_params
         if len(obs.positions) != len(params.agents):
@@ -504,35 +549,79 @@ class ZenohBridge:
             rl.bursts[aid] = _Burst()
         epoch, out = run.epoch, run.state_out
         z = out.agents
-        for aid in external | rl.bursts.keys():
-            i = params.index[aid]
+        with rl.lock:
+            mail = dict(rl.mail)
+
+        def cmd(i: int, aid: str, mode: str) -> S.ZCmd:
             a = params.agents[i]
-            burst = rl.bursts.get(aid)
-            pub = rl.cmd_pubs.get(aid)
-            if pub is None:
-                pub = rl.cmd_pubs[aid] = self._open_session().declare_publisher(
-                    f"covcon/{rl.fleet}/agents/{aid}/cmd",
-                    congestion_control=zenoh.CongestionControl.BLOCK,
-                    reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.REAL_TIME)
             seq = rl.cmd_seq.get(aid, -1) + 1
             rl.cmd_seq[aid] = seq
             alt = z[i].z if i < len(z) and z[i].id == aid else 0.0
             c = obs.centroid[i]
-            cmd = S.ZCmd(seq=seq, t=time.time(), step=out.step, run_t=out.t, epoch=epoch,
-                         mode=a.mode if track and burst is None else "hold",
-                         target=(float(c[0]), float(c[1]), alt),
-                         u=[float(x) for x in obs.command[i]], u_kind=a.model.command,
-                         v_max=a.v_max)
-            pub.put(cmd.model_dump_json())
-            self._count("cmds")
+            return S.ZCmd(seq=seq, t=time.time(), step=out.step, run_t=out.t, epoch=epoch,
+                          mode=mode, target=(float(c[0]), float(c[1]), alt),
+                          u=[float(x) for x in obs.command[i]], u_kind=a.model.command,
+                          v_max=a.v_max)
+
+        for aid in external | rl.bursts.keys():
+            i = params.index[aid]
+            burst = rl.bursts.get(aid)
+            pub = rl.cmd_pubs.get(aid)
+            want = self._outlet_key(run, aid)
+            if pub is not None and aid in external and pub.key != want:
+                rl.leaving.append((aid, rl.cmd_pubs.pop(aid), _Burst()))
+                pub = None
+            if pub is None:
+                pub = rl.cmd_pubs[aid] = self._outlet(rl, aid, want)
+            last = burst is not None and burst.left <= 1
+            c = cmd(i, aid, params.agents[i].mode if track and burst is None else "hold")
+            self._put(rl, aid, pub, c, mail.get(aid), params.agents[i], last, stalled)
+            if burst is not None and self._burst_done(burst):
+                del rl.bursts[aid]
+                if aid not in external:
+                    rl.cmd_pubs.pop(aid).close()
+        for entry in list(rl.leaving):
+            aid, pub, burst = entry
+            i = params.index.get(aid)
+            if i is None:
+                pub.close()
+                rl.leaving.remove(entry)
+                continue
+            self._put(rl, aid, pub, cmd(i, aid, "hold"), mail.get(aid), params.agents[i],
+                      burst.left <= 1, stalled)
+            if self._burst_done(burst):
+                pub.close()
+                rl.leaving.remove(entry)
+
+    def _put(self, rl: _RunLink, aid: str, pub: Outlet, cmd: S.ZCmd, pose: _Link | None,
+             agent: sim.AgentParams, last: bool, stalled: bool) -> None:
+        n = pub.send(cmd, pose, agent, rl.run, last)
+        if n:
+            self._count("cmds", n)
+            rl.run.link_of(aid).sent += n
             if stalled:
-                self._count("worker_holds")
-            if burst is not None:
-                burst.left -= 1
-                if burst.left <= 0 and time.monotonic() >= burst.until:
-                    del rl.bursts[aid]
-                    if aid not in external:
-                        rl.cmd_pubs.pop(aid).undeclare()
+                self._count("worker_holds", n)
+
+    @staticmethod
+    def _burst_done(burst: _Burst) -> bool:
+        burst.left -= 1
+        return burst.left <= 0 and time.monotonic() >= burst.until
+
+    def _outlet_key(self, run: LiveRun, aid: str) -> Any:
+        """What agent ``aid``'s commands should go to now (:attr:`Outlet.key`)."""
+        link = run.ros2.get(aid)
+        return None if link is None else self._ros.key(link, run.frame)
+
+    def _outlet(self, rl: _RunLink, aid: str, key: Any) -> Outlet:
+        session = self._open_session()
+        if key is None:
+            out = JsonOutlet(session, f"covcon/{rl.fleet}/agents/{aid}/cmd")
+        else:
+            out = self._ros.outlet(self, rl, aid, key)
+        stats = rl.run.link_of(aid)
+        stats.pose_topic = out.pose_topic or f"covcon/{rl.fleet}/agents/{aid}/pose"
+        stats.cmd_topics = out.topics
+        return out
 
     def _watchdog(self, rl: _RunLink, now: float) -> None:
         """Hold an external agent whose newest pose is older than the hold timeout (or that
@@ -612,6 +701,7 @@ class ZenohBridge:
         with rl.lock:
             mail = dict(rl.mail)
         alive = self._alive_in(rl.fleet)
+        ros_alive = self._ros.alive(rl)
         rl.state_seq += 1
         weight = dict(zip([a.id for a in params.agents], sim.mw_weights(params).tolist(),
                           strict=True))
@@ -625,7 +715,7 @@ class ZenohBridge:
                 radius=a.uncertainty, mode=a.mode, source=a.source,
                 age=max(0.0, now - ln.t) if ext and ln is not None else None,
                 skew=bool(ln.skew) if ln is not None else False,
-                alive=(a.id in alive) if ext else None,
+                alive=ros_alive.get(a.id, a.id in alive) if ext else None,
                 cell=None if poly is None else np.round(poly, 4).tolist())
             self._pub(rl, f"covcon/{rl.fleet}/agents/{a.id}/state").put(msg.model_dump_json())
         self._count("states", len(out.agents))

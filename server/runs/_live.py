@@ -36,8 +36,8 @@ from .._vocab import LIVE_STATUSES
 from ..store import Store, trajectory_stride
 from ._snapshot import finite, search_out, state_out
 
-__all__ = ["COMMAND_TIMEOUT", "Busy", "Conflict", "FieldError", "LiveRun", "NotFound",
-           "RunManager"]
+__all__ = ["COMMAND_TIMEOUT", "Busy", "Conflict", "FieldError", "LinkStats", "LiveRun",
+           "NotFound", "RunManager"]
 
 COMMAND_TIMEOUT = 5.0  #: s a command may wait for the worker before it is cancelled
 CHUNK_S = 0.02  #: s of engine work between two looks at the command queue
@@ -80,6 +80,19 @@ class _Stepping:
 _Step = tuple[int, sim.Observation, bool, np.ndarray, dict[str, float]]
 
 
+@dataclass
+class LinkStats:
+    """What one agent's link to its vehicle has carried (counted by the Zenoh bridge)."""
+
+    pose_topic: str | None = None  #: ROS topic or CovCon key poses come on
+    cmd_topics: tuple[str, ...] = ()  #: ... and commands go on
+    accepted: int = 0
+    rejected: int = 0
+    sent: int = 0
+    last_recv: float | None = None  #: unix s of the newest accepted pose
+    last_t: float | None = None  #: its sender time, s
+
+
 def new_id() -> str:
     return uuid.uuid4().hex[:12]
 
@@ -111,6 +124,8 @@ class LiveRun:
         #: ``time.monotonic()`` of the newest step (or of the newest start): a running run
         #: whose worker makes no progress is seen by how old this gets
         self.last_step_mono = time.monotonic()
+        #: per agent: what its link carried (the Zenoh bridge counts; snapshots show them)
+        self.link_stats: dict[str, LinkStats] = {}
         self._build()
         #: the newest published state (the one wire model); ``version`` counts them
         self.state_out: S.StateOut = self._snapshot(self.obs)
@@ -131,9 +146,22 @@ class LiveRun:
         self.stride = trajectory_stride(self.runner.params.dt)
         self.poses: dict[str, sim.Pose] = {}
         self.last_seen: dict[str, float] = {}
+        #: the agents' ROS 2 links and the field's map frame (the Zenoh bridge reads them;
+        #: replaced whole by an edit, never changed in place)
+        self.ros2: dict[str, sim.Ros2LinkSpec] = {
+            aid: a.ros2 for aid, a in zip(self.scenario.agent_ids(), self.scenario.agents,
+                                          strict=True) if a.ros2 is not None}
+        self.frame: sim.FrameSpec = self.scenario.frame
         self._stepping: _Stepping | None = None
         self._observe()
         self._restart_pace()
+
+    def link_of(self, agent_id: str) -> LinkStats:
+        """The counters of an agent's link (made on first use; any thread)."""
+        stats = self.link_stats.get(agent_id)
+        if stats is None:
+            stats = self.link_stats.setdefault(agent_id, LinkStats())
+        return stats
 
     def _observe(self) -> sim.Observation:
         """The current state observed under the current params and poses (cached by the
@@ -463,8 +491,28 @@ class LiveRun:
         return state_out(run_id=self.id, status=self.status, params=self.params,
                          state=self.state, obs=obs, metrics=self.metrics,
                          last_seen=self.last_seen, peaks=not self.is_mission,
+                         links=self._links_out(), frame=self.frame,
                          search=None if runner is None else search_out(runner.search_view()),
                          pace=self._pace_fields())
+
+    def _links_out(self) -> dict[str, dict[str, Any]]:
+        """Each agent's link as ``AgentLinkOut`` fields."""
+        now = time.time()
+        out: dict[str, dict[str, Any]] = {}
+        for a in self.params.agents:
+            st = self.link_stats.get(a.id)
+            link = self.ros2.get(a.id) if a.external else None
+            body: dict[str, Any] = {
+                "kind": "ros2" if link is not None else "zenoh" if a.external else "simulated"}
+            if link is not None:
+                body.update(dialect=link.dialect, profile=link.profile,
+                            namespace=link.namespace)
+            if st is not None and a.external:
+                body.update(pose_topic=st.pose_topic, cmd_topics=list(st.cmd_topics),
+                            accepted=st.accepted, rejected=st.rejected, sent=st.sent,
+                            age=None if st.last_t is None else max(0.0, now - st.last_t))
+            out[a.id] = body
+        return out
 
     def apply(self, params: sim.Params, source: str, kind: str, body: dict) -> str:
         """Swap in edited params (on the worker) only once the engine accepts them, then
@@ -581,9 +629,29 @@ class LiveRun:
             params = self.params.with_agent(agent_id, **changes)
         except ValueError as exc:
             raise FieldError(["body"], str(exc)) from None
+        ros2 = dict(self.ros2)
+        if patch.get("ros2") is not None:
+            ros2[agent_id] = sim.Ros2LinkSpec.model_validate(patch["ros2"])
+            if not a.external:
+                params = params.with_agent(agent_id, external=True)
+        if patch.get("clear_ros2") or changes.get("external") is False:
+            ros2.pop(agent_id, None)
         if changes.get("external") is False:
             self.poses.pop(agent_id, None)
-        return self.apply(params, source, "agent", {"agent": agent_id, **patch})
+        body = {"agent": agent_id, **{k: v for k, v in patch.items() if k != "clear_ros2"
+                                      or v}}
+        old, self.ros2 = self.ros2, ros2
+        try:
+            return self.apply(params, source, "agent", body)
+        except Exception:
+            self.ros2 = old
+            raise
+
+    def cmd_frame(self, frame: dict, source: str = "rest") -> str:
+        """Move the field in the lab's map frame (the ROS 2 links' transform)."""
+        self._require_live()
+        self.frame = sim.FrameSpec.model_validate(frame)
+        return self.refresh(source, "frame", frame)
 
     def cmd_mode(self, agent_id: str, mode: str, source: str = "rest") -> str:
         self._require_live()

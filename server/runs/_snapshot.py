@@ -44,7 +44,9 @@ def search_out(view: sim.SearchView | None) -> S.SearchOut | None:
 
 def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimState,
               obs: sim.Observation, metrics: Mapping[str, float], last_seen: Mapping[str, float],
-              peaks: bool, search: S.SearchOut | None, pace: Mapping[str, Any]) -> S.StateOut:
+              peaks: bool, search: S.SearchOut | None, pace: Mapping[str, Any],
+              links: Mapping[str, Mapping[str, Any]] | None = None,
+              frame: sim.FrameSpec | None = None) -> S.StateOut:
     """The state of a run observed as ``obs`` (positions ``(N, 2)`` m, centroids ``(N, 2)``
     m, masses ``(N,)``, commands ``(N, 2)``) under ``params``; ``peaks``: list the density's
     Gaussian peaks (not for a mission, whose priority comes from its maps)."""
@@ -63,7 +65,8 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
             "source": "external" if a.external else "simulated", "mode": a.mode,
             "last_seen": last_seen.get(a.id), "body_radius": a.body_radius,
             "uncertainty": float(unc[i]), "command": obs.command[i].tolist(),
-            "gains": {"k1": g.k1, "k2": g.k2, "kv": g.kv, "kw": g.kw, "nav": g.nav}})
+            "gains": {"k1": g.k1, "k2": g.k2, "kv": g.kv, "kw": g.kw, "nav": g.nav},
+            "link": None if links is None else links.get(a.id)})
     dens = params.density
     peak_list = []
     if peaks and isinstance(dens, sim.GaussianMixture):
@@ -80,4 +83,4 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
         "controller": {"kind": params.controller, "law": params.law},
         "field": {"polygon": [list(p) for p in params.field.polygon],
                   "obstacles": [[list(p) for p in ob] for ob in params.field.obstacles]},
-        "search": search, **pace})
+        "search": search, "frame": frame, **pace})

@@ -23,6 +23,7 @@ from covcon import sim
 
 from ..runs import LiveRun
 from ._edits import Edit, Edits
+from ._labels import link_text
 
 __all__ = ["NEWEST", "Panel"]
 
@@ -123,6 +124,7 @@ class Panel:
             g["remove_peak"] = gui.add_button("remove peak")
         with gui.add_folder("Agent"):
             g["agent"] = gui.add_dropdown("agent", ("-",))
+            g["agent_link"] = gui.add_markdown("")
             g["health"] = gui.add_slider("health", 0.0, 1.0, 0.01, 1.0)
             g["alpha"] = gui.add_slider("alpha", 0.05, 5.0, 0.05, 1.0)
             g["faulty"] = gui.add_checkbox("faulty", False)
@@ -301,6 +303,9 @@ class Panel:
         a = self._agent(self.handles["agent"].value)
         if a is None:
             return
+        text = link_text(a)
+        if self.handles["agent_link"].content != text:
+            self.handles["agent_link"].content = text
         for key, value in (("health", a["health"]), ("alpha", a["alpha"]),
                            ("faulty", a["faulty"]), ("delay", a["delay"]),
                            ("k1", a["gains"]["k1"]), ("k2", a["gains"]["k2"])):

@@ -23,6 +23,7 @@ from covcon import sim
 from ..runs import LiveRun
 from . import _geometry as geo
 from ._edits import Edits
+from ._labels import link_tag
 
 __all__ = ["Scene"]
 
@@ -318,8 +319,8 @@ class Scene:
             tags = []
             if a["mode"] == "hold":
                 tags.append("HOLD")
-            if a["source"] == "external":
-                tags.append("EXT")
+            if tag := link_tag(a):
+                tags.append(tag)
             if a["health"] < 1:
                 tags.append(f"h {a['health']:.2f}")
             if tags or len(agents) <= 12:

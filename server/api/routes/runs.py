@@ -231,6 +231,16 @@ async def put_controller(run_id: str, body: S.ControllerPut, ctx: Ctx) -> Respon
     return _json(await submit(run, lambda: run.cmd_controller(body.law)))
 
 
+@router.put("/runs/{run_id}/frame", response_model=S.StateOut, operation_id="put_frame",
+            dependencies=[Auth])
+async def put_frame(run_id: str, body: S.FramePut, ctx: Ctx) -> Response:
+    """Where the field sits in the lab's map frame: the transform of every ROS 2 link of
+    the run, both ways (docs/ros2.md, "Frames")."""
+    run = live_run(ctx, run_id)
+    frame = body.model_dump()
+    return _json(await submit(run, lambda: run.cmd_frame(frame)))
+
+
 # Exports come in pages: rows after ``since_*`` (exclusive), at most ``limit``; a page cut
 # short says where the rest starts (X-Next-Since-Step / X-Next-Since-Seq, in CSV too).
 # Integers are bounded so SQLite (64-bit) never overflows: 422, not 500.

@@ -1,0 +1,319 @@
+"""The bridge's ROS 2 side: agents whose vehicles speak ROS 2 topics on Zenoh (docs/ros2.md).
+
+Each live agent with a ROS 2 link (``Ros2LinkSpec``) gets a :class:`RosOutlet`: a subscription
+on its pose topic and publishers on its setpoint topics, in its dialect's keys (rmw_zenoh:
+``<domain>/<topic>/<DDS type>/<type hash>`` with the attachment and graph tokens;
+zenoh-bridge-ros2dds: the topic name as the key). Its poses go through the bridge's one
+admission path (:meth:`ZenohBridge.admit`), so the JSON link's rules hold unchanged:
+staleness, the hold timeout and ``link_lost``, guaranteed discs from the pose's age, the
+resume rule, the hold burst, the frozen-engine rule and the rejection counters. Its
+commands are the profile's setpoints, and its hold the profile's own safe setpoint.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+import zenoh
+
+from covcon import sim
+
+from ..ros2 import _frames as F
+from ..ros2 import _msgs as M
+from ..ros2 import _profiles as P
+from ..ros2 import _rmw_zenoh as RZ
+from ..ros2 import _ros2dds as RD
+from ._outlet import Outlet, PoseSample
+
+if TYPE_CHECKING:
+    from .. import _schemas as S
+    from ..runs import LiveRun
+    from ._zenoh import ZenohBridge, _RunLink
+
+__all__ = ["NODE_NAME", "RosOutlet", "Ros2Side"]
+
+NODE_NAME = "covcon"  #: the console's node in the ROS graph (namespace "/")
+
+
+def _join(namespace: str, topic: str) -> str:
+    """``/cf1`` + ``pose`` -> ``/cf1/pose``."""
+    return f"{namespace.rstrip('/')}/{topic}"
+
+
+class _Node:
+    """The console as a node of one ROS domain (rmw_zenoh): its token and entity ids."""
+
+    def __init__(self, session: zenoh.Session, domain_id: int) -> None:
+        self.session, self.domain_id = session, domain_id
+        self.zid = str(session.zid())
+        self.nid = 0
+        self._eid = 0
+        self._lock = threading.Lock()
+        self.token = session.liveliness().declare_token(RZ.node_token(
+            domain_id=domain_id, zid=self.zid, nid=self.nid, namespace="/", name=NODE_NAME))
+
+    def next_eid(self) -> int:
+        with self._lock:
+            self._eid += 1
+            return self._eid
+
+    def close(self) -> None:
+        self.token.undeclare()
+
+
+class _Pub:
+    """One setpoint topic of one vehicle."""
+
+    def __init__(self, outlet: RosOutlet, topic: str, type_name: str) -> None:
+        link, s = outlet.link, outlet.session
+        self.type_name = type_name
+        self.seq = 0
+        self.token: Any = None
+        if link.dialect == "rmw_zenoh":
+            node = outlet.node
+            assert node is not None
+            eid = node.next_eid()
+            type_hash = RZ.type_hash_for(link.distro, M.type_hash(type_name))
+            key = RZ.data_key(link.domain_id, topic, M.dds_type_name(type_name), type_hash)
+            self.gid = RZ.new_gid(node.zid, eid)
+            self.layout = RZ.attachment_layout(link.distro)
+            self.token = s.liveliness().declare_token(RZ.entity_token(
+                kind="MP", domain_id=link.domain_id, zid=node.zid, nid=node.nid, eid=eid,
+                namespace="/", node_name=NODE_NAME, topic=topic,
+                dds_type=M.dds_type_name(type_name), type_hash=type_hash, qos=RZ.DEFAULT_QOS))
+        else:
+            key = RD.data_key(topic, link.bridge_namespace)
+        self.key = key
+        self.pub = s.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE, priority=zenoh.Priority.REAL_TIME)
+
+    def put(self, msg: dict[str, Any]) -> None:
+        data = M.encode(self.type_name, msg)
+        if self.token is None:
+            self.pub.put(data)
+            return
+        self.seq += 1
+        att = RZ.Attachment(sequence_number=self.seq, source_timestamp=time.time_ns(),
+                            gid=self.gid)
+        self.pub.put(data, attachment=RZ.encode_attachment(att, self.layout))
+
+    def close(self) -> None:
+        self.pub.undeclare()
+        if self.token is not None:
+            self.token.undeclare()
+
+
+class RosOutlet(Outlet):
+    """One agent's ROS 2 link: its pose subscription and its setpoint publishers."""
+
+    def __init__(self, side: Ros2Side, bridge: ZenohBridge, rl: _RunLink, aid: str,
+                 link: sim.Ros2LinkSpec, frame: sim.FrameSpec) -> None:
+        self.key = (link, frame)
+        self.bridge, self.rl, self.aid, self.link = bridge, rl, aid, link
+        self.session = bridge._open_session()
+        self.node = side.node(link.domain_id) if link.dialect == "rmw_zenoh" else None
+        self.profile = P.profile(link.profile)
+        self.frame = F.MapFrame.from_spec(frame)
+        self.frame_id = link.frame_id or frame.frame_id
+        self.pose_type = self.profile.pose_type_name(link.pose_kind)
+        self.pose_topic = _join(link.namespace,
+                                link.pose_topic or self.profile.pose_topic(link.pose_kind))
+        self.topics = tuple(_join(link.namespace, t) for t in self.profile.cmd_topics(link))
+        self.period = 1.0 / self.profile.rate_hz
+        self._next = 0.0
+        self._mode: str | None = None
+        self._seq = -1
+        self._pubs: dict[str, _Pub] = {}
+        self._token: Any = None
+        if link.dialect == "rmw_zenoh":
+            assert self.node is not None
+            self._hash = RZ.type_hash_for(link.distro, M.type_hash(self.pose_type))
+            dds = M.dds_type_name(self.pose_type)
+            sub_key = RZ.data_key(link.domain_id, self.pose_topic, dds, "*")
+            self._token = self.session.liveliness().declare_token(RZ.entity_token(
+                kind="MS", domain_id=link.domain_id, zid=self.node.zid, nid=self.node.nid,
+                eid=self.node.next_eid(), namespace="/", node_name=NODE_NAME,
+                topic=self.pose_topic, dds_type=dds, type_hash=self._hash,
+                qos=RZ.DEFAULT_QOS))
+        else:
+            sub_key = RD.data_key(self.pose_topic, link.bridge_namespace)
+        self.sub_key = sub_key
+        self._sub = self.session.declare_subscriber(sub_key, self._on_pose)
+
+    # --- poses in ------------------------------------------------------------------------
+    def _on_pose(self, sample: zenoh.Sample) -> None:
+        recv = time.time()
+        bridge, rl, aid, link = self.bridge, self.rl, self.aid, self.link
+        att = None
+        if link.dialect == "rmw_zenoh":
+            got = str(sample.key_expr).rsplit("/", 1)[-1]
+            if got != self._hash and RZ.HUMBLE_TYPE_HASH not in (got, self._hash):
+                bridge._reject(rl, aid, "type_hash")
+                return
+            if sample.attachment is not None:
+                try:
+                    att = RZ.decode_attachment(sample.attachment.to_bytes())
+                except ValueError:
+                    bridge._reject(rl, aid, "malformed")
+                    return
+        try:
+            msg = M.decode(self.pose_type, sample.payload.to_bytes())
+            pose = self.profile.read_pose(link.pose_kind, msg, self.frame)
+        except P.PoseError as exc:
+            bridge._reject(rl, aid, "non_finite" if "finite" in str(exc) else "malformed")
+            return
+        except ValueError:  # CdrError: not this message type
+            bridge._reject(rl, aid, "malformed")
+            return
+        if pose.frame_id is not None and pose.frame_id != self.frame_id:
+            bridge._reject(rl, aid, "frame_id")
+            return
+        if att is not None:
+            seq, session = att.sequence_number, att.gid.hex()
+        else:  # ros2dds carries no sequence number: arrival order is the order
+            self._seq += 1
+            seq, session = self._seq, None
+        if link.stamp == "header" and pose.stamp is not None:
+            t = pose.stamp
+        elif att is not None:
+            t = att.source_timestamp * 1e-9
+        else:
+            t = recv
+        v = None if pose.v is None else (pose.v[0], pose.v[1])
+        bridge.admit(rl, aid, seq=seq, t=t, p=(pose.x, pose.y, pose.z), yaw=pose.yaw, v=v,
+                     session=session, recv=recv)
+
+    # --- setpoints out -------------------------------------------------------------------
+    def send(self, cmd: S.ZCmd, pose: PoseSample | None, agent: sim.AgentParams,
+             run: LiveRun, last: bool) -> int:
+        now = time.monotonic()
+        # due within half a bridge tick: a profile at the bridge's rate sends every tick
+        if not (last or cmd.mode != self._mode
+                or now + 0.5 * self.bridge.cmd_period >= self._next):
+            return 0
+        self._next = max(self._next + self.period, now)
+        self._mode = cmd.mode
+        sp = P.Setpoint(
+            mode=cmd.mode, u=tuple(cmd.u), u_kind=cmd.u_kind, v_max=cmd.v_max,
+            target=cmd.target,
+            pose=None if pose is None else P.FieldPose(
+                x=pose.p[0], y=pose.p[1], z=pose.p[2], yaw=pose.yaw, v=pose.v),
+            kv=agent.gains.kv, kw=agent.gains.kw, now=time.time(),
+            setpoint=self.link.setpoint_kind, frame_id=self.frame_id)
+        outs = self.profile.setpoints(sp, self.frame, self.link)
+        if last:
+            outs = [*outs, *self.profile.release(sp, self.frame, self.link)]
+        for topic, type_name, msg in outs:
+            full = _join(self.link.namespace, topic)
+            pub = self._pubs.get(full)
+            if pub is None:
+                pub = self._pubs[full] = _Pub(self, full, type_name)
+            pub.put(msg)
+        return len(outs)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        if self._token is not None:
+            self._token.undeclare()
+        for pub in self._pubs.values():
+            pub.close()
+        self._pubs.clear()
+
+
+class Ros2Side:
+    """The ROS 2 links of one bridge: the console's node per domain, the robots' graph."""
+
+    def __init__(self, bridge: ZenohBridge) -> None:
+        self.bridge = bridge
+        self.session: zenoh.Session | None = None
+        self._nodes: dict[int, _Node] = {}
+        self._lock = threading.Lock()
+        #: live entity tokens of other processes: (domain, topic) -> token keys
+        self._graph: dict[tuple[int, str], set[str]] = {}
+
+    def start(self, session: zenoh.Session) -> list[Any]:
+        self.session = session
+        return [session.liveliness().declare_subscriber("@ros2_lv/**", self._on_token,
+                                                        history=True)]
+
+    def node(self, domain_id: int) -> _Node:
+        with self._lock:
+            node = self._nodes.get(domain_id)
+            if node is None:
+                assert self.session is not None
+                node = self._nodes[domain_id] = _Node(self.session, domain_id)
+            return node
+
+    @staticmethod
+    def key(link: sim.Ros2LinkSpec, frame: sim.FrameSpec) -> tuple[Any, ...]:
+        return (link, frame)
+
+    def outlet(self, bridge: ZenohBridge, rl: _RunLink, aid: str, key: Any) -> RosOutlet:
+        link, frame = key
+        return RosOutlet(self, bridge, rl, aid, link, frame)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        try:
+            tok = RZ.parse_token(str(sample.key_expr))
+        except ValueError:
+            return
+        if tok.kind != "MP" or tok.topic is None:
+            return
+        if self.session is not None and tok.zid == str(self.session.zid()):
+            return  # our own publishers
+        where = (tok.domain_id, tok.topic)
+        with self._lock:
+            keys = self._graph.setdefault(where, set())
+            if sample.kind == zenoh.SampleKind.PUT:
+                keys.add(str(sample.key_expr))
+            else:
+                keys.discard(str(sample.key_expr))
+
+    def publishing(self, domain_id: int, topic: str) -> bool:
+        """Whether some process has a publisher token on ``topic`` in the domain."""
+        with self._lock:
+            return bool(self._graph.get((domain_id, topic)))
+
+    def alive(self, rl: _RunLink) -> dict[str, bool]:
+        """Agents of ``rl`` on rmw_zenoh links: whether their pose publisher is in the
+        graph (ros2dds links carry no graph: absent)."""
+        out = {}
+        for aid, pub in list(rl.cmd_pubs.items()):
+            if isinstance(pub, RosOutlet) and pub.link.dialect == "rmw_zenoh":
+                out[aid] = self.publishing(pub.link.domain_id, pub.pose_topic)
+        return out
+
+    def info(self, links: Iterable[_RunLink]) -> dict[str, Any]:
+        """For GET /api/config: the console's nodes and every ROS 2 link with counters."""
+        rows = []
+        for rl in list(links):
+            for aid, pub in list(rl.cmd_pubs.items()):
+                if not isinstance(pub, RosOutlet):
+                    continue
+                st = rl.run.link_of(aid)
+                ln = pub.link
+                rows.append({
+                    "run_id": rl.run.id, "fleet": rl.fleet, "agent": aid,
+                    "namespace": ln.namespace, "profile": ln.profile, "dialect": ln.dialect,
+                    "domain_id": ln.domain_id, "distro": ln.distro,
+                    "pose_topic": pub.pose_topic, "pose_type": pub.pose_type,
+                    "pose_key": pub.sub_key, "cmd_topics": list(pub.topics),
+                    "frame_id": pub.frame_id, "rate_hz": pub.profile.rate_hz,
+                    "accepted": st.accepted, "rejected": st.rejected, "sent": st.sent,
+                    "age": None if st.last_t is None else max(0.0, time.time() - st.last_t),
+                    "publisher_seen": (self.publishing(ln.domain_id, pub.pose_topic)
+                                       if ln.dialect == "rmw_zenoh" else None)})
+        with self._lock:
+            nodes = [{"domain_id": d, "node": f"/{NODE_NAME}", "zid": n.zid}
+                     for d, n in sorted(self._nodes.items())]
+        return {"nodes": nodes, "links": rows}
+
+    def close(self) -> None:
+        with self._lock:
+            nodes, self._nodes = list(self._nodes.values()), {}
+        for node in nodes:
+            node.close()

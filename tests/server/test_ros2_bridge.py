@@ -1,0 +1,207 @@
+"""ROS 2 vehicles end to end: a real `covcon serve` and robots on loopback Zenoh that no one
+here wrote the ROS side of: payloads made and read by rclpy (ROS 2 Kilted's own
+serialisation) on zenoh-bridge-ros2dds's keys, and pyzeros (a pure-Python rmw_zenoh) as a
+robot with its own node, graph tokens and attachment. Free ports, multicast scouting off."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import httpx
+import pytest
+import zenoh
+
+from covcon.server.bridge import session_config
+
+from ._ros2_ref import RclpyReference, require
+from .conftest import free_port, start_server, stop_server, wait_for
+
+pytestmark = pytest.mark.slow  # real server, other sessions (not in scripts/test --quick)
+
+http = httpx.Client(timeout=60.0)
+#: the field in the lab's map: 2 m east, 1 m south of the map origin, turned 90 degrees
+FRAME = {"x": 2.0, "y": -1.0, "yaw": math.pi / 2, "convention": "enu", "frame_id": "map"}
+
+
+def to_map(x, y):
+    c, s = math.cos(FRAME["yaw"]), math.sin(FRAME["yaw"])
+    return FRAME["x"] + c * x - s * y, FRAME["y"] + s * x + c * y
+
+
+def to_field_vec(vx, vy):
+    c, s = math.cos(FRAME["yaw"]), math.sin(FRAME["yaw"])
+    return c * vx + s * vy, -s * vx + c * vy
+
+
+@pytest.fixture(scope="module")
+def rclpy_ref():
+    ref = RclpyReference()
+    yield ref
+    ref.close()
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ros2")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc, base = start_server(tmp / "r.sqlite", free_port(), "--no-viser", "--no-default-run",
+                              "--zenoh-listen", endpoint)
+    yield base, endpoint
+    stop_server(proc)
+
+
+@pytest.fixture
+def zs(server):
+    s = zenoh.open(session_config(connect=[server[1]], mode="client"))
+    yield s
+    s.close()
+
+
+def scenario(agents, **extra):
+    return {"name": "ros2", "field": {"rectangle": [0, 0, 10, 10]},
+            "density": {"peaks": [{"mean": [3, 3], "sigma": 1.5},
+                                  {"mean": [7, 7], "sigma": 1.5}]},
+            "agents": agents, "gains": {"k1": 3, "k2": 2}, "dt": 0.05, "t_final": 600,
+            "frame": FRAME, **extra}
+
+
+def make_run(base, fleet, sc, start=True):
+    r = http.post(base + "/api/runs", json={"scenario": sc, "fleet": fleet, "start": start})
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def agent(base, rid, aid):
+    st = http.get(f"{base}/api/runs/{rid}/state").json()
+    return next(a for a in st["agents"] if a["id"] == aid)
+
+
+def ros_links(base):
+    return http.get(base + "/api/config").json()["zenoh"]["ros2"]["links"]
+
+
+def stamp(t):
+    return {"sec": int(t), "nanosec": int((t % 1) * 1e9)}
+
+
+def pose_stamped(x, y, t=None, frame_id="map", z=0.0, yaw=0.0):
+    t = time.time() if t is None else t
+    return {"header": {"stamp": stamp(t), "frame_id": frame_id},
+            "pose": {"position": {"x": x, "y": y, "z": z},
+                     "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2),
+                                     "w": math.cos(yaw / 2)}}}
+
+
+class Samples:
+    """Raw samples on a key: (arrival time, key, payload bytes, attachment bytes)."""
+
+    def __init__(self, session, key):
+        self.items: list[tuple[float, str, bytes, bytes | None]] = []
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample):
+        att = sample.attachment
+        self.items.append((time.time(), str(sample.key_expr), sample.payload.to_bytes(),
+                           None if att is None else att.to_bytes()))
+
+
+def test_a_ros2dds_robot_made_of_rclpy_bytes_moves_in_the_map_frame(server, zs, rclpy_ref):
+    """zenoh-bridge-ros2dds's keys (``tb1/pose`` in, ``tb1/cmd_vel`` out) carrying rclpy's
+    own CDR: the pose lands in the field through the frame, and the world-frame
+    TwistStamped that comes back is the agent's command turned into the map frame,
+    saturated at v_max."""
+    base, _ = server
+    sc = scenario([
+        {"id": "tb1", "model": "single", "p": [1, 1], "v_max": 0.5,
+         "ros2": {"namespace": "/tb1", "profile": "twist_stamped", "dialect": "ros2dds"}},
+        {"id": "a1", "model": "double", "p": [8, 2]},
+        {"id": "a2", "model": "double", "p": [2, 8]}])
+    rid = make_run(base, "dds", sc)
+    cmds = Samples(zs, "tb1/cmd_vel")
+    pub = zs.declare_publisher("tb1/pose")
+    mx, my = to_map(6.0, 6.5)
+
+    def seen():
+        pub.put(rclpy_ref.serialize("geometry_msgs/msg/PoseStamped", pose_stamped(mx, my)))
+        a = agent(base, rid, "tb1")
+        return abs(a["p"][0] - 6.0) < 1e-6 and abs(a["p"][1] - 6.5) < 1e-6 and a
+
+    a = wait_for(seen, timeout=30.0, interval=0.05)
+    assert a["link"]["kind"] == "ros2" and a["link"]["dialect"] == "ros2dds"
+    assert a["link"]["pose_topic"] == "/tb1/pose"
+    assert a["link"]["cmd_topics"] == ["/tb1/cmd_vel"]
+    wait_for(lambda: len(cmds.items) > 5, timeout=30.0)
+    msg = rclpy_ref.deserialize("geometry_msgs/msg/TwistStamped", cmds.items[-1][2])
+    assert msg["header"]["frame_id"] == "map"
+    v = msg["twist"]["linear"]
+    speed = math.hypot(v["x"], v["y"])
+    assert 0 < speed <= 0.5 + 1e-9
+    # the command points from the pose toward the centroid, in the field frame
+    a = agent(base, rid, "tb1")
+    fx, fy = to_field_vec(v["x"], v["y"])
+    cx, cy = a["centroid"][0] - 6.0, a["centroid"][1] - 6.5
+    assert (fx * cx + fy * cy) / (math.hypot(fx, fy) * math.hypot(cx, cy)) > 0.99
+    links = ros_links(base)
+    row = next(r for r in links if r["run_id"] == rid and r["agent"] == "tb1")
+    assert row["accepted"] >= 1 and row["sent"] >= 5 and row["pose_key"] == "tb1/pose"
+    http.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_ros_poses_in_another_frame_outside_or_garbled_are_rejected_and_counted(
+        server, zs, rclpy_ref):
+    base, _ = server
+    sc = scenario([
+        {"id": "tb2", "model": "single", "p": [1, 1],
+         "ros2": {"namespace": "/tb2", "profile": "twist_stamped", "dialect": "ros2dds"}},
+        {"id": "a1", "model": "double", "p": [8, 2]}])
+    rid = make_run(base, "rej", sc)
+    pub = zs.declare_publisher("tb2/pose")
+    mx, my = to_map(5.0, 5.0)
+    bad = {
+        "frame_id": rclpy_ref.serialize("geometry_msgs/msg/PoseStamped",
+                                        pose_stamped(mx, my, frame_id="odom")),
+        "outside_field": rclpy_ref.serialize("geometry_msgs/msg/PoseStamped",
+                                             pose_stamped(*to_map(50.0, 5.0))),
+        "malformed": b"\x00\x01\x00\x00\x07",
+    }
+    before = http.get(base + "/api/config").json()["zenoh"]["counters"]
+    for data in bad.values():
+        pub.put(data)
+
+    def counted():
+        c = http.get(base + "/api/config").json()["zenoh"]["counters"]
+        return all(c[f"rejected_{k}"] > before[f"rejected_{k}"] for k in bad)
+
+    wait_for(counted, timeout=30.0, interval=0.1)
+    a = agent(base, rid, "tb2")
+    assert a["p"] == [1.0, 1.0] and a["link"]["rejected"] >= 3 and a["link"]["accepted"] == 0
+    http.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_patching_a_live_agent_links_and_unlinks_it_with_a_hold_burst(server, zs, rclpy_ref):
+    base, _ = server
+    sc = scenario([{"id": "a0", "model": "single", "p": [1, 1]},
+                   {"id": "a1", "model": "double", "p": [8, 2]}])
+    rid = make_run(base, "patch", sc)
+    cmds = Samples(zs, "cf9/cmd_velocity_world")
+    r = http.patch(f"{base}/api/runs/{rid}/agents/a0", json={
+        "ros2": {"namespace": "/cf9", "profile": "crazyswarm2", "dialect": "ros2dds"}})
+    assert r.status_code == 200, r.text
+    a = next(x for x in r.json()["agents"] if x["id"] == "a0")
+    assert a["source"] == "external" and a["link"]["kind"] == "ros2"
+    wait_for(lambda: len(cmds.items) > 3, timeout=30.0)
+    r = http.patch(f"{base}/api/runs/{rid}/agents/a0", json={"clear_ros2": True})
+    assert r.status_code == 200, r.text
+    time.sleep(1.0)
+    n = len(cmds.items)
+    time.sleep(0.5)
+    assert len(cmds.items) == n  # silent once the burst is out
+    last = rclpy_ref.deserialize_with_msgs("crazyflie_interfaces/msg/VelocityWorld",
+                                           cmds.items[-1][2])
+    assert last["vel"] == {"x": 0.0, "y": 0.0, "z": 0.0}  # ends on hold
+    bad = http.patch(f"{base}/api/runs/{rid}/agents/a0", json={
+        "ros2": {"namespace": "cf9", "profile": "crazyswarm2"}})
+    assert bad.status_code == 422 and "namespace" in json.dumps(bad.json())
+    http.post(f"{base}/api/runs/{rid}/stop")
