@@ -8,19 +8,27 @@ and reads from Zenoh.
   ``<domain_id>/<fully qualified name without its leading slash>/<DDS type name>/<type hash>``,
   e.g. ``0/robot1/chatter/std_msgs::msg::dds_::String_/RIHS01_df66...``. The type hash is the
   RIHS01 string (REP-2016) on Iron and later; rmw_zenoh's Humble branch, whose rosidl has no
-  type hashes, writes the placeholder :data:`HUMBLE_TYPE_HASH` (``TypeHashNotSupported``).
+  type hashes, writes the constant :data:`HUMBLE_TYPE_HASH` (``TypeHashNotSupported``;
+  ros2/rmw_zenoh#388 "Updates to compile against Humble", the first Humble release 0.1.0).
 - **Attachment** (design.md, "Publishers" / "Service Clients"): every put carries a sequence
   number, a source timestamp and the publisher's GID. Two layouts have shipped, see
   :class:`AttachmentLayout` and :func:`attachment_layout`.
 - **GIDs** (rmw_zenoh ``liveliness_utils.cpp``, ``Entity::Entity``): XXH3-128 of the entity's
   exact liveliness token string, ``low64`` then ``high64``, each little-endian (the memcpy of a
-  little-endian host). :func:`entity_gid` computes it in pure Python.
+  little-endian host). :func:`entity_gid` computes it in pure Python. (Some 2024 sources drew
+  a random GID per publisher; receivers treat it as opaque 16 bytes either way. Humble's
+  RMW_GID_STORAGE_SIZE is 24, but rmw_zenoh hard-codes 16 there too, #388.)
 - **Liveliness tokens** (design.md, "Graph Cache"): ``@ros2_lv/...`` keys, one per node
   (``NN``), publisher (``MP``), subscription (``MS``), service server (``SS``) and client
   (``SC``), with the QoS in a compact string (``qos_to_keyexpr``): see :func:`node_token`,
   :func:`entity_token`, :func:`qos_string`, :func:`parse_token`.
 - **Payload** (design.md, "Serialization/Deserialization"): CDR with its 4-byte encapsulation
   header, exactly as DDS carries it (the ``_msgs`` module writes it).
+
+rmw_zenoh publishes through zenoh-ext's AdvancedPublisher (design.md, "Publishers"): a plain
+put on the data key with this attachment is what its (advanced) subscriptions take, so a
+plain session interoperates for volatile topics; TRANSIENT_LOCAL history (the publication
+cache late joiners query) is not provided by a plain publisher.
 """
 
 from __future__ import annotations
