@@ -53,12 +53,21 @@ class _Node:
         self._eid = 0
         self._lock = threading.Lock()
         self.token = session.liveliness().declare_token(RZ.node_token(
-            domain_id=domain_id, zid=self.zid, nid=self.nid, namespace="/", name=NODE_NAME))
+            domain_id=domain_id, zid=self.zid, node_id=self.nid, name=NODE_NAME))
 
-    def next_eid(self) -> int:
+    def endpoint(self, kind: RZ.EntityKind, topic: str, type_name: str,
+                 distro: sim.Ros2Distro) -> RZ.Ros2Endpoint:
+        """A publisher or subscription of this node: its key, token and GID."""
         with self._lock:
             self._eid += 1
-            return self._eid
+            eid = self._eid
+        dds, th = RZ.dds_type_name(type_name), RZ.type_hash(distro, M.type_hash(type_name))
+        token = RZ.entity_token(kind=kind, domain_id=self.domain_id, zid=self.zid,
+                                node_id=self.nid, entity_id=eid, node_name=NODE_NAME,
+                                topic=topic, dds_type=dds, type_hash=th, qos=RZ.qos_string())
+        return RZ.Ros2Endpoint(kind=kind, topic=topic,
+                               key=RZ.data_key(self.domain_id, topic, dds, th), token=token,
+                               gid=RZ.entity_gid(token), layout=RZ.attachment_layout(distro))
 
     def close(self) -> None:
         self.token.undeclare()
@@ -70,20 +79,13 @@ class _Pub:
     def __init__(self, outlet: RosOutlet, topic: str, type_name: str) -> None:
         link, s = outlet.link, outlet.session
         self.type_name = type_name
-        self.seq = 0
         self.token: Any = None
-        if link.dialect == "rmw_zenoh":
-            node = outlet.node
-            assert node is not None
-            eid = node.next_eid()
-            type_hash = RZ.type_hash_for(link.distro, M.type_hash(type_name))
-            key = RZ.data_key(link.domain_id, topic, M.dds_type_name(type_name), type_hash)
-            self.gid = RZ.new_gid(node.zid, eid)
-            self.layout = RZ.attachment_layout(link.distro)
-            self.token = s.liveliness().declare_token(RZ.entity_token(
-                kind="MP", domain_id=link.domain_id, zid=node.zid, nid=node.nid, eid=eid,
-                namespace="/", node_name=NODE_NAME, topic=topic,
-                dds_type=M.dds_type_name(type_name), type_hash=type_hash, qos=RZ.DEFAULT_QOS))
+        self.endpoint: RZ.Ros2Endpoint | None = None
+        if outlet.node is not None:  # rmw_zenoh: a publisher of our node, in the graph
+            ep = self.endpoint = outlet.node.endpoint(RZ.EntityKind.PUBLISHER, topic,
+                                                      type_name, link.distro)
+            key = ep.key
+            self.token = s.liveliness().declare_token(ep.token)
         else:
             key = RD.data_key(topic, link.bridge_namespace)
         self.key = key
@@ -93,13 +95,10 @@ class _Pub:
 
     def put(self, msg: dict[str, Any]) -> None:
         data = M.encode(self.type_name, msg)
-        if self.token is None:
+        if self.endpoint is None:
             self.pub.put(data)
-            return
-        self.seq += 1
-        att = RZ.Attachment(sequence_number=self.seq, source_timestamp=time.time_ns(),
-                            gid=self.gid)
-        self.pub.put(data, attachment=RZ.encode_attachment(att, self.layout))
+        else:
+            self.pub.put(data, attachment=self.endpoint.attachment())
 
     def close(self) -> None:
         self.pub.undeclare()
@@ -129,16 +128,13 @@ class RosOutlet(Outlet):
         self._seq = -1
         self._pubs: dict[str, _Pub] = {}
         self._token: Any = None
-        if link.dialect == "rmw_zenoh":
-            assert self.node is not None
-            self._hash = RZ.type_hash_for(link.distro, M.type_hash(self.pose_type))
-            dds = M.dds_type_name(self.pose_type)
-            sub_key = RZ.data_key(link.domain_id, self.pose_topic, dds, "*")
-            self._token = self.session.liveliness().declare_token(RZ.entity_token(
-                kind="MS", domain_id=link.domain_id, zid=self.node.zid, nid=self.node.nid,
-                eid=self.node.next_eid(), namespace="/", node_name=NODE_NAME,
-                topic=self.pose_topic, dds_type=dds, type_hash=self._hash,
-                qos=RZ.DEFAULT_QOS))
+        if self.node is not None:  # rmw_zenoh: our subscription in the graph, any type hash
+            self._hash = RZ.type_hash(link.distro, M.type_hash(self.pose_type))
+            ep = self.node.endpoint(RZ.EntityKind.SUBSCRIPTION, self.pose_topic,
+                                    self.pose_type, link.distro)
+            sub_key = RZ.subscription_key(link.domain_id, self.pose_topic,
+                                          RZ.dds_type_name(self.pose_type))
+            self._token = self.session.liveliness().declare_token(ep.token)
         else:
             sub_key = RD.data_key(self.pose_topic, link.bridge_namespace)
         self.sub_key = sub_key
@@ -173,7 +169,7 @@ class RosOutlet(Outlet):
             bridge._reject(rl, aid, "frame_id")
             return
         if att is not None:
-            seq, session = att.sequence_number, att.gid.hex()
+            seq, session = att.sequence_number, att.source_gid.hex()
         else:  # ros2dds carries no sequence number: arrival order is the order
             self._seq += 1
             seq, session = self._seq, None
@@ -261,7 +257,7 @@ class Ros2Side:
             tok = RZ.parse_token(str(sample.key_expr))
         except ValueError:
             return
-        if tok.kind != "MP" or tok.topic is None:
+        if tok.kind != RZ.EntityKind.PUBLISHER or tok.topic is None:
             return
         if self.session is not None and tok.zid == str(self.session.zid()):
             return  # our own publishers
