@@ -111,7 +111,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from numbers import Real
 from typing import Any, Literal, NamedTuple
 
@@ -199,7 +199,8 @@ class Setpoint:
     m/s or acceleration m/s^2 as (x, y); unicycle (v m/s, w rad/s)). v_max: speed limit m/s.
     target: the centroid (x, y) and the altitude setpoint z, m. pose: the last accepted pose
     (None: none yet). kv, kw: unicycle gains 1/s. now: unix s (header stamps; PX4 µs).
-    kind: velocity or position setpoint (the link's ``setpoint_kind``). frame_id: the
+    kind: velocity or position setpoint (the link's ``setpoint_kind``; None: the
+    profile's first). frame_id: the
     outgoing header's. v_prev: the horizontal velocity commanded last (acceleration
     commands with no measured velocity). anchor: the pose latched when the hold began
     (default: pose)."""
@@ -213,7 +214,7 @@ class Setpoint:
     kv: float = 3.0
     kw: float = 6.0
     now: float = 0.0
-    kind: Ros2Setpoint = "velocity"
+    kind: Ros2Setpoint | None = None
     frame_id: str = "map"
     v_prev: tuple[float, float] | None = None
     anchor: RosPose | None = None
@@ -455,9 +456,7 @@ class Profile:
                   cmd_topic: str | None = None) -> list[Out]:
         """The messages to send this tick (``cmd_topic``: the link's override of the main
         setpoint topic). Never a non-finite number except PX4's NaN "unused" fields."""
-        if cmd.kind not in self.setpoint_kinds:
-            raise ValueError(f"profile {self.name} sends "
-                             f"{' or '.join(self.setpoint_kinds)} setpoints, not {cmd.kind}")
+        cmd = self._resolved(cmd)
         if cmd.mode == "track" and _finite(cmd.u) and _finite(cmd.target):
             try:
                 out = self._track(cmd, frame, cmd_topic)
@@ -471,10 +470,19 @@ class Profile:
     def hold(self, cmd: Setpoint, frame: MapFrame, *, cmd_topic: str | None = None
              ) -> list[Out]:
         """The hold messages whatever ``cmd.mode`` says."""
+        cmd = self._resolved(cmd)
         out = self._hold(cmd, frame, cmd_topic)
         return out if all(self._ok(o) for o in out) else self._zero(cmd, frame, cmd_topic)
 
     # -- internals ------------------------------------------------------------------------
+    def _resolved(self, cmd: Setpoint) -> Setpoint:
+        if cmd.kind is None:
+            return replace(cmd, kind=self.setpoint_kinds[0])
+        if cmd.kind not in self.setpoint_kinds:
+            raise ValueError(f"profile {self.name} sends "
+                             f"{' or '.join(self.setpoint_kinds)} setpoints, not {cmd.kind}")
+        return cmd
+
     def _ok(self, o: Out) -> bool:
         nan_ok = frozenset({"position", "velocity", "acceleration", "jerk", "yaw",
                             "yawspeed"}) if o.type == PX4_TRAJECTORY else frozenset()
@@ -483,7 +491,8 @@ class Profile:
     def _topic(self, kind: Ros2Setpoint, cmd: Setpoint, cmd_topic: str | None
                ) -> tuple[str, str]:
         topic, typ = self.setpoint_topics[kind]
-        main = self.setpoint_topics[cmd.kind][0]  # the override replaces the main topic
+        # the override replaces the main topic
+        main = self.setpoint_topics[cmd.kind or self.setpoint_kinds[0]][0]
         return (cmd_topic if cmd_topic and topic == main else topic), typ
 
     def _track(self, cmd: Setpoint, frame: MapFrame, cmd_topic: str | None
@@ -505,8 +514,7 @@ class Profile:
     def _hold(self, cmd: Setpoint, frame: MapFrame, cmd_topic: str | None) -> list[Out]:
         a = cmd.anchor or cmd.pose
         if a is not None and (cmd.kind == "position" or self.name == "px4"):
-            return self._position(cmd, frame, cmd_topic, (a.x, a.y, a.z, a.yaw),
-                                  kind=cmd.kind if self.name != "px4" else "position")
+            return self._position(cmd, frame, cmd_topic, (a.x, a.y, a.z, a.yaw))
         return self._zero(cmd, frame, cmd_topic)
 
     def _zero(self, cmd: Setpoint, frame: MapFrame, cmd_topic: str | None) -> list[Out]:
@@ -540,15 +548,15 @@ class Profile:
         else:
             yaw, yawspeed = _NAN, _NAN
         return self._px4(cmd, topic, "velocity", {
-            "position": [_NAN] * 3, "velocity": [float(mx) + 0.0, float(my) + 0.0, float(mz) + 0.0],
+            "position": [_NAN] * 3,
+            "velocity": [float(mx) + 0.0, float(my) + 0.0, float(mz) + 0.0],
             "yaw": yaw, "yawspeed": yawspeed})
 
     def _position(self, cmd: Setpoint, frame: MapFrame, cmd_topic: str | None,
-                  pose: tuple[float, float, float, float],
-                  kind: Ros2Setpoint = "position") -> list[Out]:
+                  pose: tuple[float, float, float, float]) -> list[Out]:
         conv = self.convention
         X, Y, Z, YAW = frame.to_map(*pose, conv)
-        topic = self._topic(kind, cmd, cmd_topic)
+        topic = self._topic("position", cmd, cmd_topic)
         if self.name == "crazyswarm2":
             return [Out(*topic, {"header": _header(cmd), "x": float(X), "y": float(Y),
                                  "z": float(Z), "yaw": float(math.degrees(YAW))})]
