@@ -115,6 +115,8 @@ from dataclasses import dataclass, replace
 from numbers import Real
 from typing import Any, Literal, NamedTuple
 
+import numpy as np
+
 from covcon.sim import (
     ROS2_POSE_TYPES,
     ROS2_PROFILES,
@@ -200,10 +202,9 @@ class Setpoint:
     target: the centroid (x, y) and the altitude setpoint z, m. pose: the last accepted pose
     (None: none yet). kv, kw: unicycle gains 1/s. now: unix s (header stamps; PX4 µs).
     kind: velocity or position setpoint (the link's ``setpoint_kind``; None: the
-    profile's first). frame_id: the
-    outgoing header's. v_prev: the horizontal velocity commanded last (acceleration
-    commands with no measured velocity). anchor: the pose latched when the hold began
-    (default: pose)."""
+    profile's first). frame_id: the outgoing header's. v_prev: the horizontal velocity
+    commanded last (acceleration commands with no measured velocity). anchor: the pose
+    latched when the hold began (default: pose)."""
 
     mode: Mode
     u: tuple[float, ...]
@@ -239,15 +240,19 @@ class Out(NamedTuple):
 
 
 class Topics(NamedTuple):
-    """A link's topics: the pose it reads and the setpoints it sends, as (topic, type)."""
+    """A link's topics as (topic, type): the pose it reads, the setpoints it sends, and
+    ``fallback``: what hold may send besides (the velocity setpoint of a position link, for
+    a vehicle with no pose yet: crazyswarm2; empty where it shares ``cmd``'s topics)."""
 
     pose: tuple[str, str]
     cmd: tuple[tuple[str, str], ...]
+    fallback: tuple[tuple[str, str], ...] = ()
 
 
 # -- small helpers ----------------------------------------------------------------------------
 def _clip(v: float, lim: float = _BIG) -> float:
-    return max(-lim, min(lim, v))
+    """v within [-lim, lim]; NaN -> 0 (a caller's unknown)."""
+    return 0.0 if v != v else max(-lim, min(lim, v))
 
 
 def _sat(vx: float, vy: float, v_max: float) -> tuple[float, float]:
@@ -302,6 +307,14 @@ def _num(msg: Any, *path: str) -> float:
     if not math.isfinite(f):
         raise PoseError(f"{'.'.join(path)} is not finite")
     return f
+
+
+def _flag(msg: Any, name: str) -> bool:
+    """A bool field (Python's or numpy's bool)."""
+    v = _get(msg, name)
+    if isinstance(v, bool | np.bool_):
+        return bool(v)
+    raise PoseError(f"{name} is not a bool")
 
 
 def _header_of(msg: Any) -> tuple[float | None, str | None]:
@@ -368,13 +381,17 @@ class Profile:
         return (self.heartbeat, main) if self.heartbeat else (main,)
 
     def topics(self, link: Ros2LinkSpec) -> Topics:
-        """A link's topics, with its overrides, relative to its namespace. Hold may also
-        send the profile's velocity setpoint (no pose yet, position setpoints):
-        ``cmd_topics("velocity")``."""
+        """A link's topics, with its overrides, relative to its namespace."""
         if link.profile != self.name:
             raise ValueError(f"link of profile {link.profile}, not {self.name}")
-        return Topics(self.pose_topic(link.pose_kind, link.pose_topic),
-                      self.cmd_topics(link.setpoint_kind, link.cmd_topic))
+        cmd = self.cmd_topics(link.setpoint_kind, link.cmd_topic)
+        fallback: tuple[tuple[str, str], ...] = ()
+        if link.setpoint_kind == "position" and "velocity" in self.setpoint_kinds:
+            main = self.setpoint_topics[link.setpoint_kind]
+            vel = self.setpoint_topics["velocity"]
+            if vel != main:
+                fallback = (vel,)
+        return Topics(self.pose_topic(link.pose_kind, link.pose_topic), cmd, fallback)
 
     # -- pose in --------------------------------------------------------------------------
     def read_pose(self, pose_type: Ros2PoseType, msg: Mapping[str, Any],
@@ -600,14 +617,14 @@ def _checked(p: RosPose) -> RosPose:
 
 def _read_px4(msg: Mapping[str, Any], frame: MapFrame, conv: MapConvention) -> RosPose:
     for flag in ("xy_valid", "z_valid"):
-        if _get(msg, flag) is not True:
+        if not _flag(msg, flag):
             raise PoseError(f"{flag} false")
     X, Y, Z = _num(msg, "x"), _num(msg, "y"), _num(msg, "z")
     heading = _num(msg, "heading")
     _num(msg, "timestamp")
     x, y, z, yaw = frame.to_field(X, Y, Z, heading, conv)
     vel = None
-    if msg.get("v_xy_valid") is True:
+    if "v_xy_valid" in msg and _flag(msg, "v_xy_valid"):
         vx, vy = _num(msg, "vx"), _num(msg, "vy")
         fx, fy, _ = frame.vel_to_field(vx, vy, 0.0, conv)
         vel = (fx, fy)

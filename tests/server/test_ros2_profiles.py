@@ -168,6 +168,11 @@ def test_link_overrides() -> None:
     t = profile("px4").topics(px)
     assert t.cmd == (("fmu/in/offboard_control_mode", "px4_msgs/msg/OffboardControlMode"),
                      ("fmu/in/trajectory_setpoint_v1", "px4_msgs/msg/TrajectorySetpoint"))
+    assert t.fallback == ()
+    cf = sim.Ros2LinkSpec(namespace="/cf1", profile="crazyswarm2", setpoint="position")
+    t = profile("crazyswarm2").topics(cf)
+    assert t.cmd == (("cmd_position", "crazyflie_interfaces/msg/Position"),)
+    assert t.fallback == (("cmd_velocity_world", "crazyflie_interfaces/msg/VelocityWorld"),)
     tw = profile("twist").topics(sim.Ros2LinkSpec(namespace="/r1", profile="twist",
                                                   pose_type="PoseStamped"))
     assert tw.pose == ("pose", "geometry_msgs/msg/PoseStamped")
@@ -240,6 +245,10 @@ def test_px4_local_position_enu_and_ned_maps() -> None:
     assert r.velocity == pytest.approx((0.0, -1.0))
     r = px4.read_pose("VehicleLocalPosition", vlp(0, 0, 0, 0, (1, 1, 0), v_xy_valid=False), ENU)
     assert r.velocity is None
+    # what a decoder may hand over: numpy scalars
+    m = vlp(*(np.float32(v) for v in (2.0, 1.0, -3.0, math.pi / 2)), xy_valid=np.bool_(True))
+    r = px4.read_pose("VehicleLocalPosition", m, ENU)
+    assert (r.x, r.y, r.z) == pytest.approx((1.0, 2.0, 3.0), abs=1e-6)
 
 
 BAD: list[tuple[str, str, Any, str]] = [
@@ -249,6 +258,7 @@ BAD: list[tuple[str, str, Any, str]] = [
     ("px4", "VehicleLocalPosition", vlp(0, 0, 0, math.nan), "heading"),
     ("px4", "VehicleLocalPosition", vlp(0, 0, 0, 0, (math.inf, 0, 0)), "vx"),
     ("px4", "VehicleLocalPosition", {"x": 1.0}, "missing"),
+    ("px4", "VehicleLocalPosition", vlp(0, 0, 0, 0, xy_valid=1), "not a bool"),
     ("px4", "PoseStamped", pose_stamped(0, 0, 0, 0), "does not read"),
     ("twist", "PoseStamped", pose_stamped(math.inf, 0, 0, 0), "not finite"),
     ("twist", "PoseStamped", {"header": header()}, "missing pose"),
