@@ -83,7 +83,8 @@ unicycle     ``linear.x = clip(v)``,   ``sat(v (cos, sin)(yaw))``
   (Odometry twist, PX4 vx/vy), else the one commanded last (``Setpoint.v_prev``, kept by the
   caller from :meth:`Profile.world_velocity`).
 * A command or target that is not finite, or any outgoing number that would not be finite
-  (other than PX4's NaN "unused" fields), turns the output into the hold below.
+  or not a float32 (other than PX4's NaN "unused" fields), turns the output into the hold
+  below (and a hold that would not be, into zero velocity / nothing).
 
 Hold (failsafe)
 ---------------
@@ -169,6 +170,7 @@ PX4_OFFBOARD = "px4_msgs/msg/OffboardControlMode"
 _OFFBOARD_FLAGS = ("position", "velocity", "acceleration", "attitude", "body_rate",
                    "thrust_and_torque", "direct_actuator")
 _NAN = math.nan
+_F32_MAX = 3.4028234663852886e38
 
 
 class PoseError(ValueError):
@@ -285,8 +287,8 @@ def _all_finite(obj: Any, nan_ok: frozenset[str] = frozenset(), key: str = "") -
         return all(_all_finite(v, nan_ok, k) for k, v in obj.items())
     if isinstance(obj, (list, tuple)):
         return all(_all_finite(v, nan_ok, key) for v in obj)
-    if isinstance(obj, float):
-        return math.isfinite(obj) or (key in nan_ok and math.isnan(obj))
+    if isinstance(obj, float):  # finite and a float32 (PX4 / Crazyswarm2 fields are)
+        return abs(obj) <= _F32_MAX or (key in nan_ok and math.isnan(obj))
     return True
 
 

@@ -58,6 +58,7 @@ def assert_clean(outs: list[Out]) -> None:
     for o in outs:
         assert set(o.msg) == FIELDS[o.type], o
         for k, v in numbers(o.msg):
+            assert math.isnan(v) or abs(v) <= 3.4028234663852886e38, (o, k)  # a float32
             if not math.isfinite(v):
                 assert o.type == "px4_msgs/msg/TrajectorySetpoint" and k in PX4_NAN_OK
                 assert math.isnan(v), (o, k)
@@ -527,7 +528,8 @@ setpoints = st.builds(
     target=st.tuples(big, big, big), pose=st.none() | ros_poses,
     kv=st.floats(1e-3, 1e3), kw=st.floats(1e-3, 1e3), now=st.floats(0, 4e9),
     v_prev=st.none() | st.tuples(fin, fin), anchor=st.none() | ros_poses)
-frames = st.builds(sim.FrameSpec, x=fin, y=fin, z=fin, yaw=st.floats(-1e3, 1e3),
+huge = st.floats(-1e300, 1e300) | fin
+frames = st.builds(sim.FrameSpec, x=huge, y=huge, z=huge, yaw=st.floats(-1e3, 1e3),
                    convention=st.sampled_from(["enu", "ned"]))
 
 
