@@ -197,16 +197,23 @@ class RosPose:
 
 @dataclass(frozen=True)
 class Setpoint:
-    """What to send this tick, in the field frame.
+    """What to send this tick; everything in the field frame.
 
-    mode: track the engine's command, or hold. u: the engine's command (``u_kind``: velocity
-    m/s or acceleration m/s^2 as (x, y); unicycle (v m/s, w rad/s)). v_max: speed limit m/s.
-    target: the centroid (x, y) and the altitude setpoint z, m. pose: the last accepted pose
-    (None: none yet). kv, kw: unicycle gains 1/s. now: unix s (header stamps; PX4 µs).
-    kind: velocity or position setpoint (the link's ``setpoint_kind``; None: the
-    profile's first). frame_id: the outgoing header's. v_prev: the horizontal velocity
-    commanded last (acceleration commands with no measured velocity). anchor: the pose
-    latched when the hold began (default: pose)."""
+    - mode: ``track`` the engine's command, or ``hold``;
+    - u, u_kind: the engine's command: velocity m/s or acceleration m/s^2 as (x, y), or
+      unicycle (v m/s, w rad/s);
+    - v_max: the speed limit, m/s;
+    - target: the centroid (x, y) and the altitude setpoint z, m;
+    - pose: the vehicle's last accepted pose (None: none yet);
+    - kv, kw: the unicycle gains, 1/s (the agent's :class:`sim.GainsSpec`);
+    - now: unix s (header stamps; PX4's ``timestamp`` in µs);
+    - kind: velocity or position setpoint (the link's ``setpoint_kind``; None: the
+      profile's first);
+    - frame_id: of the outgoing headers (None: the frame's);
+    - v_prev: the horizontal velocity commanded last (:meth:`Profile.world_velocity`), for
+      acceleration commands when the pose carries no velocity;
+    - anchor: the pose latched when the hold began (None: pose).
+    """
 
     mode: Mode
     u: tuple[float, ...]
@@ -218,7 +225,7 @@ class Setpoint:
     kw: float = 6.0
     now: float = 0.0
     kind: Ros2Setpoint | None = None
-    frame_id: str = "map"
+    frame_id: str | None = None
     v_prev: tuple[float, float] | None = None
     anchor: RosPose | None = None
 
@@ -275,7 +282,7 @@ def _stamp(now: float) -> dict[str, int]:
 
 
 def _header(cmd: Setpoint) -> dict[str, Any]:
-    return {"stamp": _stamp(cmd.now), "frame_id": cmd.frame_id}
+    return {"stamp": _stamp(cmd.now), "frame_id": cmd.frame_id or ""}
 
 
 def _vec(x: float, y: float, z: float) -> dict[str, float]:
@@ -398,8 +405,11 @@ class Profile:
     # -- pose in --------------------------------------------------------------------------
     def read_pose(self, pose_type: Ros2PoseType, msg: Mapping[str, Any],
                   frame: MapFrame) -> RosPose:
-        """A pose message (dict) in the field frame; PoseError with a short reason when it
-        cannot be used."""
+        """A pose message (dict, in the profile's convention) in the field frame; PoseError
+        with a short reason when it cannot be used (missing or non-numeric fields, non-finite
+        values, a zero quaternion, PX4 ``xy_valid`` / ``z_valid`` false). Checking
+        ``RosPose.frame_id`` against the link's and choosing header / receipt time
+        (``Ros2LinkSpec.stamp``) are the caller's."""
         if pose_type not in self.pose_types:
             raise PoseError(f"profile {self.name} does not read {pose_type}")
         if not isinstance(msg, Mapping):
@@ -475,7 +485,7 @@ class Profile:
                   cmd_topic: str | None = None) -> list[Out]:
         """The messages to send this tick (``cmd_topic``: the link's override of the main
         setpoint topic). Never a non-finite number except PX4's NaN "unused" fields."""
-        cmd = self._resolved(cmd)
+        cmd = self._resolved(cmd, frame)
         if cmd.mode == "track" and _finite(cmd.u) and _finite(cmd.target):
             try:
                 out = self._track(cmd, frame, cmd_topic)
@@ -489,17 +499,18 @@ class Profile:
     def hold(self, cmd: Setpoint, frame: MapFrame, *, cmd_topic: str | None = None
              ) -> list[Out]:
         """The hold messages whatever ``cmd.mode`` says."""
-        cmd = self._resolved(cmd)
+        cmd = self._resolved(cmd, frame)
         out = self._hold(cmd, frame, cmd_topic)
         return out if all(self._ok(o) for o in out) else self._zero(cmd, frame, cmd_topic)
 
     # -- internals ------------------------------------------------------------------------
-    def _resolved(self, cmd: Setpoint) -> Setpoint:
-        if cmd.kind is None:
-            return replace(cmd, kind=self.setpoint_kinds[0])
-        if cmd.kind not in self.setpoint_kinds:
+    def _resolved(self, cmd: Setpoint, frame: MapFrame) -> Setpoint:
+        if cmd.kind is not None and cmd.kind not in self.setpoint_kinds:
             raise ValueError(f"profile {self.name} sends "
                              f"{' or '.join(self.setpoint_kinds)} setpoints, not {cmd.kind}")
+        if cmd.kind is None or cmd.frame_id is None:
+            return replace(cmd, kind=cmd.kind or self.setpoint_kinds[0],
+                           frame_id=cmd.frame_id or frame.frame_id)
         return cmd
 
     def _ok(self, o: Out) -> bool:

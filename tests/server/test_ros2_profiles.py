@@ -515,6 +515,9 @@ def test_setpoint_validation() -> None:
 def test_header_stamp_and_frame_id() -> None:
     (o,) = profile("twist_stamped").setpoints(sp(now=12.75, frame_id="odom"), ENU)
     assert o.msg["header"] == {"stamp": {"sec": 12, "nanosec": 750000000}, "frame_id": "odom"}
+    f = MapFrame.from_spec(sim.FrameSpec(frame_id="world"))
+    (o,) = profile("crazyswarm2").setpoints(sp(), f)
+    assert o.msg["header"]["frame_id"] == "world"
 
 
 # -- nothing non-finite, whatever comes in ---------------------------------------------------------
