@@ -31,9 +31,9 @@ A link's ``pose_topic`` replaces the pose topic; its ``cmd_topic`` the main setp
 
 * **twist_stamped** is the convention of pac-ws and of ArduPilot's DDS interface (AP_DDS):
   ArduPilot publishes ``ap/pose/filtered`` (PoseStamped) and takes ``ap/cmd_vel``
-  (TwistStamped, ENU world frame): set ``pose_topic: ap/pose/filtered`` and
-  ``cmd_topic: ap/cmd_vel`` on the link (namespace ``/`` unless the vehicle has one), and
-  ``frame_id`` to ArduPilot's (``map``).
+  (TwistStamped; a header ``frame_id`` of ``map`` means ENU world, ``base_link`` body):
+  set ``pose_topic: ap/pose/filtered`` and ``cmd_topic: ap/cmd_vel`` on the link
+  (namespace ``/`` unless the vehicle runs under one) and keep the frame_id ``map``.
 * **crazyswarm2**: NOT ``cmd_vel_legacy`` (a roll/pitch/yaw-rate/thrust attitude command).
   Crazyswarm2's yaw units are degrees: ``Position.yaw`` deg, ``VelocityWorld.yaw_rate`` deg/s.
   Velocity-world setpoints need the PID controller (not Mellinger).
