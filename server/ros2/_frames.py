@@ -137,6 +137,11 @@ class MapFrame:
     def _conv(self, convention: MapConvention | None) -> MapConvention:
         return self.convention if convention is None else convention
 
+    def in_convention(self, X: float, Y: float, Z: float, YAW: float,
+                      convention: MapConvention) -> Pose4:
+        """A map pose in the map's own convention expressed in ``convention``."""
+        return in_convention(X, Y, Z, YAW, self.convention, convention)
+
     # -- poses ------------------------------------------------------------------------------
     def to_map(self, x: float, y: float, z: float, yaw: float,
                convention: MapConvention | None = None) -> Pose4:

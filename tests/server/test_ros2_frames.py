@@ -178,6 +178,7 @@ def test_enu_and_ned_specs_of_one_placement_agree(spec: sim.FrameSpec,
         assert pose_close(f.to_map(*p, c), g.to_map(*p, c))
         assert close(f.vel_to_map(*p[:3], c), g.vel_to_map(*p[:3], c))
     assert pose_close(g.to_map(*p), in_convention(*f.to_map(*p), spec.convention, other))
+    assert pose_close(g.to_map(*p), f.in_convention(*f.to_map(*p), other))
 
 
 @given(specs, poses, st.floats(-5, 5), st.floats(-5, 5), st.floats(-5, 5), conv)
