@@ -437,6 +437,60 @@ class Registry:
             return []
         return self._scalar_default(ft)
 
+    # -- CDR --
+
+    def encode(self, name: str, value: Mapping[str, Any]) -> bytes:
+        """The CDR message (little-endian, with the header ``00 01 00 00``) of ``value``.
+
+        Missing fields take their defaults. :class:`CdrError` naming the field path for a wrong
+        type, an int out of range, a float32 out of range, a fixed array of the wrong length, a
+        bounded sequence or string over its bound, a string with a NUL, or an unknown field.
+        """
+        plan = self.plan(name)
+        out = bytearray(CDR_LE)
+        try:
+            if not isinstance(value, Mapping):
+                raise _fail(plan.mt.name, f"expected a mapping, got {type(value).__name__}")
+            plan.encode_into(value, out)
+        except CdrError:
+            raise
+        except (struct.error, TypeError, ValueError, OverflowError, AttributeError) as exc:
+            _check_value(plan.reg, plan.mt, value, plan.mt.name)
+            raise CdrError(f"{plan.mt.name}: {exc}") from exc
+        return bytes(out)
+
+    def decode(self, name: str, data: bytes | bytearray | memoryview) -> dict[str, Any]:
+        """The value of the CDR message ``data`` (either byte order) of the type ``name``.
+
+        Up to 3 bytes after the last member are accepted as padding to a multiple of 4 (Fast-CDR
+        pads so); :class:`CdrError` for a bad header, truncated bytes, other trailing bytes, a
+        string without its NUL or not UTF-8, or a count larger than the bytes left.
+        """
+        plan = self.plan(name)
+        n = len(data)
+        if n < 4:
+            raise CdrError(f"{plan.mt.name}: {n} bytes, shorter than the CDR header")
+        if data[0] != 0 or data[1] not in (0, 1):
+            raise CdrError(
+                f"{plan.mt.name}: encapsulation {bytes(data[:2]).hex()} is not plain CDR "
+                "(00 00 big-endian or 00 01 little-endian)"
+            )
+        fn = plan.decode_le if data[1] == 1 else plan.decode_be
+        try:
+            value, pos = fn(data, 4)
+        except CdrError:
+            raise
+        except struct.error as exc:
+            raise CdrError(f"{plan.mt.name}: truncated ({n} bytes): {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise CdrError(f"{plan.mt.name}: a string is not UTF-8 ({exc.reason})") from None
+        except (ValueError, TypeError, IndexError, OverflowError, MemoryError) as exc:
+            raise CdrError(f"{plan.mt.name}: malformed: {exc}") from None
+        extra = n - pos
+        if extra and (extra > 3 or (n - 4) % 4):
+            raise CdrError(f"{plan.mt.name}: {extra} trailing bytes after the message")
+        return value
+
     # -- RIHS01 --
 
     def type_description(self, name: str) -> dict[str, Any]:
@@ -983,18 +1037,7 @@ def encode(name: str, value: Mapping[str, Any]) -> bytes:
     type, an int out of range, a float32 out of range, a fixed array of the wrong length, a
     bounded sequence or string over its bound, a string with a NUL, or an unknown field.
     """
-    plan = registry().plan(name)
-    out = bytearray(CDR_LE)
-    try:
-        if not isinstance(value, Mapping):
-            raise _fail(plan.mt.name, f"expected a mapping, got {type(value).__name__}")
-        plan.encode_into(value, out)
-    except CdrError:
-        raise
-    except (struct.error, TypeError, ValueError, OverflowError, AttributeError) as exc:
-        _check_value(plan.reg, plan.mt, value, plan.mt.name)
-        raise CdrError(f"{plan.mt.name}: {exc}") from exc
-    return bytes(out)
+    return registry().encode(name, value)
 
 
 def decode(name: str, data: bytes | bytearray | memoryview) -> dict[str, Any]:
@@ -1002,32 +1045,9 @@ def decode(name: str, data: bytes | bytearray | memoryview) -> dict[str, Any]:
 
     Up to 3 bytes after the last member are accepted as padding to a multiple of 4 (Fast-CDR
     pads so); :class:`CdrError` for a bad header, truncated bytes, other trailing bytes, a
-    string without its NUL or not UTF-8, or a count larger than the bytes left.
+    string without its NUL or not UTF-8, a count larger than the bytes left.
     """
-    plan = registry().plan(name)
-    n = len(data)
-    if n < 4:
-        raise CdrError(f"{plan.mt.name}: {n} bytes, shorter than the CDR header")
-    if data[0] != 0 or data[1] not in (0, 1):
-        raise CdrError(
-            f"{plan.mt.name}: encapsulation {bytes(data[:2]).hex()} is not plain CDR "
-            "(00 00 big-endian or 00 01 little-endian)"
-        )
-    fn = plan.decode_le if data[1] == 1 else plan.decode_be
-    try:
-        value, pos = fn(data, 4)
-    except CdrError:
-        raise
-    except struct.error as exc:
-        raise CdrError(f"{plan.mt.name}: truncated ({n} bytes): {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise CdrError(f"{plan.mt.name}: a string is not UTF-8 ({exc.reason})") from None
-    except (ValueError, TypeError, IndexError, OverflowError, MemoryError) as exc:
-        raise CdrError(f"{plan.mt.name}: malformed: {exc}") from None
-    extra = n - pos
-    if extra and (extra > 3 or (n - 4) % 4):
-        raise CdrError(f"{plan.mt.name}: {extra} trailing bytes after the message")
-    return value
+    return registry().decode(name, data)
 
 
 def type_hash(name: str) -> str:
