@@ -51,6 +51,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "CdrError",
     "Constant",
@@ -580,7 +582,7 @@ def _enc_str(value: Any, path: str, bound: int) -> bytes:
 def _enc_bool(value: Any, path: str) -> bool:
     if value is True or value is False:
         return value
-    if type(value).__name__ == "bool_" or (isinstance(value, int) and value in (0, 1)):
+    if isinstance(value, np.bool_) or (isinstance(value, int) and value in (0, 1)):
         return bool(value)
     raise _fail(path, f"expected a bool, got {type(value).__name__}")
 
@@ -994,8 +996,6 @@ def _check_scalar(reg: Registry, ft: FieldType, v: Any, path: str) -> None:
                 raise _fail(path, f"{x!r} is out of range of float32") from None
     else:
         lo, hi = _INT_RANGES[ft.base]
-        if ft.base == "byte" and isinstance(v, (bytes, bytearray)) and len(v) == 1:
-            return
         try:
             i = v.__index__()
         except (AttributeError, TypeError):

@@ -731,3 +731,15 @@ def test_a_missing_reference_skips_locally_and_fails_under_ci(
     monkeypatch.setattr(_ros2_ref, "CI", True)
     with pytest.raises(pytest.fail.Exception, match="CI=true: a missing reference fails"):
         _ros2_ref.require("no_such_pkg.sub")
+
+
+def test_numpy_scalars_and_arrays() -> None:
+    ocm = "px4_msgs/msg/OffboardControlMode"
+    v = m.decode(ocm, m.encode(ocm, {"position": np.bool_(True), "timestamp": np.uint64(5)}))
+    assert v["position"] is True and v["timestamp"] == 5
+    tsp = "px4_msgs/msg/TrajectorySetpoint"
+    data = m.encode(tsp, {"position": np.array([1, 2, 3], dtype=np.float32),
+                          "yaw": np.float32(0.5), "timestamp": np.int64(3)})
+    assert data == m.encode(tsp, {"position": [1.0, 2.0, 3.0], "yaw": 0.5, "timestamp": 3})
+    with pytest.raises(CdrError, match=r"position: expected 3 items, got 2"):
+        m.encode(tsp, {"position": np.zeros(2)})
