@@ -465,8 +465,10 @@ class Registry:
         """The value of the CDR message ``data`` (either byte order) of the type ``name``.
 
         Up to 3 bytes after the last member are accepted as padding to a multiple of 4 (Fast-CDR
-        pads so); :class:`CdrError` for a bad header, truncated bytes, other trailing bytes, a
-        string without its NUL or not UTF-8, or a count larger than the bytes left.
+        pads so), and padding bytes are never checked (Fast-CDR leaves them uninitialised:
+        rclpy's bytes carry garbage there); :class:`CdrError` for a bad header, truncated
+        bytes, other trailing bytes, a string without its NUL or not UTF-8, or a count larger
+        than the bytes left.
         """
         plan = self.plan(name)
         n = len(data)
@@ -1044,7 +1046,8 @@ def decode(name: str, data: bytes | bytearray | memoryview) -> dict[str, Any]:
     """The value of the CDR message ``data`` (either byte order) of the type ``name``.
 
     Up to 3 bytes after the last member are accepted as padding to a multiple of 4 (Fast-CDR
-    pads so); :class:`CdrError` for a bad header, truncated bytes, other trailing bytes, a
+    pads so), and padding bytes are never checked (Fast-CDR leaves them uninitialised);
+    :class:`CdrError` for a bad header, truncated bytes, other trailing bytes, a
     string without its NUL or not UTF-8, a count larger than the bytes left.
     """
     return registry().decode(name, data)

@@ -112,7 +112,8 @@ def f32(x: float) -> float:
 
 
 def same(a: Any, b: Any) -> bool:
-    """Equal, NaN equal to NaN, -0.0 distinct from 0.0 for floats, lists vs tuples alike."""
+    """Equal, NaN equal to NaN, -0.0 distinct from 0.0, bool distinct from int, lists and
+    tuples alike."""
     if isinstance(a, dict) and isinstance(b, dict):
         return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
     if isinstance(a, (list, tuple, np.ndarray)) and isinstance(b, (list, tuple, np.ndarray)):
@@ -122,8 +123,9 @@ def same(a: Any, b: Any) -> bool:
         if math.isnan(a) or math.isnan(b):
             return math.isnan(a) and math.isnan(b)
         return a == b and math.copysign(1, a) == math.copysign(1, b)
-    return bool(a == b) and type(a) is type(b) or (isinstance(a, int) and isinstance(b, int)
-                                                   and a == b)
+    if isinstance(a, bool) or isinstance(b, bool):
+        return type(a) is type(b) and a == b
+    return bool(a == b)
 
 
 def expected(reg: Registry, mt: MsgType, value: dict[str, Any]) -> dict[str, Any]:
