@@ -12,6 +12,7 @@ commands are the profile's setpoints, and its hold the profile's own safe setpoi
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Iterable
@@ -36,11 +37,23 @@ if TYPE_CHECKING:
 __all__ = ["NODE_NAME", "RosOutlet", "Ros2Side"]
 
 NODE_NAME = "covcon"  #: the console's node in the ROS graph (namespace "/")
+NOTIFY_STOP = "crazyflie_interfaces/msg/NotifySetpointsStop"
 
 
 def _join(namespace: str, topic: str) -> str:
     """``/cf1`` + ``pose`` -> ``/cf1/pose``."""
     return f"{namespace.rstrip('/')}/{topic}"
+
+
+def release(link: sim.Ros2LinkSpec) -> list[P.Out]:
+    """What ends a vehicle's setpoint stream after its final holds: a Crazyflie gets
+    ``notify_setpoints_stop``, which hands it back to its high-level commander (so the
+    ground station's land / go_to are obeyed again) instead of the low-level watchdog that
+    levels it out after 0.5 s and cuts its motors after 2 s."""
+    if link.profile != "crazyswarm2":
+        return []
+    return [P.Out("notify_setpoints_stop", NOTIFY_STOP,
+                  {"group_mask": 0, "remain_valid_millisecs": 100})]
 
 
 class _Node:
@@ -109,6 +122,8 @@ class _Pub:
 class RosOutlet(Outlet):
     """One agent's ROS 2 link: its pose subscription and its setpoint publishers."""
 
+    pose_topic: str
+
     def __init__(self, side: Ros2Side, bridge: ZenohBridge, rl: _RunLink, aid: str,
                  link: sim.Ros2LinkSpec, frame: sim.FrameSpec) -> None:
         self.key = (link, frame)
@@ -118,13 +133,15 @@ class RosOutlet(Outlet):
         self.profile = P.profile(link.profile)
         self.frame = F.MapFrame.from_spec(frame)
         self.frame_id = link.frame_id or frame.frame_id
-        self.pose_type = self.profile.pose_type_name(link.pose_kind)
-        self.pose_topic = _join(link.namespace,
-                                link.pose_topic or self.profile.pose_topic(link.pose_kind))
-        self.topics = tuple(_join(link.namespace, t) for t in self.profile.cmd_topics(link))
-        self.period = 1.0 / self.profile.rate_hz
+        topics = self.profile.topics(link)
+        rel, self.pose_type = topics.pose
+        self.pose_topic = _join(link.namespace, rel)
+        self.topics = tuple(_join(link.namespace, t) for t, _ in (*topics.cmd, *topics.fallback))
+        self.period = self.profile.period
         self._next = 0.0
         self._mode: str | None = None
+        self._anchor: P.RosPose | None = None  # where the vehicle was when its hold began
+        self._v_prev: tuple[float, float] | None = None
         self._seq = -1
         self._pubs: dict[str, _Pub] = {}
         self._token: Any = None
@@ -179,9 +196,8 @@ class RosOutlet(Outlet):
             t = att.source_timestamp * 1e-9
         else:
             t = recv
-        v = None if pose.v is None else (pose.v[0], pose.v[1])
-        bridge.admit(rl, aid, seq=seq, t=t, p=(pose.x, pose.y, pose.z), yaw=pose.yaw, v=v,
-                     session=session, recv=recv)
+        bridge.admit(rl, aid, seq=seq, t=t, p=(pose.x, pose.y, pose.z), yaw=pose.yaw,
+                     v=pose.velocity, session=session, recv=recv)
 
     # --- setpoints out -------------------------------------------------------------------
     def send(self, cmd: S.ZCmd, pose: PoseSample | None, agent: sim.AgentParams,
@@ -192,17 +208,24 @@ class RosOutlet(Outlet):
                 or now + 0.5 * self.bridge.cmd_period >= self._next):
             return 0
         self._next = max(self._next + self.period, now)
+        here = None if pose is None else P.RosPose(x=pose.p[0], y=pose.p[1], z=pose.p[2],
+                                                   yaw=pose.yaw, velocity=pose.v)
+        if cmd.mode == "track":
+            self._anchor = None
+        elif self._anchor is None or self._mode != "hold":
+            self._anchor = here  # hold where it was when the hold began, not where it drifts
         self._mode = cmd.mode
         sp = P.Setpoint(
-            mode=cmd.mode, u=tuple(cmd.u), u_kind=cmd.u_kind, v_max=cmd.v_max,
-            target=cmd.target,
-            pose=None if pose is None else P.FieldPose(
-                x=pose.p[0], y=pose.p[1], z=pose.p[2], yaw=pose.yaw, v=pose.v),
-            kv=agent.gains.kv, kw=agent.gains.kw, now=time.time(),
-            setpoint=self.link.setpoint_kind, frame_id=self.frame_id)
-        outs = self.profile.setpoints(sp, self.frame, self.link)
+            mode=cmd.mode, u=(cmd.u[0], cmd.u[1]), u_kind=cmd.u_kind, v_max=cmd.v_max,
+            target=cmd.target, pose=here, kv=agent.gains.kv, kw=agent.gains.kw,
+            now=time.time(), kind=self.link.setpoint_kind, frame_id=self.frame_id,
+            v_prev=self._v_prev, anchor=self._anchor)
+        outs = self.profile.setpoints(sp, self.frame, cmd_topic=self.link.cmd_topic)
+        if cmd.mode == "track":  # acceleration commands integrate from it without a velocity
+            vx, vy, _, _ = self.profile.world_velocity(sp)
+            self._v_prev = (vx, vy) if math.isfinite(vx) and math.isfinite(vy) else None
         if last:
-            outs = [*outs, *self.profile.release(sp, self.frame, self.link)]
+            outs = [*outs, *release(self.link)]
         for topic, type_name, msg in outs:
             full = _join(self.link.namespace, topic)
             pub = self._pubs.get(full)

@@ -582,12 +582,12 @@ class ZenohBridge:
                     rl.cmd_pubs.pop(aid).close()
         for entry in list(rl.leaving):
             aid, pub, burst = entry
-            i = params.index.get(aid)
-            if i is None:
+            j = params.index.get(aid)
+            if j is None:
                 pub.close()
                 rl.leaving.remove(entry)
                 continue
-            self._put(rl, aid, pub, cmd(i, aid, "hold"), mail.get(aid), params.agents[i],
+            self._put(rl, aid, pub, cmd(j, aid, "hold"), mail.get(aid), params.agents[j],
                       burst.left <= 1, stalled)
             if self._burst_done(burst):
                 pub.close()
@@ -614,6 +614,7 @@ class ZenohBridge:
 
     def _outlet(self, rl: _RunLink, aid: str, key: Any) -> Outlet:
         session = self._open_session()
+        out: Outlet
         if key is None:
             out = JsonOutlet(session, f"covcon/{rl.fleet}/agents/{aid}/cmd")
         else:

@@ -14,8 +14,9 @@ import pytest
 import zenoh
 
 from covcon.server.bridge import session_config
+from covcon.server.ros2 import _msgs
 
-from ._ros2_ref import RclpyReference, require
+from ._ros2_ref import RclpyReference
 from .conftest import free_port, start_server, stop_server, wait_for
 
 pytestmark = pytest.mark.slow  # real server, other sessions (not in scripts/test --quick)
@@ -37,7 +38,7 @@ def to_field_vec(vx, vy):
 
 @pytest.fixture(scope="module")
 def rclpy_ref():
-    ref = RclpyReference()
+    ref = RclpyReference.start_or_skip()
     yield ref
     ref.close()
 
@@ -167,16 +168,18 @@ def test_ros_poses_in_another_frame_outside_or_garbled_are_rejected_and_counted(
         "malformed": b"\x00\x01\x00\x00\x07",
     }
     before = http.get(base + "/api/config").json()["zenoh"]["counters"]
-    for data in bad.values():
-        pub.put(data)
 
-    def counted():
+    def counted():  # put again until counted: a put before the routes are up is lost
+        for data in bad.values():
+            pub.put(data)
         c = http.get(base + "/api/config").json()["zenoh"]["counters"]
         return all(c[f"rejected_{k}"] > before[f"rejected_{k}"] for k in bad)
 
     wait_for(counted, timeout=30.0, interval=0.1)
-    a = agent(base, rid, "tb2")
-    assert a["p"] == [1.0, 1.0] and a["link"]["rejected"] >= 3 and a["link"]["accepted"] == 0
+    # the run's state shows them on the agent's link (with its next step)
+    a = wait_for(lambda: (a := agent(base, rid, "tb2"))["link"]["rejected"] >= 3 and a,
+                 timeout=60.0, interval=0.1)
+    assert a["p"] == [1.0, 1.0] and a["link"]["accepted"] == 0
     http.post(f"{base}/api/runs/{rid}/stop")
 
 
@@ -198,8 +201,9 @@ def test_patching_a_live_agent_links_and_unlinks_it_with_a_hold_burst(server, zs
     n = len(cmds.items)
     time.sleep(0.5)
     assert len(cmds.items) == n  # silent once the burst is out
-    last = rclpy_ref.deserialize_with_msgs("crazyflie_interfaces/msg/VelocityWorld",
-                                           cmds.items[-1][2])
+    # crazyflie_interfaces has no wheel: our decoder, checked against rosbags and
+    # mcap-ros2-support in test_ros2_msgs.py
+    last = _msgs.decode("crazyflie_interfaces/msg/VelocityWorld", cmds.items[-1][2])
     assert last["vel"] == {"x": 0.0, "y": 0.0, "z": 0.0}  # ends on hold
     bad = http.patch(f"{base}/api/runs/{rid}/agents/a0", json={
         "ros2": {"namespace": "cf9", "profile": "crazyswarm2"}})

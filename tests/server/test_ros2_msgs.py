@@ -57,6 +57,7 @@ ROS_TYPES = (
 VEHICLE_TYPES = (
     "crazyflie_interfaces/msg/Position",
     "crazyflie_interfaces/msg/VelocityWorld",
+    "crazyflie_interfaces/msg/NotifySetpointsStop",
     "px4_msgs/msg/VehicleLocalPosition",
     "px4_msgs/msg/TrajectorySetpoint",
     "px4_msgs/msg/OffboardControlMode",
