@@ -482,6 +482,18 @@ class ChoiceOut(_Out):
     label: str
 
 
+class Ros2ProfileOut(_Out):
+    """A kind of ROS 2 vehicle (docs/ros2.md)."""
+
+    name: sim.Ros2Profile
+    pose_types: list[sim.Ros2PoseType] = Field(description="the pose messages it reads "
+                                                "(first: the default)")
+    setpoints: list[sim.Ros2Setpoint] = Field(description="the setpoints it sends")
+    rate_hz: float = Field(description="setpoints (hold included) per second")
+    airborne: bool
+    convention: sim.MapConvention = Field(description="its messages' axes")
+
+
 class VocabularyOut(_Out):
     """Every choice the console offers, from the registries that define them."""
 
@@ -495,6 +507,9 @@ class VocabularyOut(_Out):
                                                              "is accepted")
     max_speed: float
     statuses: list[RunStatus]
+    ros2_profiles: list[Ros2ProfileOut] = Field(default_factory=list)
+    ros2_dialects: list[sim.Ros2Dialect] = Field(default_factory=list)
+    ros2_distros: list[sim.Ros2Distro] = Field(default_factory=list)
 
 
 class ViewOut(_Out):

@@ -125,14 +125,13 @@ class RosOutlet(Outlet):
     pose_topic: str
 
     def __init__(self, side: Ros2Side, bridge: ZenohBridge, rl: _RunLink, aid: str,
-                 link: sim.Ros2LinkSpec, frame: sim.FrameSpec) -> None:
-        self.key = (link, frame)
+                 link: sim.Ros2LinkSpec) -> None:
+        self.key = link
         self.bridge, self.rl, self.aid, self.link = bridge, rl, aid, link
         self.session = bridge._open_session()
         self.node = side.node(link.domain_id) if link.dialect == "rmw_zenoh" else None
         self.profile = P.profile(link.profile)
-        self.frame = F.MapFrame.from_spec(frame)
-        self.frame_id = link.frame_id or frame.frame_id
+        self._frame: tuple[sim.FrameSpec, F.MapFrame] | None = None
         topics = self.profile.topics(link)
         rel, self.pose_type = topics.pose
         self.pose_topic = _join(link.namespace, rel)
@@ -157,6 +156,19 @@ class RosOutlet(Outlet):
         self.sub_key = sub_key
         self._sub = self.session.declare_subscriber(sub_key, self._on_pose)
 
+    @property
+    def frame(self) -> F.MapFrame:
+        """The run's map frame now (an operator may move it while the run is live)."""
+        spec = self.rl.run.frame
+        got = self._frame
+        if got is None or got[0] is not spec:
+            got = self._frame = (spec, F.MapFrame.from_spec(spec))
+        return got[1]
+
+    @property
+    def frame_id(self) -> str:
+        return self.link.frame_id or self.rl.run.frame.frame_id
+
     # --- poses in ------------------------------------------------------------------------
     def _on_pose(self, sample: zenoh.Sample) -> None:
         recv = time.time()
@@ -175,14 +187,15 @@ class RosOutlet(Outlet):
                     return
         try:
             msg = M.decode(self.pose_type, sample.payload.to_bytes())
-            pose = self.profile.read_pose(link.pose_kind, msg, self.frame)
+            frame = self.frame
+            pose = self.profile.read_pose(link.pose_kind, msg, frame)
         except P.PoseError as exc:
             bridge._reject(rl, aid, "non_finite" if "finite" in str(exc) else "malformed")
             return
         except ValueError:  # CdrError: not this message type
             bridge._reject(rl, aid, "malformed")
             return
-        if pose.frame_id is not None and pose.frame_id != self.frame_id:
+        if pose.frame_id is not None and pose.frame_id != (link.frame_id or frame.frame_id):
             bridge._reject(rl, aid, "frame_id")
             return
         if att is not None:
@@ -215,12 +228,14 @@ class RosOutlet(Outlet):
         elif self._anchor is None or self._mode != "hold":
             self._anchor = here  # hold where it was when the hold began, not where it drifts
         self._mode = cmd.mode
+        frame = self.frame
         sp = P.Setpoint(
             mode=cmd.mode, u=(cmd.u[0], cmd.u[1]), u_kind=cmd.u_kind, v_max=cmd.v_max,
             target=cmd.target, pose=here, kv=agent.gains.kv, kw=agent.gains.kw,
-            now=time.time(), kind=self.link.setpoint_kind, frame_id=self.frame_id,
+            now=time.time(), kind=self.link.setpoint_kind,
+            frame_id=self.link.frame_id or frame.frame_id,
             v_prev=self._v_prev, anchor=self._anchor)
-        outs = self.profile.setpoints(sp, self.frame, cmd_topic=self.link.cmd_topic)
+        outs = self.profile.setpoints(sp, frame, cmd_topic=self.link.cmd_topic)
         if cmd.mode == "track":  # acceleration commands integrate from it without a velocity
             vx, vy, _, _ = self.profile.world_velocity(sp)
             self._v_prev = (vx, vy) if math.isfinite(vx) and math.isfinite(vy) else None
@@ -267,13 +282,9 @@ class Ros2Side:
                 node = self._nodes[domain_id] = _Node(self.session, domain_id)
             return node
 
-    @staticmethod
-    def key(link: sim.Ros2LinkSpec, frame: sim.FrameSpec) -> tuple[Any, ...]:
-        return (link, frame)
-
-    def outlet(self, bridge: ZenohBridge, rl: _RunLink, aid: str, key: Any) -> RosOutlet:
-        link, frame = key
-        return RosOutlet(self, bridge, rl, aid, link, frame)
+    def outlet(self, bridge: ZenohBridge, rl: _RunLink, aid: str,
+               link: sim.Ros2LinkSpec) -> RosOutlet:
+        return RosOutlet(self, bridge, rl, aid, link)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         try:

@@ -609,8 +609,7 @@ class ZenohBridge:
 
     def _outlet_key(self, run: LiveRun, aid: str) -> Any:
         """What agent ``aid``'s commands should go to now (:attr:`Outlet.key`)."""
-        link = run.ros2.get(aid)
-        return None if link is None else self._ros.key(link, run.frame)
+        return run.ros2.get(aid)  # the link spec itself (frozen): a changed one, a new outlet
 
     def _outlet(self, rl: _RunLink, aid: str, key: Any) -> Outlet:
         session = self._open_session()

@@ -209,3 +209,33 @@ def test_patching_a_live_agent_links_and_unlinks_it_with_a_hold_burst(server, zs
         "ros2": {"namespace": "cf9", "profile": "crazyswarm2"}})
     assert bad.status_code == 422 and "namespace" in json.dumps(bad.json())
     http.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_moving_the_frame_live_moves_where_a_map_pose_lands(server, zs, rclpy_ref):
+    """PUT /frame takes effect on the next pose; a bad frame is a 422 that changes nothing."""
+    base, _ = server
+    sc = scenario([
+        {"id": "tb3", "model": "single", "p": [1, 1],
+         "ros2": {"namespace": "/tb3", "profile": "twist_stamped", "dialect": "ros2dds"}},
+        {"id": "a1", "model": "double", "p": [8, 2]}])
+    rid = make_run(base, "frame", sc)
+    pub = zs.declare_publisher("tb3/pose")
+
+    def lands_at(mx, my, fx, fy):
+        def ok():
+            pub.put(rclpy_ref.serialize("geometry_msgs/msg/PoseStamped",
+                                        pose_stamped(mx, my)))
+            p = agent(base, rid, "tb3")["p"]
+            return abs(p[0] - fx) < 1e-6 and abs(p[1] - fy) < 1e-6
+        wait_for(ok, timeout=30.0, interval=0.05)
+
+    lands_at(*to_map(4.0, 3.0), 4.0, 3.0)
+    bad = http.put(f"{base}/api/runs/{rid}/frame", content='{"x": NaN}',
+                   headers={"content-type": "application/json"})
+    assert bad.status_code == 422
+    bad = http.put(f"{base}/api/runs/{rid}/frame", json={"convention": "nwu"})
+    assert bad.status_code == 422 and "convention" in bad.text
+    r = http.put(f"{base}/api/runs/{rid}/frame", json={"x": 1.0, "y": 1.0})
+    assert r.status_code == 200 and r.json()["frame"]["x"] == 1.0
+    lands_at(4.0, 3.0, 3.0, 2.0)  # yaw 0: the map pose minus the new origin
+    http.post(f"{base}/api/runs/{rid}/stop")

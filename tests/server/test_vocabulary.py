@@ -27,6 +27,14 @@ def test_the_vocabulary_lists_each_registry(client):
     assert [m for m in models if models[m]["agent"]] == list(V.AGENT_MODELS)
     assert voc["speeds"][-1] == "max" and voc["max_speed"] == 1000
     assert voc["statuses"] == list(V.RUN_STATUSES)
+    profiles = {p["name"]: p for p in voc["ros2_profiles"]}
+    assert list(profiles) == list(sim.ROS2_PROFILES)
+    for name, p in profiles.items():  # the server's profiles read and send what sim allows
+        assert tuple(p["pose_types"]) == sim.ROS2_POSE_TYPES[name]
+        assert tuple(p["setpoints"]) == sim.ROS2_SETPOINTS[name]
+    assert profiles["px4"]["convention"] == "ned" and profiles["px4"]["rate_hz"] >= 2
+    assert voc["ros2_dialects"] == list(sim.ROS2_DIALECTS)
+    assert voc["ros2_distros"] == list(sim.ROS2_DISTROS)
 
 
 def test_every_offered_speed_is_accepted(client):

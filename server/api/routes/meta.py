@@ -13,6 +13,7 @@ from covcon import sim
 
 from ... import _schemas as S
 from ... import _vocab as V
+from ...ros2._profiles import PROFILES
 from .._deps import AppState, Auth, Ctx, full_access, live_run
 
 __all__ = ["router", "version"]
@@ -43,7 +44,8 @@ def _model_out(name: sim.ModelName) -> dict[str, Any]:
 @router.get("/vocabulary", response_model=S.VocabularyOut, operation_id="vocabulary")
 async def vocabulary() -> dict[str, Any]:
     """The partition kinds with their traits, the coverage laws, controllers, limited-range
-    readings, vehicle models, offered speeds and run statuses, from the registries that
+    readings, vehicle models, offered speeds, run statuses and the ROS 2 profiles, dialects
+    and distributions, from the registries that
     define them (the console fills its choices from here)."""
     return {
         "partition_kinds": [
@@ -57,6 +59,12 @@ async def vocabulary() -> dict[str, Any]:
         "speeds": list(V.SPEED_CHOICES),
         "max_speed": V.MAX_SPEED,
         "statuses": list(V.RUN_STATUSES),
+        "ros2_profiles": [
+            {"name": p.name, "pose_types": list(p.pose_types), "setpoints": list(p.setpoint_kinds),
+             "rate_hz": p.rate_hz, "airborne": p.airborne, "convention": p.convention}
+            for p in PROFILES.values()],
+        "ros2_dialects": list(sim.ROS2_DIALECTS),
+        "ros2_distros": list(sim.ROS2_DISTROS),
     }
 
 
