@@ -10,10 +10,10 @@ const release = (c) => { delete c.dataset.moved; busy.delete(c); if (last) showA
 window.addEventListener("pointerup", () => { for (const c of [...busy]) if (!c.dataset.moved && !c.dataset.sending) release(c); });
 window.addEventListener("pointercancel", () => { for (const c of [...busy]) if (!c.dataset.sending) release(c); });
 
-// "ROS 2 rmw_zenoh /cf1 (crazyswarm2)", "CovCon Zenoh" or "simulated"
+// [what, where]: ["ROS 2 rmw_zenoh", "/cf1 crazyswarm2"], ["CovCon Zenoh", ""], ["simulated", ""]
 export function linkLabel(ln) {
-  if (ln.kind === "ros2") return `ROS 2 ${ln.dialect} ${ln.namespace} (${ln.profile})`;
-  return ln.kind === "zenoh" ? "CovCon Zenoh" : "simulated";
+  if (ln.kind === "ros2") return [`ROS 2 ${ln.dialect}`, `${ln.namespace} ${ln.profile}`];
+  return [ln.kind === "zenoh" ? "CovCon Zenoh" : "simulated", ""];
 }
 
 // `edit(agentId, what, control)`: what is "health", "faulty", "hold" or "resume"; a promise
@@ -37,14 +37,16 @@ export function showAgents(table, agents, edit) {
       health.addEventListener("change", () => send(health, "health"));
       faulty.addEventListener("change", () => send(faulty, "faulty"));
       button.addEventListener("click", () => send(button, button.dataset.f));
-      return el("tr", {}, el("td"), el("td"), el("td"), el("td", {}, health, el("span")),
+      return el("tr", {}, el("td"), el("td"), el("td", {}, el("span"), el("small", { className: "sub" })),
+        el("td", {}, health, el("span")),
         el("td", {}, faulty, el("span")), el("td"), el("td"), el("td"), el("td", {}, button));
     },
     (tr, a) => {
       const [id, model, link, health, delay, mode, seen, counts, act] = tr.cells;
       setText(id, a.id); setText(model, a.model);
       const ln = a.link || { kind: a.source === "external" ? "zenoh" : "simulated" };
-      setText(link, linkLabel(ln));
+      const [head, sub] = linkLabel(ln);
+      setText(link.firstChild, head); setText(link.lastChild, sub);
       link.title = ln.pose_topic ? `pose ← ${ln.pose_topic}\ncommands → ${(ln.cmd_topics || []).join(", ")}` : "";
       const slider = health.firstChild, box = delay.firstChild, button = act.firstChild;
       if (!busy.has(slider) && Number(slider.value) !== a.health) slider.value = a.health;
@@ -52,8 +54,8 @@ export function showAgents(table, agents, edit) {
       if (!busy.has(box) && box.checked !== a.faulty) box.checked = a.faulty;
       setText(delay.lastChild, ` ${a.delay.toFixed(2)}`);
       setText(mode, a.mode);
-      setText(seen, ln.age == null ? "—" : `${ln.age.toFixed(2)} s`);
-      setText(counts, ln.kind === "simulated" ? "—" : `${ln.accepted || 0} / ${ln.sent || 0} / ${ln.rejected || 0}`);
+      setText(seen, ln.age == null ? "—" : `${ln.age.toFixed(2)}s`);
+      setText(counts, ln.kind === "simulated" ? "—" : `${ln.accepted || 0}/${ln.sent || 0}/${ln.rejected || 0}`);
       counts.classList.toggle("warn", (ln.rejected || 0) > 0);
       const next = a.mode === "hold" ? "resume" : "hold";
       if (!busy.has(button) && button.dataset.f !== next) { button.dataset.f = next; setText(button, next); }
