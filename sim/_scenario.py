@@ -192,6 +192,12 @@ class Ros2LinkSpec(_Spec):
         return self
 
     @property
+    def vehicle(self) -> tuple[str, int | None, str, str]:
+        """Which vehicle this is on the wire: two links with the same one would fight."""
+        return (self.dialect, self.domain_id if self.dialect == "rmw_zenoh" else None,
+                self.bridge_namespace or "/", self.namespace)
+
+    @property
     def pose_kind(self) -> Ros2PoseType:
         return self.pose_type or ROS2_POSE_TYPES[self.profile][0]
 
@@ -466,6 +472,16 @@ class Scenario(_Spec):
     def _consistent(self) -> Scenario:
         n = len(self.agents)
         ids = self.agent_ids()
+        vehicles: dict[tuple[Any, ...], str] = {}
+        for aid, a in zip(ids, self.agents, strict=True):
+            if a.ros2 is None:
+                continue
+            r = a.ros2
+            where = r.vehicle
+            if where in vehicles:  # one vehicle, two agents: commands would fight
+                raise ValueError(f"agents {vehicles[where]!r} and {aid!r} link to the same "
+                                 f"ROS 2 vehicle ({r.dialect} {r.namespace})")
+            vehicles[where] = aid
         for k, link in enumerate(self.links):
             for end in (link.source, link.target):
                 if isinstance(end, int) and not 0 <= end < n:

@@ -128,6 +128,7 @@ class RosOutlet(Outlet):
                  link: sim.Ros2LinkSpec) -> None:
         self.key = link
         self.bridge, self.rl, self.aid, self.link = bridge, rl, aid, link
+        self.side = side
         self.session = bridge._open_session()
         self.node = side.node(link.domain_id) if link.dialect == "rmw_zenoh" else None
         self.profile = P.profile(link.profile)
@@ -144,16 +145,19 @@ class RosOutlet(Outlet):
         self._seq = -1
         self._pubs: dict[str, _Pub] = {}
         self._token: Any = None
+        ep = None
         if self.node is not None:  # rmw_zenoh: our subscription in the graph, any type hash
             self._hash = RZ.type_hash(link.distro, M.type_hash(self.pose_type))
             ep = self.node.endpoint(RZ.EntityKind.SUBSCRIPTION, self.pose_topic,
                                     self.pose_type, link.distro)
             sub_key = RZ.subscription_key(link.domain_id, self.pose_topic,
                                           RZ.dds_type_name(self.pose_type))
-            self._token = self.session.liveliness().declare_token(ep.token)
         else:
             sub_key = RD.data_key(self.pose_topic, link.bridge_namespace)
         self.sub_key = sub_key
+        side.claim(link.vehicle, (rl.run.id, aid))  # ValueError: another agent commands it
+        if ep is not None:
+            self._token = self.session.liveliness().declare_token(ep.token)
         self._sub = self.session.declare_subscriber(sub_key, self._on_pose)
 
     @property
@@ -250,6 +254,7 @@ class RosOutlet(Outlet):
         return len(outs)
 
     def close(self) -> None:
+        self.side.release(self.link.vehicle)
         self._sub.undeclare()
         if self._token is not None:
             self._token.undeclare()
@@ -268,6 +273,28 @@ class Ros2Side:
         self._lock = threading.Lock()
         #: live entity tokens of other processes: (domain, topic) -> token keys
         self._graph: dict[tuple[int, str], set[str]] = {}
+        #: vehicle (Ros2LinkSpec.vehicle) -> [(run id, agent id) commanding it, outlets]
+        self._claims: dict[tuple[Any, ...], list[Any]] = {}
+
+    def claim(self, vehicle: tuple[Any, ...], owner: tuple[str, str]) -> None:
+        """One agent commands a vehicle (its outlets may overlap while one takes over)."""
+        with self._lock:
+            got = self._claims.get(vehicle)
+            if got is not None and got[0] != owner:
+                raise ValueError(f"{vehicle[0]} {vehicle[3]} is commanded by run "
+                                 f"{got[0][0]} agent {got[0][1]}")
+            if got is None:
+                self._claims[vehicle] = [owner, 1]
+            else:
+                got[1] += 1
+
+    def release(self, vehicle: tuple[Any, ...]) -> None:
+        with self._lock:
+            got = self._claims.get(vehicle)
+            if got is not None:
+                got[1] -= 1
+                if got[1] <= 0:
+                    del self._claims[vehicle]
 
     def start(self, session: zenoh.Session) -> list[Any]:
         self.session = session

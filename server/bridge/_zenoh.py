@@ -572,7 +572,12 @@ class ZenohBridge:
                 rl.leaving.append((aid, rl.cmd_pubs.pop(aid), _Burst()))
                 pub = None
             if pub is None:
-                pub = rl.cmd_pubs[aid] = self._outlet(rl, aid, want)
+                try:
+                    pub = rl.cmd_pubs[aid] = self._outlet(rl, aid, want)
+                except ValueError as exc:  # (another live run commands that vehicle)
+                    self._count("errors")
+                    self._last_error = f"run {run.id} agent {aid}: {exc}"
+                    continue
             last = burst is not None and burst.left <= 1
             c = cmd(i, aid, params.agents[i].mode if track and burst is None else "hold")
             self._put(rl, aid, pub, c, mail.get(aid), params.agents[i], last, stalled)

@@ -631,7 +631,12 @@ class LiveRun:
             raise FieldError(["body"], str(exc)) from None
         ros2 = dict(self.ros2)
         if patch.get("ros2") is not None:
-            ros2[agent_id] = sim.Ros2LinkSpec.model_validate(patch["ros2"])
+            link = ros2[agent_id] = sim.Ros2LinkSpec.model_validate(patch["ros2"])
+            other = next((k for k, v in ros2.items() if k != agent_id
+                          and v.vehicle == link.vehicle), None)
+            if other is not None:
+                raise FieldError(["body", "ros2", "namespace"], f"agent {other!r} already "
+                                 f"links to this vehicle ({link.dialect} {link.namespace})")
             if not a.external:
                 params = params.with_agent(agent_id, external=True)
         if patch.get("clear_ros2") or changes.get("external") is False:

@@ -239,3 +239,25 @@ def test_moving_the_frame_live_moves_where_a_map_pose_lands(server, zs, rclpy_re
     assert r.status_code == 200 and r.json()["frame"]["x"] == 1.0
     lands_at(4.0, 3.0, 3.0, 2.0)  # yaw 0: the map pose minus the new origin
     http.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_one_vehicle_is_commanded_by_one_agent_only(server, zs):
+    """Within a run a second link to the same vehicle is a 422; a second live run's agent
+    on it gets no outlet (GET /api/config says why) until the first run lets go."""
+    base, _ = server
+    link = {"namespace": "/cf7", "profile": "crazyswarm2", "dialect": "ros2dds"}
+    sc = scenario([{"id": "c1", "model": "single", "p": [1, 1], "ros2": link},
+                   {"id": "c2", "model": "single", "p": [8, 8]}])
+    first = make_run(base, "own1", sc)
+    r = http.patch(f"{base}/api/runs/{first}/agents/c2", json={"ros2": link})
+    assert r.status_code == 422 and "c1" in r.text
+    wait_for(lambda: any(x["agent"] == "c1" and x["run_id"] == first
+                         for x in ros_links(base)), timeout=30.0)
+    second = make_run(base, "own2", sc)
+    err = wait_for(lambda: (e := http.get(base + "/api/config").json()["zenoh"]["last_error"])
+                   and second in e and e, timeout=30.0)
+    assert "commanded by run " + first in err
+    assert not any(x["run_id"] == second for x in ros_links(base))
+    http.post(f"{base}/api/runs/{first}/stop")  # its hold burst, then the vehicle is free
+    wait_for(lambda: any(x["run_id"] == second for x in ros_links(base)), timeout=30.0)
+    http.post(f"{base}/api/runs/{second}/stop")
