@@ -24,6 +24,8 @@ from fastapi.testclient import TestClient
 from covcon.server.api import create_app
 from covcon.server.bridge import endpoint_is_local, require_secure, session_config
 from covcon.server.cli import main
+from covcon.server.ros2 import _msgs
+from covcon.server.ros2 import _rmw_zenoh as _rz
 from covcon.server.vehicle import VirtualAgent
 
 from .conftest import ROOT, SMALL, free_port, settings, wait_for
@@ -183,7 +185,7 @@ def test_the_bridge_itself_refuses_and_never_listens(tmp_path):
 @pytest.fixture(scope="module")
 def pki(tmp_path_factory):
     d = tmp_path_factory.mktemp("pki")
-    make_pki(d, [CONSOLE, "ugv1", "ugv2"])
+    make_pki(d, [CONSOLE, "ugv1", "ugv2", "tb1", "cf1"])
     (d / "console.pem").write_bytes((d / f"{CONSOLE}.pem").read_bytes())
     (d / "console.key").write_bytes((d / f"{CONSOLE}.key").read_bytes())
     rogue = d / "rogue"
@@ -208,6 +210,12 @@ def lab_scenario() -> dict:
         a["id"] = aid
         if aid.startswith("ugv"):
             a["source"] = "external"
+    # the lab file's two ROS 2 vehicles: tb1 on rmw_zenoh, cf1 through zenoh-bridge-ros2dds
+    sc["agents"] += [
+        {"id": "tb1", "model": "unicycle", "p": [2.0, 8.0],
+         "ros2": {"namespace": "/tb1", "profile": "twist"}},
+        {"id": "cf1", "model": "single", "p": [8.0, 8.0],
+         "ros2": {"namespace": "/cf1", "profile": "crazyswarm2", "dialect": "ros2dds"}}]
     return sc
 
 
@@ -247,10 +255,10 @@ def forged_cmd() -> str:
 
 
 class Collector:
-    def __init__(self, session, key):
-        self.items: list[dict] = []
-        self.sub = session.declare_subscriber(
-            key, lambda s: self.items.append(json.loads(s.payload.to_bytes())))
+    def __init__(self, session, key, raw=False):
+        self.items: list = []
+        self.sub = session.declare_subscriber(key, lambda s: self.items.append(
+            s.payload.to_bytes() if raw else json.loads(s.payload.to_bytes())))
 
 
 def open_session(path: Path) -> zenoh.Session:
@@ -331,6 +339,62 @@ def test_a_vehicle_speaks_only_for_itself(lab, pki):
         own_token.undeclare()
     finally:
         for s in (a, a_ears, b):
+            s.close()
+
+
+def _odometry(x: float, y: float) -> bytes:
+    t = time.time()
+    return _msgs.encode("nav_msgs/msg/Odometry", {
+        "header": {"stamp": {"sec": int(t), "nanosec": int(t % 1 * 1e9)}, "frame_id": "map"},
+        "pose": {"pose": {"position": {"x": x, "y": y}, "orientation": {"w": 1.0}}}})
+
+
+def _pose_stamped(x: float, y: float) -> bytes:
+    t = time.time()
+    return _msgs.encode("geometry_msgs/msg/PoseStamped", {
+        "header": {"stamp": {"sec": int(t), "nanosec": int(t % 1 * 1e9)}, "frame_id": "map"},
+        "pose": {"position": {"x": x, "y": y}, "orientation": {"w": 1.0}}})
+
+
+def test_a_ros_vehicle_puts_only_its_own_pose_and_reads_only_its_own_commands(lab, pki):
+    """The lab file's ROS 2 rules: tb1 (rmw_zenoh) moves itself and sees the console's node
+    in the graph, but its forged pose for cf1 never arrives and cf1's commands never reach
+    it; cf1 (ros2dds keys) moves itself and gets its commands."""
+    client, endpoint, rid = lab
+    tb1 = open_session(vehicle_config(pki, endpoint, "tb1"))
+    cf1 = open_session(vehicle_config(pki, endpoint, "cf1"))
+    try:
+        odom_key = _rz.data_key(0, "/tb1/odom", _rz.dds_type_name("nav_msgs/msg/Odometry"),
+                                _msgs.type_hash("nav_msgs/msg/Odometry"))
+        graph: list[str] = []
+        sub = tb1.liveliness().declare_subscriber(
+            "@ros2_lv/0/**", lambda s: graph.append(str(s.key_expr)), history=True)
+        own_cmds = Collector(cf1, "cf1/cmd_velocity_world", raw=True)
+        eavesdrop = Collector(tb1, "cf1/cmd_velocity_world", raw=True)
+        tb1_cmds = Collector(tb1, "0/tb1/cmd_vel/**", raw=True)
+        t_end = time.time() + 30.0
+
+        def moved() -> bool:
+            tb1.put(odom_key, _odometry(3.0, 7.0))
+            tb1.put("cf1/pose", _pose_stamped(9.5, 9.5))  # forged: denied
+            cf1.put("cf1/pose", _pose_stamped(7.0, 7.5))
+            time.sleep(0.02)
+            return (agent_state(client, rid, "tb1")["p"] == [3.0, 7.0]
+                    and agent_state(client, rid, "cf1")["p"] == [7.0, 7.5]
+                    and len(own_cmds.items) >= 10 and len(tb1_cmds.items) >= 10
+                    and any("%covcon" in k or "/covcon/" in k for k in graph))
+
+        while not moved():
+            assert time.time() < t_end, "the ROS vehicles' own traffic did not get through"
+        for _ in range(25):  # more forgeries, then look again
+            tb1.put("cf1/pose", _pose_stamped(9.5, 9.5))
+            time.sleep(0.02)
+        time.sleep(0.2)
+        assert agent_state(client, rid, "cf1")["p"] == [7.0, 7.5]
+        assert eavesdrop.items == []
+        sub.undeclare()
+    finally:
+        for s in (tb1, cf1):
             s.close()
 
 
