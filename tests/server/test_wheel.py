@@ -51,7 +51,8 @@ def installed(tmp_path_factory) -> Path:
     names = zipfile.ZipFile(wheel).namelist()
     assert {"covcon/web_assets/index.html", "covcon/web_assets/console.js",
             "covcon/web_assets/console.css", "covcon/sim/presets/ch3-s1.yaml",
-            "covcon/sim/py.typed"} <= set(names), names
+            "covcon/sim/py.typed", "covcon/server/ros2/msg/VERSIONS.md",
+            "covcon/server/ros2/msg/px4_msgs/VehicleLocalPosition.msg"} <= set(names), names
     top = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert top == {"covcon"}, top  # one import namespace, no bench / tests / scripts
 
@@ -73,6 +74,10 @@ def installed(tmp_path_factory) -> Path:
     assert sorted(p.name for p in Path(purelib).iterdir()
                   if not p.name.endswith((".dist-info", ".pth")) and p.name != "__pycache__"
                   ) == ["covcon"]
+    # the ROS 2 message definitions are read from the installed package
+    hashed = _ok([str(py), "-c", "from covcon.server.ros2 import _msgs as m; "
+                  "print(len(m.known_types()), m.type_hash('geometry_msgs/msg/Twist'))"], cwd=tmp)
+    assert hashed.split()[1].startswith("RIHS01_9c45bf16") and int(hashed.split()[0]) > 15
     generic = _ok([str(py), "-c", "import importlib.util as u; print([n for n in "
                    "('sim', 'server', 'bench', 'web_assets') if u.find_spec(n)])"], cwd=tmp)
     assert generic.strip() == "[]", generic
