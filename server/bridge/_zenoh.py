@@ -600,7 +600,12 @@ class ZenohBridge:
 
     def _put(self, rl: _RunLink, aid: str, pub: Outlet, cmd: S.ZCmd, pose: _Link | None,
              agent: sim.AgentParams, last: bool, stalled: bool) -> None:
-        n = pub.send(cmd, pose, agent, rl.run, last)
+        try:
+            n = pub.send(cmd, pose, agent, rl.run, last)
+        except Exception as exc:  # one agent's outlet must not stop the others' commands
+            self._count("errors")
+            self._last_error = f"run {rl.run.id} agent {aid}: {type(exc).__name__}: {exc}"
+            return
         if n:
             self._count("cmds", n)
             rl.run.link_of(aid).sent += n
