@@ -384,6 +384,17 @@ class SimState:
         return out
 
     @property
+    def altitude_setpoints(self) -> np.ndarray:
+        """``(N,)`` altitude set-points, m: the UAVs' altitude hold's, the current altitude
+        of every other agent."""
+        out = self.altitudes
+        for g in self.groups:
+            z_ref = getattr(g.state, "z_ref", None)
+            if z_ref is not None:
+                out[g.index] = z_ref
+        return out
+
+    @property
     def positions(self) -> np.ndarray:
         """Planar positions ``(N, 2)``, m."""
         return self._column("position")

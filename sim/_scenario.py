@@ -174,8 +174,9 @@ class Ros2LinkSpec(_Spec):
     cmd_topic: RosTopic | None = Field(None, description="default: the profile's")
     frame_id: FrameId | None = Field(None, description="frame_id a pose must carry "
                                      "(default: the scenario frame's)")
-    stamp: StampSource = Field("header", description="a pose's time: its header stamp "
-                               "(robot clock, synchronised) or its arrival")
+    stamp: StampSource = Field("header", description="a pose's time: its header stamp (the "
+                               "robot's clock, synchronised; without one the rmw_zenoh "
+                               "publisher's clock, else arrival) or its arrival (receipt)")
 
     @model_validator(mode="after")
     def _fits_profile(self) -> Ros2LinkSpec:

@@ -207,12 +207,12 @@ class RosOutlet(Outlet):
         else:  # ros2dds carries no sequence number: arrival order is the order
             self._seq += 1
             seq, session = self._seq, None
-        if link.stamp == "header" and pose.stamp is not None:
-            t = pose.stamp
-        elif att is not None:
-            t = att.source_timestamp * 1e-9
-        else:
+        if link.stamp == "receipt":
             t = recv
+        elif pose.stamp is not None:
+            t = pose.stamp
+        else:  # no header stamp (PX4): the publisher's clock if rmw_zenoh says it
+            t = recv if att is None else att.source_timestamp * 1e-9
         bridge.admit(rl, aid, seq=seq, t=t, p=(pose.x, pose.y, pose.z), yaw=pose.yaw,
                      v=pose.velocity, session=session, recv=recv)
 

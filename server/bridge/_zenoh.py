@@ -551,12 +551,19 @@ class ZenohBridge:
         z = out.agents
         with rl.lock:
             mail = dict(rl.mail)
+        # a ROS vehicle is sent its altitude set-point; the JSON cmd's target z stays the
+        # agent's altitude (docs/zenoh.md)
+        zref = run.state.altitude_setpoints if run.ros2 else None
+        if zref is not None and len(zref) != len(params.agents):
+            zref = None  # (the worker is between a state and its params)
 
         def cmd(i: int, aid: str, mode: str) -> S.ZCmd:
             a = params.agents[i]
             seq = rl.cmd_seq.get(aid, -1) + 1
             rl.cmd_seq[aid] = seq
             alt = z[i].z if i < len(z) and z[i].id == aid else 0.0
+            if zref is not None and aid in run.ros2:
+                alt = float(zref[i])
             c = obs.centroid[i]
             return S.ZCmd(seq=seq, t=time.time(), step=out.step, run_t=out.t, epoch=epoch,
                           mode=mode, target=(float(c[0]), float(c[1]), alt),
@@ -628,6 +635,8 @@ class ZenohBridge:
             out = JsonOutlet(session, f"covcon/{rl.fleet}/agents/{aid}/cmd")
         else:
             out = self._ros.outlet(self, rl, aid, key)
+        with rl.lock:  # a new link counts its poses anew: the next one is taken whatever seq
+            rl.fresh.add(aid)
         stats = rl.run.link_of(aid)
         stats.pose_topic = out.pose_topic or f"covcon/{rl.fleet}/agents/{aid}/pose"
         stats.cmd_topics = out.topics

@@ -261,3 +261,42 @@ def test_one_vehicle_is_commanded_by_one_agent_only(server, zs):
     http.post(f"{base}/api/runs/{first}/stop")  # its hold burst, then the vehicle is free
     wait_for(lambda: any(x["run_id"] == second for x in ros_links(base)), timeout=30.0)
     http.post(f"{base}/api/runs/{second}/stop")
+
+
+def test_a_uav_climbs_to_its_altitude_set_point_and_a_changed_link_takes_poses_at_once(
+        server, zs):
+    """A Crazyflie's setpoint climbs toward the scenario's altitude (not its own height);
+    changing its link (velocity -> position setpoints) keeps its poses coming (the new link
+    counts from scratch), and the position setpoint is the centroid at that altitude."""
+    base, _ = server
+    link = {"namespace": "/cf5", "profile": "crazyswarm2", "dialect": "ros2dds"}
+    sc = scenario([{"id": "cf5", "model": "quadrotor", "p": [2, 2], "z": 2.0, "v_max": 0.5,
+                    "ros2": link},
+                   {"id": "a1", "model": "double", "p": [8, 8]}])
+    sc["frame"] = {}
+    rid = make_run(base, "uav", sc)
+    vel = Samples(zs, "cf5/cmd_velocity_world")
+    pos = Samples(zs, "cf5/cmd_position")
+    pub = zs.declare_publisher("cf5/pose")
+
+    def fed(x, y):
+        def ok():
+            pub.put(_msgs.encode("geometry_msgs/msg/PoseStamped", pose_stamped(x, y, z=1.0)))
+            p = agent(base, rid, "cf5")["p"]
+            return abs(p[0] - x) < 1e-6 and abs(p[1] - y) < 1e-6
+        wait_for(ok, timeout=30.0, interval=0.05)
+
+    fed(2.5, 2.5)
+    wait_for(lambda: len(vel.items) > 3, timeout=30.0)
+    v = _msgs.decode("crazyflie_interfaces/msg/VelocityWorld", vel.items[-1][2])["vel"]
+    assert 0 < v["z"] <= 0.5 + 1e-6  # up toward 2 m from 1 m, saturated
+    r = http.patch(f"{base}/api/runs/{rid}/agents/cf5",
+                   json={"ros2": {**link, "setpoint": "position"}})
+    assert r.status_code == 200, r.text
+    fed(3.0, 2.5)  # the new link takes the next pose (its own count starts again)
+    wait_for(lambda: len(pos.items) > 3, timeout=30.0)
+    m = _msgs.decode("crazyflie_interfaces/msg/Position", pos.items[-1][2])
+    a = agent(base, rid, "cf5")
+    assert abs(m["z"] - 2.0) < 1e-5
+    assert abs(m["x"] - a["centroid"][0]) < 0.5 and abs(m["y"] - a["centroid"][1]) < 0.5
+    http.post(f"{base}/api/runs/{rid}/stop")
