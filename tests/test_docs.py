@@ -6,6 +6,9 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "docs" / "model.md"
 CITE = re.compile(r"docs/model\.md(?:\s+(?:section\s+)?(A\d+|\d+)\b)?")
@@ -43,3 +46,26 @@ def test_readme_is_a_short_front_door():
     for page in ("model", "security", "sweeps", "deploy", "benchmarks"):
         assert f"docs/{page}.md" in "\n".join(lines), page
         assert (ROOT / "docs" / f"{page}.md").is_file(), page
+
+
+EXAMPLES = sorted((ROOT / "docs" / "examples").glob("*.yaml"))
+
+
+def test_there_are_example_scenarios():
+    assert "ros2-lab.yaml" in {p.name for p in EXAMPLES}
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
+def test_every_example_scenario_loads_and_runs_headless(path):
+    """docs/examples/*.yaml load as they are; an agent with a ROS 2 link is external, and
+    headless (no bridge, no poses) it holds still while the simulated agents cover."""
+    from covcon import sim
+
+    sc = sim.load_scenario(path)
+    linked = [i for i, a in enumerate(sc.agents) if a.ros2 is not None]
+    for i in linked:
+        assert sc.agents[i].source == "external", sc.agents[i].id
+    r = sim.simulate(sc, t_final=min(1.0, sc.t_final))
+    assert np.isfinite(r.positions).all()
+    for i in linked:
+        assert np.array_equal(r.positions[-1][i], r.positions[0][i]), sc.agents[i].id
