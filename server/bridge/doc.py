@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from .. import _schemas as S
+from ._zenoh import REJECT_REASONS
 
 __all__ = ["render"]
 
@@ -90,11 +91,22 @@ Rules the console applies:
 - A restarted vehicle (seq from 0 again) is accepted when its pose carries a new `session`
   or after a new liveliness token for its id; an old `seq` within one session is rejected.
 
+ROS 2 vehicles (`docs/ros2.md`): an agent with a `ros2` link takes its pose from its ROS
+topic and gets its profile's setpoints instead of `cmd`, on rmw_zenoh's keys
+(`<domain>/<topic>/<DDS type>/<type hash>`) or zenoh-bridge-ros2dds's (the topic without its
+leading slash). Its poses go through the same rules as above; a pose on its
+`covcon/<fleet>/agents/<id>/pose` key is rejected (`wrong_link`), and a ROS pose also for a
+`frame_id` other than the link's (`frame_id`) or a type hash other than the console's
+(`type_hash`). Its hold is the profile's own safe setpoint at the profile's rate, and a
+change of its link (or of the run's frame) gives the old one the hold burst. The rejection
+counters are `rejected_` + one of REASONS.
+
 """
 
 
 def render() -> str:
-    parts = [HEAD, "## Schemas\n"]
+    reasons = ", ".join(f"`{r}`" for r in REJECT_REASONS)
+    parts = [HEAD.replace("REASONS", reasons), "## Schemas\n"]
     for key, model in S.ZENOH_MODELS.items():
         schema = model.model_json_schema()
         parts.append(f"### `{key}`: {model.__name__}\n\n{(model.__doc__ or '').strip()}\n\n"
