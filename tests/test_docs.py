@@ -43,7 +43,7 @@ def test_readme_is_a_short_front_door():
         in first
     assert "./scripts/test" in first
     assert "SPEC" not in "\n".join(lines)
-    for page in ("model", "security", "sweeps", "deploy", "benchmarks"):
+    for page in ("model", "security", "sweeps", "deploy", "benchmarks", "ros2"):
         assert f"docs/{page}.md" in "\n".join(lines), page
         assert (ROOT / "docs" / f"{page}.md").is_file(), page
 
@@ -69,3 +69,15 @@ def test_every_example_scenario_loads_and_runs_headless(path):
     assert np.isfinite(r.positions).all()
     for i in linked:
         assert np.array_equal(r.positions[-1][i], r.positions[0][i]), sc.agents[i].id
+
+
+def test_every_cited_section_of_the_ros2_page_exists():
+    """Code cites docs/ros2.md sections by title (docs/ros2.md, "Frames")."""
+    cite = re.compile(r'docs/ros2\.md, "([^"]+)"')
+    cited = set()
+    for top in ("sim", "server"):
+        for path in (ROOT / top).rglob("*.py"):
+            cited |= set(cite.findall(path.read_text()))
+    assert "Frames" in cited  # the scan finds citations at all
+    titles = set(re.findall(r"^#+ (.+)$", (ROOT / "docs" / "ros2.md").read_text(), re.M))
+    assert cited <= titles, sorted(cited - titles)
