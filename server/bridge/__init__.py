@@ -1,6 +1,6 @@
 """Vehicles on the wire: the Zenoh bridge of the live runs (``ZenohBridge``), its session
 configuration, the generated key-space document (``covcon.server.bridge.doc``) and the
-experimental ROS 2 pose bridge (``server.bridge.ros2``, needs the ``ros2`` extra)."""
+ROS 2 side (``_ros2``: agents whose vehicles speak ROS 2 topics, docs/ros2.md)."""
 
 from ._zenoh import (
     HOLD_BURST,

@@ -307,7 +307,8 @@ class ZenohBridge:
             fleets[fleet] = {"run_id": rl.run.id, "alive": alive, "agents": {
                 aid: {"age": max(0.0, now - ln.t), "seq": ln.seq, "skew": ln.skew}
                 for aid, ln in mail.items()}}
-        return {"enabled": True, "mode": "peer", "listen": self.endpoints(),
+        mode = json.loads(str(self.config)).get("mode") or "peer"
+        return {"enabled": True, "mode": mode, "listen": self.endpoints(),
                 "zid": str(self.session.zid()) if self.session else None,
                 "hold_timeout": self.hold_timeout, "lease_ms": LEASE_MS,
                 "cmd_rate": 1.0 / self.cmd_period, "counters": counters,
