@@ -385,7 +385,8 @@ async def _pyzeros_robot(server, pz):
             dt = min(now - t_prev, 0.2)  # a stalled test process does not jump the robot
             X, Y, z = X + v.x * dt, Y + v.y * dt, max(0.0, z + v.z * dt)
             t_prev = now
-            robot.pub.publish(pz_pose(msgs.PoseStamped, X, Y, z))
+            last_stamp = time.time()
+            robot.pub.publish(pz_pose(msgs.PoseStamped, X, Y, z, t=last_stamp))
             k += 1
             if k % 5 == 0:
                 a = agent(base, rid, "r1")
@@ -400,12 +401,11 @@ async def _pyzeros_robot(server, pz):
         assert math.hypot(a["p"][0] - fx, a["p"][1] - fy) < 0.5  # the state follows
 
         # -- silent: held within the hold timeout, zero velocity streamed ------------
-        last_put = time.time()
         held = wait_for(lambda: event(base, rid, "r1", "hold"), timeout=HOLD + 30)
         lost = event(base, rid, "r1", "link_lost")
         assert lost is not None and lost["body"]["hold_timeout"] == HOLD, lost
         assert lost["body"]["age"] >= HOLD, lost  # not before the timeout ran out
-        assert held["wall"] - last_put >= HOLD - 0.05
+        assert held["wall"] - last_stamp >= HOLD - 1e-3  # measured from the newest pose
         assert agent(base, rid, "r1")["mode"] == "hold"
         t_seen = time.time() + 0.3  # cmds still in flight when we saw the hold: not counted
         wait_for(lambda: len(robot.since(t_seen)) >= 10, timeout=30)
@@ -435,6 +435,10 @@ async def _pyzeros_robot(server, pz):
         wait_for(back, timeout=30.0, interval=0.05)
         a = agent(base, rid, "r1")
         assert a["mode"] == "hold"  # only an operator resumes it
+        t_back = time.time()
+        wait_for(lambda: len(robot.since(t_back)) >= 5, timeout=30)
+        for _, c, _ in robot.since(t_back):  # the new node is held too
+            assert (c.twist.linear.x, c.twist.linear.y, c.twist.linear.z) == (0.0, 0.0, 0.0)
         assert a["link"]["rejected"] == rejected  # a new sender: its seq 0 is no replay
         r = http.post(f"{base}/api/runs/{rid}/agents/r1/resume")
         assert r.status_code == 200, r.text
@@ -528,8 +532,9 @@ async def _mixed_team(server, zs, pz, rclpy_ref):
         def all_seen():
             put_all()
             st = {a["id"]: a for a in state(base, rid)["agents"]}
-            return (at(st["ugv"], starts["ugv"]) and at(st["cf"], starts["cf"])
-                    and at(st["js"], starts["js"]) and ugv.last() is not None
+            return (all(at(st[a], starts[a]) and st[a]["last_seen"] is not None
+                        and st[a]["link"]["accepted"] > 0 for a in ("ugv", "cf", "js"))
+                    and ugv.last() is not None
                     and cf_cmds.last() and js_cmds.last() and st)
 
         st = wait_for(all_seen, timeout=30.0, interval=0.05)
