@@ -394,6 +394,7 @@ async def _pyzeros_robot(server, pz):
                     break
             await asyncio.sleep(0.05)
         assert not bad, bad[:3]
+        assert event(base, rid, "r1", "hold") is None  # never held while it reported
         assert all(speed_ok(c.twist.linear.x, c.twist.linear.y, c.twist.linear.z, v_max)
                    for _, c, _ in robot.since(t_loop))
         fx, fy = to_field(X, Y)
@@ -582,6 +583,8 @@ async def _mixed_team(server, zs, pz, rclpy_ref):
             u = cmd["u"]
             if not (cmd["u_kind"] == "velocity" and all(map(math.isfinite, u))):
                 bad.append(("js", cmd))
+            if cmd["mode"] != "track":  # a held vehicle stays where it is
+                u = [0.0, 0.0]
             n = math.hypot(*u)
             sc_ = min(1.0, v_max / n) if n > 0 else 0.0  # the vehicle's own speed limit
             js_f[0] += u[0] * sc_ * dt
