@@ -418,7 +418,8 @@ def test_interop_pyzeros_publishes(sessions):
             pub = node.create_publisher(Twist, "/r1/cmd_vel")
             token = pub.token_keyexpr
             i = 0
-            deadline = time.monotonic() + 10
+            # an upper bound: a first publish compiles pyzeros's serialiser (cold: seconds)
+            deadline = time.monotonic() + 60
             while len(samples) < 3 and time.monotonic() < deadline:
                 msg = Twist()
                 msg.linear.x = 0.5 + i
@@ -431,7 +432,7 @@ def test_interop_pyzeros_publishes(sessions):
         return token
 
     pub_token = asyncio.run(robot())
-    assert wait_for(lambda: sum(k == zenoh.SampleKind.DELETE for k, _ in tokens) >= 2, 5)
+    assert wait_for(lambda: sum(k == zenoh.SampleKind.DELETE for k, _ in tokens) >= 2, 30)
     data_sub.undeclare()
     live_sub.undeclare()
     with lock:
@@ -494,7 +495,8 @@ def test_interop_pyzeros_subscribes(sessions):
         with pyzeros.auto_context(node="base", namespace="/r1", zenoh_session=theirs) as rnode:
             sub = RawSub(Twist, "/r1/cmd_vel", on_sample, session=rnode)
             key = sub.subscriber_keyexpr
-            deadline = time.monotonic() + 10
+            # an upper bound: a first publish compiles pyzeros's serialiser (cold: seconds)
+            deadline = time.monotonic() + 60
             i = 0
             while len(got) < 3 and time.monotonic() < deadline:
                 zpub.put(_cdr_twist(1.0 + i, 0.5), attachment=pub.attachment())
