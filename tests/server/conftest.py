@@ -36,6 +36,17 @@ def small() -> dict:
     return copy.deepcopy(SMALL)
 
 
+@pytest.fixture(scope="session")
+def rclpy_ref():
+    """rclpy's own serialisation in a worker process (tests/server/_ros2_ref.py); skips
+    naming what is missing, and fails instead under CI=true."""
+    from ._ros2_ref import RclpyReference
+
+    ref = RclpyReference.start_or_skip()
+    yield ref
+    ref.close()
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -9,78 +9,37 @@ import json
 import math
 import time
 
-import httpx
 import pytest
-import zenoh
 
-from covcon.server.bridge import session_config
 from covcon.server.ros2 import _msgs
 
-from ._ros2_ref import RclpyReference
-from .conftest import free_port, start_server, stop_server, wait_for
+from ._ros2_env import (
+    Samples,
+    agent,
+    http,
+    make_run,
+    open_session,
+    ros_links,
+    scenario,
+    serve,
+    to_field_vec,
+    to_map,
+)
+from .conftest import wait_for
 
 pytestmark = pytest.mark.slow  # real server, other sessions (not in scripts/test --quick)
-
-http = httpx.Client(timeout=60.0)
-#: the field in the lab's map: 2 m east, 1 m south of the map origin, turned 90 degrees
-FRAME = {"x": 2.0, "y": -1.0, "yaw": math.pi / 2, "convention": "enu", "frame_id": "map"}
-
-
-def to_map(x, y):
-    c, s = math.cos(FRAME["yaw"]), math.sin(FRAME["yaw"])
-    return FRAME["x"] + c * x - s * y, FRAME["y"] + s * x + c * y
-
-
-def to_field_vec(vx, vy):
-    c, s = math.cos(FRAME["yaw"]), math.sin(FRAME["yaw"])
-    return c * vx + s * vy, -s * vx + c * vy
-
-
-@pytest.fixture(scope="module")
-def rclpy_ref():
-    ref = RclpyReference.start_or_skip()
-    yield ref
-    ref.close()
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("ros2")
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    proc, base = start_server(tmp / "r.sqlite", free_port(), "--no-viser", "--no-default-run",
-                              "--zenoh-listen", endpoint)
-    yield base, endpoint
-    stop_server(proc)
+    yield from serve(tmp_path_factory, "ros2")
 
 
 @pytest.fixture
 def zs(server):
-    s = zenoh.open(session_config(connect=[server[1]], mode="client"))
+    s = open_session(server[1])
     yield s
     s.close()
-
-
-def scenario(agents, **extra):
-    return {"name": "ros2", "field": {"rectangle": [0, 0, 10, 10]},
-            "density": {"peaks": [{"mean": [3, 3], "sigma": 1.5},
-                                  {"mean": [7, 7], "sigma": 1.5}]},
-            "agents": agents, "gains": {"k1": 3, "k2": 2}, "dt": 0.05, "t_final": 600,
-            "frame": FRAME, **extra}
-
-
-def make_run(base, fleet, sc, start=True):
-    r = http.post(base + "/api/runs", json={"scenario": sc, "fleet": fleet, "start": start})
-    assert r.status_code == 201, r.text
-    return r.json()["id"]
-
-
-def agent(base, rid, aid):
-    st = http.get(f"{base}/api/runs/{rid}/state").json()
-    return next(a for a in st["agents"] if a["id"] == aid)
-
-
-def ros_links(base):
-    return http.get(base + "/api/config").json()["zenoh"]["ros2"]["links"]
 
 
 def stamp(t):
@@ -93,19 +52,6 @@ def pose_stamped(x, y, t=None, frame_id="map", z=0.0, yaw=0.0):
             "pose": {"position": {"x": x, "y": y, "z": z},
                      "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2),
                                      "w": math.cos(yaw / 2)}}}
-
-
-class Samples:
-    """Raw samples on a key: (arrival time, key, payload bytes, attachment bytes)."""
-
-    def __init__(self, session, key):
-        self.items: list[tuple[float, str, bytes, bytes | None]] = []
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample):
-        att = sample.attachment
-        self.items.append((time.time(), str(sample.key_expr), sample.payload.to_bytes(),
-                           None if att is None else att.to_bytes()))
 
 
 def test_a_ros2dds_robot_made_of_rclpy_bytes_moves_in_the_map_frame(server, zs, rclpy_ref):

@@ -21,11 +21,9 @@ import threading
 import time
 from typing import Any
 
-import httpx
 import pytest
 import zenoh
 
-from covcon.server.bridge import session_config
 from covcon.server.ros2 import _msgs
 from covcon.server.ros2._rmw_zenoh import (
     EntityKind,
@@ -38,15 +36,26 @@ from covcon.server.ros2._rmw_zenoh import (
 )
 from covcon.server.ros2._ros2dds import data_key as dds_key
 
-from ._ros2_ref import RclpyReference, require
-from .conftest import free_port, start_server, stop_server, wait_for
+from ._ros2_env import (
+    Samples,
+    agent,
+    config,
+    http,
+    make_run,
+    open_session,
+    scenario,
+    serve,
+    state,
+    to_field,
+    to_field_vec,
+    to_map,
+)
+from ._ros2_ref import require
+from .conftest import wait_for
 
 pytestmark = pytest.mark.slow  # real server, other sessions (not in scripts/test --quick)
 
 HOLD = 2.0  # the server's default hold timeout, s
-http = httpx.Client(timeout=60.0)
-#: the field in the lab's map: 2 m east, 1 m south of the map origin, turned 90 degrees
-FRAME = {"x": 2.0, "y": -1.0, "yaw": math.pi / 2, "convention": "enu", "frame_id": "map"}
 POSE = "geometry_msgs/msg/PoseStamped"
 ODOM = "nav_msgs/msg/Odometry"
 TWIST = "geometry_msgs/msg/Twist"
@@ -55,25 +64,6 @@ CF_VEL = "crazyflie_interfaces/msg/VelocityWorld"
 PX4_POS = "px4_msgs/msg/VehicleLocalPosition"
 PX4_MODE = "px4_msgs/msg/OffboardControlMode"
 PX4_TRAJ = "px4_msgs/msg/TrajectorySetpoint"
-
-
-# ----------------------------------------------------------------------------- frames
-
-
-def to_map(x, y):
-    c, s = math.cos(FRAME["yaw"]), math.sin(FRAME["yaw"])
-    return FRAME["x"] + c * x - s * y, FRAME["y"] + s * x + c * y
-
-
-def to_field(X, Y):
-    c, s = math.cos(FRAME["yaw"]), math.sin(FRAME["yaw"])
-    dx, dy = X - FRAME["x"], Y - FRAME["y"]
-    return c * dx + s * dy, -s * dx + c * dy
-
-
-def to_field_vec(vx, vy):
-    c, s = math.cos(FRAME["yaw"]), math.sin(FRAME["yaw"])
-    return c * vx + s * vy, -s * vx + c * vy
 
 
 def cosine(a, b):
@@ -93,24 +83,8 @@ def pz():
 
 
 @pytest.fixture(scope="module")
-def rclpy_ref():
-    ref = RclpyReference.start_or_skip()
-    yield ref
-    ref.close()
-
-
-@pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("pyzeros")
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    proc, base = start_server(tmp / "p.sqlite", free_port(), "--no-viser", "--no-default-run",
-                              "--zenoh-listen", endpoint)
-    yield base, endpoint
-    stop_server(proc)
-
-
-def open_session(endpoint: str) -> zenoh.Session:
-    return zenoh.open(session_config(connect=[endpoint], mode="client"))
+    yield from serve(tmp_path_factory, "pyzeros")
 
 
 @pytest.fixture
@@ -121,32 +95,6 @@ def zs(server):
 
 
 # ----------------------------------------------------------------------------- helpers
-
-
-def scenario(agents, **extra):
-    return {"name": "pyzeros", "field": {"rectangle": [0, 0, 10, 10]},
-            "density": {"peaks": [{"mean": [3, 3], "sigma": 1.5},
-                                  {"mean": [7, 7], "sigma": 1.5}]},
-            "agents": agents, "gains": {"k1": 3, "k2": 2}, "dt": 0.05, "t_final": 600,
-            "frame": FRAME, **extra}
-
-
-def make_run(base, fleet, sc, start=True):
-    r = http.post(base + "/api/runs", json={"scenario": sc, "fleet": fleet, "start": start})
-    assert r.status_code == 201, r.text
-    return r.json()["id"]
-
-
-def state(base, rid):
-    return http.get(f"{base}/api/runs/{rid}/state").json()
-
-
-def agent(base, rid, aid):
-    return next(a for a in state(base, rid)["agents"] if a["id"] == aid)
-
-
-def config(base):
-    return http.get(base + "/api/config").json()["zenoh"]
 
 
 def event(base, rid, aid, kind):
@@ -165,34 +113,6 @@ def dist_to_centroid(a):
 
 def stamp_of(t):
     return int(t), int((t % 1) * 1e9)
-
-
-class Samples:
-    """Raw samples on a key expression: (arrival time, key, payload, attachment)."""
-
-    def __init__(self, session, key):
-        self.lock = threading.Lock()
-        self.items: list[tuple[float, str, bytes, bytes | None]] = []
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample):
-        att = sample.attachment
-        item = (time.time(), str(sample.key_expr), sample.payload.to_bytes(),
-                None if att is None else att.to_bytes())
-        with self.lock:
-            self.items.append(item)
-
-    def since(self, t):
-        with self.lock:
-            return [x for x in self.items if x[0] > t]
-
-    def last(self):
-        with self.lock:
-            return self.items[-1] if self.items else None
-
-    def keys(self):
-        with self.lock:
-            return {k for _, k, _, _ in self.items}
 
 
 class Graph:
