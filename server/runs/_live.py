@@ -42,6 +42,7 @@ __all__ = ["COMMAND_TIMEOUT", "Busy", "Conflict", "FieldError", "LinkStats", "Li
 COMMAND_TIMEOUT = 5.0  #: s a command may wait for the worker before it is cancelled
 CHUNK_S = 0.02  #: s of engine work between two looks at the command queue
 PACE_WINDOW_S = 2.0  #: s of running over which the achieved speed is measured
+IDLE_REFRESH_S = 0.5  #: s between two looks at the vehicles of a run that is not stepping
 KEEP_ENDED = 16  #: ended runs kept in memory (newest first); older ones read from the store
 
 
@@ -321,7 +322,8 @@ class LiveRun:
             elif self._stepping is not None:
                 self._step_chunk()
             else:
-                self._serve(until=time.monotonic() + 0.5)
+                self._serve(until=time.monotonic() + IDLE_REFRESH_S)
+                self._refresh_idle()
 
     def _batch(self, paced: bool, limit: int | None = None) -> list[_Step]:
         """Steps for at most ``CHUNK_S`` of engine work (at least one step; paced: only the
@@ -422,6 +424,20 @@ class LiveRun:
             hook(self)  # the newest external poses, observed with the new state
         obs = self._observe()
         return self.state.k, obs, runner.done, self._traj_rows(obs), self.metrics
+
+    def _refresh_idle(self) -> None:
+        """A run that is not stepping (created, paused) still shows its real vehicles: with
+        an external agent and the bridge on, their newest poses are observed and published
+        (with their links' counters) every ``IDLE_REFRESH_S``; nothing is stored, no step is
+        taken."""
+        hook = self.tick_hook
+        if (hook is None or self.runner is None or self._closing or self.status == "running"
+                or self.status not in LIVE_STATUSES
+                or not any(a.external for a in self.params.agents)):
+            return
+        hook(self)
+        self._observe()
+        self.refresh_snapshot()
 
     def _commit(self, batch: list[_Step]) -> None:
         """Store a batch of steps in one transaction, then publish the newest."""

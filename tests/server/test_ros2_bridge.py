@@ -246,3 +246,25 @@ def test_a_uav_climbs_to_its_altitude_set_point_and_a_changed_link_takes_poses_a
     assert abs(m["z"] - 2.0) < 1e-5
     assert abs(m["x"] - a["centroid"][0]) < 0.5 and abs(m["y"] - a["centroid"][1]) < 0.5
     http.post(f"{base}/api/runs/{rid}/stop")
+
+
+def test_a_run_not_yet_started_shows_its_vehicles_where_they_are(server, zs):
+    """Before the start (and while paused) the operator sees each vehicle's pose and link
+    counters follow it; no step is taken."""
+    base, _ = server
+    sc = scenario([
+        {"id": "tb4", "model": "single", "p": [1, 1],
+         "ros2": {"namespace": "/tb4", "profile": "twist_stamped", "dialect": "ros2dds"}},
+        {"id": "a1", "model": "double", "p": [8, 2]}])
+    sc["frame"] = {}
+    rid = make_run(base, "idle", sc, start=False)
+    pub = zs.declare_publisher("tb4/pose")
+    for x in (3.0, 4.0):
+        def there(x=x):
+            pub.put(_msgs.encode("geometry_msgs/msg/PoseStamped", pose_stamped(x, 5.0)))
+            a = agent(base, rid, "tb4")
+            return abs(a["p"][0] - x) < 1e-6 and a["link"]["accepted"] > 0 and a
+        a = wait_for(there, timeout=30.0, interval=0.05)
+        assert a["link"]["age"] is not None and a["link"]["pose_topic"] == "/tb4/pose"
+    assert http.get(f"{base}/api/runs/{rid}").json()["steps"] == 0
+    http.post(f"{base}/api/runs/{rid}/stop")
