@@ -85,6 +85,19 @@ def run_main(main: Callable[[], int]) -> None:
     sys.exit(code)
 
 
+def cpu_s(pid: int) -> float:
+    """CPU time (user + system) of process ``pid`` so far, s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def cpu_share(pid: int, seconds: float) -> float:
+    """Cores process ``pid`` used over the next ``seconds`` (CPU time / wall)."""
+    c0, t0 = cpu_s(pid), time.monotonic()
+    time.sleep(seconds)
+    return (cpu_s(pid) - c0) / (time.monotonic() - t0)
+
+
 def free_port() -> int:
     """A free TCP port on loopback."""
     with socket.socket() as s:

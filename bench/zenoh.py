@@ -18,22 +18,44 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 import time
-from pathlib import Path
+from typing import Any
 
 import httpx
-import numpy as np
 import zenoh
 
-from bench._util import covcon_server, free_port, machine_header, report, run_main
+from bench._util import covcon_server, cpu_share, free_port, machine_header, report, run_main
+from bench._vehicles import Cmd, Drive, Fleet, PosePut
 from bench.server import SCENARIO, pct
 from covcon.server.bridge import session_config
-from covcon.server.vehicle import fetch_scenario
 
 SECONDS = 10.0
 N = 100
 HOLD_S = 2.0  #: the server's default hold timeout
+
+
+def json_fleet(name: str, n: int = N) -> Fleet:
+    """``n`` external agents on CovCon's JSON keys (docs/zenoh.md): a pose is one small
+    JSON text, a cmd's ``t`` its console timestamp and ``seq`` its number per agent."""
+
+    def make_puts(s: zenoh.Session, ids: list[str], keep: list[Any]) -> list[PosePut]:
+        def put_of(pub: zenoh.Publisher) -> PosePut:
+            return lambda k, now, x, y: pub.put(
+                f'{{"seq":{k},"t":{now},"p":[{x},{y},0.0],"yaw":0.0}}')
+
+        pubs = [s.declare_publisher(f"covcon/{name}/agents/{a}/pose",
+                                    congestion_control=zenoh.CongestionControl.DROP)
+                for a in ids]
+        keep.extend(pubs)
+        return [put_of(p) for p in pubs]
+
+    def parse_cmd(sample: zenoh.Sample) -> Cmd:
+        m = json.loads(sample.payload.to_bytes())
+        return Cmd(publisher=str(sample.key_expr).split("/")[3], seq=m["seq"], t=m["t"])
+
+    sc = {**SCENARIO, "agents": [{"model": "double", "source": "external"}] * n}
+    return Fleet(name=name, scenario=sc, cmd_key=f"covcon/{name}/agents/*/cmd",
+                 make_puts=make_puts, parse_cmd=parse_cmd)
 
 
 def _hold_lateness(base: str, rid: str, last_pose: float, timeout: float = 30.0
@@ -47,17 +69,6 @@ def _hold_lateness(base: str, rid: str, last_pose: float, timeout: float = 30.0
         if len(held) >= N or time.monotonic() > end:
             return [e["wall"] - last_pose - HOLD_S for e in held]
         time.sleep(0.1)
-
-
-def _cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _cpu_share(pid: int, seconds: float) -> float:
-    c0, t0 = _cpu_s(pid), time.monotonic()
-    time.sleep(seconds)
-    return (_cpu_s(pid) - c0) / (time.monotonic() - t0)
 
 
 def _bare_latency(endpoint: str) -> list[float]:
@@ -87,102 +98,33 @@ def main() -> int:
         ref = httpx.post(base + "/api/runs", json={"scenario": SCENARIO, "fleet": "ref",
                                                     "start": True}).json()["id"]
         time.sleep(2.0)
-        cpu_ref = _cpu_share(proc.pid, 5.0)
+        cpu_ref = cpu_share(proc.pid, 5.0)
         steps0 = httpx.get(f"{base}/api/runs/{ref}").json()["steps"]
         httpx.post(f"{base}/api/runs/{ref}/stop")
         print(f"reference run: {steps0} steps; server CPU {cpu_ref:.2f} cores")
         bare = _bare_latency(endpoint)
 
-        sc = {**SCENARIO, "agents": [{"model": "double", "source": "external"}] * N}
-        rid = httpx.post(base + "/api/runs", json={"scenario": sc, "fleet": "bench"}
-                         ).json()["id"]
         s = zenoh.open(session_config(connect=[endpoint], mode="client"))
-        info = fetch_scenario(s, "bench")
-        ids, p0 = info["ids"], np.array(info["positions"])
-        lat: list[float] = []
-        last_seq: dict[str, int] = {}
-        lost = [0]
-        states = [0]
-        lock = threading.Lock()
-
-        def on_cmd(sample: zenoh.Sample) -> None:
-            now = time.time()
-            m = json.loads(sample.payload.to_bytes())
-            aid = str(sample.key_expr).split("/")[3]
-            with lock:
-                lat.append((now - m["t"]) * 1e3)
-                prev = last_seq.get(aid)
-                if prev is not None and m["seq"] != prev + 1:
-                    lost[0] += max(m["seq"] - prev - 1, 0)
-                last_seq[aid] = m["seq"]
-
-        def on_state(_sample: zenoh.Sample) -> None:
-            states[0] += 1
-
-        subs = [s.declare_subscriber("covcon/bench/agents/*/cmd", on_cmd),
-                s.declare_subscriber("covcon/bench/agents/*/state", on_state)]
-        pubs = [s.declare_publisher(f"covcon/bench/agents/{a}/pose",
-                                    congestion_control=zenoh.CongestionControl.DROP)
-                for a in ids]
-        stop = threading.Event()
-        sent = [0]
-        last_pose = [0.0]
-
-        def vehicles() -> None:
-            k, t0 = 0, time.monotonic()
-            while not stop.is_set():
-                ang = 0.5 * k * 0.02
-                off = 0.05 * np.array([np.cos(ang), np.sin(ang)])
-                now = time.time()
-                for i, pub in enumerate(pubs):
-                    x, y = p0[i] + off
-                    pub.put(f'{{"seq":{k},"t":{now},"p":[{x},{y},0.0],"yaw":0.0}}')
-                last_pose[0] = now
-                sent[0] += len(pubs)
-                k += 1
-                wait = t0 + k * 0.02 - time.monotonic()
-                if wait > 0:
-                    time.sleep(wait)
-
-        th = threading.Thread(target=vehicles, daemon=True)
-        th.start()
-        time.sleep(1.0)
-        httpx.post(f"{base}/api/runs/{rid}/start")
-        time.sleep(1.0)
-        with lock:
-            lat.clear()
-        states[0], sent[0] = 0, 0
-        st0 = httpx.get(f"{base}/api/runs/{rid}").json()["steps"]
-        t0 = time.monotonic()
-        cpu = _cpu_share(proc.pid, SECONDS)
-        wall = time.monotonic() - t0
-        steps = httpx.get(f"{base}/api/runs/{rid}").json()["steps"] - st0
-        n_states, n_sent = states[0], sent[0]
-        stop.set()
-        th.join()
-        time.sleep(0.3)
+        drive = Drive(proc, base, s, json_fleet("bench"))
+        m = drive.measure(SECONDS)
         counters = httpx.get(base + "/api/config").json()["zenoh"]["counters"]
-        held = [a["id"] for a in httpx.get(f"{base}/api/runs/{rid}/state").json()["agents"]
-                if a["mode"] == "hold"]
-        late = _hold_lateness(base, rid, last_pose[0])
-        for sub in subs:
-            sub.undeclare()
+        late = _hold_lateness(base, drive.rid, m.last_pose)
+        drive.finish(m)
         s.close()
 
-    with lock:
-        lat_a = list(lat)
+    lat_a, wall, cpu = m.lat, m.wall, m.cpu
     print(f"\nbare Zenoh put -> callback via the console peer: p50 {pct(bare, 50):.2f} ms, "
           f"p99 {pct(bare, 99):.2f} ms ({len(bare)} samples)")
-    print(f"vehicles: {n_sent / wall:.0f} poses/s sent ({N} agents, 50 Hz target); server "
+    print(f"vehicles: {m.poses / wall:.0f} poses/s sent ({N} agents, 50 Hz target); server "
           f"accepted {counters['accepted']} in total, rejected "
           f"{sum(v for k, v in counters.items() if k.startswith('rejected'))}")
-    print(f"run: {steps / wall:.1f} steps/s (50 target); states received "
-          f"{n_states / wall:.0f}/s ({n_states / wall / N:.1f} per agent)")
+    print(f"run: {m.steps / wall:.1f} steps/s (50 target); states received "
+          f"{m.states / wall:.0f}/s ({m.states / wall / N:.1f} per agent)")
     print(f"server CPU {cpu:.2f} cores (reference, same run simulated without traffic: "
           f"{cpu_ref:.2f}; ratio {cpu / max(cpu_ref, 1e-9):.2f})")
     print(f"cmd latency p50 {pct(lat_a, 50):.2f} ms, p99 {pct(lat_a, 99):.2f} ms "
           f"({len(lat_a)} cmds, {len(lat_a) / wall / N:.1f} Hz per agent; bare p99 ratio "
-          f"{pct(lat_a, 99) / max(pct(bare, 99), 1e-9):.1f}); lost {lost[0]}; held {held}")
+          f"{pct(lat_a, 99) / max(pct(bare, 99), 1e-9):.1f}); lost {m.lost}; held {m.held}")
     print(f"hold after the vehicles went silent: {len(late)} of {N} held, "
           f"{max(late, default=float('nan')) * 1e3:.0f} ms at most past the {HOLD_S:g} s hold "
           f"timeout (target: one tick {SCENARIO['dt'] * 1e3:.0f} ms + 100 ms)")
@@ -190,7 +132,7 @@ def main() -> int:
     report([
         ("server <= 1 core with 100 agents x 50 Hz in and states out", cpu <= 1.0),
         ("cmd latency p99 <= 20 ms on loopback", pct(lat_a, 99) <= 20.0),
-        ("zero lost commands", lost[0] == 0 and len(lat_a) > 0),
+        ("zero lost commands", m.lost == 0 and len(lat_a) > 0),
         ("cmds >= 10 Hz per agent", len(lat_a) / wall / N >= 10.0),
         ("held within the hold timeout + one tick + 100 ms of the newest pose",
          len(late) == N and max(late) <= SCENARIO["dt"] + 0.1),
