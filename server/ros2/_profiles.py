@@ -290,10 +290,18 @@ def _vec(x: float, y: float, z: float) -> dict[str, float]:
 
 
 def _all_finite(obj: Any, nan_ok: frozenset[str] = frozenset(), key: str = "") -> bool:
+    # plain loops, not all() over generators: this runs on every setpoint of every vehicle
+    # (bench.ros2), and the generators were most of a setpoint's cost
     if isinstance(obj, dict):
-        return all(_all_finite(v, nan_ok, k) for k, v in obj.items())
+        for k, v in obj.items():
+            if not _all_finite(v, nan_ok, k):
+                return False
+        return True
     if isinstance(obj, (list, tuple)):
-        return all(_all_finite(v, nan_ok, key) for v in obj)
+        for v in obj:
+            if not _all_finite(v, nan_ok, key):
+                return False
+        return True
     if isinstance(obj, float):  # finite and a float32 (PX4 / Crazyswarm2 fields are)
         return abs(obj) <= _F32_MAX or (key in nan_ok and math.isnan(obj))
     return True
@@ -302,7 +310,9 @@ def _all_finite(obj: Any, nan_ok: frozenset[str] = frozenset(), key: str = "") -
 def _get(msg: Any, *path: str) -> Any:
     cur = msg
     for k in path:
-        if not isinstance(cur, Mapping) or k not in cur:
+        # a decoded message is plain dicts: ``type(...) is dict`` spares them the ABC
+        # isinstance check (slow: ten per pose, 5000 poses/s with 100 vehicles at 50 Hz)
+        if not (type(cur) is dict or isinstance(cur, Mapping)) or k not in cur:
             raise PoseError(f"missing {'.'.join(path)}")
         cur = cur[k]
     return cur
@@ -310,7 +320,9 @@ def _get(msg: Any, *path: str) -> Any:
 
 def _num(msg: Any, *path: str) -> float:
     v = _get(msg, *path)
-    if isinstance(v, bool) or not isinstance(v, Real):
+    # float / int first: the decoder's own types, without the ABC check (bool is not int here)
+    if type(v) is not float and type(v) is not int and (
+            isinstance(v, bool) or not isinstance(v, Real)):
         raise PoseError(f"{'.'.join(path)} is not a number")
     f = float(v)
     if not math.isfinite(f):
