@@ -210,3 +210,22 @@ class Drive:
             m.cmds_received, m.lost = self._received, self._lost
         m.cmds_sent = sent - self.c0["cmds"]
         return m
+
+
+def merge(parts: list[Measured]) -> Measured:
+    """Several windows of one load as one: CPU shares weighted by wall time, counts summed,
+    latencies pooled."""
+    wall = sum(m.wall for m in parts)
+    sent = [m.cmds_sent for m in parts]
+    return Measured(
+        rid=",".join(m.rid for m in parts), wall=wall,
+        cpu=sum(m.cpu * m.wall for m in parts) / wall,
+        own_cpu=sum(m.own_cpu * m.wall for m in parts) / wall,
+        steps=sum(m.steps for m in parts), lat=[x for m in parts for x in m.lat],
+        lat_alt=[x for m in parts for x in m.lat_alt], cmds=sum(m.cmds for m in parts),
+        states=sum(m.states for m in parts), poses=sum(m.poses for m in parts),
+        last_pose=max(m.last_pose for m in parts), held=[a for m in parts for a in m.held],
+        poses_sent=sum(m.poses_sent for m in parts), accepted=sum(m.accepted for m in parts),
+        rejected=sum(m.rejected for m in parts),
+        cmds_sent=None if None in sent else sum(s for s in sent if s is not None),
+        cmds_received=sum(m.cmds_received for m in parts), lost=sum(m.lost for m in parts))

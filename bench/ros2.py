@@ -2,8 +2,9 @@
 
 Starts ``covcon serve`` on free loopback ports and, in that one server, plays back to back
 the same 100-agent run (``bench.server.SCENARIO``: dt = 0.02 s, speed 1, model double) with
-all agents external, each load measured over ``SECONDS`` the way ``bench.zenoh`` measures
-(``bench/_vehicles.py``, shared with it):
+all agents external, each load a fresh run measured the way ``bench.zenoh`` measures
+(``bench/_vehicles.py``, shared with it): windows of ``SECONDS`` in the order (a) (b) (b) (a),
+so that a drift of the machine's other load weighs on both alike, then (c):
 
 (a) JSON: 100 vehicles on CovCon's JSON keys, exactly ``bench.zenoh``'s load: the reference;
 (b) rmw_zenoh: 100 agents each with a ROS 2 link (profile twist_stamped, domain 0, kilted):
@@ -12,7 +13,7 @@ all agents external, each load measured over ``SECONDS`` the way ``bench.zenoh``
     ``/r<i>/pose`` at 50 Hz with the rmw_zenoh attachment, and hearing the
     ``geometry_msgs/msg/TwistStamped`` on ``/r<i>/cmd_vel``;
 (c) ros2dds: the same on zenoh-bridge-ros2dds's keys (``r<i>/pose``, ``r<i>/cmd_vel``), no
-    attachment, ``SECONDS_DDS``.
+    attachment, one window of ``SECONDS_DDS`` (its ratio against both JSON windows).
 
 Each load subscribes to every agent's ``state`` too, so the server's output is the same.
 Printed per load: server CPU (process user + system / wall), this process's CPU, cmd latency
@@ -34,14 +35,14 @@ from typing import Any
 import zenoh
 
 from bench._util import covcon_server, free_port, machine_header, report, run_main
-from bench._vehicles import Cmd, Drive, Fleet, Measured, PosePut
+from bench._vehicles import Cmd, Drive, Fleet, Measured, PosePut, merge
 from bench.server import SCENARIO, pct
 from bench.zenoh import json_fleet
 from covcon.server.bridge import session_config
 from covcon.server.ros2 import _msgs as M
 from covcon.server.ros2 import _rmw_zenoh as RZ
 
-SECONDS = 10.0
+SECONDS = 5.0  #: per window; JSON and rmw_zenoh get two each, in the order A B B A
 SECONDS_DDS = 6.0
 N = 100
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -153,15 +154,20 @@ def main() -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with covcon_server("--no-viser", "--zenoh-listen", endpoint) as (proc, base):
         s = zenoh.open(session_config(connect=[endpoint], mode="client"))
-        js = _load(proc, base, s, json_fleet("json", N), SECONDS)
-        rz = _load(proc, base, s, rmw_zenoh_fleet("rmwz", N), SECONDS)
+        # A B B A: a machine whose other load drifts slows both alike
+        j1 = _load(proc, base, s, json_fleet("json1", N), SECONDS)
+        r1 = _load(proc, base, s, rmw_zenoh_fleet("rmwz1", N), SECONDS)
+        r2 = _load(proc, base, s, rmw_zenoh_fleet("rmwz2", N), SECONDS)
+        j2 = _load(proc, base, s, json_fleet("json2", N), SECONDS)
         dd = _load(proc, base, s, ros2dds_fleet("dds", N), SECONDS_DDS)
         s.close()
-    print(f"\n{N} agents x 50 Hz poses, one server, loads in this order; "
-          f"{SECONDS:g} s windows ({SECONDS_DDS:g} s ros2dds)")
-    _print("(a) JSON keys (bench.zenoh's load): latency from the cmd's t", js)
-    _print("(b) ROS 2 rmw_zenoh, twist_stamped: latency from the TwistStamped header stamp",
-           rz, alt="from the attachment's source timestamp")
+    js, rz = merge([j1, j2]), merge([r1, r2])
+    print(f"\n{N} agents x 50 Hz poses, one server; windows in the order JSON, rmw_zenoh, "
+          f"rmw_zenoh, JSON ({SECONDS:g} s each), ros2dds ({SECONDS_DDS:g} s); server CPU "
+          f"per window {j1.cpu:.2f}, {r1.cpu:.2f}, {r2.cpu:.2f}, {j2.cpu:.2f}, {dd.cpu:.2f}")
+    _print("(a) JSON keys (bench.zenoh's load), both windows: latency from the cmd's t", js)
+    _print("(b) ROS 2 rmw_zenoh, twist_stamped, both windows: latency from the TwistStamped "
+           "header stamp", rz, alt="from the attachment's source timestamp")
     _print("(c) ROS 2 ros2dds, twist_stamped: latency from the header stamp (no sequence "
            "numbers: lost only by the server's count)", dd, gaps=False)
     ratio, ratio_dds = rz.cpu / max(js.cpu, 1e-9), dd.cpu / max(js.cpu, 1e-9)
@@ -184,7 +190,8 @@ def main() -> int:
         ("rmw_zenoh: cmd p99 <= 10 ms (header stamp -> arrival)", p99 <= 10.0),
         ("rmw_zenoh: no cmd lost (attachment sequence numbers; server sent = received)",
          none_lost(rz)),
-        ("rmw_zenoh: every pose accepted", poses_in(rz)),
+        ("rmw_zenoh: every pose sent accepted (poses go DROP: a congested link may drop)",
+         poses_in(rz)),
         ("rmw_zenoh: cmds >= 10 Hz per agent", rz.per_agent_hz(N) >= 10.0),
         ("ros2dds: server CPU <= 1.5x the JSON load's", ratio_dds <= 1.5),
         ("ros2dds: cmd p99 <= 10 ms", pct(dd.lat, 99) <= 10.0),
