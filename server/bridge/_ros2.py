@@ -156,9 +156,13 @@ class RosOutlet(Outlet):
             sub_key = RD.data_key(self.pose_topic, link.bridge_namespace)
         self.sub_key = sub_key
         side.claim(link.vehicle, (rl.run.id, aid))  # ValueError: another agent commands it
+        self._sub: Any = None
         if ep is not None:
             self._token = self.session.liveliness().declare_token(ep.token)
-        self._sub = self.session.declare_subscriber(sub_key, self._on_pose)
+            self._route = sub_key.rsplit("/", 1)[0]  # <domain>/<topic>/<DDS type>
+            side.route(self._route, link.domain_id, RZ.dds_type_name(self.pose_type), self)
+        else:
+            self._sub = self.session.declare_subscriber(sub_key, self._on_pose)
 
     @property
     def frame(self) -> F.MapFrame:
@@ -240,8 +244,8 @@ class RosOutlet(Outlet):
             frame_id=self.link.frame_id or frame.frame_id,
             v_prev=self._v_prev, anchor=self._anchor)
         outs = self.profile.setpoints(sp, frame, cmd_topic=self.link.cmd_topic)
-        if cmd.mode == "track":  # acceleration commands integrate from it without a velocity
-            vx, vy, _, _ = self.profile.world_velocity(sp)
+        if cmd.mode == "track" and cmd.u_kind == "acceleration":  # integrated from it when
+            vx, vy, _, _ = self.profile.world_velocity(sp)  # the vehicle reports no velocity
             self._v_prev = (vx, vy) if math.isfinite(vx) and math.isfinite(vy) else None
         if last:
             outs = [*outs, *release(self.link)]
@@ -255,7 +259,10 @@ class RosOutlet(Outlet):
 
     def close(self) -> None:
         self.side.release(self.link.vehicle)
-        self._sub.undeclare()
+        if self._sub is None:
+            self.side.unroute(self._route, self)
+        else:
+            self._sub.undeclare()
         if self._token is not None:
             self._token.undeclare()
         for pub in self._pubs.values():
@@ -273,6 +280,11 @@ class Ros2Side:
         self._lock = threading.Lock()
         #: live entity tokens of other processes: (domain, topic) -> token keys
         self._graph: dict[tuple[int, str], set[str]] = {}
+        #: rmw_zenoh poses: one wildcard subscription per (domain, DDS type) for all the
+        #: vehicles (a subscription per vehicle costs Zenoh ~10 us more per sample), routed
+        #: by "<domain>/<topic>/<DDS type>" to their outlets
+        self._routes: dict[str, RosOutlet] = {}
+        self._wild: dict[tuple[int, str], Any] = {}
         #: vehicle (Ros2LinkSpec.vehicle) -> [(run id, agent id) commanding it, outlets]
         self._claims: dict[tuple[Any, ...], list[Any]] = {}
 
@@ -287,6 +299,25 @@ class Ros2Side:
                 self._claims[vehicle] = [owner, 1]
             else:
                 got[1] += 1
+
+    def route(self, prefix: str, domain_id: int, dds_type: str, outlet: RosOutlet) -> None:
+        """Deliver rmw_zenoh samples on ``prefix`` (any type hash) to ``outlet``."""
+        with self._lock:
+            self._routes[prefix] = outlet  # (an outlet taking over from another: the new one)
+            if (domain_id, dds_type) not in self._wild:
+                assert self.session is not None
+                self._wild[domain_id, dds_type] = self.session.declare_subscriber(
+                    f"{domain_id}/**/{dds_type}/*", self._on_rmw)
+
+    def unroute(self, prefix: str, outlet: RosOutlet) -> None:
+        with self._lock:
+            if self._routes.get(prefix) is outlet:
+                del self._routes[prefix]
+
+    def _on_rmw(self, sample: zenoh.Sample) -> None:
+        outlet = self._routes.get(str(sample.key_expr).rsplit("/", 1)[0])
+        if outlet is not None:  # (else a topic no live agent reads, our own goals included)
+            outlet._on_pose(sample)
 
     def release(self, vehicle: tuple[Any, ...]) -> None:
         with self._lock:
@@ -372,5 +403,8 @@ class Ros2Side:
     def close(self) -> None:
         with self._lock:
             nodes, self._nodes = list(self._nodes.values()), {}
+            wild, self._wild = list(self._wild.values()), {}
+        for sub in wild:
+            sub.undeclare()
         for node in nodes:
             node.close()
