@@ -1,9 +1,14 @@
 """Reference implementations of ROS 2 CDR for the tests: rclpy in a worker process, and the
 rule for a missing reference (skip locally, fail under CI).
 
-rclpy (Kilted wheels) loads its C libraries from ``<sys.prefix>/lib``, which must be on
-``LD_LIBRARY_PATH`` when the process starts: :class:`RclpyReference` starts this file as a
-persistent worker with it set and talks JSON lines to it::
+rclpy (Kilted wheels) lives in a virtual environment of its own, :data:`ROS_PREFIX`
+(``.venv-ros``, made by scripts/test from tests/ros2-reference.txt; ``COVCON_ROS_PREFIX``
+overrides): its wheels install a start-up hook (``ros_wheels_bootstrapper.pth``) that
+re-executes every Python process of their environment with another ``LD_LIBRARY_PATH``,
+which the product's environment must not get. rclpy loads its C libraries from
+``<ROS_PREFIX>/lib``, which must be on ``LD_LIBRARY_PATH`` when the process starts:
+:class:`RclpyReference` starts this file with that environment's Python as a persistent
+worker with it set, and talks JSON lines to it::
 
     {"op": "serialize", "type": "geometry_msgs/msg/Twist", "value": {...}}  -> {"hex": "..."}
     {"op": "deserialize", "type": "...", "hex": "..."}                      -> {"value": {...}}
@@ -29,10 +34,16 @@ import os
 import subprocess
 import sys
 import threading
+from pathlib import Path
 from types import ModuleType
 from typing import Any, NoReturn
 
 CI = os.environ.get("CI", "").lower() in ("1", "true")
+ROOT = Path(__file__).resolve().parents[2]
+#: the virtual environment of ROS 2's own wheels (rclpy, the message packages)
+ROS_PREFIX = Path(os.environ.get("COVCON_ROS_PREFIX") or ROOT / ".venv-ros")
+#: their message definitions and type hashes (``<package>/msg/<Type>.json``)
+ROS_SHARE = ROS_PREFIX / "share"
 
 
 class ReferenceUnavailable(RuntimeError):
@@ -64,17 +75,23 @@ class RclpyReference:
     """rclpy's serialize / deserialize in a worker process (one per instance)."""
 
     def __init__(self, timeout: float = 60.0) -> None:
-        env = dict(os.environ)
-        lib = os.path.join(sys.prefix, "lib")
+        python = ROS_PREFIX / "bin" / "python"
+        if not python.exists():
+            raise ReferenceUnavailable(f"no ROS 2 environment at {ROS_PREFIX} (scripts/test "
+                                       f"makes it from tests/ros2-reference.txt)")
+        env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+        lib = str(ROS_PREFIX / "lib")
         env["LD_LIBRARY_PATH"] = lib + (os.pathsep + env["LD_LIBRARY_PATH"]
                                         if env.get("LD_LIBRARY_PATH") else "")
+        # (its start-up hook then re-executes the worker once, adding the wheels' own
+        # vendored library folders, site-packages/ros_*.libs)
         env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
         env.setdefault("ROS_LOG_DIR", os.path.join(os.environ.get("TMPDIR", "/tmp"),
                                                    "covcon-ros2-ref-logs"))
         self.timeout = timeout
         self._lock = threading.Lock()
         self._proc = subprocess.Popen(
-            [sys.executable, "-u", os.path.abspath(__file__), "--worker"],
+            [str(python), "-u", os.path.abspath(__file__), "--worker"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             env=env, text=True, encoding="utf-8",
         )

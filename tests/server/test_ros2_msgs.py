@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import struct
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -37,9 +36,9 @@ from covcon.server.ros2._msgs import (
     UnknownType,
     parse_msg,
 )
-from tests.server._ros2_ref import RclpyReference, require
+from tests.server._ros2_ref import ROS_SHARE, RclpyReference, missing, require
 
-WHEEL_SHARE = Path(sys.prefix) / "share"
+WHEEL_SHARE = ROS_SHARE
 ROS_TYPES = (
     "builtin_interfaces/msg/Time",
     "std_msgs/msg/Header",
@@ -302,7 +301,7 @@ def test_defaults() -> None:
 def test_definitions_are_the_wheels_without_comments() -> None:
     for name in ROS_TYPES:
         if not (WHEEL_SHARE / f"{name}.msg").exists():
-            pytest.skip("the message wheels are not installed")
+            missing("the ROS 2 message wheels", f"no {WHEEL_SHARE}")
         ours = m.msg_type(name)
         theirs = parse_msg(name, (WHEEL_SHARE / f"{name}.msg").read_text())
         assert ours == theirs, name
@@ -320,7 +319,7 @@ def test_versions_file_names_every_package() -> None:
 def _wheel_hash(name: str) -> str:
     path = WHEEL_SHARE / f"{name}.json"
     if not path.exists():
-        pytest.skip(f"no {path} (the ROS 2 message wheels are not installed)")
+        missing("the ROS 2 message wheels", f"no {path}")
     hashes = json.loads(path.read_text())["type_hashes"]
     return next(h["hash_string"] for h in hashes if h["type_name"] == name)
 
@@ -337,7 +336,7 @@ def test_type_hash_of_every_wheel_message(tmp_path: Path) -> None:
     constants, defaults)."""
     for pkg in ("builtin_interfaces", "std_msgs", "geometry_msgs", "nav_msgs"):
         if not (WHEEL_SHARE / pkg / "msg").is_dir():
-            pytest.skip("the ROS 2 message wheels are not installed")
+            missing("the ROS 2 message wheels", f"no {WHEEL_SHARE}")
         (tmp_path / pkg).symlink_to(WHEEL_SHARE / pkg)
     reg = Registry.from_dir(tmp_path)
     assert len(reg.types) >= 60

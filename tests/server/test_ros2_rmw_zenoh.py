@@ -8,10 +8,8 @@ import asyncio
 import json
 import os
 import struct
-import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 import zenoh
@@ -49,6 +47,7 @@ from covcon.server.ros2._rmw_zenoh import (
     type_hash,
 )
 
+from ._ros2_ref import ROS_SHARE, missing
 from .conftest import free_port, wait_for
 
 # design.md's examples (section "Topic and Service name mapping to Zenoh key expressions" and
@@ -85,7 +84,9 @@ TWIST_DDS = "geometry_msgs::msg::dds_::Twist_"
 def wheel_hash(ros_type: str) -> str:
     """The RIHS01 hash the installed Kilted message wheel ships for ``ros_type``."""
     pkg, _, name = ros_type.split("/")
-    path = Path(sys.prefix) / "share" / pkg / "msg" / f"{name}.json"
+    path = ROS_SHARE / pkg / "msg" / f"{name}.json"
+    if not path.exists():
+        missing("the ROS 2 message wheels", f"no {path}")
     hashes = json.loads(path.read_text())["type_hashes"]
     return next(h["hash_string"] for h in hashes if h["type_name"] == ros_type)
 
