@@ -156,13 +156,16 @@ class RosOutlet(Outlet):
             sub_key = RD.data_key(self.pose_topic, link.bridge_namespace)
         self.sub_key = sub_key
         side.claim(link.vehicle, (rl.run.id, aid))  # ValueError: another agent commands it
-        self._sub: Any = None
         if ep is not None:
             self._token = self.session.liveliness().declare_token(ep.token)
             self._route = sub_key.rsplit("/", 1)[0]  # <domain>/<topic>/<DDS type>
-            side.route(self._route, link.domain_id, RZ.dds_type_name(self.pose_type), self)
+            pattern = f"{link.domain_id}/**/{RZ.dds_type_name(self.pose_type)}/*"
         else:
-            self._sub = self.session.declare_subscriber(sub_key, self._on_pose)
+            self._route = sub_key
+            depth = len([c for c in link.namespace.split("/") if c])
+            prefix = RD.data_key("/x", link.bridge_namespace)[:-1]  # "" or "<bridge ns>/"
+            pattern = prefix + "*/" * depth + rel
+        side.route(pattern, self._route, self)
 
     @property
     def frame(self) -> F.MapFrame:
@@ -259,10 +262,7 @@ class RosOutlet(Outlet):
 
     def close(self) -> None:
         self.side.release(self.link.vehicle)
-        if self._sub is None:
-            self.side.unroute(self._route, self)
-        else:
-            self._sub.undeclare()
+        self.side.unroute(self._route, self)
         if self._token is not None:
             self._token.undeclare()
         for pub in self._pubs.values():
@@ -280,11 +280,12 @@ class Ros2Side:
         self._lock = threading.Lock()
         #: live entity tokens of other processes: (domain, topic) -> token keys
         self._graph: dict[tuple[int, str], set[str]] = {}
-        #: rmw_zenoh poses: one wildcard subscription per (domain, DDS type) for all the
-        #: vehicles (a subscription per vehicle costs Zenoh ~10 us more per sample), routed
-        #: by "<domain>/<topic>/<DDS type>" to their outlets
+        #: poses: a few wildcard subscriptions shared by all the vehicles (one per vehicle
+        #: costs Zenoh ~10 us more per sample), routed to the outlets by key: rmw_zenoh one
+        #: per domain and DDS type (the route: the key without its type hash), ros2dds one
+        #: per shape of key (the namespace's chunks as "*": tb1/pose, cf1/pose -> */pose)
         self._routes: dict[str, RosOutlet] = {}
-        self._wild: dict[tuple[int, str], Any] = {}
+        self._wild: dict[str, Any] = {}
         #: vehicle (Ros2LinkSpec.vehicle) -> [(run id, agent id) commanding it, outlets]
         self._claims: dict[tuple[Any, ...], list[Any]] = {}
 
@@ -300,22 +301,26 @@ class Ros2Side:
             else:
                 got[1] += 1
 
-    def route(self, prefix: str, domain_id: int, dds_type: str, outlet: RosOutlet) -> None:
-        """Deliver rmw_zenoh samples on ``prefix`` (any type hash) to ``outlet``."""
+    def route(self, pattern: str, route: str, outlet: RosOutlet) -> None:
+        """Deliver the samples whose route (rmw_zenoh: the key without its type hash;
+        ros2dds: the key) is ``route`` to ``outlet``, through one shared subscription on
+        ``pattern``."""
         with self._lock:
-            self._routes[prefix] = outlet  # (an outlet taking over from another: the new one)
-            if (domain_id, dds_type) not in self._wild:
+            self._routes[route] = outlet  # (an outlet taking over from another: the new one)
+            if pattern not in self._wild:
                 assert self.session is not None
-                self._wild[domain_id, dds_type] = self.session.declare_subscriber(
-                    f"{domain_id}/**/{dds_type}/*", self._on_rmw)
+                self._wild[pattern] = self.session.declare_subscriber(pattern, self._on_sample)
 
-    def unroute(self, prefix: str, outlet: RosOutlet) -> None:
+    def unroute(self, route: str, outlet: RosOutlet) -> None:
         with self._lock:
-            if self._routes.get(prefix) is outlet:
-                del self._routes[prefix]
+            if self._routes.get(route) is outlet:
+                del self._routes[route]
 
-    def _on_rmw(self, sample: zenoh.Sample) -> None:
-        outlet = self._routes.get(str(sample.key_expr).rsplit("/", 1)[0])
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        outlet = self._routes.get(key)  # ros2dds
+        if outlet is None:  # rmw_zenoh, whatever the type hash
+            outlet = self._routes.get(key.rsplit("/", 1)[0])
         if outlet is not None:  # (else a topic no live agent reads, our own goals included)
             outlet._on_pose(sample)
 
