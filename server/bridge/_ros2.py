@@ -45,7 +45,7 @@ def _join(namespace: str, topic: str) -> str:
     return f"{namespace.rstrip('/')}/{topic}"
 
 
-def release(link: sim.Ros2LinkSpec) -> list[P.Out]:
+def stream_end(link: sim.Ros2LinkSpec) -> list[P.Out]:
     """What ends a vehicle's setpoint stream after its final holds: a Crazyflie gets
     ``notify_setpoints_stop``, which hands it back to its high-level commander (so the
     ground station's land / go_to are obeyed again) instead of the low-level watchdog that
@@ -251,7 +251,7 @@ class RosOutlet(Outlet):
             vx, vy, _, _ = self.profile.world_velocity(sp)  # the vehicle reports no velocity
             self._v_prev = (vx, vy) if math.isfinite(vx) and math.isfinite(vy) else None
         if last:
-            outs = [*outs, *release(self.link)]
+            outs = [*outs, *stream_end(self.link)]
         for topic, type_name, msg in outs:
             full = _join(self.link.namespace, topic)
             pub = self._pubs.get(full)
@@ -261,7 +261,7 @@ class RosOutlet(Outlet):
         return len(outs)
 
     def close(self) -> None:
-        self.side.release(self.link.vehicle)
+        self.side.unclaim(self.link.vehicle)
         self.side.unroute(self._route, self)
         if self._token is not None:
             self._token.undeclare()
@@ -324,7 +324,7 @@ class Ros2Side:
         if outlet is not None:  # (else a topic no live agent reads, our own goals included)
             outlet._on_pose(sample)
 
-    def release(self, vehicle: tuple[Any, ...]) -> None:
+    def unclaim(self, vehicle: tuple[Any, ...]) -> None:
         with self._lock:
             got = self._claims.get(vehicle)
             if got is not None:
