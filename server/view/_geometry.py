@@ -11,14 +11,17 @@ Segments are ``(S, 2, D)``: S segments of two D-dimensional end points. A mesh i
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from covcon import sim
 
-__all__ = ["NEUTRAL", "PALETTE", "RED", "cell_areas", "circles", "colour", "colours",
-           "comm_links", "density_raster", "density_texture", "downsample", "fan",
-           "flat_image", "framing", "glyph", "heat", "lift", "map_texture", "owner_texture",
-           "owners", "polyline", "prism", "rectangle", "trail_segments", "yaw_wxyz"]
+__all__ = ["NEUTRAL", "PALETTE", "RED", "Camera", "camera", "cell_areas", "circles",
+           "colour", "colours", "comm_links", "density_raster", "density_texture",
+           "downsample", "fan", "flat_image", "framing", "glyph", "heat", "lift",
+           "map_texture", "owner_texture", "owners", "polyline", "prism", "rectangle",
+           "trail_segments", "yaw_wxyz"]
 
 Extent = tuple[float, float, float, float]
 RGB = tuple[int, int, int]
@@ -56,17 +59,37 @@ def heat(v: np.ndarray) -> np.ndarray:
 
 
 # --- poses and segments ------------------------------------------------------------------
-def framing(extent: Extent, fov: float, elevation: float, aspect: float = 1.2
+@dataclass(frozen=True)
+class Camera:
+    """A camera that frames a scene: where it is, the point it looks at and orbits, its up
+    direction, vertical field of view (rad), clipping planes and how far out the operator
+    may dolly it (m)."""
+
+    position: tuple[float, float, float]
+    look_at: tuple[float, float, float]
+    up: tuple[float, float, float]
+    fov: float
+    near: float
+    far: float
+    max_orbit: float
+
+
+def framing(extent: Extent, fov: float, elevation: float, aspect: float = 1.2,
+            heights: tuple[float, float] = (0.0, 0.0)
             ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """A camera position and the point it looks at (the box's centre) that frame the whole
-    ``extent`` from the -y side, ``elevation`` rad above its plane: the nearest distance at
-    which every corner is within 5 % of the edges of a view of vertical field of view
-    ``fov`` rad and width / height at least ``aspect``."""
+    """A camera position and the point it looks at (the centre of the box's floor: the
+    operator orbits about the field's centre) that frame the whole box ``extent`` x
+    ``heights`` (z from, to) from the -y side, ``elevation`` rad above its plane: the
+    nearest distance at which every corner is within 5 % of the edges of a view of vertical
+    field of view ``fov`` rad and width / height at least ``aspect``. Scale-free: a box k
+    times larger is framed from k times farther."""
     x0, y0, x1, y1 = extent
-    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    z0, z1 = heights
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, z0])
     back = np.array([0.0, -np.cos(elevation), np.sin(elevation)])  # towards the camera
     up = np.array([0.0, np.sin(elevation), np.cos(elevation)])  # the view's up
-    corners = np.array([[x, y, 0.0] for x in (x0, x1) for y in (y0, y1)]) - centre
+    corners = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1)
+                        for z in (z0, z1)]) - centre
     t = 0.95 * np.tan(fov / 2)
 
     def fits(d: float) -> bool:
@@ -74,13 +97,28 @@ def framing(extent: Extent, fov: float, elevation: float, aspect: float = 1.2
         return bool(np.all(depth > 0) and np.all(np.abs(corners @ up) <= t * depth)
                     and np.all(np.abs(corners[:, 0]) <= t * aspect * depth))
 
-    lo, hi = 0.0, 1.0 + float(np.hypot(x1 - x0, y1 - y0)) / np.sin(fov / 2)
-    for _ in range(50):
+    diag = float(np.linalg.norm([x1 - x0, y1 - y0, z1 - z0]))
+    # from 2 diag / sin(fov / 2) the box's bounding sphere is well inside the view
+    lo, hi = 0.0, 2.0 * diag / np.sin(fov / 2)
+    for _ in range(60):
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if fits(mid) else (mid, hi)
     pos = centre + hi * back
-    return (float(pos[0]), float(pos[1]), float(pos[2])), (float(centre[0]), float(centre[1]),
-                                                           0.0)
+    return ((float(pos[0]), float(pos[1]), float(pos[2])),
+            (float(centre[0]), float(centre[1]), float(centre[2])))
+
+
+def camera(extent: Extent, fov: float, elevation: float, top: float = 0.0,
+           aspect: float = 1.2) -> Camera:
+    """The camera that frames the field ``extent`` and what stands on it up to ``top`` m
+    (``framing``), its clipping planes scaled with its distance d to the field's centre (so
+    a 1 km field is not cut by a fixed far plane and its layers, stacked a few mm per m of
+    field apart, do not fight in the depth buffer): near d / 1000, far 20 d, and the
+    operator may dolly out to 8 d (the whole field stays inside the far plane)."""
+    pos, look = framing(extent, fov, elevation, aspect, (0.0, max(top, 0.0)))
+    d = float(np.linalg.norm(np.subtract(pos, look)))
+    return Camera(position=pos, look_at=look, up=(0.0, 0.0, 1.0), fov=float(fov),
+                  near=d / 1000, far=20 * d, max_orbit=8 * d)
 
 
 def yaw_wxyz(yaw: np.ndarray | list[float]) -> np.ndarray:

@@ -76,6 +76,7 @@ class Scene:
         x0, y0, x1, y1 = run.params.field.bounds
         self.size = max(x1 - x0, y1 - y0)  # every size in the scene scales with the field
         self.z_eps = 0.002 * self.size  # layers stack this far apart
+        self.camera: geo.Camera | None = None  # the camera that frames it (draw_field)
 
     def remove(self) -> None:
         for h in self.nodes.values():
@@ -93,10 +94,24 @@ class Scene:
             v, f = geo.prism(np.array(ob), 0.04 * self.size)
             self.nodes[f"obstacle{k}"] = sc.add_mesh_simple(f"/field/obstacle{k}", v, f,
                                                             color=(75, 85, 99))
-        cam = self.server.initial_camera
-        cam.fov = CAMERA_FOV
-        cam.position, cam.look_at = geo.framing(params.field.bounds, CAMERA_FOV,
-                                                CAMERA_ELEVATION)
+        self.camera = geo.camera(params.field.bounds, CAMERA_FOV, CAMERA_ELEVATION,
+                                 self._top())
+        cam = self.server.initial_camera  # new clients start (and "Reset View" returns) here
+        cam.fov, cam.near, cam.far = self.camera.fov, self.camera.near, self.camera.far
+        cam.position, cam.look_at = self.camera.position, self.camera.look_at
+
+    def _top(self) -> float:
+        """How high the scene reaches, m: the agents' altitudes (and their altitude
+        set-points), the search vehicles' layer, the obstacles."""
+        heights = [a["z"] for a in self.run.snapshot["agents"]]
+        state = getattr(self.run, "state", None)
+        if state is not None:
+            heights += np.asarray(state.altitude_setpoints, dtype=float).tolist()
+        if self.run.snapshot.get("search"):
+            heights.append(0.08 * self.size)
+        if self.run.params.field.obstacles:
+            heights.append(0.04 * self.size)
+        return float(max(heights, default=0.0))
 
     def draw(self, snap: dict, obs: sim.Observation, params: sim.Params) -> None:
         """Bring every layer up to this snapshot (call inside ``server.atomic()``)."""

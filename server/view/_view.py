@@ -23,7 +23,7 @@ from covcon import sim
 from .._vocab import LIVE_STATUSES
 from ..runs import LiveRun, RunManager
 from ._edits import Edits
-from ._geometry import Extent
+from ._geometry import Camera, Extent
 from ._gui import NEWEST, Panel
 from ._scene import Scene
 
@@ -57,7 +57,7 @@ class View:
         self._run: LiveRun | None = None
         self._seen = -1
         self._scene: Scene | None = None  # the drawn run's
-        self._framed: tuple[float, float, float, float] | None = None  # field the cameras show
+        self._framed: Camera | None = None  # the camera the open views were framed with
         self._panel: Panel | None = None  # once started
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -76,6 +76,7 @@ class View:
                                         label="CovCon 3D view", verbose=False)
         self.port = self.server.get_port()  # Viser moves on silently when a port is busy
         self.server.scene.set_up_direction("+z")
+        self.server.on_client_connect(self._connected)
         self._panel = Panel(self.server, self._edits, self._set_follow)
         # the console embeds the view in a small frame: the panel starts as a bar, one
         # click opens it (replayed to every client that connects)
@@ -189,14 +190,20 @@ class View:
         self._show_runs()
         if self._scene is not None:
             self._scene.draw_field()
-            bounds = run.params.field.bounds if run is not None else None
-            if bounds != self._framed:  # a new field: every open view frames it
-                self._framed = bounds
-                cam = self.server.initial_camera
+            cam = self._scene.camera
+            if cam is not None and cam != self._framed:
+                # a new field (or new heights): every open view frames it. The initial
+                # camera (draw_field) only moves clients that connect from now on.
+                self._framed = cam
                 for client in self.server.get_clients().values():
-                    client.camera.fov = cam.fov
-                    client.camera.position = cam.position  # (moves look_at along)
-                    client.camera.look_at = cam.look_at
+                    _frame(client.camera, cam)
+
+    def _connected(self, client: Any) -> None:
+        """A new client: the initial camera placed it; let it dolly out as far as the
+        framed field's clipping allows."""
+        cam = self._framed
+        if cam is not None:
+            client.camera.max_orbit_distance = cam.max_orbit
 
     # --- for tests and the API -----------------------------------------------------------
     @property
@@ -241,3 +248,13 @@ class View:
         self.message = text
         if self._panel is not None:
             self._panel.say(text)
+
+
+def _frame(camera: Any, cam: Camera) -> None:
+    """Put a client's camera (a Viser ``CameraHandle``) where ``cam`` frames the field."""
+    camera.fov = cam.fov
+    camera.near, camera.far = cam.near, cam.far
+    camera.max_orbit_distance = max(cam.max_orbit, camera.min_orbit_distance)
+    camera.up_direction = cam.up
+    camera.position = cam.position  # (moves look_at along: set it after)
+    camera.look_at = cam.look_at

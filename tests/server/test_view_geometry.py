@@ -117,3 +117,26 @@ def test_the_camera_frames_the_whole_field_from_above_at_an_angle():
         ratios += [abs(d @ up) / (t * depth), abs(d @ right) / (1.2 * t * depth)]
     assert max(ratios) <= 0.95 + 1e-9  # every corner on screen, a margin to spare
     assert max(ratios) > 0.94  # and no farther than that
+
+
+@pytest.mark.parametrize("side", [3.0, 10.0, 1000.0])
+def test_the_camera_is_the_same_view_of_any_field_and_clips_none_of_it(side):
+    fov, el = np.radians(50), np.radians(55)
+    cam = geo.camera((0.0, 0.0, side, side), fov, el, top=0.08 * side)
+    ref = geo.camera((0.0, 0.0, 1.0, 1.0), fov, el, top=0.08)
+    # the same view, scaled: a field k times larger framed from k times farther
+    assert np.allclose(cam.position, np.array(ref.position) * side)
+    assert np.allclose(cam.look_at, np.array(ref.look_at) * side)
+    assert cam.fov == pytest.approx(fov) and cam.up == (0.0, 0.0, 1.0)
+    pos, look = np.array(cam.position), np.array(cam.look_at)
+    fwd = (look - pos) / np.linalg.norm(look - pos)
+    corners = np.array([[x, y, z] for x in (0, side) for y in (0, side)
+                        for z in (0, 0.08 * side)])
+    depth = (corners - pos) @ fwd
+    assert cam.near < 0.01 * depth.min() and depth.max() < 0.2 * cam.far  # none clipped
+    # dollied out as far as allowed, the field is still inside the far plane
+    assert cam.max_orbit + side < cam.far
+    # the altitudes count: a tall box is framed from farther
+    tall = geo.camera((0.0, 0.0, side, side), fov, el, top=side)
+    assert np.linalg.norm(np.subtract(tall.position, tall.look_at)) > np.linalg.norm(
+        pos - look)
