@@ -384,6 +384,10 @@ class StateOut(_Out):
                           "the run (a step, an edit, a command, a pace change): the same "
                           "revision is the same state, so a client fetches the cells again "
                           "only when it changes; it starts again from 0 on each server")
+    density_version: int = Field(0, description="counts the changes of the run's priority "
+                                 "(edited peaks, a scheduled density, a reset, a mission's "
+                                 "newest maps): GET /density's version, fetched again only "
+                                 "when it changes")
 
 
 class EventOut(_Out):
@@ -631,8 +635,25 @@ class ZWorld(_Out):
     search: SearchOut | None = None
 
 
-class ZMaps(_Out):
-    """``covcon/<fleet>/maps`` (chapter 6 missions): the summed probability maps."""
+class DensityOut(_Out):
+    """The run's priority phi sampled for drawing (a heat map)."""
+
+    run_id: str
+    version: int = Field(description="the state's density_version this is of")
+    kind: str = Field(description="the density's class: GaussianMixture, Uniform, "
+                      "GridDensity (a mission's priority from its newest maps [6.7])")
+    extent: tuple[float, float, float, float] = Field(
+        description="x0, y0, x1, y1, m: the field's bounding box")
+    shape: tuple[int, int] = Field(description="ny, nx (square pixels, the longer side "
+                                   "`pixels`)")
+    values: list[list[float | None]] = Field(
+        description="phi at each pixel's centre, row 0 at y0; null outside the field or in "
+                    "an obstacle")
+    max: float = Field(description="the largest value (0 when every pixel is 0 or null)")
+
+
+class MapsOut(_Out):
+    """A chapter 6 mission's probability maps summed over the real targets."""
 
     run_id: str
     version: int | None = Field(None, description="search steps taken (the maps' version)")
@@ -640,6 +661,10 @@ class ZMaps(_Out):
     shape: tuple[int, int] = Field(description="ny, nx")
     values: list[list[float]] = Field(
         description="sum over the real targets of P(target in cell), row 0 at y0")
+
+
+class ZMaps(MapsOut):
+    """``covcon/<fleet>/maps`` (chapter 6 missions): the summed probability maps."""
 
 
 class ZScenario(_Out):

@@ -6,6 +6,7 @@ import { API, api, askToken, command, hooks, mayAsk, token } from "./api.js";
 import { History } from "./charts.js";
 import { $, el, say, setClass, setOptions, setText, showValue } from "./dom.js";
 import { dragPeaks, drawField } from "./field.js";
+import { FieldLayers } from "./layers.js";
 import { markSelected, showRuns } from "./runs.js";
 import { showAgents } from "./agents.js";
 import { Link } from "./stream.js";
@@ -24,6 +25,7 @@ const app = {
   vocab: null,           // GET /api/vocabulary
   viewOn: false,         // the server runs the 3D view (Viser)
   link: null,
+  layers: null,          // the field's layers (layers.js): toggles, density, maps, trails
 };
 window.covcon = app;     // for a look from the browser's tools (and the tests)
 
@@ -96,6 +98,7 @@ function select(id, again = false) {
   if (id === app.run && app.link.live && !again) return;
   if (id !== app.run) {
     app.state = null; app.cells = null; app.cellsFor = null; app.drag = null;
+    app.layers.reset();
   }
   app.run = id;
   app.history = new History();
@@ -148,9 +151,10 @@ function onState(s) {
   app.history.draw($("chart-h"), $("chart-d"));
   showAgents($("agents"), s.agents, editAgent);
   wantCells();
+  app.layers.update(s);  // trails; the density and maps when their version changed
 }
 
-function draw() { drawField($("field"), app.state, app.cells, app.drag); }
+function draw() { drawField($("field"), app.state, app.cells, app.drag, app.layers); }
 
 // The cells change only with a new published state: they are fetched when the state's
 // (run, revision) is new, one request at a time and at most every CELLS_MS while a running
@@ -247,6 +251,7 @@ async function loadView() {
 }
 
 // --- start ----------------------------------------------------------------------------------
+app.layers = new FieldLayers($("layers"), { redraw: () => draw(), online: () => !!(app.link && app.link.online) });
 app.link = new Link($("conn"), {
   onState,
   resync,

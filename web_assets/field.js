@@ -1,5 +1,9 @@
-// The 2D field: the cells (exact outlines, raster labels or polygons), the field and its
-// obstacles, the priority peaks (draggable) and the agents with their centroids.
+// The 2D field: the priority density and a mission's probability maps (heat maps), the
+// cells (exact outlines, raster labels or polygons), the field and its obstacles, a
+// mission's targets and search vehicles, the priority peaks (draggable) and the agents with
+// their centroids and uncertainty discs; each layer but the field's outline, the peaks and
+// the agents can be hidden (layers.js).
+import { drawSearchAbove, drawSearchBelow, drawUnder } from "./layers.js";
 
 export const COLORS = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2", "#ca8a04",
   "#db2777", "#4b5563", "#65a30d", "#7c3aed", "#0d9488"];
@@ -18,13 +22,18 @@ export function frame(canvas, state) {
   };
 }
 
-// draw `state` with its `cells` (null: none yet); `drag`: the peak being dragged {index, mean}
-export function drawField(canvas, state, cells, drag) {
+// draw `state` with its `cells` (null: none yet); `drag`: the peak being dragged {index, mean};
+// `layers`: a layers.js FieldLayers (which layers are shown, the density, maps and trails;
+// none: the cells, obstacles, centroids and discs only)
+export function drawField(canvas, state, cells, drag, layers) {
   const c = canvas, g = c.getContext("2d");
   g.clearRect(0, 0, c.width, c.height);
   if (!state) return;
   const f = frame(c, state);
+  const on = (id) => !layers || layers.on(id);
   const index = Object.fromEntries(state.agents.map((a, i) => [a.id, i]));
+  drawUnder(g, f, state, layers);
+  if (!on("cells")) cells = null;
   if (cells && cells.boundaries) {       // exact outlines: each region's rings, even-odd
     const regions = new Map();             // agent id (null: neutral) -> its rings
     for (const r of cells.boundaries) {
@@ -73,7 +82,8 @@ export function drawField(canvas, state, cells, drag) {
     g.strokeStyle = "#111827"; g.lineWidth = 1.5; g.stroke();
   };
   outline(state.field.polygon);
-  for (const ob of state.field.obstacles) outline(ob, "#4b5563");
+  if (on("obstacles")) for (const ob of state.field.obstacles) outline(ob, "#4b5563");
+  drawSearchBelow(g, f, state, layers);
   state.peaks.forEach((pk, k) => {       // priority peaks: draggable
     const m = drag && drag.index === k ? drag.mean : pk.mean;
     const [u, v] = f.px(m[0], m[1]);
@@ -84,17 +94,20 @@ export function drawField(canvas, state, cells, drag) {
     const col = COLORS[i % COLORS.length];
     const [u, v] = f.px(a.p[0], a.p[1]);
     const [cu, cv] = f.px(a.centroid[0], a.centroid[1]);
-    g.strokeStyle = col; g.setLineDash([3, 3]); g.beginPath(); g.moveTo(u, v); g.lineTo(cu, cv); g.stroke();
-    g.setLineDash([]);
-    if (a.uncertainty > 0) {
+    if (on("centroids")) {
+      g.strokeStyle = col; g.setLineDash([3, 3]); g.beginPath(); g.moveTo(u, v); g.lineTo(cu, cv); g.stroke();
+      g.setLineDash([]);
+    }
+    if (a.uncertainty > 0 && on("discs")) {
       g.beginPath(); g.arc(u, v, a.uncertainty * f.s, 0, 2 * Math.PI);
       g.strokeStyle = "#dc262688"; g.stroke();
     }
     g.fillStyle = a.mode === "hold" ? "#9ca3af" : col;
     g.beginPath(); g.arc(u, v, 5, 0, 2 * Math.PI); g.fill();
     g.fillStyle = "#111827"; g.fillText(a.id, u + 6, v - 6);
-    g.strokeStyle = "#111827"; g.strokeRect(cu - 2, cv - 2, 4, 4);
+    if (on("centroids")) { g.strokeStyle = "#111827"; g.lineWidth = 1.5; g.strokeRect(cu - 2, cv - 2, 4, 4); }
   });
+  drawSearchAbove(g, f, state, layers);
 }
 
 // Dragging a peak on `canvas`: `get()` gives {state, drag}, `setDrag(d)` keeps the drag,

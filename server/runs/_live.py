@@ -127,6 +127,9 @@ class LiveRun:
         self.last_step_mono = time.monotonic()
         #: per agent: what its link carried (the Zenoh bridge counts; snapshots show them)
         self.link_stats: dict[str, LinkStats] = {}
+        #: the run's priority as drawn: ``(key, version, source)``, ``version`` counting its
+        #: changes over the run's life (resets included); set on the worker by _snapshot
+        self.priority: tuple[Any, int, Any] | None = None
         self._build()
         #: the newest published state (the one wire model); ``version`` counts them
         self.state_out: S.StateOut = self._snapshot(self.obs)
@@ -501,10 +504,47 @@ class LiveRun:
         self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body)
 
     # --- snapshot ------------------------------------------------------------------------
+    def _track_priority(self) -> int:
+        """The priority's version now (on the worker): a coverage run's ``params.density``
+        (a new object: edited peaks, a scheduled density, a reset), a mission's newest maps
+        (the search team's, version ``search.k``; a reset starts a new epoch)."""
+        runner, seen = self.runner, self.priority
+        key: Any
+        if isinstance(runner, sim.MissionRunner):
+            m = runner.mission
+            key, source = (self.epoch, int(m.search.k)), (m, runner.mission_params)
+        elif runner is None:
+            return 0 if seen is None else seen[1]
+        else:
+            key = source = self.params.density
+        if seen is None or not (seen[0] is key or seen[0] == key):
+            self.priority = (key, 1 if seen is None else seen[1] + 1, source)
+        assert self.priority is not None
+        return self.priority[1]
+
+    def priority_density(self) -> tuple[int, sim.Density]:
+        """``(version, density)``: the run's priority now (any thread): the coverage
+        density, or a mission's priority of its newest maps [6.7]."""
+        got = self.priority
+        if got is None:
+            return 0, self.params.density
+        key, version, source = got
+        if not isinstance(source, tuple):
+            return version, source
+        m, mp = source
+        dens = m.priority.get(key[1])
+        if dens is None:  # priorities are built only for the maps a service vehicle holds
+            from covcon.sim.search import map_priority
+
+            dens = map_priority(m.search.maps, mp.sigma, mp.normalisation)
+        return version, dens
+
     def _snapshot(self, obs: sim.Observation) -> S.StateOut:
         """The run's wire state now, observed as ``obs``."""
         runner = self.runner
+        density_version = self._track_priority()
         return state_out(run_id=self.id, status=self.status, params=self.params,
+                         density_version=density_version,
                          state=self.state, obs=obs, metrics=self.metrics,
                          last_seen=self.last_seen, peaks=not self.is_mission,
                          links=self._links_out(), frame=self.frame,

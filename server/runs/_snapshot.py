@@ -46,7 +46,7 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
               obs: sim.Observation, metrics: Mapping[str, float], last_seen: Mapping[str, float],
               peaks: bool, search: S.SearchOut | None, pace: Mapping[str, Any],
               links: Mapping[str, Mapping[str, Any]] | None = None,
-              frame: sim.FrameSpec | None = None) -> S.StateOut:
+              frame: sim.FrameSpec | None = None, density_version: int = 0) -> S.StateOut:
     """The state of a run observed as ``obs`` (positions ``(N, 2)`` m, centroids ``(N, 2)``
     m, masses ``(N,)``, commands ``(N, 2)``) under ``params``; ``peaks``: list the density's
     Gaussian peaks (not for a mission, whose priority comes from its maps)."""
@@ -83,4 +83,4 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
         "controller": {"kind": params.controller, "law": params.law},
         "field": {"polygon": [list(p) for p in params.field.polygon],
                   "obstacles": [[list(p) for p in ob] for ob in params.field.obstacles]},
-        "search": search, "frame": frame, **pace})
+        "search": search, "frame": frame, "density_version": density_version, **pace})

@@ -1,7 +1,7 @@
 """Runs (``/api/runs``): create and list them, their controls (start, pause, stop, reset,
-step, speed), their state and cells, the operator's edits (agents, hold / resume, links,
-density, partition, controller law), the paged metrics / trajectory / events exports and the
-WebSocket state stream."""
+step, speed), their state, cells, priority density and probability maps (for drawing), the
+operator's edits (agents, hold / resume, links, density, partition, controller law), the
+paged metrics / trajectory / events exports and the WebSocket state stream."""
 
 from __future__ import annotations
 
@@ -171,6 +171,75 @@ def _boundaries(c: sim.Cells, field: sim.Field, agents: list[str], max_pixels: i
         done[max_pixels] = [{"agent": agents[o] if o >= 0 else None, "points": r.tolist()}
                             for r, o in zip(b.rings, b.owner.tolist(), strict=True)]
     return done[max_pixels]
+
+
+MAX_DENSITY_PIXELS = 512  #: the longest side of GET /density's grid
+
+
+@router.get("/runs/{run_id}/density", response_model=S.DensityOut,
+            operation_id="get_run_density")
+async def density(run_id: str, ctx: Ctx,
+                  pixels: Annotated[int, Query(ge=8, le=MAX_DENSITY_PIXELS, description=(
+                      "pixels along the bounding box's longer side (square pixels)"))] = 128
+                  ) -> dict[str, Any]:
+    """The run's priority phi (a coverage run's density of any kind, edited peaks
+    included; a mission's priority from its newest maps [6.7]) sampled at the pixel
+    centres of a grid over the field's bounding box, for a heat map. ``version`` is the
+    state's ``density_version``: the same version is the same density, so a client fetches
+    again only when the state's changes."""
+    run = live_run(ctx, run_id)
+    version, dens = run.priority_density()
+    done = _DENSITY.setdefault(run, {})
+    key = (version, pixels)
+    if key not in done:
+        field = run.params.field
+        out = await asyncio.to_thread(_sample, dens, field, pixels)
+        done.clear()  # only the newest version is asked for again
+        done[key] = {"run_id": run_id, "version": version, "kind": type(dens).__name__, **out}
+    return done[key]
+
+
+# each version's grid once per resolution, however many consoles ask
+_DENSITY: weakref.WeakKeyDictionary[Any, dict[tuple[int, int], dict[str, Any]]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _sample(dens: sim.Density, field: sim.Field, pixels: int) -> dict[str, Any]:
+    import numpy as np
+    import shapely
+
+    x0, y0, x1, y1 = field.bounds
+    w, h = x1 - x0, y1 - y0
+    d = max(w, h) / pixels
+    nx, ny = max(1, round(w / d)), max(1, round(h / d))
+    xs = x0 + (np.arange(nx) + 0.5) * w / nx
+    ys = y0 + (np.arange(ny) + 0.5) * h / ny
+    X, Y = np.meshgrid(xs, ys)
+    v = np.asarray(dens(np.column_stack([X.ravel(), Y.ravel()])), dtype=float).reshape(ny, nx)
+    inside = shapely.contains_xy(field.shape, X, Y) & np.isfinite(v)
+    top = float(v[inside].max()) if inside.any() else 0.0
+    rows = np.where(inside, np.round(v, 12), np.nan).tolist()
+    values = [[None if x != x else x for x in row] for row in rows]  # NaN -> null
+    return {"extent": [x0, y0, x1, y1], "shape": [ny, nx], "values": values,
+            "max": max(top, 0.0)}
+
+
+@router.get("/runs/{run_id}/maps", response_model=S.MapsOut, operation_id="get_run_maps",
+            responses={404: {"description": "unknown run, or not a search mission"}})
+async def maps(run_id: str, ctx: Ctx) -> dict[str, Any]:
+    """A chapter 6 mission's probability maps summed over the real targets (what Zenoh's
+    ``covcon/<fleet>/maps`` carries); ``version`` is the state's ``search.version``. 404
+    for a run that is not a mission."""
+    run = live_run(ctx, run_id)
+    search = run.state_out.search  # read first: the maps are at least as new
+    layer = run.map_layer()
+    if layer is None or search is None:
+        raise HTTPException(404, f"run {run_id!r} is not a search mission; it has no "
+                                 f"probability maps")
+    values, extent = layer
+    return {"run_id": run_id, "version": search.version,
+            "extent": [float(x) for x in extent], "shape": list(values.shape),
+            "values": await asyncio.to_thread(lambda: values.round(9).tolist())}
 
 
 @router.patch("/runs/{run_id}/agents/{agent_id}", response_model=S.StateOut,
