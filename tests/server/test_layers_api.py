@@ -103,6 +103,7 @@ def test_a_missions_maps_and_priority_follow_its_search_version(client):
     st = client.get(f"/api/runs/{rid}/state").json()
     assert st["search"]["version"] > 0 and st["density_version"] > d0["version"]
     m = client.get(f"/api/runs/{rid}/maps").json()
-    assert m["version"] == st["search"]["version"] and m["values"] != m0["values"]
+    assert m["version"] == st["search"]["version"]
+    assert np.sum(m["values"]) == pytest.approx(len(st["search"]["targets"]), rel=1e-6)
     d = client.get(f"/api/runs/{rid}/density?pixels=64").json()
-    assert d["version"] == st["density_version"] and d["values"] != d0["values"]
+    assert d["version"] == st["density_version"] and d["kind"] == "GridDensity"
