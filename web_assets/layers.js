@@ -24,8 +24,8 @@ const FETCH_MS = 250;              // at most one fetch of a kind this often (ne
 // colour ramps: stops [t, r, g, b, a] for t in [0, 1]
 export const HEAT = [[0, 255, 255, 204, 0], [0.15, 255, 237, 160, 120], [0.35, 254, 178, 76, 170],
   [0.6, 240, 59, 32, 200], [0.85, 189, 0, 38, 225], [1, 90, 0, 20, 245]];
-export const MAPS = [[0, 247, 251, 255, 0], [0.2, 198, 219, 239, 110], [0.5, 107, 174, 214, 160],
-  [0.8, 33, 113, 181, 200], [1, 8, 48, 107, 230]];
+export const MAPS = [[0, 247, 251, 255, 0], [0.05, 198, 219, 239, 90], [0.4, 107, 174, 214, 140],
+  [0.75, 33, 113, 181, 180], [1, 8, 48, 107, 215]];
 
 export function ramp(stops, t) {
   t = Math.min(1, Math.max(0, t));
@@ -37,9 +37,11 @@ export function ramp(stops, t) {
 }
 
 // a grid {extent, shape: [ny, nx], values (row 0 at y0; null: no value)} as an image of
-// nx x ny pixels coloured by `stops` from 0 to `top` (made once per grid)
+// nx x ny pixels coloured by `stops` from 0 to `top`, or with `decades` on a log scale from
+// top / 10^decades to top (made once per grid)
+export const MAP_DECADES = 4;
 const images = new WeakMap();
-function image(grid, stops, top) {
+function image(grid, stops, top, decades) {
   let img = images.get(grid);
   if (img) return img;
   const [ny, nx] = grid.shape;
@@ -50,8 +52,8 @@ function image(grid, stops, top) {
     const row = grid.values[iy], out = (ny - 1 - iy) * nx;  // row 0 (y0) at the bottom
     for (let ix = 0; ix < nx; ix++) {
       const v = row[ix];
-      if (v === null || !(top > 0)) continue;
-      const [r, gg, b, a] = ramp(stops, v / top);
+      if (v === null || !(top > 0) || (decades && !(v > 0))) continue;
+      const [r, gg, b, a] = ramp(stops, decades ? 1 + Math.log10(v / top) / decades : v / top);
       data.data.set([r, gg, b, a], 4 * (out + ix));
     }
   }
@@ -61,13 +63,13 @@ function image(grid, stops, top) {
 }
 
 // draw `grid` into the world rectangle of its extent on `g` (frame `f`), clipped to `clip`
-export function drawGrid(g, f, grid, stops, top, clip) {
+export function drawGrid(g, f, grid, stops, top, clip, decades = 0) {
   const [x0, y0, x1, y1] = grid.extent;
   const [u0, v1] = f.px(x0, y0), [u1, v0] = f.px(x1, y1);
   g.save();
   if (clip) { g.beginPath(); polyPath(g, f, clip); g.clip(); }
   g.imageSmoothingEnabled = true;
-  g.drawImage(image(grid, stops, top), u0, v0, u1 - u0, v1 - v0);
+  g.drawImage(image(grid, stops, top, decades), u0, v0, u1 - u0, v1 - v0);
   g.restore();
 }
 
@@ -191,7 +193,8 @@ export class FieldLayers {
     const d = this.density.data && s && this.density.data.run_id === s.run_id ? this.density.data : null;
     put("density", d ? `0 … ${d.max.toPrecision(3)}${d.kind === "GridDensity" ? " (from the maps)" : ""}` : "");
     const m = this.maps.data && s && this.maps.data.run_id === s.run_id ? this.maps.data : null;
-    put("maps", m ? `0 … ${maxOf(m).toPrecision(3)} P per cell, version ${m.version}` : (s && !s.search ? "missions only" : ""));
+    put("maps", m ? `log: ${(maxOf(m) / 10 ** MAP_DECADES).toPrecision(2)} … ${maxOf(m).toPrecision(3)} P per cell, version ${m.version}`
+      : (s && !s.search ? "missions only" : ""));
     const sv = box.querySelector("[data-legend='search']");
     if (sv) {
       const ids = s && s.search ? s.search.vehicles.map((v) => v.id) : [];
@@ -231,7 +234,7 @@ export function drawUnder(g, f, state, layers) {
   const d = layers.current("density");
   if (d) drawGrid(g, f, d, HEAT, d.max, state.field.polygon);
   const m = state.search ? layers.current("maps") : null;
-  if (m) drawGrid(g, f, m, MAPS, maxOf(m), state.field.polygon);
+  if (m) drawGrid(g, f, m, MAPS, maxOf(m), state.field.polygon, MAP_DECADES);
 }
 
 // regions, footprints, trails and plans: over the cells, under the agents
