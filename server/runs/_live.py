@@ -510,6 +510,7 @@ class LiveRun:
         (the search team's, version ``search.k``; a reset starts a new epoch)."""
         runner, seen = self.runner, self.priority
         key: Any
+        source: Any
         if isinstance(runner, sim.MissionRunner):
             m = runner.mission
             key, source = (self.epoch, int(m.search.k)), (m, runner.mission_params)
