@@ -143,12 +143,27 @@ def test_the_heat_map_is_most_intense_at_the_density_maximum(server, browser, tm
     assert np.abs(lightness(pixels(page)) - lightness(with_heat)).sum() > 1000
     toggle(page, "cells", True)
     shoot(page, tmp_path, "layers-one-peak.png")
-    # a moved peak is a new density version: the heat map follows
-    r = httpx.put(f"{server}/api/runs/{rid}/density",
-                  json={"peaks": [{"mean": [2.0, 8.0], "sigma": 1.0, "weight": 1.0}]})
-    assert r.status_code == 200
-    version = r.json()["density_version"]
-    until(page, "(v) => covcon.layers.density.data.version === v", arg=version)
+    # the peak still drags (over the heat map): a new density version, and the heat map
+    # follows it
+    version = page.evaluate("() => covcon.state.density_version")
+    box = page.locator("#field").bounding_box()
+    k = box["width"] / with_heat.shape[1]
+    tu, tv = to_canvas(with_heat, extent, 2.0, 8.0)
+    page.mouse.move(box["x"] + pu * k, box["y"] + pv * k)
+    page.mouse.down()
+    page.mouse.move(box["x"] + (pu + tu) / 2 * k, box["y"] + (pv + tv) / 2 * k)
+    page.mouse.move(box["x"] + tu * k, box["y"] + tv * k)
+    page.mouse.up()
+    until(page, "(v) => covcon.layers.density.data.version > v", arg=version)
+    mean = page.evaluate("() => covcon.state.peaks[0].mean")
+    assert np.hypot(mean[0] - 2, mean[1] - 8) < 0.2, mean
+    page.wait_for_timeout(300)
+    toggle(page, "density", False)
+    moved_without = pixels(page)
+    toggle(page, "density", True)
+    dark = lightness(moved_without) - lightness(pixels(page))
+    v, u = np.nonzero(dark >= 0.9 * dark.max())
+    assert np.hypot(u.mean() - tu, v.mean() - tv) < 0.3 * metres
     page.close()
     assert not errors, errors
 
