@@ -642,10 +642,10 @@ class DensityOut(_Out):
     version: int = Field(description="the state's density_version this is of")
     kind: str = Field(description="the density's class: GaussianMixture, Uniform, "
                       "GridDensity (a mission's priority from its newest maps [6.7])")
-    extent: tuple[float, float, float, float] = Field(
-        description="x0, y0, x1, y1, m: the field's bounding box")
-    shape: tuple[int, int] = Field(description="ny, nx (square pixels, the longer side "
-                                   "`pixels`)")
+    extent: list[float] = Field(min_length=4, max_length=4,
+                                description="x0, y0, x1, y1, m: the field's bounding box")
+    shape: list[int] = Field(min_length=2, max_length=2,
+                             description="ny, nx (square pixels, the longer side `pixels`)")
     values: list[list[float | None]] = Field(
         description="phi at each pixel's centre, row 0 at y0; null outside the field or in "
                     "an obstacle")
@@ -653,7 +653,19 @@ class DensityOut(_Out):
 
 
 class MapsOut(_Out):
-    """A chapter 6 mission's probability maps summed over the real targets."""
+    """A chapter 6 mission's probability maps summed over the real targets (``ZMaps``'s
+    fields, by REST)."""
+
+    run_id: str
+    version: int | None = Field(None, description="search steps taken (the maps' version)")
+    extent: list[float] = Field(min_length=4, max_length=4, description="x0, y0, x1, y1, m")
+    shape: list[int] = Field(min_length=2, max_length=2, description="ny, nx")
+    values: list[list[float]] = Field(
+        description="sum over the real targets of P(target in cell), row 0 at y0")
+
+
+class ZMaps(_Out):
+    """``covcon/<fleet>/maps`` (chapter 6 missions): the summed probability maps."""
 
     run_id: str
     version: int | None = Field(None, description="search steps taken (the maps' version)")
@@ -661,10 +673,6 @@ class MapsOut(_Out):
     shape: tuple[int, int] = Field(description="ny, nx")
     values: list[list[float]] = Field(
         description="sum over the real targets of P(target in cell), row 0 at y0")
-
-
-class ZMaps(MapsOut):
-    """``covcon/<fleet>/maps`` (chapter 6 missions): the summed probability maps."""
 
 
 class ZScenario(_Out):
