@@ -191,7 +191,8 @@ export class FieldLayers {
     const s = this.state, box = this.box;
     const put = (id, text) => { const e = box.querySelector(`[data-legend="${id}"]`); if (e) e.textContent = text; };
     const d = this.density.data && s && this.density.data.run_id === s.run_id ? this.density.data : null;
-    put("density", d ? `0 … ${d.max.toPrecision(3)}${d.kind === "GridDensity" ? " (from the maps)" : ""}` : "");
+    put("density", !d ? "" : uniform(d) ? `uniform, ${d.max.toPrecision(3)}`
+      : `0 … ${d.max.toPrecision(3)}${d.kind === "GridDensity" ? " (from the maps)" : ""}`);
     const m = this.maps.data && s && this.maps.data.run_id === s.run_id ? this.maps.data : null;
     put("maps", m ? `log: ${(maxOf(m) / 10 ** MAP_DECADES).toPrecision(2)} … ${maxOf(m).toPrecision(3)} P per cell, version ${m.version}`
       : (s && !s.search ? "missions only" : ""));
@@ -217,6 +218,16 @@ export class FieldLayers {
   }
 }
 
+const flat = new WeakMap();
+export function uniform(grid) {
+  if (!flat.has(grid)) {
+    let lo = Infinity;
+    for (const row of grid.values) for (const v of row) if (v !== null && v < lo) lo = v;
+    flat.set(grid, grid.max > 0 && lo >= grid.max * (1 - 1e-9));
+  }
+  return flat.get(grid);
+}
+
 const tops = new WeakMap();
 export function maxOf(grid) {
   if (!tops.has(grid)) {
@@ -232,7 +243,8 @@ export function maxOf(grid) {
 export function drawUnder(g, f, state, layers) {
   if (!layers) return;
   const d = layers.current("density");
-  if (d) drawGrid(g, f, d, HEAT, d.max, state.field.polygon);
+  // a uniform priority is one light shade, not the ramp's darkest everywhere
+  if (d) drawGrid(g, f, d, HEAT, uniform(d) ? d.max / 0.3 : d.max, state.field.polygon);
   const m = state.search ? layers.current("maps") : null;
   if (m) drawGrid(g, f, m, MAPS, maxOf(m), state.field.polygon, MAP_DECADES);
 }

@@ -179,6 +179,14 @@ def test_a_preset_with_every_layer(server, browser, tmp_path):
         && covcon.layers.density.data && covcon.layers.density.data.run_id === rid""", arg=rid)
     page.wait_for_timeout(300)
     shoot(page, tmp_path, "layers-ch3.png")
+    # a uniform priority: one light shade and a legend that says so
+    sc = {**SMALL, "density": {"kind": "uniform"}}
+    rid = httpx.post(server + "/api/runs", json={"scenario": sc}, timeout=60).json()["id"]
+    page.click(f"#runs tbody tr[data-id='{rid}']", timeout=30000)
+    until(page, """(rid) => covcon.layers.density.data
+        && covcon.layers.density.data.run_id === rid""", arg=rid)
+    page.wait_for_timeout(200)
+    assert (page.text_content("[data-legend='density']") or "").startswith("uniform")
     page.close()
     assert not errors, errors
 

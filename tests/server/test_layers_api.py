@@ -107,3 +107,11 @@ def test_a_missions_maps_and_priority_follow_its_search_version(client):
     assert np.sum(m["values"]) == pytest.approx(len(st["search"]["targets"]), rel=1e-6)
     d = client.get(f"/api/runs/{rid}/density?pixels=64").json()
     assert d["version"] == st["density_version"] and d["kind"] == "GridDensity"
+
+
+def test_a_uniform_density_is_one_value_inside_the_field(client, small):
+    sc = {**small, "density": {"kind": "uniform"}}
+    rid = client.post("/api/runs", json={"scenario": sc}).json()["id"]
+    d = client.get(f"/api/runs/{rid}/density?pixels=16").json()
+    assert d["kind"] == "Uniform" and d["max"] > 0
+    assert {v for row in d["values"] for v in row} == {d["max"]}
