@@ -4,6 +4,7 @@ vehicles are drawn in their colours at their positions and along their trails, a
 layer's checkbox takes its pixels away. Screenshots go to the test's temporary directory
 (and to ``$COVCON_SHOTS_DIR`` when set)."""
 
+import base64
 import os
 import shutil
 from pathlib import Path
@@ -61,13 +62,16 @@ def watch(page) -> list[str]:
 
 
 def pixels(page) -> np.ndarray:
-    """The field canvas as ``(H, W, 4)`` uint8 RGBA."""
+    """The field canvas as ``(H, W, 4)`` uint8 RGBA (its pixels, base64 over the wire)."""
     w, h, data = page.evaluate("""() => {
         const c = document.getElementById("field");
-        const d = c.getContext("2d").getImageData(0, 0, c.width, c.height);
-        return [c.width, c.height, Array.from(d.data)];
+        const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+        let s = "";
+        for (let i = 0; i < d.length; i += 0x8000)
+            s += String.fromCharCode.apply(null, d.subarray(i, i + 0x8000));
+        return [c.width, c.height, btoa(s)];
     }""")
-    return np.array(data, dtype=np.uint8).reshape(h, w, 4)
+    return np.frombuffer(base64.b64decode(data), dtype=np.uint8).reshape(h, w, 4)
 
 
 def lightness(img: np.ndarray) -> np.ndarray:
@@ -102,9 +106,13 @@ def toggle(page, layer: str, on: bool) -> None:
 def near(img: np.ndarray, u: float, v: float, rgb, radius: float, tol: int = 14) -> int:
     """How many pixels within ``radius`` of (u, v) have the colour ``rgb``."""
     h, w = img.shape[:2]
-    vv, uu = np.mgrid[0:h, 0:w]
+    r = int(np.ceil(radius))
+    i0, i1 = max(0, int(v) - r), min(h, int(v) + r + 2)
+    j0, j1 = max(0, int(u) - r), min(w, int(u) + r + 2)
+    win = img[i0:i1, j0:j1]
+    vv, uu = np.mgrid[i0:i1, j0:j1]
     disc = (uu - u) ** 2 + (vv - v) ** 2 <= radius**2
-    match = (np.abs(img[..., :3].astype(int) - rgb).max(axis=-1) <= tol) & (img[..., 3] > 250)
+    match = (np.abs(win[..., :3].astype(int) - rgb).max(axis=-1) <= tol) & (win[..., 3] > 250)
     return int(np.count_nonzero(match & disc))
 
 
