@@ -384,6 +384,10 @@ class StateOut(_Out):
                           "the run (a step, an edit, a command, a pace change): the same "
                           "revision is the same state, so a client fetches the cells again "
                           "only when it changes; it starts again from 0 on each server")
+    density_version: int = Field(0, description="counts the changes of the run's priority "
+                                 "(edited peaks, a scheduled density, a reset, a mission's "
+                                 "newest maps): GET /density's version, fetched again only "
+                                 "when it changes")
 
 
 class EventOut(_Out):
@@ -629,6 +633,35 @@ class ZWorld(_Out):
     field: dict[str, Any]
     peaks: list[PeakOut]
     search: SearchOut | None = None
+
+
+class DensityOut(_Out):
+    """The run's priority phi sampled for drawing (a heat map)."""
+
+    run_id: str
+    version: int = Field(description="the state's density_version this is of")
+    kind: str = Field(description="the density's class: GaussianMixture, Uniform, "
+                      "GridDensity (a mission's priority from its newest maps [6.7])")
+    extent: list[float] = Field(min_length=4, max_length=4,
+                                description="x0, y0, x1, y1, m: the field's bounding box")
+    shape: list[int] = Field(min_length=2, max_length=2,
+                             description="ny, nx (square pixels, the longer side `pixels`)")
+    values: list[list[float | None]] = Field(
+        description="phi at each pixel's centre, row 0 at y0; null outside the field or in "
+                    "an obstacle")
+    max: float = Field(description="the largest value (0 when every pixel is 0 or null)")
+
+
+class MapsOut(_Out):
+    """A chapter 6 mission's probability maps summed over the real targets (``ZMaps``'s
+    fields, by REST)."""
+
+    run_id: str
+    version: int | None = Field(None, description="search steps taken (the maps' version)")
+    extent: list[float] = Field(min_length=4, max_length=4, description="x0, y0, x1, y1, m")
+    shape: list[int] = Field(min_length=2, max_length=2, description="ny, nx")
+    values: list[list[float]] = Field(
+        description="sum over the real targets of P(target in cell), row 0 at y0")
 
 
 class ZMaps(_Out):
