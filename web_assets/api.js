@@ -57,7 +57,8 @@ export class ApiError extends Error {
   }
 }
 
-export async function api(method, path, body, retried) {
+// `meta` (optional): its `headers` are set to the answer's (a page's X-Next-Since-Step, say)
+export async function api(method, path, body, retried, meta) {
   const opts = { method, headers: {} };
   const t = token();
   if (t) opts.headers.authorization = `Bearer ${t}`;
@@ -70,9 +71,10 @@ export async function api(method, path, body, retried) {
   catch (e) { hooks.unreachable(); throw new Error("the server does not answer"); }
   if (r.status === 401 && !retried && !declined) {  // ask (again), then try once more
     if (t) sessionStorage.removeItem(TOKEN_KEY);
-    if (await askToken(t ? "that token was refused" : "")) return api(method, path, body, true);
+    if (await askToken(t ? "that token was refused" : "")) return api(method, path, body, true, meta);
   }
   if (r.status === 401) $("auth-btn").hidden = false;
+  if (meta) meta.headers = r.headers;
   const text = await r.text();
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch (e) { data = text; }

@@ -1,15 +1,43 @@
 // The metric charts: a line (with an optional +- band) over time, and the selected run's
-// history of H and the minimum distance.
+// history of H and the minimum distance: its stored metrics, then the frames it streams.
+import { api } from "./api.js";
+
+// A long line is drawn decimated to the canvas's columns: in each pixel column its first,
+// lowest, highest and last points (in time order), so a 100,000-step run draws as fast as a
+// short one and looks the same.
+function decimate(pts, x0, dx, columns) {
+  if (pts.length <= 4 * columns) return pts;
+  const out = [];
+  let col = -1, first = 0, lo = 0, hi = 0, last = 0;
+  const flush = () => {
+    for (const i of [...new Set([first, lo, hi, last])].sort((a, b) => a - b)) out.push(pts[i]);
+  };
+  for (let i = 0; i < pts.length; i++) {
+    const c = Math.min(columns - 1, Math.floor((pts[i][0] - x0) / (dx || 1) * columns));
+    if (c !== col) {
+      if (col >= 0) flush();
+      col = c; first = lo = hi = last = i;
+      continue;
+    }
+    last = i;
+    if (pts[i][1] < pts[lo][1]) lo = i;
+    if (pts[i][1] > pts[hi][1]) hi = i;
+  }
+  if (col >= 0) flush();
+  return out;
+}
 
 export function chart(canvas, xs, ys, label, color, band) {
   const g = canvas.getContext("2d"), W = canvas.width, Hh = canvas.height, pad = 28;
   g.clearRect(0, 0, W, Hh);
   g.fillStyle = "#374151"; g.fillText(label, pad, 10);
-  const pts = xs.map((x, i) => [x, ys[i]]).filter(([x, y]) => y != null && isFinite(y));
+  let pts = [];
+  for (let i = 0; i < xs.length; i++) if (ys[i] != null && isFinite(ys[i])) pts.push([xs[i], ys[i], i]);
   if (pts.length < 2) return;
   let xmin = pts[0][0], xmax = pts[pts.length - 1][0], ymin = Infinity, ymax = -Infinity;
+  if (!band) pts = decimate(pts, xmin, xmax - xmin, Math.max(1, Math.round(W - pad - 6)));
   for (const [, y] of pts) { ymin = Math.min(ymin, y); ymax = Math.max(ymax, y); }
-  if (band) for (let i = 0; i < pts.length; i++) { ymax = Math.max(ymax, ys[i] + band[i]); ymin = Math.min(ymin, ys[i] - band[i]); }
+  if (band) for (const [, y, i] of pts) { ymax = Math.max(ymax, y + band[i]); ymin = Math.min(ymin, y - band[i]); }
   if (ymax === ymin) ymax = ymin + 1;
   const X = (x) => pad + (x - xmin) / (xmax - xmin || 1) * (W - pad - 6);
   const Y = (y) => Hh - 14 - (y - ymin) / (ymax - ymin) * (Hh - 30);
@@ -19,8 +47,8 @@ export function chart(canvas, xs, ys, label, color, band) {
   g.fillText(`${xmax.toFixed(1)} s`, W - 40, Hh - 2);
   if (band) {
     g.fillStyle = color + "33"; g.beginPath();
-    pts.forEach(([x], i) => { const u = X(x), v = Y(ys[i] + band[i]); i ? g.lineTo(u, v) : g.moveTo(u, v); });
-    for (let i = pts.length - 1; i >= 0; i--) g.lineTo(X(pts[i][0]), Y(ys[i] - band[i]));
+    pts.forEach(([x, y, i], k) => { const u = X(x), v = Y(y + band[i]); k ? g.lineTo(u, v) : g.moveTo(u, v); });
+    for (let k = pts.length - 1; k >= 0; k--) g.lineTo(X(pts[k][0]), Y(pts[k][1] - band[pts[k][2]]));
     g.fill();
   }
   g.strokeStyle = color; g.lineWidth = 1.5; g.beginPath();
@@ -28,21 +56,122 @@ export function chart(canvas, xs, ys, label, color, band) {
   g.stroke();
 }
 
-// H(t) and the minimum pairwise distance d(t) of one run, the newest 5000 points
-export class History {
-  constructor() { this.t = []; this.H = []; this.d = []; }
+// One metric over time, bounded: past CAP points it is halved, each run of four points
+// keeping its lowest and highest (the newest point always kept), so the whole run stays in
+// at most CAP points with its extremes.
+export const CAP = 8192;
+class Series {
+  constructor() { this.t = []; this.y = []; }
 
-  push(t, H, d) {
-    const n = this.t.length;
-    if (n && t <= this.t[n - 1]) {
-      if (t < this.t[n - 1]) { this.t = []; this.H = []; this.d = []; } else return;  // a reset
+  push(t, y) {
+    if (y == null || !isFinite(y)) return;
+    this.t.push(t); this.y.push(y);
+    if (this.t.length > CAP) this.compact();
+  }
+
+  compact() {
+    const { t, y } = this, n = t.length - 1, T = [], Y = [];
+    let i = 0;
+    for (; i + 4 <= n; i += 4) {
+      let lo = i, hi = i;
+      for (let j = i + 1; j < i + 4; j++) { if (y[j] < y[lo]) lo = j; if (y[j] > y[hi]) hi = j; }
+      for (const k of lo === hi ? [lo] : [Math.min(lo, hi), Math.max(lo, hi)]) { T.push(t[k]); Y.push(y[k]); }
     }
-    this.t.push(t); this.H.push(H); this.d.push(d);
-    if (this.t.length > 5000) { this.t.shift(); this.H.shift(); this.d.shift(); }
+    for (; i <= n; i++) { T.push(t[i]); Y.push(y[i]); }
+    this.t = T; this.y = Y;
+  }
+}
+
+const PAGE = 20000;     // metrics rows per request
+const PENDING = 2000;   // streamed frames kept while the stored ones load
+
+// H(t) and the minimum pairwise distance d(t) of one run over its current epoch: the stored
+// metrics (GET /runs/{id}/metrics, in pages), then the frames it streams. Frames that come
+// while the stored rows load wait, and join after them (by step: none twice); a step that
+// goes back between frames is a reset, which clears the history and loads the new epoch's.
+// `changed()` is called whenever there is something new to draw.
+export class History {
+  constructor(run = null, changed = () => {}) {
+    this.run = run;
+    this.changed = changed;
+    this.gen = 0;          // the load in progress (a newer one, or a closed history, ends it)
+    this.epoch = null;     // the epoch loaded
+    this.lastFrame = -1;   // the step of the newest frame
+    this.clear();
+    if (run) this.load();
+  }
+
+  get t() { return this.H.t; }
+
+  clear() {
+    this.H = new Series(); this.d = new Series();
+    this.step = -1;        // the newest step in the series
+    this.pending = [];     // frames that came while loading
+    this.loading = false;
+  }
+
+  close() { this.gen += 1; this.run = null; }  // no load goes on into it
+
+  // a point of step `step`, once: steps only go forward
+  add(step, t, H, d) {
+    if (step <= this.step) return;
+    this.step = step;
+    this.H.push(t, H);
+    this.d.push(t, d);
+  }
+
+  // Load the run's stored metrics (its current epoch) afresh; frames meanwhile wait.
+  async load() {
+    const gen = ++this.gen, id = this.run;
+    this.clear();
+    this.loading = true;
+    this.changed();
+    const current = () => this.gen === gen;
+    try {
+      const run = await api("GET", `/runs/${id}`);
+      if (!current()) return;
+      this.epoch = run.epoch;
+      let since = null;
+      for (;;) {
+        const meta = {};
+        const q = `epoch=${run.epoch}&limit=${PAGE}${since == null ? "" : `&since_step=${since}`}`;
+        const rows = await api("GET", `/runs/${id}/metrics?${q}`, undefined, false, meta);
+        if (!current()) return;
+        for (const m of rows) this.add(m.step, m.t, m.H, m.min_pairwise_distance);
+        this.changed();
+        const next = meta.headers && meta.headers.get("x-next-since-step");
+        if (next == null || !rows.length) break;
+        if (this.pending.length && this.step >= this.pending[0].step) break;  // frames go on
+        since = Number(next);
+      }
+    } catch (e) {
+      if (!current()) return;  // (what came is kept; the frames go on from it)
+    }
+    this.loading = false;
+    for (const p of this.pending) this.add(p.step, p.t, p.H, p.d);
+    this.pending = [];
+    this.changed();
+  }
+
+  // A state of the run (`rest`: answered by GET /state, which may be older than a frame
+  // the stream already gave, and so is never taken for a reset).
+  frame(s, rest = false) {
+    if (!s || s.run_id !== this.run) return;
+    const p = { step: s.step, t: s.t, H: s.H, d: s.metrics ? s.metrics.min_pairwise_distance : null };
+    if (rest && p.step < this.lastFrame) return;
+    if (p.step < this.lastFrame) this.load();  // a reset: the new epoch from its start
+    this.lastFrame = p.step;
+    if (this.loading) {
+      this.pending.push(p);
+      if (this.pending.length > PENDING) this.pending.shift();
+      return;
+    }
+    this.add(p.step, p.t, p.H, p.d);
+    this.changed();
   }
 
   draw(canvasH, canvasD) {
-    chart(canvasH, this.t, this.H, "H", "#2563eb");
-    chart(canvasD, this.t, this.d, "min distance (m)", "#dc2626");
+    chart(canvasH, this.H.t, this.H.y, "H", "#2563eb");
+    chart(canvasD, this.d.t, this.d.y, "min distance (m)", "#dc2626");
   }
 }

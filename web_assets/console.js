@@ -88,6 +88,8 @@ async function refreshRuns() {
   showRuns($("runs"), runs, app.run, select);
   const mine = runs.find((r) => r.id === app.run);
   if (mine && !app.link.live) showStatus(mine.status);  // no stream: the list says
+  const h = app.history;  // a reset the frames did not show (the list's epoch moved on)
+  if (mine && h.run === mine.id && !h.loading && h.epoch != null && mine.epoch !== h.epoch) h.load();
   if (!app.run && runs.length) select(runs[runs.length - 1].id);
 }
 
@@ -98,19 +100,16 @@ function select(id, again = false) {
     app.state = null; app.cells = null; app.cellsFor = null; app.drag = null;
   }
   app.run = id;
-  app.history = new History();
+  app.history.close();  // (a load still on its way for the run before goes nowhere)
+  app.history = new History(id, drawCharts);
   setText($("run-title"), id);
   $("exp-metrics").href = `${API}/runs/${id}/metrics?format=csv`;
   $("exp-traj").href = `${API}/runs/${id}/trajectory?format=csv`;
   $("exp-events").href = `${API}/runs/${id}/events`;
   markSelected($("runs"), id);
   api("GET", `/runs/${id}`).then((r) => { if (app.run === id && !app.state) showStatus(r.status); }).catch(() => {});
-  api("GET", `/runs/${id}/metrics`).then((rows) => {
-    if (app.run !== id) return;
-    for (const m of rows) app.history.push(m.t, m.H, m.min_pairwise_distance);
-  }).catch(() => {});
   app.link.open(id);
-  api("GET", `/runs/${id}/state`).then(onState).catch(() => {});
+  api("GET", `/runs/${id}/state`).then((s) => onState(s, true)).catch(() => {});
   if (app.viewOn) api("PUT", "/view", { run_id: id }).catch(() => {});  // the 3D view follows
 }
 
@@ -139,18 +138,26 @@ function showState(s) {
     : (s.stepping ? `${s.stepping} steps to go` : ""));
 }
 
-function onState(s) {
+// a state of the selected run: a frame of its stream, or (`rest`) the answer of GET /state
+function onState(s, rest = false) {
   if (!s || s.run_id !== app.run) return;
   app.state = s;
-  app.history.push(s.t, s.H, s.metrics.min_pairwise_distance);
+  app.history.frame(s, rest);
   showState(s);
   draw();
-  app.history.draw($("chart-h"), $("chart-d"));
   showAgents($("agents"), s.agents, editAgent);
   wantCells();
 }
 
 function draw() { drawField($("field"), app.state, app.cells, app.drag); }
+
+// the charts are drawn at most once a frame, however many states and pages come
+let chartsDue = false;
+function drawCharts() {
+  if (chartsDue) return;
+  chartsDue = true;
+  requestAnimationFrame(() => { chartsDue = false; app.history.draw($("chart-h"), $("chart-d")); });
+}
 
 // The cells change only with a new published state: they are fetched when the state's
 // (run, revision) is new, one request at a time and at most every CELLS_MS while a running
