@@ -56,17 +56,20 @@ export function chart(canvas, xs, ys, label, color, band) {
   g.stroke();
 }
 
-// One metric over time, bounded: past CAP points it is halved, each run of four points
+// The history's bounds: points kept per series (`cap`), metrics rows per request (`page`),
+// frames kept while the stored rows load (`pending`). (History.limits: a test may lower them.)
+export const LIMITS = { cap: 8192, page: 20000, pending: 2000 };
+
+// One metric over time, bounded: past `cap` points it is halved, each run of four points
 // keeping its lowest and highest (the newest point always kept), so the whole run stays in
-// at most CAP points with its extremes.
-export const CAP = 8192;
+// at most `cap` points with its extremes.
 class Series {
   constructor() { this.t = []; this.y = []; }
 
   push(t, y) {
     if (y == null || !isFinite(y)) return;
     this.t.push(t); this.y.push(y);
-    if (this.t.length > CAP) this.compact();
+    if (this.t.length > LIMITS.cap) this.compact();
   }
 
   compact() {
@@ -82,15 +85,14 @@ class Series {
   }
 }
 
-const PAGE = 20000;     // metrics rows per request
-const PENDING = 2000;   // streamed frames kept while the stored ones load
-
 // H(t) and the minimum pairwise distance d(t) of one run over its current epoch: the stored
 // metrics (GET /runs/{id}/metrics, in pages), then the frames it streams. Frames that come
 // while the stored rows load wait, and join after them (by step: none twice); a step that
 // goes back between frames is a reset, which clears the history and loads the new epoch's.
 // `changed()` is called whenever there is something new to draw.
 export class History {
+  static limits = LIMITS;
+
   constructor(run = null, changed = () => {}) {
     this.run = run;
     this.changed = changed;
@@ -134,7 +136,7 @@ export class History {
       let since = null;
       for (;;) {
         const meta = {};
-        const q = `epoch=${run.epoch}&limit=${PAGE}${since == null ? "" : `&since_step=${since}`}`;
+        const q = `epoch=${run.epoch}&limit=${LIMITS.page}${since == null ? "" : `&since_step=${since}`}`;
         const rows = await api("GET", `/runs/${id}/metrics?${q}`, undefined, false, meta);
         if (!current()) return;
         for (const m of rows) this.add(m.step, m.t, m.H, m.min_pairwise_distance);
@@ -163,7 +165,7 @@ export class History {
     this.lastFrame = p.step;
     if (this.loading) {
       this.pending.push(p);
-      if (this.pending.length > PENDING) this.pending.shift();
+      if (this.pending.length > LIMITS.pending) this.pending.shift();
       return;
     }
     this.add(p.step, p.t, p.H, p.d);

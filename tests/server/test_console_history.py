@@ -62,15 +62,15 @@ def browser():
         yield ctx
 
 
-def create(base: str, **kw) -> str:
-    r = httpx.post(base + "/api/runs", json={"scenario": {**SMALL, "t_final": 5}, **kw},
+def create(base: str, t_final: float = 5, **kw) -> str:
+    r = httpx.post(base + "/api/runs", json={"scenario": {**SMALL, "t_final": t_final}, **kw},
                    timeout=60)
     assert r.status_code == 201, r.text
     return r.json()["id"]
 
 
-def ended_run(base: str) -> str:
-    rid = create(base, start=True, speed="max")
+def ended_run(base: str, t_final: float = 5) -> str:
+    rid = create(base, t_final, start=True, speed="max")
     wait_for(lambda: httpx.get(f"{base}/api/runs/{rid}").json()["status"] == "finished",
              timeout=60)
     return rid
@@ -89,7 +89,7 @@ def stored(base: str, rid: str) -> list[dict]:
 
 def series(page) -> dict:
     return page.evaluate("""() => { const h = covcon.history;
-        return {run: h.run, t: h.H.t, d: h.d.t, loading: h.loading}; }""")
+        return {run: h.run, t: h.H.t, H: h.H.y, d: h.d.t, loading: h.loading}; }""")
 
 
 def open_run(page, base: str, rid: str) -> None:
@@ -190,4 +190,30 @@ def test_the_speed_selector_shows_a_pace_it_does_not_list(server, browser):
                                        " return s.selectedIndex >= 0 && s.value === '20' &&"
                                        " s.options[s.selectedIndex].text === '20'; }"),
                  timeout=10)
+    page.close()
+
+
+def test_a_long_run_loads_in_pages_and_is_kept_bounded_and_drawn_decimated(server, browser):
+    rid = ended_run(server, 50)  # 1,000 steps; the page and the bound lowered to match
+    rows = stored(server, rid)
+    page = browser.new_page()
+    asked: list[str] = []
+    page.on("request", lambda r: f"/runs/{rid}/metrics" in r.url and asked.append(r.url))
+    page.goto(server + "/")
+    page.evaluate("() => Object.assign(covcon.history.constructor.limits, {page: 150, cap: 256})")
+    page.click(f"#runs tbody tr[data-id='{rid}']")
+    wait_for(lambda: (lambda s: s["run"] == rid and not s["loading"])(series(page)))
+    assert len(asked) == -(-len(rows) // 150)  # every page, each from where the last ended
+    assert all("epoch=0" in u for u in asked) and "since_step=" in asked[-1]
+    s = series(page)
+    assert 128 <= len(s["t"]) <= 256  # halved past the bound, the whole run kept
+    assert s["t"][0] == 0 and s["t"][-1] == rows[-1]["t"] and s["t"] == sorted(s["t"])
+    hs = [m["H"] for m in rows]
+    assert (min(s["H"]), max(s["H"])) == (min(hs), max(hs))  # with its extremes
+    curves(page)
+    ms = page.evaluate("""() => { const h = covcon.history, t0 = performance.now();
+        for (let i = 0; i < 10; i++) h.draw(document.getElementById('chart-h'),
+                                            document.getElementById('chart-d'));
+        return (performance.now() - t0) / 10; }""")
+    assert ms < 50
     page.close()
