@@ -60,29 +60,57 @@ export function chart(canvas, xs, ys, label, color, band) {
 // frames kept while the stored rows load (`pending`). (History.limits: a test may lower them.)
 export const LIMITS = { cap: 8192, page: 20000, pending: 2000 };
 
-// One metric over time, bounded: past `cap` points it is halved, each run of four points
-// keeping its lowest and highest (the newest point always kept), so the whole run stays in
-// at most `cap` points with its extremes.
+// One metric over time, bounded: its points go into buckets of `stride` points, each kept
+// as its lowest and highest point; past `cap` / 2 buckets, pairs of neighbours merge and the
+// stride doubles. So the whole run stays in at most `cap` points (its first and newest
+// too), evenly spread over its time, with its extremes.
 class Series {
-  constructor() { this.t = []; this.y = []; }
+  constructor() {
+    this.lo = []; this.hi = [];  // per bucket: its lowest and highest point, [t, y]
+    this.stride = 1;             // points per bucket
+    this.cur = null;             // the bucket being filled: {lo, hi, n}
+    this.first = null; this.last = null;
+    this.view = null;            // {t, y} to draw, built when asked
+  }
 
   push(t, y) {
     if (y == null || !isFinite(y)) return;
-    this.t.push(t); this.y.push(y);
-    if (this.t.length > LIMITS.cap) this.compact();
+    const p = [t, y];
+    this.view = null;
+    if (!this.first) this.first = p;
+    this.last = p;
+    const c = this.cur;
+    if (!c) this.cur = { lo: p, hi: p, n: 1 };
+    else { c.n += 1; if (y < c.lo[1]) c.lo = p; if (y > c.hi[1]) c.hi = p; }
+    if (this.cur.n < this.stride) return;
+    this.lo.push(this.cur.lo); this.hi.push(this.cur.hi); this.cur = null;
+    if (this.lo.length > LIMITS.cap / 2) this.compact();
   }
 
   compact() {
-    const { t, y } = this, n = t.length - 1, T = [], Y = [];
-    let i = 0;
-    for (; i + 4 <= n; i += 4) {
-      let lo = i, hi = i;
-      for (let j = i + 1; j < i + 4; j++) { if (y[j] < y[lo]) lo = j; if (y[j] > y[hi]) hi = j; }
-      for (const k of lo === hi ? [lo] : [Math.min(lo, hi), Math.max(lo, hi)]) { T.push(t[k]); Y.push(y[k]); }
+    const lo = [], hi = [], n = this.lo.length;
+    for (let i = 0; i + 1 < n; i += 2) {
+      lo.push(this.lo[i][1] <= this.lo[i + 1][1] ? this.lo[i] : this.lo[i + 1]);
+      hi.push(this.hi[i][1] >= this.hi[i + 1][1] ? this.hi[i] : this.hi[i + 1]);
     }
-    for (; i <= n; i++) { T.push(t[i]); Y.push(y[i]); }
-    this.t = T; this.y = Y;
+    if (n % 2) this.cur = { lo: this.lo[n - 1], hi: this.hi[n - 1], n: this.stride };  // half full
+    this.lo = lo; this.hi = hi; this.stride *= 2;
   }
+
+  points() {
+    if (this.view) return this.view;
+    const t = [], y = [];
+    const add = (p) => { if (!t.length || p[0] > t[t.length - 1]) { t.push(p[0]); y.push(p[1]); } };
+    const bucket = (lo, hi) => { if (lo[0] <= hi[0]) { add(lo); add(hi); } else { add(hi); add(lo); } };
+    if (this.first) add(this.first);
+    for (let i = 0; i < this.lo.length; i++) bucket(this.lo[i], this.hi[i]);
+    if (this.cur) bucket(this.cur.lo, this.cur.hi);
+    if (this.last) add(this.last);
+    return (this.view = { t, y });
+  }
+
+  get t() { return this.points().t; }
+  get y() { return this.points().y; }
 }
 
 // H(t) and the minimum pairwise distance d(t) of one run over its current epoch: the stored

@@ -4,6 +4,8 @@ history from the stored metrics (whichever of the metrics, the stream and the st
 first), a reset clears it, switching runs quickly never mixes two runs' series, a long run
 is drawn decimated and bounded, and the speed selector shows a pace it does not list."""
 
+import itertools
+
 import httpx
 import pytest
 
@@ -206,8 +208,10 @@ def test_a_long_run_loads_in_pages_and_is_kept_bounded_and_drawn_decimated(serve
     assert len(asked) == -(-len(rows) // 150)  # every page, each from where the last ended
     assert all("epoch=0" in u for u in asked) and "since_step=" in asked[-1]
     s = series(page)
-    assert 128 <= len(s["t"]) <= 256  # halved past the bound, the whole run kept
-    assert s["t"][0] == 0 and s["t"][-1] == rows[-1]["t"] and s["t"] == sorted(s["t"])
+    t = s["t"]
+    assert len(t) <= 256 and len(s["d"]) <= 256  # merged past the bound, the whole run kept:
+    assert t[0] == 0 and t[-1] == rows[-1]["t"] and t == sorted(t)  # from its first step,
+    assert max(b - a for a, b in itertools.pairwise(t)) < 1.0  # evenly (of 50 s),
     hs = [m["H"] for m in rows]
     assert (min(s["H"]), max(s["H"])) == (min(hs), max(hs))  # with its extremes
     curves(page)
