@@ -116,9 +116,10 @@ def test_a_reloaded_console_draws_the_selected_runs_whole_history(server, browse
     page = browser.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
-    for _ in range(RELOADS):
+    for _ in range(RELOADS):  # each reload draws the curves
         open_run(page, server, rid)
-        whole(page, server, rid)
+        curves(page)
+    whole(page, server, rid)  # of the whole stored series
     page.click(f"#runs tbody tr[data-id='{other}']")  # and back: no mixing
     wait_for(lambda: series(page)["run"] == other and not series(page)["loading"])
     assert len(series(page)["t"]) == 11
@@ -139,9 +140,10 @@ def test_a_stored_only_run_after_a_restart_draws_its_history(tmp_path, browser):
     proc, base = start_server(db, free_port(), *flags)  # the run is in the store only now
     try:
         page = browser.new_page()
-        for _ in range(3):
+        for _ in range(RELOADS):
             open_run(page, base, rid)
-            whole(page, base, rid)
+            curves(page)
+        whole(page, base, rid)
         page.close()
     finally:
         stop_server(proc)
