@@ -44,7 +44,8 @@ export function chart(canvas, xs, ys, label, color, band) {
   g.strokeStyle = "#e5e7eb"; g.strokeRect(pad, 16, W - pad - 6, Hh - 30);
   g.fillStyle = "#6b7280";
   g.fillText(ymax.toPrecision(3), 0, 22); g.fillText(ymin.toPrecision(3), 0, Hh - 14);
-  g.fillText(`${xmax.toFixed(1)} s`, W - 40, Hh - 2);
+  const xl = `${xmax.toFixed(1)} s`;
+  g.fillText(xl, W - g.measureText(xl).width - 2, Hh - 2);  // (whole, however long the run)
   if (band) {
     g.fillStyle = color + "33"; g.beginPath();
     pts.forEach(([x, y, i], k) => { const u = X(x), v = Y(y + band[i]); k ? g.lineTo(u, v) : g.moveTo(u, v); });
@@ -183,14 +184,15 @@ export class History {
     this.changed();
   }
 
-  // A state of the run (`rest`: answered by GET /state, which may be older than a frame
-  // the stream already gave, and so is never taken for a reset).
+  // A state of the run. Only the stream's frames, which come in order, tell a reset; a
+  // state answered by GET /state (`rest`) may be older or newer than the stream's.
   frame(s, rest = false) {
     if (!s || s.run_id !== this.run) return;
     const p = { step: s.step, t: s.t, H: s.H, d: s.metrics ? s.metrics.min_pairwise_distance : null };
-    if (rest && p.step < this.lastFrame) return;
-    if (p.step < this.lastFrame) this.load();  // a reset: the new epoch from its start
-    this.lastFrame = p.step;
+    if (!rest) {
+      if (p.step < this.lastFrame) this.load();  // a reset: the new epoch from its start
+      this.lastFrame = p.step;
+    }
     if (this.loading) {
       this.pending.push(p);
       if (this.pending.length > LIMITS.pending) this.pending.shift();
