@@ -403,11 +403,16 @@ class LiveRun:
         st = self._stepping
         assert st is not None
         batch = self._batch(paced=False, limit=st.left)
-        self._commit(batch)
         st.left -= len(batch)
         st.taken += len(batch)
-        if st.left <= 0 or batch[-1][2] or self.status not in LIVE_STATUSES:
-            self._end_stepping()
+        last = st.left <= 0 or batch[-1][2] or self.status not in LIVE_STATUSES
+        if last:
+            self._stepping = None  # the state published with the last chunk: none to go
+        try:
+            self._commit(batch)  # (stored before the request hears it is done)
+        finally:
+            if last and not st.done.done():
+                st.done.set_result(st.taken)
 
     def _end_stepping(self) -> None:
         st, self._stepping = self._stepping, None

@@ -112,3 +112,13 @@ def test_websocket_clients_do_not_slow_the_run(tmp_path, port, small):
     finally:
         proc.terminate()
         proc.wait(timeout=20)
+
+
+def test_the_state_after_a_step_request_has_no_steps_to_go(client, small):
+    """The state published with a POST /step's last chunk says none are left (it said the
+    chunk's count before)."""
+    rid = client.post("/api/runs", json={"scenario": small}).json()["id"]
+    r = client.post(f"/api/runs/{rid}/step", json={"steps": 5})
+    assert r.status_code == 200, r.text
+    st = client.get(f"/api/runs/{rid}/state").json()
+    assert st["step"] == 5 and st["stepping"] == 0
