@@ -83,7 +83,9 @@ def test_a_bad_grid_or_a_cluster_in_the_request_is_422_naming_the_field(client, 
 
 
 def test_progress_and_points_stream_in_as_runs_end_and_cancel_keeps_them(client):
-    body = {**BODY, "count": 6, "t_final": 2, "grid": {"gains.k1": [1, 2, 3]}}
+    # runs long enough (400 steps each, ~18 x 0.5 s on two workers) that the sweep is
+    # still running when two have ended: 40-step runs all ended within one poll
+    body = {**BODY, "count": 6, "t_final": 20, "grid": {"gains.k1": [1, 2, 3]}}
     sid = client.post("/api/sweeps", json=body).json()["id"]
     mid = wait_for(lambda: (s := client.get(f"/api/sweeps/{sid}").json())["done"] >= 2
                    and s, timeout=120)
