@@ -30,6 +30,13 @@ def _stat(pid: int) -> list[str] | None:
     return text[text.rindex(")") + 2:].split()
 
 
+def foreground() -> None:
+    """``preexec_fn`` for a CLI the tests press Ctrl-C on: SIGINT at its default, as a
+    shell starts a foreground job, whatever this test process inherited or was left with
+    (an ignored SIGINT is inherited across exec, and Ctrl-C would then do nothing)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def descendants(root: int) -> dict[int, str]:
     """Every process below ``root`` (children, theirs, ...): pid -> start time."""
     children: dict[int, list[int]] = {}
@@ -150,7 +157,8 @@ def test_ctrl_c_on_covcon_sweep_leaves_no_worker(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "covcon", "sweep", "ch3-s1", "--seeds", "6", "--jobs", "2",
          "--t-final", "100000", "--out", str(tmp_path / "out")], cwd=ROOT,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=foreground)
     try:
         wait_for(lambda: len(workers(proc.pid)) == 2, timeout=60)
         time.sleep(1.0)  # into the seeds (a worker still starting is ended all the same)

@@ -143,13 +143,14 @@ def test_ctrl_c_on_a_local_cluster_sweep_leaves_no_process(tmp_path):
     import sys
 
     from .conftest import ROOT
-    from .test_shutdown import alive, descendants, workers
+    from .test_shutdown import alive, descendants, foreground, workers
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "covcon", "sweep", "ch3-s1", "--seeds", "4", "--jobs", "2",
          "--t-final", "100000", "--cluster", "local", "--out", str(tmp_path / "out")],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True)
+        start_new_session=True, preexec_fn=foreground)
+
     def sigint_ignored(pid: int) -> bool:
         status = Path(f"/proc/{pid}/status").read_text()
         return bool(int(status.split("SigIgn:")[1].split()[0], 16) & 1 << signal.SIGINT - 1)
