@@ -109,6 +109,18 @@ def start_server(db: Path, port: int, *flags: str, timeout: float = 60.0
     return proc, base
 
 
+def console_server(tmp_path_factory, name: str):
+    """A module's `covcon serve` for the browser tests (no 3D view, no Zenoh, no default
+    run): yields its base URL, stops it after."""
+    tmp = tmp_path_factory.mktemp(name)
+    proc, base = start_server(tmp / f"{name}.sqlite", free_port(), "--no-viser", "--no-zenoh",
+                              "--no-default-run")
+    try:
+        yield base
+    finally:
+        stop_server(proc)
+
+
 def stop_server(proc: subprocess.Popen) -> None:
     """SIGTERM, then SIGKILL if it has not exited within 30 s."""
     proc.send_signal(signal.SIGTERM)

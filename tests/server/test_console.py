@@ -8,7 +8,7 @@ import time
 import httpx
 import pytest
 
-from .conftest import SMALL, free_port, start_server, stop_server, wait_for
+from .conftest import SMALL, console_server, free_port, start_server, stop_server, wait_for
 from .test_browser import chromium
 
 
@@ -33,13 +33,7 @@ def text(page, selector: str) -> str:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("console")
-    proc, base = start_server(tmp / "c.sqlite", free_port(), "--no-viser", "--no-zenoh",
-                              "--no-default-run")
-    try:
-        yield base
-    finally:
-        stop_server(proc)
+    yield from console_server(tmp_path_factory, "console")
 
 
 @pytest.fixture(scope="module")

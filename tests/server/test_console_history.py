@@ -9,7 +9,7 @@ import itertools
 import httpx
 import pytest
 
-from .conftest import SMALL, free_port, start_server, stop_server, wait_for
+from .conftest import SMALL, console_server, free_port, start_server, stop_server, wait_for
 from .test_browser import chromium
 
 pytestmark = pytest.mark.slow  # a browser (not in scripts/test --quick)
@@ -49,13 +49,7 @@ def curves(page, timeout: float = 8.0) -> tuple[int, int]:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("history")
-    proc, base = start_server(tmp / "h.sqlite", free_port(), "--no-viser", "--no-zenoh",
-                              "--no-default-run")
-    try:
-        yield base
-    finally:
-        stop_server(proc)
+    yield from console_server(tmp_path_factory, "history")
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ import pytest
 
 from covcon import sim
 
-from .conftest import SMALL, free_port, start_server, stop_server
+from .conftest import SMALL, console_server
 from .test_browser import chromium
 from .test_console import until
 
@@ -29,13 +29,7 @@ SEARCH_RGB = [(0x00, 0xB8, 0xD9), (0xE6, 0x00, 0xE6), (0x66, 0xCC, 0x00)]
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("layers")
-    proc, base = start_server(tmp / "l.sqlite", free_port(), "--no-viser", "--no-zenoh",
-                              "--no-default-run")
-    try:
-        yield base
-    finally:
-        stop_server(proc)
+    yield from console_server(tmp_path_factory, "layers")
 
 
 @pytest.fixture(scope="module")
