@@ -77,15 +77,16 @@ class Camera:
 def framing(extent: Extent, fov: float, elevation: float, aspect: float = 1.2,
             heights: tuple[float, float] = (0.0, 0.0)
             ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """A camera position and the point it looks at (the centre of the box's floor: the
-    operator orbits about the field's centre) that frame the whole box ``extent`` x
+    """A camera position and the point it looks at (the box's centre, which the operator
+    orbits: a team flying high over a small field is centred, not left in the top half of
+    the view with the field small below it) that frame the whole box ``extent`` x
     ``heights`` (z from, to) from the -y side, ``elevation`` rad above its plane: the
     nearest distance at which every corner is within 5 % of the edges of a view of vertical
     field of view ``fov`` rad and width / height at least ``aspect``. Scale-free: a box k
     times larger is framed from k times farther."""
     x0, y0, x1, y1 = extent
     z0, z1 = heights
-    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, z0])
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2])
     back = np.array([0.0, -np.cos(elevation), np.sin(elevation)])  # towards the camera
     up = np.array([0.0, np.sin(elevation), np.cos(elevation)])  # the view's up
     corners = np.array([[x, y, z] for x in (x0, x1) for y in (y0, y1)
