@@ -59,6 +59,7 @@ from ._engine import (
     observe,
     remove_agent,
     step,
+    warm_up,
 )
 from ._field import Field
 from ._gauss import gaussian_polygon_moments, polygon_moments_quadrature
@@ -285,6 +286,7 @@ __all__ = [
     "remove_agent",
     "simulate",
     "step",
+    "warm_up",
     "sweep",
     "unicycle_law",
     "velocity_law",

@@ -21,6 +21,7 @@ helpers) or with :func:`add_agent` / :func:`remove_agent`; nothing here mutates.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -41,7 +42,9 @@ from ._partition import DEFAULT_RESOLUTION, coverage_cost
 from ._views import StepCache, Views, cells_for_views, link_reach, mw_weights
 from ._vocab import (
     LAW_KINDS,
+    LIMITED_KINDS,
     MODES,
+    PARTITION_KINDS,
     ControllerKind,
     CostKind,
     LawKind,
@@ -66,6 +69,7 @@ __all__ = [
     "observe",
     "remove_agent",
     "step",
+    "warm_up",
 ]
 
 
@@ -886,3 +890,66 @@ def remove_agent(state: SimState, params: Params, agent_id: str) -> tuple[SimSta
     hist = np.delete(state.history, i, axis=1)
     return (replace(state, ids=tuple(a.id for a in agents),
                     groups=_regroup(agents, batches), history=hist, last=None), new_params)
+
+
+_warm_lock = threading.Lock()
+_warm_done = False
+
+
+def warm_up() -> None:
+    """Compile every kernel a step can reach (or load it from numba's disk cache), once per
+    process; later calls return at once.
+
+    numba compiles a kernel on its first call, and each path of the step has kernels of its
+    own: the team's raster (the first step of any run), the agents' own views (the first
+    step where the agents know different things: a delayed link, or a 'heard' or 'clip'
+    range shorter than the agents' spacing, which leaves every agent on its own), the
+    threaded variants for larger teams, the cells' outlines. On a cold cache one such
+    compilation takes 10-20 s, inside whichever step first takes that path: a command
+    waiting behind that step times out (the server's 5 s) although the step itself costs
+    milliseconds. A server calls this before it runs anything, so no step compiles.
+    """
+    global _warm_done
+    with _warm_lock:
+        if _warm_done:
+            return
+        _warm_paths()
+        _warm_done = True
+
+
+def _warm_paths() -> None:
+    """A few tiny steps down every path (kinds x ranges and readings x delays and densities
+    x team sizes); ``test_warm_up_compiles_the_entry_kernels`` names the kernels it must
+    reach."""
+    from ._density import GaussianMixture
+    from ._partition import PARALLEL_CELLS, PARALLEL_VIEWS, partition
+    from ._vehicles import make_model
+
+    field = Field.rectangle(0.0, 0.0, 10.0, 10.0)
+    density = GaussianMixture([(3.0, 3.0), (7.0, 7.0)], sigma=1.5)
+    other = GaussianMixture([(5.0, 5.0)], sigma=2.0)
+    rng = np.random.default_rng(0)
+    model = make_model("single", v_max=1.0)
+    for n in (4, PARALLEL_VIEWS + 1):  # the views in one thread, then in threads
+        p = rng.uniform(1.0, 9.0, (n, 2))
+        agents = tuple(AgentParams(id=f"w{i}", model=model) for i in range(n))
+        base = Params(field=field, density=density, agents=agents, dt=0.05, resolution=32)
+        delayed = replace(base, agents=(replace(agents[0], faulty=True, delay=0.1),
+                                        *agents[1:]))
+        for kind in PARTITION_KINDS:
+            variants = [replace(base, kind=kind), replace(delayed, kind=kind),
+                        # delayed views built in full: in range of some, a density each
+                        replace(delayed, kind=kind, limited="neighbours", comm_range=4.0),
+                        replace(delayed, kind=kind, densities=(other, *(density,) * (n - 1)))]
+            for limited in LIMITED_KINDS:  # in range of all, and of nobody
+                variants += [replace(base, kind=kind, limited=limited, comm_range=r)
+                             for r in (4.0, 1e-9)]
+            for params in variants:
+                state = initial_state(params, p)
+                for _ in range(3):  # views differ from the second step on ('heard')
+                    state = step(state, None, params)
+                obs = state.last
+                if obs is not None and obs.cells is not None:
+                    obs.cells.boundaries()
+    # the exact cells of a large team (threaded clipping)
+    partition(rng.uniform(0.0, 10.0, (PARALLEL_CELLS, 2)), field, density)

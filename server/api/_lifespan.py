@@ -1,11 +1,12 @@
-"""Start-up and shutdown (``lifespan``): the database lock, the store, the run manager, the
-Zenoh bridge, the default run, the 3D view and the sweep manager; on the way out sweeps
+"""Start-up and shutdown (``lifespan``): the database lock, the engine's kernels, the store,
+the run manager, the Zenoh bridge, the default run, the 3D view and the sweep manager; on the way out sweeps
 first, then the view, the bridge (its hold burst), the live runs (``stopped``), the store,
 the lock."""
 
 from __future__ import annotations
 
 import asyncio
+import time
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
 from functools import partial
@@ -35,6 +36,14 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
     run (``stopped``; a server that dies instead leaves them to ``mark_interrupted`` at the
     next start), the store."""
     async with AsyncExitStack() as stack:
+        # every kernel a step can reach, compiled (or loaded from numba's cache) before any
+        # run steps: a first compilation inside a step (10-20 s) would keep the commands
+        # waiting behind it past COMMAND_TIMEOUT (sim.warm_up; once per process)
+        t0 = time.monotonic()
+        await asyncio.to_thread(sim.warm_up)
+        if time.monotonic() - t0 > 5.0:  # a cold cache: the first start after an install
+            print(f"CovCon: compiled the engine's kernels in {time.monotonic() - t0:.0f} s "
+                  f"(cached for later starts)", flush=True)
         ctx.store = Store(ctx.settings.db)
         stack.callback(ctx.store.close)
         ctx.store.mark_interrupted()

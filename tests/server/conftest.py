@@ -12,6 +12,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
+from covcon import sim
 from covcon.server._settings import Settings
 from covcon.server.api import create_app
 
@@ -27,6 +28,14 @@ SMALL = {
     "dt": 0.05,
     "t_final": 20,
 }
+
+
+@pytest.fixture(scope="session", autouse=True)
+def warm_kernels() -> None:
+    """The engine's kernels compiled once, here: the servers the tests start (and every app's
+    lifespan, sim.warm_up) then load them from numba's disk cache in well under a second,
+    not compile them for a minute on a fresh checkout, past ``start_server``'s timeout."""
+    sim.warm_up()
 
 
 @pytest.fixture

@@ -235,3 +235,49 @@ def test_pose_age_must_be_finite_and_not_negative():
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="age"):
             sim.Pose(p=(1.0, 1.0), age=bad)
+
+
+def _overloads():
+    """How many compiled specialisations each numba kernel of the engine holds."""
+    from numba.core.dispatcher import Dispatcher
+
+    from covcon.sim import _boundaries, _kernels
+
+    return {(m.__name__, name): len(d.overloads) for m in (_kernels, _boundaries)
+            for name, d in vars(m).items() if isinstance(d, Dispatcher)}
+
+
+def test_warm_up_compiles_the_entry_kernels():
+    from numba.core.dispatcher import Dispatcher
+
+    from covcon.sim import _kernels
+
+    sim.warm_up()
+    entries = ("raster_assign", "raster_cost", "block_moments", "clip_cells",
+               "clip_cells_serial", "bucket_index", "gather_views", "view_moves",
+               "fill_views", "view_base", "view_cells", "view_cells_parallel")
+    for name in entries:
+        d = getattr(_kernels, name)
+        assert isinstance(d, Dispatcher) and d.overloads, name
+
+
+@pytest.mark.parametrize("limited", sim.LIMITED_KINDS)
+@pytest.mark.parametrize("kind", sim.PARTITION_KINDS)
+def test_a_vanishing_range_compiles_nothing_after_warm_up(kind, limited):
+    # The schemathesis 503: PUT partition {"limited": "heard", "comm_range": 2.16e-79}. A
+    # range below the agents' spacing leaves each on its own view, the first step that does
+    # so compiled numba's view kernels (10-20 s on a cold cache) while a command waited.
+    # After sim.warm_up no step needs a new specialisation, whatever the range.
+    sim.warm_up()
+    before = _overloads()
+    tiny, small = (make(4, kind=kind, limited=limited, comm_range=r) for r in (2.16e-79, 1e-3))
+    a, b = run(*tiny, 4), run(*small, 4)
+    assert _overloads() == before
+    # the well-defined limit: nobody hears anyone, the same for any range that small
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert np.isfinite(a.positions).all() and np.isfinite(a.last.centroid).all()
+    if limited == "heard":
+        off = ~np.eye(4, dtype=bool)
+        assert (a.heard_k[off] == 0).all() and (np.diag(a.heard_k) == a.k - 1).all()
+        np.testing.assert_array_equal(a.heard[off], np.repeat(tiny[1].positions[None], 4,
+                                                              axis=0)[off])
