@@ -926,8 +926,8 @@ def _warm_paths() -> None:
     from ._vehicles import make_model
 
     field = Field.rectangle(0.0, 0.0, 10.0, 10.0)
-    density = GaussianMixture([(3.0, 3.0), (7.0, 7.0)], sigma=1.5)
-    other = GaussianMixture([(5.0, 5.0)], sigma=2.0)
+    density = GaussianMixture(((3.0, 3.0), (7.0, 7.0)), sigma=1.5)
+    other = GaussianMixture(((5.0, 5.0),), sigma=2.0)
     rng = np.random.default_rng(0)
     model = make_model("single", v_max=1.0)
     for n in (4, PARALLEL_VIEWS + 1):  # the views in one thread, then in threads

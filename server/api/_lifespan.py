@@ -1,7 +1,7 @@
 """Start-up and shutdown (``lifespan``): the database lock, the engine's kernels, the store,
-the run manager, the Zenoh bridge, the default run, the 3D view and the sweep manager; on the way out sweeps
-first, then the view, the bridge (its hold burst), the live runs (``stopped``), the store,
-the lock."""
+the run manager, the Zenoh bridge, the default run, the 3D view and the sweep manager; on the
+way out sweeps first, then the view, the bridge (its hold burst), the live runs
+(``stopped``), the store, the lock."""
 
 from __future__ import annotations
 
