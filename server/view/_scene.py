@@ -215,7 +215,9 @@ class Scene:
                 if h is None:
                     self.nodes[name] = self.server.scene.add_mesh_simple(
                         f"/{name}", v, f, color=col, opacity=0.45, side="double",
-                        material="toon3")
+                        # (flat fills shadowing themselves turn grey: shadow acne of Viser's
+                        # default lights on a field about the origin)
+                        material="toon3", cast_shadow=False, receive_shadow=False)
                     continue
                 # only what changed: each assignment is a message to every client
                 if len(h.vertices) != len(v):

@@ -43,6 +43,7 @@ def check_framed(v, page, client, run, stem: Path) -> None:
       each agent;
     - the centroids alone (unlit diamonds, so their colours are exact): each agent's colour
       within a few pixels of where the camera projects its centroid;
+    - the cells alone: at each agent's centroid, the agent's colour over the background;
     - a mission's search vehicles alone: a glyph where the camera projects each.
     """
     agents = run.snapshot["agents"]
@@ -84,6 +85,24 @@ def check_framed(v, page, client, run, stem: Path) -> None:
         diamond = patch(centroids, project(np.array([*a["centroid"], 0.006 * size])))
         if diamond is None or (np.linalg.norm(diamond - cols[i], axis=2) < 40).sum() < 3:
             missing.append((a["id"], "no centroid in its colour"))
+    # the cells alone: at each agent's centroid (inside its cell) the agent's colour blended
+    # over the background, nearer it than any other agent's (not shaded away: flat fills
+    # that shadowed themselves turned every cell of a field about the origin grey)
+    fills = shot(v, page, tuple(k for k in v.nodes if k.startswith("cells/")),
+                 stem.with_name(stem.name + "-cells.png")).astype(float)
+    bg = np.median(fills[5:25, 5:25].reshape(-1, 3), axis=0)
+    alpha = 115 / 255 if "cells/raster" in v.nodes else 0.45  # geo.owner_texture, _scene
+    blends = bg + alpha * (cols - bg)
+    wrong = []
+    for i, a in enumerate(agents):
+        px = patch(fills, project(np.array([*a["centroid"], 0.0])), r=2)
+        if px is None:
+            continue  # (reported above)
+        seen = np.median(px.reshape(-1, 3), axis=0)
+        nearest = int(np.argmin(np.linalg.norm(blends - seen, axis=1)))
+        if nearest != i:
+            wrong.append((a["id"], seen.tolist(), blends[i].round().tolist()))
+    assert len(wrong) <= len(agents) // 5, (stem.name, "cells not in their colours", wrong)
     search = run.snapshot.get("search")
     if search and search["vehicles"]:
         seen = shot(v, page, ("search/vehicles",),

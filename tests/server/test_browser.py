@@ -1,8 +1,8 @@
 """The console in a real headless Chromium (Debian's, driven by Playwright) against a real
 ``covcon serve`` with its 3D view.
 
-Screenshots go to a temporary directory; with ``COVCON_README_SHOTS=1`` they are also written
-to ``docs/img/console.png`` and ``docs/img/view.png`` (the README's pictures).
+Screenshots go to a temporary directory (the README's pictures come from
+test_presets_seen.py).
 """
 
 import contextlib
@@ -67,16 +67,7 @@ def browser():
         yield ctx
 
 
-@pytest.fixture
-def shots(tmp_path):
-    out = [tmp_path]
-    if os.environ.get("COVCON_README_SHOTS"):
-        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
-        out.append(ROOT / "docs" / "img")
-    return out
-
-
-def test_console_runs_a_preset_with_live_metrics_and_the_3d_view(server, browser, shots):
+def test_console_runs_a_preset_with_live_metrics_and_the_3d_view(server, browser, tmp_path):
     page = browser.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(f"pageerror: {exc}"))
@@ -115,8 +106,7 @@ def test_console_runs_a_preset_with_live_metrics_and_the_3d_view(server, browser
     assert box and box["width"] > 100 and box["height"] > 100
     _dismiss(page.query_selector("#view3d").content_frame())
     page.wait_for_timeout(1500)  # let the scene arrive and render once
-    for d in shots:
-        page.screenshot(path=str(d / "console.png"), full_page=True)
+    page.screenshot(path=str(tmp_path / "console.png"), full_page=True)
     assert not errors, errors
 
     view = browser.new_page()
@@ -126,9 +116,8 @@ def test_console_runs_a_preset_with_live_metrics_and_the_3d_view(server, browser
     view.locator("canvas").first.wait_for(state="attached", timeout=30000)
     _dismiss(view)
     view.wait_for_timeout(2500)
-    for d in shots:
-        view.screenshot(path=str(d / "view.png"))
-    assert (shots[0] / "view.png").stat().st_size > 10_000
+    view.screenshot(path=str(tmp_path / "view.png"))
+    assert (tmp_path / "view.png").stat().st_size > 10_000
     assert not errors, errors
     page.close()
     view.close()

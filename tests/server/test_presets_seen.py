@@ -112,14 +112,22 @@ def view_sized(browser):
     return page
 
 
+#: the README's pictures (docs/img/, written under COVCON_README_SHOTS=1): the field of
+#: every preset, the console of the mission and the 3D view of the flying team
+README = {"console-ch6-sim.png": "console.png", "view-ch2-uav-ugv.png": "view.png",
+          **{f"field-{p}.png": f"field-{p}.png" for p in PRESETS}}
+
+
 def keep(src: Path, name: str) -> None:
-    """Copy a screenshot to ``$COVCON_SHOTS_DIR``, and to docs/img/ under
-    ``COVCON_README_SHOTS`` (the README's pictures)."""
-    for env, out in (("COVCON_SHOTS_DIR", os.environ.get("COVCON_SHOTS_DIR")),
-                     ("COVCON_README_SHOTS", ROOT / "docs" / "img")):
-        if out and os.environ.get(env):
-            Path(out).mkdir(parents=True, exist_ok=True)
-            shutil.copy(src, Path(out) / name)
+    """Copy a screenshot to ``$COVCON_SHOTS_DIR`` as ``name``, and to docs/img/ under
+    ``COVCON_README_SHOTS`` when it is one of the README's pictures."""
+    if os.environ.get("COVCON_SHOTS_DIR"):
+        out = Path(os.environ["COVCON_SHOTS_DIR"])
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, out / name)
+    if os.environ.get("COVCON_README_SHOTS") and name in README:
+        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, ROOT / "docs" / "img" / README[name])
 
 
 def create(base: str, preset: str, overrides: dict) -> str:

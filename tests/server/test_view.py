@@ -96,7 +96,9 @@ def test_scene_has_every_layer(app, small):
     assert len(nodes["agents/ugv"].batched_positions) == 4
     # the camera starts framing the whole 10 m x 10 m field from above at an angle
     cam = view.server.initial_camera
-    assert np.allclose(cam.look_at, (5, 5, 0)) and cam.position[1] < 0 < cam.position[2]
+    # the box of the field and the altitudes, looked at from its centre
+    assert np.allclose(cam.look_at[:2], (5, 5)) and 0 <= cam.look_at[2] < 1
+    assert cam.position[1] < 0 < cam.position[2]
     badges = [h.text for k, h in nodes.items() if k.startswith("badges/")]
     assert any("a3" in b and "HOLD" in b for b in badges)
     labels = [h.text for k, h in nodes.items() if k.startswith("links/label")]

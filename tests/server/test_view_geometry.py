@@ -140,3 +140,22 @@ def test_the_camera_is_the_same_view_of_any_field_and_clips_none_of_it(side):
     tall = geo.camera((0.0, 0.0, side, side), fov, el, top=side)
     assert np.linalg.norm(np.subtract(tall.position, tall.look_at)) > np.linalg.norm(
         pos - look)
+
+
+def test_a_tall_box_is_centred_top_and_bottom():
+    """A team flying 2.5 m over a 3 m field: the camera looks at the box's centre, so the
+    box reaches near both the top and the bottom of the view (looking at the floor's centre
+    left the field small in the lower half, the view's top empty)."""
+    fov, el = np.radians(50), np.radians(55)
+    pos, look = (np.array(v) for v in geo.framing((-1.5, -1.5, 1.5, 1.5), fov, el, 1.2,
+                                                   (0.0, 2.5)))
+    assert np.allclose(look, (0.0, 0.0, 1.25))
+    fwd = (look - pos) / np.linalg.norm(look - pos)
+    right = np.cross(fwd, (0, 0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    corners = np.array([[x, y, z] for x in (-1.5, 1.5) for y in (-1.5, 1.5) for z in (0, 2.5)])
+    d = corners - pos
+    v = (d @ up) / (np.tan(fov / 2) * (d @ fwd))  # -1 bottom edge .. 1 top edge
+    assert v.max() <= 0.95 + 1e-9 and v.min() >= -0.95 - 1e-9
+    assert v.max() > 0.6 and v.min() < -0.6, (v.min(), v.max())
