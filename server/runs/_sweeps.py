@@ -30,7 +30,8 @@ import numpy as np
 from covcon import sim
 
 from ..store import Store
-from ._live import Conflict, NotFound, new_id
+from ._errors import Conflict, NotFound
+from ._live import new_id
 
 __all__ = ["SweepManager"]
 

@@ -32,7 +32,7 @@ class Steps:
 @pytest.fixture
 def steps(monkeypatch) -> Steps:
     """Counts the runner's engine steps and the steps each worker command waited for."""
-    import covcon.server.runs._live as runs_mod
+    from covcon.server.runs._queue import CommandQueue
 
     real, count = sim.step, Steps()
 
@@ -42,7 +42,7 @@ def steps(monkeypatch) -> Steps:
             time.sleep(count.delay)
         return real(*args, **kw)
 
-    enqueue = runs_mod.LiveRun._enqueue
+    enqueue = CommandQueue._enqueue
 
     def counted_enqueue(self, fn):
         at = count.started
@@ -53,7 +53,7 @@ def steps(monkeypatch) -> Steps:
         return enqueue(self, run)
 
     monkeypatch.setattr(sim_runner, "step", step)  # the runner's engine step
-    monkeypatch.setattr(runs_mod.LiveRun, "_enqueue", counted_enqueue)
+    monkeypatch.setattr(CommandQueue, "_enqueue", counted_enqueue)
     return count
 
 
@@ -92,7 +92,7 @@ def test_a_command_the_worker_cannot_take_in_time_is_503_and_never_runs(tmp_path
                                                                         monkeypatch, small):
     """The worker is inside a step that ends only once the command has its answer: the
     answer can only be the timeout's 503, never a late run of the command."""
-    import covcon.server.runs._live as runs_mod
+    import covcon.server.runs._queue as runs_mod
 
     assert runs_mod.COMMAND_TIMEOUT == 5.0  # the documented timeout; shortened below
     monkeypatch.setattr(runs_mod, "COMMAND_TIMEOUT", 1.0)
@@ -179,7 +179,7 @@ def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path, sm
 
 
 def test_old_ended_runs_leave_memory_and_read_from_the_store(tmp_path, monkeypatch, small):
-    import covcon.server.runs._live as runs_mod
+    import covcon.server.runs._manager as runs_mod
 
     monkeypatch.setattr(runs_mod, "KEEP_ENDED", 2)
     with TestClient(create_app(settings(tmp_path))) as c:

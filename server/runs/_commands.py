@@ -1,0 +1,262 @@
+"""A live run's commands: the operator's (start, pause, step, stop, reset, speed) and the
+edits (agents, links, density, partition, law, the map frame), each run on the run's worker
+between steps (:meth:`LiveRun.submit`). An edit builds complete new parameters, which
+replace the old ones only once the engine accepts them, so a run is never left half-edited;
+each is recorded as an event and publishes the state re-observed."""
+
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
+
+from covcon import sim
+
+from .._vocab import LIVE_STATUSES
+from ._errors import Conflict, FieldError, NotFound
+
+if TYPE_CHECKING:
+    from ._live import LiveRun
+
+__all__ = ["Stepping", "apply", "refresh", "refresh_snapshot", "cmd_start", "cmd_pause",
+           "cmd_stop", "cmd_step", "cmd_reset", "cmd_speed", "cmd_agent", "cmd_frame",
+           "cmd_mode", "cmd_link", "cmd_density", "cmd_partition", "cmd_controller"]
+
+
+@dataclass
+class Stepping:
+    """What is left of a POST /step request; ``done`` gets the steps taken."""
+
+    left: int
+    taken: int = 0
+    done: Future = field(default_factory=Future)
+
+
+def apply(run: LiveRun, params: sim.Params, source: str, kind: str, body: dict) -> str:
+    """Swap in edited params (on the worker) only once the engine accepts them, then
+    record the edit and publish the re-observed state."""
+    assert run.runner is not None  # edits need a live run (_require_live)
+    try:
+        run.runner.edit(params, run._inputs())
+    except ValueError as exc:
+        raise FieldError(["body"], f"the engine rejects this edit: {exc}") from None
+    run._observe()
+    return run.refresh(source, kind, body)
+
+
+def refresh(run: LiveRun, source: str, kind: str, body: dict) -> str:
+    """Record an edit and publish the state as now observed (its JSON text)."""
+    run._event(source, kind, body)
+    return run.refresh_snapshot()
+
+
+def refresh_snapshot(run: LiveRun) -> str:
+    """Publish the state as now observed; returns its JSON text (an edit's reply)."""
+    run._publish(run._snapshot(run.obs))
+    return run.snapshot_text()[1]
+
+# --- operator commands ------------------------------------------------------------------
+def cmd_start(run: LiveRun, source: str = "rest") -> None:
+    if run.status not in ("created", "paused"):
+        raise Conflict(f"cannot start a run that is {run.status}")
+    run._end_stepping()
+    run._restart_pace()
+    run.last_step_mono = time.monotonic()
+    run._set_status("running")
+    run._event(source, "start", {})
+
+
+def cmd_pause(run: LiveRun, source: str = "rest") -> None:
+    """Pause a running run, or end the steps a POST /step still has to take."""
+    if run.status == "paused" and run._stepping is not None:
+        run._event(source, "pause", {"steps_left": run._stepping.left})
+        run._end_stepping()
+        run.refresh_snapshot()
+        return
+    if run.status != "running":
+        raise Conflict(f"cannot pause a run that is {run.status}")
+    run._set_status("paused")
+    run._event(source, "pause", {})
+
+
+def cmd_stop(run: LiveRun, source: str = "rest") -> None:
+    if run.status not in LIVE_STATUSES:
+        raise Conflict(f"cannot stop a run that is {run.status}")
+    run._end_stepping()
+    run._set_status("stopped")
+    run._event(source, "stop", {})
+
+
+def cmd_step(run: LiveRun, steps: int, source: str = "rest") -> Future:
+    """Take ``steps`` steps from a created or paused run, in chunks between which
+    commands are served (a pause ends them). Returns a future of the steps taken."""
+    if not (isinstance(steps, int) and steps >= 1):
+        raise FieldError(["body", "steps"], "steps must be an integer >= 1")
+    if run.status not in ("created", "paused"):
+        raise Conflict(f"step needs a paused run; this one is {run.status}")
+    if run._stepping is not None:
+        raise Conflict(f"the run is still taking {run._stepping.left} steps of an "
+                       f"earlier request; pause to end them")
+    if run.status == "created":
+        run._set_status("paused")
+    run._event(source, "step", {"steps": steps})
+    run._stepping = Stepping(left=steps)
+    return run._stepping.done
+
+
+def cmd_reset(run: LiveRun, source: str = "rest") -> None:
+    if run.status == "running":
+        raise Conflict("pause or stop the run before resetting it")
+    run._end_stepping()
+    run.epoch += 1
+    run._build()
+    run.store.update_run(run.id, epoch=run.epoch, t=0.0, steps=0)
+    run._store_initial()
+    run._set_status("paused")
+    run.refresh(source, "reset", {"epoch": run.epoch})
+    run._restart_worker()
+
+
+def cmd_speed(run: LiveRun, speed: float | str, source: str = "rest") -> None:
+    """Change the run's pace: simulated seconds per wall second, or "max"."""
+    if speed != "max" and (isinstance(speed, bool) or not isinstance(speed, int | float)
+                            or not (math.isfinite(speed) and 0 < speed <= 1000)):
+        raise FieldError(["body", "speed"], "speed must be in (0, 1000] or \"max\"")
+    run.speed = speed if speed == "max" else float(speed)
+    run.record["speed"] = run.speed
+    run.store.update_run(run.id, speed=str(run.speed))
+    run._restart_pace()
+    run._publish(run.state_out.model_copy(update=run._pace_fields()))
+    run._event(source, "speed", {"speed": run.speed})
+
+
+def _require_live(run: LiveRun) -> None:
+    if run.status not in LIVE_STATUSES:
+        raise Conflict(f"the run is {run.status}; edits need a live run")
+
+
+def cmd_agent(run: LiveRun, agent_id: str, patch: dict, source: str = "rest") -> str:
+    run._require_live()
+    if agent_id not in run.params.index:
+        raise NotFound(f"unknown agent {agent_id!r}")
+    a = run.params.agents[run.params.index[agent_id]]
+    changes: dict[str, Any] = {}
+    for key in ("health", "alpha", "delay", "faulty", "body_radius"):
+        if patch.get(key) is not None:
+            changes[key] = patch[key]
+    if patch.get("source") is not None:
+        changes["external"] = patch["source"] == "external"
+    if patch.get("gains"):
+        gains = {k: v for k, v in patch["gains"].items() if v is not None}
+        try:
+            changes["gains"] = replace(a.gains, **gains)
+        except ValueError as exc:
+            raise FieldError(["body", "gains"], str(exc)) from None
+    try:
+        params = run.params.with_agent(agent_id, **changes)
+    except ValueError as exc:
+        raise FieldError(["body"], str(exc)) from None
+    ros2 = dict(run.ros2)
+    if patch.get("ros2") is not None:
+        link = ros2[agent_id] = sim.Ros2LinkSpec.model_validate(patch["ros2"])
+        other = next((k for k, v in ros2.items() if k != agent_id
+                      and v.vehicle == link.vehicle), None)
+        if other is not None:
+            raise FieldError(["body", "ros2", "namespace"], f"agent {other!r} already "
+                             f"links to this vehicle ({link.dialect} {link.namespace})")
+        if not a.external:
+            params = params.with_agent(agent_id, external=True)
+    if patch.get("clear_ros2") or changes.get("external") is False:
+        ros2.pop(agent_id, None)
+    if changes.get("external") is False:
+        run.poses.pop(agent_id, None)
+    body = {"agent": agent_id, **{k: v for k, v in patch.items() if k != "clear_ros2"
+                                  or v}}
+    old, run.ros2 = run.ros2, ros2
+    try:
+        return run.apply(params, source, "agent", body)
+    except Exception:
+        run.ros2 = old
+        raise
+
+
+def cmd_frame(run: LiveRun, frame: dict, source: str = "rest") -> str:
+    """Move the field in the lab's map frame (the ROS 2 links' transform)."""
+    run._require_live()
+    run.frame = sim.FrameSpec.model_validate(frame)
+    return run.refresh(source, "frame", frame)
+
+
+def cmd_mode(run: LiveRun, agent_id: str, mode: str, source: str = "rest") -> str:
+    run._require_live()
+    if agent_id not in run.params.index:
+        raise NotFound(f"unknown agent {agent_id!r}")
+    return run.apply(run.params.with_agent(agent_id, mode=mode), source, mode,
+                      {"agent": agent_id})
+
+
+def cmd_link(run: LiveRun, src: str, dst: str, delay: float | None,
+             source: str = "rest") -> str:
+    run._require_live()
+    for end in (src, dst):
+        if end not in run.params.index:
+            raise NotFound(f"unknown agent {end!r}")
+    if src == dst:
+        raise FieldError(["path"], "a link joins two different agents")
+    return run.apply(run.params.with_link(src, dst, delay), source, "link",
+                      {"source": src, "target": dst, "delay": delay})
+
+
+def cmd_density(run: LiveRun, peaks: list[dict], source: str = "rest") -> str:
+    run._require_live()
+    if run.is_mission:
+        raise Conflict("a search mission's priority comes from its probability maps; "
+                       "it has no peaks to edit")
+    f = run.params.field
+    for k, pk in enumerate(peaks):
+        if not f.outer_shape.covers(_point(pk["mean"])):
+            raise FieldError(["body", "peaks", k, "mean"], "peak lies outside the field")
+    try:
+        spec = sim.DensitySpec(kind="gaussian", peaks=peaks,
+                               normalisation=run._normalisation())
+        density = sim.build_density(spec)
+    except ValueError as exc:  # pydantic's ValidationError is a ValueError too
+        raise FieldError(["body", "peaks"], str(exc).splitlines()[-1].strip()) from None
+    return run.apply(replace(run.params, density=density), source, "density",
+                      {"peaks": peaks})
+
+
+def _normalisation(run: LiveRun) -> str:
+    d = run.params.density
+    return d.normalisation if isinstance(d, sim.GaussianMixture) else "source"
+
+
+def cmd_partition(run: LiveRun, body: dict, source: str = "rest") -> str:
+    run._require_live()
+    changes: dict[str, Any] = {}
+    for key in ("kind", "limited", "uncertainty", "comm_range"):
+        if body.get(key) is not None:
+            changes[key] = body[key]
+    if body.get("clear_comm_range"):
+        changes["comm_range"] = None
+    try:
+        params = replace(run.params, **changes)
+    except ValueError as exc:
+        raise FieldError(["body"], str(exc)) from None
+    return run.apply(params, source, "partition", body)
+
+
+def cmd_controller(run: LiveRun, law: str, source: str = "rest") -> str:
+    """Switch the coverage law ("source" or "normalised", :data:`sim.LAW_KINDS`)."""
+    run._require_live()
+    if law not in sim.LAW_KINDS:
+        raise FieldError(["body", "law"], f"law must be one of {', '.join(sim.LAW_KINDS)}")
+    return run.apply(replace(run.params, law=law), source, "controller", {"law": law})
+
+
+def _point(p: Any) -> Any:
+    from shapely.geometry import Point
+
+    return Point(float(p[0]), float(p[1]))
