@@ -19,8 +19,9 @@ __all__ = ["AGENT_MODELS", "ENDED_STATUSES", "LAW_LABELS", "LIVE_STATUSES", "MAX
 LiveStatus = Literal["created", "running", "paused"]
 LIVE_STATUSES: tuple[LiveStatus, ...] = get_args(LiveStatus)
 #: a run that ended: finished (t_final / stop threshold), stopped by the operator, or
-#: interrupted (the server died while it was live)
-EndedStatus = Literal["finished", "stopped", "interrupted"]
+#: interrupted (the server died while it was live), or failed (its engine raised, crashed,
+#: ran out of memory or hung past the watchdog)
+EndedStatus = Literal["finished", "stopped", "interrupted", "failed"]
 ENDED_STATUSES: tuple[EndedStatus, ...] = get_args(EndedStatus)
 #: a run's status (REST, WebSocket, Zenoh, the store's ``runs.status`` column)
 RunStatus = Literal[LiveStatus, EndedStatus]

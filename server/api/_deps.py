@@ -196,11 +196,12 @@ def load_preset(name: str) -> sim.Scenario:
     return sim.load_preset(name)
 
 
-async def submit(run: LiveRun, fn: Callable[[], T]) -> T:
-    """Apply a command on the run's worker thread and map engine errors to HTTP (503: the
-    worker did not take it in time, and it was cancelled; 404, 409, 422)."""
+async def submit(run: LiveRun, fn: Callable[[], T], quick: bool = False) -> T:
+    """Apply a command on the run's worker thread (``quick``: one that does not need the
+    engine, served even while it computes) and map engine errors to HTTP (503: the worker
+    did not take it in time, and it was cancelled; 404, 409, 422)."""
     try:
-        return await run.submit_async(fn)
+        return await run.submit_async(fn, quick=quick)
     except Busy as exc:
         raise HTTPException(503, str(exc), headers={"Retry-After": "1"}) from None
     except NotFound as exc:

@@ -37,12 +37,10 @@ class Stepping:
 def apply(run: LiveRun, params: sim.Params, source: str, kind: str, body: dict) -> str:
     """Swap in edited params (on the worker) only once the engine accepts them, then
     record the edit and publish the re-observed state."""
-    assert run.runner is not None  # edits need a live run (_require_live)
     try:
-        run.runner.edit(params, run._inputs())
+        run._edit(params)
     except ValueError as exc:
         raise FieldError(["body"], f"the engine rejects this edit: {exc}") from None
-    run._observe()
     return run.refresh(source, kind, body)
 
 

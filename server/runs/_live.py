@@ -1,12 +1,14 @@
-"""Live runs: one engine loop per run in its own worker thread.
+"""Live runs: one worker thread per run in the server, its engine in a process of its own
+(``_engine.py``).
 
 The worker serves every queued command (``_queue.py``; the commands are ``_commands.py``)
 before each batch of steps, whatever the pace (``_pace.py``) and however far behind the run
-is (a batch is at most ``CHUNK_S`` of engine work, or one step when a step is slower): an
-operator's pause, hold or stop waits for at most one step. Each step is stored (metrics every
-step, trajectory decimated) before it is published; readers get the latest snapshot and
-never wait for the engine. A run that ends (finished, stopped) releases its worker thread
-and its engine's working state; a reset builds them anew.
+is (a batch is at most ``CHUNK_S`` of engine work, or one step when a step is slower), and
+while the engine computes: an operator's pause or stop is answered at once (the step in
+flight is then stored, and the run stays paused or ends), an edit waits for at most one
+step. Each step is stored (metrics every step, trajectory decimated) before it is
+published; readers get the latest snapshot and never wait for the engine. A run that ends
+(finished, stopped, failed) ends its engine process; a reset starts a new one.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from .._vocab import LIVE_STATUSES
 from ..store import Store, trajectory_stride
 from . import _commands as C
 from ._commands import Stepping
+from ._engine import Engine, EngineDied, EngineView, StepRecord, traj_rows
 from ._links import LinkStats, links_out
 from ._pace import Pace
 from ._priority import Priority
@@ -38,9 +41,7 @@ CHUNK_S = 0.02  #: s of engine work between two looks at the command queue
 IDLE_REFRESH_S = 0.5  #: s between two looks at the vehicles of a run that is not stepping
 
 
-#: one engine step, as :meth:`LiveRun._advance` returns it: step k, the observation, whether
-#: the run is done, the trajectory rows and the metrics
-_Step = tuple[int, sim.Observation, bool, np.ndarray, dict[str, float]]
+POLL_S = 0.005  #: s between two looks at the command queue while the engine computes
 
 
 def new_id() -> str:
@@ -63,8 +64,8 @@ class LiveRun:
         self.is_mission = scenario.search is not None
         self.commands = CommandQueue(self.id)
         self._closing = False
-        #: called on the worker once per step, after it and before the new state is
-        #: observed: the Zenoh bridge puts the newest external poses into ``self.poses``
+        #: called on the worker before each batch of steps (and each idle refresh): the
+        #: Zenoh bridge puts the newest external poses into ``self.poses``
         self.tick_hook: Callable[[LiveRun], None] | None = None
         #: ``time.monotonic()`` of the newest step (or of the newest start): a running run
         #: whose worker makes no progress is seen by how old this gets
@@ -74,6 +75,8 @@ class LiveRun:
         #: the run's priority as drawn, its version counting its changes over the run's
         #: life (resets included); tracked on the worker by _snapshot
         self.priority = Priority()
+        self.engine: Engine | None = None  # the engine process (none once the run ended)
+        self.commands.on_queue = self._interrupt
         self._build()
         #: the newest published state (the one wire model); ``version`` counts them
         self.state_out: S.StateOut = self._snapshot(self.obs)
@@ -86,12 +89,18 @@ class LiveRun:
         return threading.Thread(target=self._loop, name=f"run-{self.id}", daemon=True)
 
     def _build(self) -> None:
-        """A new engine for a new epoch: the scenario's runner (for a chapter 6 mission the
+        """A new engine for a new epoch: the scenario's runner in the run's engine process,
+        started for the first epoch or after the run ended (for a chapter 6 mission the
         operator edits the service vehicles' params; the runner steps them with the maps'
         priorities)."""
-        self.runner: sim.Runner | None = sim.make_runner(self.scenario, self.record["seed"])
-        self._final_layer: tuple[np.ndarray, tuple[float, float, float, float]] | None = None
-        self.stride = trajectory_stride(self.runner.params.dt)
+        seed = self.record["seed"]
+        if self.engine is None:
+            self.engine = Engine(self.scenario, seed, self.threads)
+        else:
+            self.engine.call("build", self.scenario.model_dump(mode="json", by_alias=True),
+                             seed)
+        self._layer: tuple[np.ndarray, tuple[float, float, float, float]] | None = None
+        self._priority_now: tuple[Any, sim.Density] | None = None
         self.poses: dict[str, sim.Pose] = {}
         self.last_seen: dict[str, float] = {}
         #: the agents' ROS 2 links and the field's map frame (the Zenoh bridge reads them;
@@ -101,8 +110,15 @@ class LiveRun:
                                           strict=True) if a.ros2 is not None}
         self.frame: sim.FrameSpec = self.scenario.frame
         self._stepping: Stepping | None = None
-        self._observe()
+        self._adopt(self.engine.view)
+        self.stride = trajectory_stride(self.params.dt)
         self.pace = Pace(float(self.state.t))
+
+    def _interrupt(self) -> None:
+        """A command is queued: the engine ends its batch after the step in flight."""
+        engine = self.engine
+        if engine is not None:
+            engine.interrupt.set()
 
     def link_of(self, agent_id: str) -> LinkStats:
         """The counters of an agent's link (made on first use; any thread)."""
@@ -111,23 +127,44 @@ class LiveRun:
             stats = self.link_stats.setdefault(agent_id, LinkStats())
         return stats
 
-    def _observe(self) -> sim.Observation:
-        """The current state observed under the current params and poses (cached by the
-        runner); the run's params, state, observation and metrics follow it."""
-        runner = self.runner
-        assert runner is not None  # only a live (not ended) run observes
-        self.obs = runner.observe(self._inputs())
-        self.params, self.state = runner.params, runner.state
+    def _adopt(self, view: EngineView) -> sim.Observation:
+        """The engine's newest view becomes the run's params, state, observation, metrics
+        (and a mission's search view, map layer and priority)."""
+        self.obs = view.obs
+        if view.params is not None:
+            self.params = view.params
+        self.state, self.done = view.state, view.done
         #: the params ``obs`` was observed under (readers on other threads pair the two)
         self.obs_params = self.params
-        self.metrics = dict(runner.metrics)
+        self.metrics = view.metrics
+        self._search = view.search
+        if view.map_layer is not None:
+            self._layer = view.map_layer
+        if view.priority is not None:  # (a new epoch is a new version too)
+            self._priority_now = ((self.epoch, view.priority[0]), view.priority[1])
         return self.obs
+
+    def _engine(self) -> Engine:
+        assert self.engine is not None  # only a live (not ended) run has one
+        return self.engine
+
+    def _observe(self) -> sim.Observation:
+        """The current state observed under the current params and poses (cached by the
+        runner)."""
+        engine = self._engine()
+        engine.call("observe", self._inputs())
+        return self._adopt(engine.view)
+
+    def _edit(self, params: sim.Params) -> None:
+        """Swap in edited params once the engine accepts them (ValueError otherwise)."""
+        engine = self._engine()
+        engine.call("edit", params, self._inputs())
+        self._adopt(engine.view)
 
     def map_layer(self) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
         """A mission's newest probability maps summed over the real targets ``(ny, nx)``,
         with their extent ``(x0, y0, x1, y1)`` m; None for other runs. Any thread."""
-        runner = self.runner
-        return self._final_layer if runner is None else runner.map_layer()
+        return self._layer
 
     def _inputs(self) -> sim.Inputs | None:
         return sim.Inputs(poses=dict(self.poses)) if self.poses else None
@@ -142,16 +179,19 @@ class LiveRun:
         obs = self.obs
         self.store.append_steps(
             self.id, self.epoch, [(0, obs.t, self.metrics)],
-            [(0, obs.t, self.state.ids, self._traj_rows(obs))], t=obs.t, steps=0,
+            [(0, obs.t, self.state.ids, traj_rows(self.state, obs))], t=obs.t, steps=0,
             snapshot=self.snapshot)
 
-    def submit(self, fn: Callable[[], Any], timeout: float | None = None) -> Any:
-        """Run ``fn`` on the worker between steps (:meth:`CommandQueue.submit`)."""
-        return self.commands.submit(fn, timeout)
+    def submit(self, fn: Callable[[], Any], timeout: float | None = None,
+               quick: bool = False) -> Any:
+        """Run ``fn`` on the worker between steps (``quick``, a command that does not need
+        the engine: also while it computes; :meth:`CommandQueue.submit`)."""
+        return self.commands.submit(fn, timeout, quick)
 
-    async def submit_async(self, fn: Callable[[], Any], timeout: float | None = None) -> Any:
+    async def submit_async(self, fn: Callable[[], Any], timeout: float | None = None,
+                           quick: bool = False) -> Any:
         """:meth:`submit` for the event loop: waiting holds no thread."""
-        return await self.commands.submit_async(fn, timeout)
+        return await self.commands.submit_async(fn, timeout, quick)
 
     def close(self, status: str | None = None) -> None:
         def _close() -> None:
@@ -160,7 +200,7 @@ class LiveRun:
                 self._end_stepping()
                 self._set_status(status)
         try:
-            self.submit(_close, timeout=10.0)
+            self.submit(_close, timeout=10.0, quick=True)
         except Exception:  # the worker is gone or stuck: leave it to die with the process
             self._closing = True
         if self.thread.is_alive():
@@ -168,38 +208,39 @@ class LiveRun:
 
     # --- worker --------------------------------------------------------------------------
     def _loop(self) -> None:
-        import numba
-
-        # Thread-local in numba: this run's kernels use this many cores.
-        # numba.config fills its settings into globals() at import, so mypy cannot see them
-        numba.set_num_threads(min(self.threads,
-                                  numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
         try:
             while not self._closing and self.status in LIVE_STATUSES:
                 try:
                     self._run_loop()
-                except Exception as exc:  # an engine failure stops this run, not the server
+                except Exception as exc:  # an engine failure ends this run, not the server
                     self._fail(exc)
         finally:
             self._end()
 
     def _fail(self, exc: Exception) -> None:
+        """The engine raised, died or hung past the watchdog: the run is ``failed``, with
+        an event that says why (what was stored so far stays)."""
         self._end_stepping()
+        if isinstance(exc, EngineDied):
+            kind, body = "died", {"cause": exc.cause}
+        else:
+            kind, body = "error", {"error": f"{type(exc).__name__}: {exc}"}
         try:
-            self._event("engine", "error", {"error": f"{type(exc).__name__}: {exc}"})
-            self._set_status("stopped")
-        except Exception:  # the store itself failed: stop in memory, the bridge holds
-            self.status = "stopped"
-            self._publish(self.state_out.model_copy(update={"status": "stopped"}))
+            self._event("engine", kind, body)
+            self._set_status("failed")
+        except Exception:  # the store itself failed: fail in memory, the bridge holds
+            self.status = "failed"
+            self._publish(self.state_out.model_copy(update={"status": "failed"}))
 
     def _end(self) -> None:
         """The worker leaves: later commands run on their caller's thread, queued ones now;
-        what only stepping needs is released (the last observation stays for drawing)."""
+        the engine process ends (the last observation stays for drawing)."""
         with self.commands.ending():
             self._serve()
             self._end_stepping()
-            self._final_layer = self.map_layer()
-            self.runner = None  # params, state and the last observation stay for readers
+            engine, self.engine = self.engine, None
+            if engine is not None:
+                engine.close()
 
     def _restart_worker(self) -> None:
         """After a reset of an ended run: a new worker for the new epoch."""
@@ -225,26 +266,40 @@ class LiveRun:
                 self._serve(until=time.monotonic() + IDLE_REFRESH_S)
                 self._refresh_idle()
 
-    def _batch(self, paced: bool, limit: int | None = None) -> list[_Step]:
+    def _batch(self, paced: bool, limit: int | None = None) -> list[StepRecord]:
         """Steps for at most ``CHUNK_S`` of engine work (at least one step; paced: only the
         steps due by now; at most ``limit``), ending early at t_final or when a command is
-        queued."""
-        end = time.monotonic() + CHUNK_S
+        queued. Commands are served while the engine computes; one that needs the engine
+        takes the batch's reply first (:meth:`Engine.call`)."""
         period = self.params.dt / float(self.speed) if paced else 0.0
-        batch: list[_Step] = []
-        while True:
-            batch.append(self._advance())
-            self.pace.next_tick += period
-            now = time.monotonic()
-            if (batch[-1][2] or (limit is not None and len(batch) >= limit) or now >= end
-                    or (paced and self.pace.next_tick > now) or not self.commands.empty()):
-                break  # (a queued command ends the batch: it waits for one step at most)
+        if paced:  # the steps due by now
+            due = 1 + int(max(0.0, time.monotonic() - self.pace.next_tick) / period)
+            limit = due if limit is None else min(limit, due)
+        hook = self.tick_hook
+        if hook is not None:
+            hook(self)  # the newest external poses, for these steps
+        engine = self._engine()
+        engine.interrupt.clear()
+        if not self.commands.empty():
+            engine.interrupt.set()
+        engine.send("batch", self._inputs(), limit or 1 << 30, CHUNK_S)
+        while not engine.ready(POLL_S):
+            self._serve(quick_only=True)  # (the operator's pause or stop answered at once)
+            if self._closing:
+                break
+        steps, _ = engine.take()
+        self._adopt(engine.view)
+        for st in steps:
+            for label, t in st.events:
+                self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t)
+        self.last_step_mono = time.monotonic()
+        self.pace.next_tick += period * len(steps)
         if paced:
-            self.pace.no_burst(now)
-        return batch
+            self.pace.no_burst(time.monotonic())
+        return steps
 
-    def _serve(self, until: float | None = None) -> None:
-        self.commands.serve(until, stop=lambda: self._closing)
+    def _serve(self, until: float | None = None, quick_only: bool = False) -> None:
+        self.commands.serve(until, stop=lambda: self._closing, quick_only=quick_only)
 
     def _restart_pace(self) -> None:
         self.pace.restart(float(self.state.t))
@@ -261,7 +316,7 @@ class LiveRun:
         batch = self._batch(paced=False, limit=st.left)
         st.left -= len(batch)
         st.taken += len(batch)
-        last = st.left <= 0 or batch[-1][2] or self.status not in LIVE_STATUSES
+        last = st.left <= 0 or batch[-1].done or self.status not in LIVE_STATUSES
         if last:
             self._stepping = None  # the state published with the last chunk: none to go
         try:
@@ -275,27 +330,13 @@ class LiveRun:
         if st is not None and not st.done.done():
             st.done.set_result(st.taken)
 
-    def _advance(self) -> _Step:
-        """One engine step (scheduled events first); returns what to store and publish."""
-        runner = self.runner
-        assert runner is not None
-        frame = runner.advance(self._inputs())
-        for ev in frame.events:
-            self._event("schedule", "scheduled", {"label": ev.label, "t": ev.t}, t=frame.t)
-        self.last_step_mono = time.monotonic()
-        hook = self.tick_hook
-        if hook is not None:
-            hook(self)  # the newest external poses, observed with the new state
-        obs = self._observe()
-        return self.state.k, obs, runner.done, self._traj_rows(obs), self.metrics
-
     def _refresh_idle(self) -> None:
         """A run that is not stepping (created, paused) still shows its real vehicles: with
         an external agent and the bridge on, their newest poses are observed and published
         (with their links' counters) every ``IDLE_REFRESH_S``; nothing is stored, no step is
         taken."""
         hook = self.tick_hook
-        if (hook is None or self.runner is None or self._closing or self.status == "running"
+        if (hook is None or self.engine is None or self._closing or self.status == "running"
                 or self.status not in LIVE_STATUSES
                 or not any(a.external for a in self.params.agents)):
             return
@@ -303,28 +344,22 @@ class LiveRun:
         self._observe()
         self.refresh_snapshot()
 
-    def _commit(self, batch: list[_Step]) -> None:
+    def _commit(self, batch: list[StepRecord]) -> None:
         """Store a batch of steps in one transaction, then publish the newest."""
         if not batch:
             return
-        metrics, traj = [], []
-        for k, obs, _, rows, mets in batch:
-            metrics.append((k, obs.t, mets))  # the store writes NaN / inf as null
-            if k % self.stride == 0:
-                traj.append((k, obs.t, self.state.ids, rows))
-        k, obs, done, rows, _ = batch[-1]
-        if k % self.stride != 0:  # the newest state is always stored: it gets published
-            traj.append((k, obs.t, self.state.ids, rows))
-        out = self._snapshot(obs)  # stored before it is published: readers never get ahead
+        ids = self.state.ids
+        metrics = [(st.k, st.t, st.metrics) for st in batch]  # NaN / inf stored as null
+        traj = [(st.k, st.t, ids, st.rows) for st in batch if st.k % self.stride == 0]
+        last = batch[-1]
+        if last.k % self.stride != 0:  # the newest state is always stored: it gets published
+            traj.append((last.k, last.t, ids, last.rows))
+        out = self._snapshot(self.obs)  # stored before it is published: never ahead
         self.store.append_steps(self.id, self.epoch, metrics, traj, t=out.t, steps=out.step,
-                                snapshot=out.model_dump(mode="json") if done else None)
+                                snapshot=out.model_dump(mode="json") if last.done else None)
         self._publish(out)
-        if done:
+        if last.done and self.status in LIVE_STATUSES:
             self._set_status("finished")
-
-    def _traj_rows(self, obs: sim.Observation) -> np.ndarray:
-        s = self.state
-        return np.column_stack([obs.positions, s.altitudes, s.headings, s.velocities])
 
     def snapshot_text(self) -> tuple[int, str]:
         """``(version, JSON text)`` of the newest state, encoded once per version."""
@@ -372,14 +407,15 @@ class LiveRun:
 
     def _snapshot(self, obs: sim.Observation) -> S.StateOut:
         """The run's wire state now, observed as ``obs``."""
-        runner = self.runner
-        density_version = self.priority.track(self.runner, self.epoch, self.params.density)
+        ended = self.engine is None
+        key, dens = self._priority_now or (None, None)
+        density_version = self.priority.track(key, None if ended else dens)
         return state_out(run_id=self.id, status=self.status, params=self.params,
                          density_version=density_version,
                          state=self.state, obs=obs, metrics=self.metrics,
                          last_seen=self.last_seen, peaks=not self.is_mission,
                          links=links_out(self.params, self.ros2, self.link_stats), frame=self.frame,
-                         search=None if runner is None else search_out(runner.search_view()),
+                         search=None if ended else search_out(self._search),
                          pace=self._pace_fields())
 
     # --- commands (``_commands.py``; run on the worker via submit) ------------------------

@@ -2,16 +2,18 @@
 loop, the 3D view, the Zenoh bridge) and served by the run's worker between its steps.
 
 A command the worker has not taken within ``COMMAND_TIMEOUT`` is cancelled, never executed
-late (:class:`Busy`, HTTP 503). Once the worker has left (the run ended), commands run on
-their caller's thread, one at a time.
+late (:class:`Busy`, HTTP 503). A *quick* command (one that does not need the engine: pause,
+stop, start, speed) is also served while the engine computes a batch, ahead of the others;
+the others wait for the batch (which a queued command ends after its step in flight). Once
+the worker has left (the run ended), commands run on their caller's thread, one at a time.
 """
 
 from __future__ import annotations
 
 import asyncio
-import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import CancelledError, Future
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -30,20 +32,24 @@ class CommandQueue:
 
     def __init__(self, name: str) -> None:
         self.name = name
-        self._q: queue.Queue[tuple[Callable[[], Any], Future]] = queue.Queue()
-        self._lock = threading.Lock()  # orders "queue a command" against "worker ended"
+        self._q: deque[tuple[Callable[[], Any], Future, bool]] = deque()  # (fn, fut, quick)
+        self._lock = threading.Condition()  # the queue, and "worker ended"
         self._inline_lock = threading.Lock()  # commands of an ended run, one at a time
         self._ended = False
+        #: called when a command is queued (the worker ends its engine's batch early)
+        self.on_queue: Callable[[], None] | None = None
 
     # --- callers (any thread) ------------------------------------------------------------
-    def submit(self, fn: Callable[[], Any], timeout: float | None = None) -> Any:
-        """Run ``fn`` on the worker between steps and return its result (or raise).
+    def submit(self, fn: Callable[[], Any], timeout: float | None = None,
+               quick: bool = False) -> Any:
+        """Run ``fn`` on the worker between steps (``quick``: also while the engine
+        computes) and return its result (or raise).
 
         :class:`Busy` when the worker has not taken it within ``timeout`` s (default: the
         module's ``COMMAND_TIMEOUT``, read at each call so a test can shorten it): it is then
         cancelled and never runs. With no worker (an ended run) it runs on this thread."""
         timeout = COMMAND_TIMEOUT if timeout is None else timeout
-        fut = self._enqueue(fn)
+        fut = self._enqueue(fn, quick)
         if fut is None:
             return self._inline(fn)
         try:
@@ -54,10 +60,11 @@ class CommandQueue:
         except CancelledError:
             raise Busy(f"run {self.name} closed before the command ran") from None
 
-    async def submit_async(self, fn: Callable[[], Any], timeout: float | None = None) -> Any:
+    async def submit_async(self, fn: Callable[[], Any], timeout: float | None = None,
+                           quick: bool = False) -> Any:
         """:meth:`submit` for the event loop: waiting holds no thread."""
         timeout = COMMAND_TIMEOUT if timeout is None else timeout
-        fut = self._enqueue(fn)
+        fut = self._enqueue(fn, quick)
         if fut is None:
             return await asyncio.to_thread(self._inline, fn)
         waiting = asyncio.wrap_future(fut)
@@ -70,14 +77,17 @@ class CommandQueue:
             fut.cancel()  # the request went away: never run it late
             raise
 
-    def _enqueue(self, fn: Callable[[], Any]) -> Future | None:
+    def _enqueue(self, fn: Callable[[], Any], quick: bool = False) -> Future | None:
         """Queue ``fn`` for the worker; None when there is no worker."""
         with self._lock:
             if self._ended:
                 return None
             fut: Future = Future()
-            self._q.put((fn, fut))
-            return fut
+            self._q.append((fn, fut, quick))
+            self._lock.notify()
+        if self.on_queue is not None:
+            self.on_queue()
+        return fut
 
     def _inline(self, fn: Callable[[], Any]) -> Any:
         with self._inline_lock:
@@ -90,19 +100,19 @@ class CommandQueue:
 
     # --- the worker ----------------------------------------------------------------------
     def empty(self) -> bool:
-        return self._q.empty()
+        return not self._q
 
     def serve(self, until: float | None = None,
-              stop: Callable[[], bool] = lambda: False) -> None:
-        """Run every queued command; with ``until`` (monotonic s), first wait for one until
-        then (returning after it, so the loop acts on what it changed at once). Returns
-        early once ``stop()`` is true after a command."""
+              stop: Callable[[], bool] = lambda: False, quick_only: bool = False) -> None:
+        """Run every queued command (``quick_only``: only the quick ones, the engine being
+        busy); with ``until`` (monotonic s), first wait for one until then (returning after
+        it, so the loop acts on what it changed at once). Returns early once ``stop()`` is
+        true after a command."""
         while True:
-            wait = 0.0 if until is None else until - time.monotonic()
-            try:
-                fn, fut = self._q.get(timeout=wait) if wait > 0 else self._q.get_nowait()
-            except queue.Empty:
+            item = self._next(until, quick_only)
+            if item is None:
                 return
+            fn, fut, _ = item
             if fut.set_running_or_notify_cancel():  # False: its caller gave up (503)
                 try:
                     fut.set_result(fn())
@@ -110,8 +120,21 @@ class CommandQueue:
                     fut.set_exception(exc)
             if stop():
                 return
-            if until is not None and self._q.empty():
+            if until is not None and not self._q:
                 return
+
+    def _next(self, until: float | None, quick_only: bool
+              ) -> tuple[Callable[[], Any], Future, bool] | None:
+        with self._lock:
+            while True:
+                for k, item in enumerate(self._q):
+                    if item[2] or not quick_only:
+                        del self._q[k]
+                        return item
+                wait = 0.0 if until is None else until - time.monotonic()
+                if wait <= 0:
+                    return None
+                self._lock.wait(wait)
 
     @contextmanager
     def ending(self) -> Iterator[None]:

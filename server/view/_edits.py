@@ -51,12 +51,12 @@ class Edits:
     def is_quiet(self) -> bool:
         return getattr(self._local, "quiet", False)
 
-    def submit(self, run: LiveRun | None, fn: Edit) -> None:
-        """Queue ``fn(run)`` (not for no run, nor from inside ``quiet()``, nor ever when
-        read-only)."""
+    def submit(self, run: LiveRun | None, fn: Edit, quick: bool = False) -> None:
+        """Queue ``fn(run)`` (``quick``: it needs no engine, see ``LiveRun.submit``; not for
+        no run, nor from inside ``quiet()``, nor ever when read-only)."""
         if run is None or self.is_quiet or self.read_only:
             return
-        self._pool.submit(self._apply, run, fn)
+        self._pool.submit(self._apply, run, fn, quick)
 
     def submit_latest(self, run: LiveRun, fn: Edit) -> None:
         """Queue ``fn(run)`` in place of the one this queued that has not started yet (a
@@ -77,9 +77,9 @@ class Edits:
         """Finish the edit running now; drop the rest."""
         self._pool.shutdown(wait=True, cancel_futures=True)
 
-    def _apply(self, run: LiveRun, fn: Edit) -> None:
+    def _apply(self, run: LiveRun, fn: Edit, quick: bool = False) -> None:
         try:
-            run.submit(lambda: fn(run))
+            run.submit(lambda: fn(run), quick=quick)
             self._say("")
         except Exception as exc:  # the operator sees why; the view goes on
             self._say(f"{type(exc).__name__}: {exc}")

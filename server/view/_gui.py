@@ -139,8 +139,8 @@ class Panel:
             g["link_set"] = gui.add_button("set link delay")
             g["link_clear"] = gui.add_button("clear link")
 
-    def _edit(self, fn: Edit) -> None:
-        self.edits.submit(self.run, fn)
+    def _edit(self, fn: Edit, quick: bool = False) -> None:
+        self.edits.submit(self.run, fn, quick)
 
     def _edit_peaks(self, change: Callable[[list[dict]], list[dict]]) -> None:
         self._edit(lambda r: r.cmd_density(change([dict(p) for p in r.snapshot["peaks"]]),
@@ -163,14 +163,15 @@ class Panel:
             self._follow(None if value == NEWEST else value)
 
         on("run", follow)
-        on("play", lambda: self._edit(lambda r: r.cmd_start(source="viser")))
-        on("pause", lambda: self._edit(lambda r: r.cmd_pause(source="viser")))
+        on("play", lambda: self._edit(lambda r: r.cmd_start(source="viser"), quick=True))
+        on("pause", lambda: self._edit(lambda r: r.cmd_pause(source="viser"), quick=True))
         on("step", lambda: self._edit(lambda r: r.cmd_step(1)))
         on("reset", lambda: self._edit(lambda r: r.cmd_reset(source="viser")))
 
         def speed() -> None:
             v = g["speed"].value  # read now, applied on the run's worker
-            self._edit(lambda r: r.cmd_speed(v if v == "max" else float(v), source="viser"))
+            self._edit(lambda r: r.cmd_speed(v if v == "max" else float(v), source="viser"),
+                       quick=True)
         on("speed", speed)
 
         def kind() -> None:

@@ -310,20 +310,15 @@ def test_extreme_but_valid_values_do_not_break_the_run(client):
     assert client.post(f"/api/runs/{rid}/step", json={"steps": 3}).json()["steps"] == 3
 
 
-def test_an_engine_failure_stops_that_run_only(client, monkeypatch):
-    import covcon.sim._runner as sim_runner
+def test_an_engine_failure_fails_that_run_only(client):
     rid = make_run(client)["id"]
     other = make_run(client)["id"]
-
-    def broken(*a, **k):
-        raise RuntimeError("boom")
-
-    monkeypatch.setattr(sim_runner, "step", broken)  # the live runner's engine step
+    run = client.app.state.covcon.runs.get(rid)
+    run.submit(lambda: run.engine.inject_fault("raise"))  # its next step raises
     client.post(f"/api/runs/{rid}/start")
-    wait_for(lambda: client.get(f"/api/runs/{rid}").json()["status"] == "stopped")
+    wait_for(lambda: client.get(f"/api/runs/{rid}").json()["status"] == "failed")
     events = client.get(f"/api/runs/{rid}/events").json()
     assert events[-1]["kind"] == "error" and "boom" in events[-1]["body"]["error"]
-    monkeypatch.undo()
     assert client.post(f"/api/runs/{other}/step", json={"steps": 2}).json()["steps"] == 2
 
 

@@ -8,8 +8,6 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-# the engine step the runner calls: where a test slows or breaks it
-import covcon.sim._runner as sim_runner
 from covcon import sim
 from covcon.server.api import create_app
 
@@ -19,55 +17,50 @@ STEP_S = 0.15  # wall s per engine step in the slow-engine tests (at least)
 
 
 class Steps:
-    """The runner's engine steps, counted as they start, and per command run on the worker
-    the steps started between its queueing and its run: how many steps a command waited
-    for, whatever the machine's speed."""
+    """Per command run on the worker, the steps the run had taken (its state's step, as its
+    worker has it) when the command was queued and when it ran: how many steps a command
+    waited for, whatever the machine's speed. ``run`` is the run watched."""
 
     def __init__(self) -> None:
-        self.started = 0
-        self.delay = 0.0  # wall s each step sleeps first (a slow engine)
+        self.run = None
         self.waited: list[int] = []
 
 
 @pytest.fixture
 def steps(monkeypatch) -> Steps:
-    """Counts the runner's engine steps and the steps each worker command waited for."""
+    """Counts the steps each worker command waited for (set ``.run``)."""
     from covcon.server.runs._queue import CommandQueue
 
-    real, count = sim.step, Steps()
+    count, enqueue = Steps(), CommandQueue._enqueue
 
-    def step(*args, **kw):
-        count.started += 1
-        if count.delay:
-            time.sleep(count.delay)
-        return real(*args, **kw)
-
-    enqueue = CommandQueue._enqueue
-
-    def counted_enqueue(self, fn):
-        at = count.started
+    def counted_enqueue(self, fn, quick=False):
+        at = count.run.state.k if count.run is not None else 0
 
         def run():
-            count.waited.append(count.started - at)
+            if count.run is not None:
+                count.waited.append(int(count.run.state.k) - at)
             return fn()
-        return enqueue(self, run)
+        return enqueue(self, run, quick)
 
-    monkeypatch.setattr(sim_runner, "step", step)  # the runner's engine step
     monkeypatch.setattr(CommandQueue, "_enqueue", counted_enqueue)
     return count
 
 
-@pytest.fixture
-def slow_engine(steps) -> Steps:
-    """Every engine step takes at least STEP_S (a big team on a slow machine); counted."""
-    steps.delay = STEP_S
-    return steps
+def watch(c, rid: str, count: Steps, slow: float = 0.0):
+    """Watch run ``rid``; ``slow``: every engine step takes that much longer (a big team on
+    a slow machine), by the engine's test fault."""
+    run = count.run = c.app.state.covcon.runs.get(rid)
+    if slow:
+        run.submit(lambda: run.engine.inject_fault("slow", slow))
+    return run
 
 
-def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, slow_engine, small):
+def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, steps, small):
     with TestClient(create_app(settings(tmp_path))) as c:
-        body = {"scenario": {**small, "t_final": 1000}, "speed": 1000, "start": True}
+        body = {"scenario": {**small, "t_final": 1000}, "speed": 1000}
         rid = c.post("/api/runs", json=body).json()["id"]
+        watch(c, rid, steps, slow=STEP_S)
+        assert c.post(f"/api/runs/{rid}/start").status_code == 200
         wait_for(lambda: c.get(f"/api/runs/{rid}").json()["steps"] >= 3)
         st = c.get(f"/api/runs/{rid}/state").json()
         # 1000x asked, at most 0.05 / 0.15 = 0.33x possible: the snapshot says so
@@ -75,56 +68,45 @@ def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, s
         assert 0 < st["achieved_speed"] < 5
         r = answered(lambda: c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.5}))
         assert r.status_code == 200
-        assert slow_engine.waited[-1] <= 1  # it waited for one step at most
+        assert steps.waited[-1] <= 1  # an edit waits for the step in flight at most
+        t0 = time.monotonic()
         r = answered(lambda: c.post(f"/api/runs/{rid}/pause"))
         assert r.status_code == 200 and r.json()["status"] == "paused"
-        assert slow_engine.waited[-1] <= 1  # one step at most, however slow a step
-        started = slow_engine.started
-        steps = c.get(f"/api/runs/{rid}").json()["steps"]
+        assert steps.waited[-1] == 0  # answered while the engine computes, not after
+        assert time.monotonic() - t0 < STEP_S  # (an upper bound: slowness only adds)
+        time.sleep(2 * STEP_S)  # the step in flight is stored, and no other
+        taken = c.get(f"/api/runs/{rid}").json()["steps"]
         time.sleep(3 * STEP_S)  # time for three more steps, if any were taken
-        assert slow_engine.started == started  # no step after pause
-        assert c.get(f"/api/runs/{rid}").json()["steps"] == steps
+        assert c.get(f"/api/runs/{rid}").json()["steps"] == taken
         st = c.get(f"/api/runs/{rid}/state").json()
         assert st["achieved_speed"] is None and st["lag_s"] == 0
+        assert st["status"] == "paused" and st["step"] == taken
 
 
 def test_a_command_the_worker_cannot_take_in_time_is_503_and_never_runs(tmp_path,
                                                                         monkeypatch, small):
-    """The worker is inside a step that ends only once the command has its answer: the
-    answer can only be the timeout's 503, never a late run of the command."""
+    """The engine is inside a step that takes 3 s: an edit (it needs the engine) gets the
+    timeout's 503, and is never run late."""
     import covcon.server.runs._queue as runs_mod
 
     assert runs_mod.COMMAND_TIMEOUT == 5.0  # the documented timeout; shortened below
     monkeypatch.setattr(runs_mod, "COMMAND_TIMEOUT", 1.0)
-    real = sim.step
-    hang, inside, release = threading.Event(), threading.Event(), threading.Event()
-
-    def step(*args, **kw):
-        if hang.is_set():
-            hang.clear()
-            inside.set()
-            release.wait(60)  # until the test has its answer
-        return real(*args, **kw)
-
-    monkeypatch.setattr(sim_runner, "step", step)  # the runner's engine step
     with TestClient(create_app(settings(tmp_path))) as c:
-        try:
-            rid = c.post("/api/runs", json={"scenario": small, "speed": 1.0}).json()["id"]
-            hang.set()
-            box: dict = {}
-            th = threading.Thread(target=lambda: box.update(
-                r=c.post(f"/api/runs/{rid}/step", json={"steps": 2})))
-            th.start()
-            assert inside.wait(30)  # the worker is inside the long step
-            t0 = time.monotonic()
-            r = answered(lambda: c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.2}))
-            waited = time.monotonic() - t0
-            assert not release.is_set()  # answered while the worker was still busy
-        finally:
-            release.set()
+        rid = c.post("/api/runs", json={"scenario": small, "speed": 1.0}).json()["id"]
+        run = c.app.state.covcon.runs.get(rid)
+        run.submit(lambda: run.engine.inject_fault("sleep", 3.0))  # its next step: 3 s
+        box: dict = {}
+        th = threading.Thread(target=lambda: box.update(
+            r=c.post(f"/api/runs/{rid}/step", json={"steps": 2})))
+        th.start()
+        wait_for(lambda: run.engine.pending)  # the worker is inside the long step
+        t0 = time.monotonic()
+        r = answered(lambda: c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.2}))
+        waited = time.monotonic() - t0
         assert r.status_code == 503 and "cancelled" in r.json()["detail"]
         assert "within 1 s" in r.json()["detail"] and r.headers["retry-after"] == "1"
         assert waited >= 1.0  # not before the timeout (a lower bound: slowness only adds)
+        assert run.state.k == 0  # answered while the engine was still busy
         th.join(timeout=30)
         assert box["r"].status_code == 200 and box["r"].json()["steps"] == 2
         st = c.get(f"/api/runs/{rid}/state").json()
@@ -137,6 +119,7 @@ def test_a_long_step_request_runs_in_chunks_and_a_pause_ends_it(tmp_path, steps,
     with TestClient(create_app(settings(tmp_path))) as c:
         body = {"scenario": {**small, "t_final": 100_000}, "speed": 1.0}
         rid = c.post("/api/runs", json=body).json()["id"]
+        watch(c, rid, steps, slow=0.03)  # a step longer than a chunk: one step a batch
         box: dict = {}
         th = threading.Thread(target=lambda: box.update(
             r=c.post(f"/api/runs/{rid}/step", json={"steps": 100_000})))
@@ -165,8 +148,10 @@ def test_an_ended_run_releases_its_worker_and_a_reset_runs_it_again(tmp_path, sm
         rid = c.post("/api/runs", json=body).json()["id"]
         wait_for(lambda: c.get(f"/api/runs/{rid}").json()["status"] == "finished")
         run = c.app.state.covcon.runs.live[rid]
+        process = run.engine.process if run.engine is not None else None
         wait_for(lambda: not run.thread.is_alive())
-        assert run.runner is None  # the engine's working state is gone
+        assert run.engine is None  # the engine's process is gone
+        assert process is None or not process.is_alive()
         assert c.get(f"/api/runs/{rid}/cells").status_code == 200  # still drawable
         assert c.patch(f"/api/runs/{rid}/agents/a0", json={"health": 0.5}).status_code == 409
         r = c.post(f"/api/runs/{rid}/reset")

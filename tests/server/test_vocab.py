@@ -113,7 +113,7 @@ def test_schema_enums_are_the_vocabularies(model, path, values):
 
 def test_run_statuses_are_declared_once():
     assert V.RUN_STATUSES == ("created", "running", "paused", "finished", "stopped",
-                              "interrupted")
+                              "interrupted", "failed")
     assert V.LIVE_STATUSES == V.RUN_STATUSES[:3]
     assert set(V.LIVE_STATUSES) | set(V.ENDED_STATUSES) == set(V.RUN_STATUSES)
     assert not set(V.LIVE_STATUSES) & set(V.ENDED_STATUSES)

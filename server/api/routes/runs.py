@@ -82,7 +82,8 @@ def _control(name: str) -> None:
     ``cmd_<name>``, answered with its record."""
     async def control(run_id: str, ctx: Ctx) -> dict[str, Any]:
         run = live_run(ctx, run_id)
-        await submit(run, getattr(run, f"cmd_{name}"))
+        # start, pause and stop need no engine: answered even while it computes
+        await submit(run, getattr(run, f"cmd_{name}"), quick=name != "reset")
         return ctx.runs.record(run_id)
 
     control.__name__ = f"{name}_run"
@@ -109,7 +110,7 @@ async def step_run(run_id: str, body: S.StepRequest, ctx: Ctx) -> dict[str, Any]
 async def put_speed(run_id: str, body: S.SpeedPut, ctx: Ctx) -> dict[str, Any]:
     """The run's pace from now on (its lag is measured from here)."""
     run = live_run(ctx, run_id)
-    await submit(run, lambda: run.cmd_speed(body.speed))
+    await submit(run, lambda: run.cmd_speed(body.speed), quick=True)
     return ctx.runs.record(run_id)
 
 
