@@ -28,6 +28,9 @@ The public API is what this package exports; everything in ``sim._*`` is private
   (:class:`SweepCancelled`), on a process pool or a Dask cluster (:data:`CLUSTER_EXTRA`);
   a pool's worker set-up and end (:func:`init_worker`, :func:`end_pool`);
   :mod:`sim.table2` for Table 2 of chapter 6.
+- **Threads**: numba threads that fit the machine (:func:`usable_cores`,
+  :func:`busy_cores`, :func:`fit_threads`, :data:`THREADS_ENV` read by
+  :func:`env_threads`, :class:`ThreadFit` while a run goes on).
 - **Report**: :mod:`sim.report` (files and figures; imports matplotlib, so it is not
   imported here).
 """
@@ -95,6 +98,14 @@ from ._sweep import (
     init_worker,
     point_stats,
     sweep,
+)
+from ._threads import (
+    THREADS_ENV,
+    ThreadFit,
+    busy_cores,
+    env_threads,
+    fit_threads,
+    usable_cores,
 )
 from ._vehicles import (
     FBLUGV,
@@ -248,6 +259,8 @@ __all__ = [
     "StepCache",
     "SweepCancelled",
     "SweepResult",
+    "THREADS_ENV",
+    "ThreadFit",
     "Unicycle",
     "Uniform",
     "VehicleModel",
@@ -258,11 +271,14 @@ __all__ = [
     "build",
     "build_density",
     "build_field",
+    "busy_cores",
     "coverage_command",
     "coverage_cost",
     "end_pool",
+    "env_threads",
     "expand_grid",
     "field_coverage",
+    "fit_threads",
     "gaussian_polygon_moments",
     "grid_sweep",
     "hold_command",
@@ -289,6 +305,7 @@ __all__ = [
     "warm_up",
     "sweep",
     "unicycle_law",
+    "usable_cores",
     "velocity_law",
     "view_cells",
 ]

@@ -48,6 +48,7 @@ import numpy as np
 
 from ._scenario import Scenario, ScenarioError, parse_scenario
 from ._simulate import simulate
+from ._threads import ThreadFit, env_threads, fit_threads
 
 __all__ = ["CLUSTER_EXTRA", "GridPoint", "GridSweepResult", "PointStats", "RunRecord",
            "SweepCancelled", "SweepResult", "end_pool", "expand_grid", "grid_sweep",
@@ -67,15 +68,18 @@ class SweepCancelled(Exception):
     """The sweep's ``cancel`` event was set; its workers have been ended."""
 
 
-def init_worker() -> None:
+def init_worker(threads: int = 1) -> None:
     """Initializer of a process pool that runs the engine (sweeps, the server's scenario
-    checker): one numba thread each (the processes already use every core), Ctrl-C left to
-    the parent, and the worker ends when its parent does, even one killed by SIGKILL or
-    the OOM killer (a pool worker holds both ends of its task pipe, so it would never see
-    end of file and would live on)."""
+    checker): ``threads`` numba threads each (a sweep gives :func:`sim.fit_threads` for
+    its number of workers: 1 where they use every core), Ctrl-C left to the parent, and
+    the worker ends when its parent does, even one killed by SIGKILL or the OOM killer (a
+    pool worker holds both ends of its task pipe, so it would never see end of file and
+    would live on)."""
     import numba
 
-    numba.set_num_threads(1)
+    # numba.config fills its settings into globals() at import, so mypy cannot see them
+    numba.set_num_threads(max(1, min(threads,
+                                     numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
     # Ctrl-C reaches the whole process group: the parent ends the workers, which must not
     # each stop with a traceback (or, caught by the pool, go on to their next seed)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -98,11 +102,15 @@ def run_seed(scenario_json: dict, seed: int, t_final: float | None,
     return res.summary(), res.t.tolist(), res.metrics["H"].tolist()
 
 
-def _run_on_worker(scenario_json: dict, seed: int, t_final: float | None) -> _Out:
-    """One run in a Dask worker's thread (numba's thread count is per calling thread)."""
+def _run_on_worker(scenario_json: dict, seed: int, t_final: float | None,
+                   threads: int | None = None) -> _Out:
+    """One run in a Dask worker's thread (numba's thread count is per calling thread):
+    ``threads`` (a local cluster's fit), else the worker's ``COVCON_THREADS`` or 1 (a
+    remote worker's machine and its other tasks are unknown here)."""
     import numba
 
-    numba.set_num_threads(1)  # one core per task, as in the process pool
+    n = threads if threads is not None else (env_threads() or 1)
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
     return run_seed(scenario_json, seed, t_final)
 
 
@@ -413,13 +421,15 @@ def _execute(tasks: Sequence[tuple[dict, int]], t_final: float | None, jobs: int
 
     workers = max(1, min(jobs or os.cpu_count() or 1, len(tasks)))
     if cluster is not None:
+        # a local cluster's workers share this machine; a remote one's are fitted there
+        threads = fit_threads(share=workers) if cluster == "local" else None
         client, local = _connect(cluster, workers)
         token = uuid.uuid4().hex[:8]
         futs: dict[Any, int] = {}
         try:
             for i, (data, seed) in enumerate(tasks):
-                futs[client.submit(_run_on_worker, data, seed, t_final, pure=False,
-                                   key=f"covcon-run-{token}-{i}")] = i
+                futs[client.submit(_run_on_worker, data, seed, t_final, threads,
+                                   pure=False, key=f"covcon-run-{token}-{i}")] = i
             _drain(futs, _dask_outcome, done, check)
         except BaseException:  # cancelled, Ctrl-C, done() raised: no task goes on
             with contextlib.suppress(Exception):  # a client that lost its scheduler
@@ -430,20 +440,37 @@ def _execute(tasks: Sequence[tuple[dict, int]], t_final: float | None, jobs: int
             if local is not None:
                 local.close()
     elif workers == 1:
-        for i, (data, seed) in enumerate(tasks):
+        import numba
+
+        # this thread runs them all: every usable core, fewer while other processes keep
+        # some busy (re-fitted every 50 steps, with the progress check)
+        fit = ThreadFit()
+        before = numba.get_num_threads()
+
+        def step_check(*_: object) -> None:
+            fit.apply()
             check()
-            try:
-                out = run_seed(data, seed, t_final, progress=check if cancel else None)
-            except SweepCancelled:
-                raise
-            except Exception as exc:
-                done(i, None, exc)
-                continue
-            done(i, out, None)
+
+        try:
+            for i, (data, seed) in enumerate(tasks):
+                check()
+                fit.apply()
+                try:
+                    out = run_seed(data, seed, t_final, progress=step_check)
+                except SweepCancelled:
+                    raise
+                except Exception as exc:
+                    done(i, None, exc)
+                    continue
+                done(i, out, None)
+        finally:
+            numba.set_num_threads(before)
     else:
-        # spawn: numba's threads do not survive fork safely
+        # spawn: numba's threads do not survive fork safely; each worker its share of the
+        # usable cores (1 where the workers use them all), or COVCON_THREADS
         pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                   initializer=init_worker)
+                                   initializer=init_worker,
+                                   initargs=(fit_threads(share=workers),))
         try:
             _drain({pool.submit(run_seed, data, seed, t_final): i
                     for i, (data, seed) in enumerate(tasks)}, _pool_outcome, done, check)

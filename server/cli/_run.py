@@ -27,9 +27,18 @@ def _run(args: argparse.Namespace) -> int:
 
     sc = scenario(args)
     out = Path(args.out)
+    # a batch run: every usable core (or COVCON_THREADS), fewer while other processes keep
+    # some busy (re-fitted now and then, with the progress bar)
+    fit = sim.ThreadFit()
+    fit.apply()
+    bar = Progress(f"run {sc.name}")
+
+    def progress(done: float, total: float) -> None:
+        fit.apply()
+        bar(done, total)
+
     t0 = time.perf_counter()
-    res = sim.simulate(sc, seed=args.seed, t_final=args.t_final,
-                       progress=Progress(f"run {sc.name}"))
+    res = sim.simulate(sc, seed=args.seed, t_final=args.t_final, progress=progress)
     wall = time.perf_counter() - t0
     summary = write_run(res, out)
     if args.plot:
