@@ -15,7 +15,7 @@ that of 1 thread. The other remedies measured do not fit: OpenMP's passive wait
 the quiet speed-up, and numba's ``workqueue`` layer is slower than OpenMP in both cases.
 So the rule subtracts the cores other processes keep busy:
 
-    threads = max(1, (usable_cores() - round(busy)) // share)
+    threads = max(1, (usable_cores() - floor(busy + 1/2)) // share)
 
 - :func:`usable_cores`: the cores of this process's affinity mask
   (``os.sched_getaffinity``; ``os.cpu_count()`` where there is none), at most
@@ -34,6 +34,7 @@ engine is, never its numbers: the kernels sum over fixed chunks in a fixed order
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -94,8 +95,8 @@ def fit_threads(share: int = 1, *, busy: float = 0.0,
     """The numba threads one of ``share`` concurrent engine users should use.
 
     ``COVCON_THREADS`` of ``env`` (default ``os.environ``) wins; else
-    ``max(1, (usable_cores() - round(busy)) // share)``, ``busy`` being the cores other
-    processes keep busy (:func:`busy_cores`; 0, the default: a quiet machine, as for a
+    ``max(1, (usable_cores() - floor(busy + 1/2)) // share)``, ``busy`` being the cores
+    other processes keep busy (:func:`busy_cores`; 0, the default: a quiet machine, as for a
     batch run). Always between 1 and ``NUMBA_NUM_THREADS``.
     """
     if share < 1:
@@ -104,7 +105,7 @@ def fit_threads(share: int = 1, *, busy: float = 0.0,
     top = _numba_max()
     if fixed is not None:
         return min(fixed, top)
-    free = usable_cores() - max(0, round(busy))
+    free = usable_cores() - max(0, math.floor(busy + 0.5))  # half a core and more: busy
     return max(1, min(free // share, top))
 
 
