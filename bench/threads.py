@@ -166,6 +166,10 @@ def main(argv: list[str] | None = None) -> int:
             if cond == "quiet" and name == "partition" and usable > 1:
                 checks.append((f"quiet: partition with fit threads faster than 1 thread "
                                f"({ratio:.2f}x)", ratio < 0.9))
+        spread = {n: fit.chosen.count(n) / len(fit.chosen) for n in sorted(set(fit.chosen))}
+        print(f"{cond}: fit chose " + ", ".join(f"{n} thread(s) for {share:.0%}"
+                                                for n, share in spread.items())
+              + " of the calls")
         if cond == "quiet":
             most = statistics.mode(fit.chosen)
             checks.append((f"quiet: fit uses every usable core ({most} of {usable})",
