@@ -122,3 +122,18 @@ def test_results_are_bit_identical_with_one_and_two_threads():
         numba.set_num_threads(before)
     assert out[0][0].tobytes() == out[1][0].tobytes()
     assert out[0][1].tobytes() == out[1][1].tobytes()
+
+
+def test_thread_fit_leaves_the_cores_other_processes_keep_busy(cores):
+    """A clock read twice: the mask's cores ran 1.5 s of CPU in 1 s, this process 0.5 s:
+    others kept one core busy, so 2 usable cores leave 1 thread, shared by no one."""
+    cores(2, top=min(2, TOP))  # numba may start fewer
+    reads = iter([(0.0, 10.0, 2.0), (1.0, 11.5, 2.5), (2.0, 12.0, 3.0)])
+    fit = sim.ThreadFit(share=1, period=0.0, first_window=0.0, env={})
+    fit._clock.read = lambda: next(reads)
+    before = numba.get_num_threads()
+    try:
+        assert fit.apply() == 1  # (1.5 - 0.5) / 1 s = 1 core busy
+        assert fit.apply() == min(2, TOP)  # (0.5 - 0.5) / 1 s: quiet again
+    finally:
+        numba.set_num_threads(before)
