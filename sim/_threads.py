@@ -6,13 +6,15 @@ region ends when its slowest thread does, so a thread that has to share its core
 busy process makes the whole call wait for that core's time slices.
 
 Measured on a 2-core VM (numba 0.68, the default OpenMP threading layer; the mean time per
-call of an mw partition, 100 agents, 512^2 raster, and of one ``demo`` engine step; see
-``docs/benchmarks.md``, "Threads that fit the machine"): on a quiet machine 2 threads take
-0.5x the time of 1; beside one process spinning on a core the median call is still fast
-but every few calls one waits a whole time slice of the busy core, and the mean is 1.6x
-that of 1 thread. The other remedies measured do not fit: OpenMP's passive wait
-(``OMP_WAIT_POLICY=passive``) brings the busy case back to about 1x but costs a fifth of
-the quiet speed-up, and numba's ``workqueue`` layer is slower than OpenMP in both cases.
+call of an mw partition, 100 agents, 512^2 raster, and of one ``demo`` engine step:
+``bench.threads``, figures in ``docs/benchmarks.md``): on a quiet machine 2 threads take
+0.50-0.62x the time of 1; beside one process spinning on a core the median call is still
+fast, but every few calls one waits for the busy core's time slice and the mean is 1.8-2.1x
+that of 1 thread (4.4-4.7x when another job kept the other core busy too). The other
+remedies measured do not fit: OpenMP's passive wait (``OMP_WAIT_POLICY=passive``) brings
+the busy case back to 1.04-1.17x but takes a fifth of the quiet speed-up, and numba's
+``workqueue`` layer is slower than OpenMP in both cases. Threads that leave the busy cores
+alone are as fast as 1 thread beside the hog (1.00-1.05x) and use both cores when quiet.
 So the rule subtracts the cores other processes keep busy:
 
     threads = max(1, (usable_cores() - floor(busy + 1/2)) // share)
@@ -178,7 +180,8 @@ class ThreadFit:
         self.first_window = first_window
         self.threads = self.fixed or 0  #: the count last applied (0: none yet)
         self._clock = _CpuClock()
-        self._last: tuple[float, float, float] | None = None
+        self._last: tuple[float, float, float] | None = None  # the clock at the last fit
+        self._at: float | None = None  # monotonic s of the last fit
 
     def _share(self) -> int:
         share = self.share() if callable(self.share) else self.share
@@ -193,6 +196,7 @@ class ThreadFit:
         if now is not None and self._last is not None:
             busy = self._clock.busy(self._last, now)
         self._last = now
+        self._at = time.monotonic()
         return fit_threads(self._share(), busy=busy, env={})
 
     def apply(self, *, force: bool = False) -> int:
@@ -203,13 +207,13 @@ class ThreadFit:
 
         if self.fixed is not None:
             n = self.fixed
-        elif (not force and self._last is not None
-              and time.monotonic() - self._last[0] < self.period):
+        elif not force and self._at is not None and time.monotonic() - self._at < self.period:
             return self.threads
         else:
-            if self._last is None:
+            if self._at is None:
                 self._last = self._clock.read()
-                time.sleep(self.first_window)
+                if self._last is not None:
+                    time.sleep(self.first_window)
             n = self.fit()
         if n != numba.get_num_threads():
             numba.set_num_threads(n)

@@ -137,3 +137,15 @@ def test_thread_fit_leaves_the_cores_other_processes_keep_busy(cores):
         assert fit.apply() == min(2, TOP)  # (0.5 - 0.5) / 1 s: quiet again
     finally:
         numba.set_num_threads(before)
+
+
+def test_without_proc_stat_the_machine_counts_as_quiet(cores, monkeypatch, tmp_path):
+    monkeypatch.setattr(_threads, "_STAT", tmp_path / "no-such-file")
+    cores(TOP, top=TOP)
+    assert sim.busy_cores(0.0) == 0.0
+    before = numba.get_num_threads()
+    try:
+        fit = sim.ThreadFit(period=0.0, first_window=5.0, env={})  # no window to wait for
+        assert fit.apply() == fit.apply() == TOP
+    finally:
+        numba.set_num_threads(before)
