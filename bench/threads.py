@@ -16,7 +16,8 @@ the mean time per call (what a run's throughput sees: a thread that waits for a 
 core's time slice makes a call slow now and then, which a median hides), the median beside
 it, and the ratio of each mean to the 1-thread mean measured in the same condition. The
 load average and the cores other processes kept busy (``sim.busy_cores``) are printed
-for each condition: another job on the machine makes "quiet" a busy machine.
+before and after each condition: another job on the machine makes "quiet" a busy machine,
+and the checks of a quiet machine are then left out.
 """
 
 from __future__ import annotations
@@ -144,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{busy:.2f} cores busy")
             settings = [Setting(f"{n} thr", n) for n in counts] + [Setting("fit", None)]
             times = measure(work, settings, seconds, block_s)
+            after = sim.busy_cores(0.5)
+            print(f"{cond}: after it other processes keep {after:.2f} cores busy")
         finally:
             if proc is not None:
                 proc.kill()
@@ -163,14 +166,18 @@ def main(argv: list[str] | None = None) -> int:
             ratio = statistics.fmean(times["fit", name]) / ref
             checks.append((f"{cond}: {name} with fit threads no slower than 1 thread "
                            f"({ratio:.2f}x, noise 10 %)", ratio <= 1.10))
-            if cond == "quiet" and name == "partition" and usable > 1:
+            quiet = cond == "quiet" and max(busy, after) < 0.5
+            if cond == "quiet" and not quiet and name == "partition":
+                print("quiet: not so (another job on the machine): the checks of a quiet "
+                      "machine are left out")
+            if quiet and name == "partition" and usable > 1:
                 checks.append((f"quiet: partition with fit threads faster than 1 thread "
                                f"({ratio:.2f}x)", ratio < 0.9))
         spread = {n: fit.chosen.count(n) / len(fit.chosen) for n in sorted(set(fit.chosen))}
         print(f"{cond}: fit chose " + ", ".join(f"{n} thread(s) for {share:.0%}"
                                                 for n, share in spread.items())
               + " of the calls")
-        if cond == "quiet":
+        if cond == "quiet" and max(busy, after) < 0.5:
             most = statistics.mode(fit.chosen)
             checks.append((f"quiet: fit uses every usable core ({most} of {usable})",
                            most == usable))
