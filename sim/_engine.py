@@ -35,10 +35,16 @@ from scipy.spatial import cKDTree
 from . import _vehicles as veh
 from ._cells import Cells
 from ._control import coverage_command, hold_command
-from ._density import Density
+from ._density import Density, GaussianMixture
 from ._field import Field
 from ._navigation import navigation_commands
-from ._partition import DEFAULT_RESOLUTION, coverage_cost
+from ._partition import (
+    DEFAULT_RESOLUTION,
+    PARALLEL_CELLS,
+    PARALLEL_VIEWS,
+    coverage_cost,
+    partition,
+)
 from ._views import StepCache, Views, cells_for_views, link_reach, mw_weights
 from ._vocab import (
     LAW_KINDS,
@@ -921,15 +927,12 @@ def _warm_paths() -> None:
     """A few tiny steps down every path (kinds x ranges and readings x delays and densities
     x team sizes); ``test_warm_up_compiles_the_entry_kernels`` names the kernels it must
     reach."""
-    from ._density import GaussianMixture
-    from ._partition import PARALLEL_CELLS, PARALLEL_VIEWS, partition
-    from ._vehicles import make_model
 
     field = Field.rectangle(0.0, 0.0, 10.0, 10.0)
     density = GaussianMixture(((3.0, 3.0), (7.0, 7.0)), sigma=1.5)
     other = GaussianMixture(((5.0, 5.0),), sigma=2.0)
     rng = np.random.default_rng(0)
-    model = make_model("single", v_max=1.0)
+    model = veh.make_model("single", v_max=1.0)
     for n in (4, PARALLEL_VIEWS + 1):  # the views in one thread, then in threads
         p = rng.uniform(1.0, 9.0, (n, 2))
         agents = tuple(AgentParams(id=f"w{i}", model=model) for i in range(n))

@@ -48,10 +48,10 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
         stack.callback(ctx.store.close)
         ctx.store.mark_interrupted()
         ctx.store.mark_sweeps_interrupted()
-        # engine_threads None: automatic. Until the run manager fits each run's threads as
-        # runs come and go (sim.ThreadFit, share = the live runs), COVCON_THREADS or 1
-        threads = ctx.settings.engine_threads or sim.env_threads() or 1
-        ctx.runs = RunManager(ctx.store, threads)
+        sim.env_threads()  # a bad COVCON_THREADS fails here, not in a run's engine
+        # engine_threads None: each run's engine process fits its threads to the cores the
+        # other processes (the other runs' engines among them) leave it (sim.ThreadFit)
+        ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
         # the scenario checker's worker process (started on the first upload) ends with us
         stack.push_async_callback(asyncio.to_thread, close_vet)
         stack.push_async_callback(asyncio.to_thread, partial(ctx.runs.close, status="stopped"))

@@ -92,7 +92,8 @@ def traj_rows(state: sim.SimState, obs: sim.Observation) -> np.ndarray:
 class _Child:
     """The engine side (in the worker process)."""
 
-    def __init__(self, scenario: sim.Scenario, seed: int) -> None:
+    def __init__(self, scenario: sim.Scenario, seed: int, fit: sim.ThreadFit) -> None:
+        self.fit = fit
         self.build(scenario, seed)
 
     def build(self, scenario: sim.Scenario, seed: int) -> None:
@@ -146,6 +147,7 @@ class _Child:
         while True:
             if self.fault is not None:
                 self._fault()
+            self.fit.apply()  # (a clock compare; the load read once a second)
             frame = r.advance(inputs)
             obs = r.observe(inputs)
             steps.append(StepRecord(
@@ -174,7 +176,7 @@ class _Child:
 
 
 def _serve(conn: Connection, interrupt: Any, scenario_json: dict, seed: int,
-           threads: int) -> None:
+           threads: int | None) -> None:
     """The engine process's loop: one reply per request until the pipe closes."""
     if sys.platform == "linux":  # die with the parent (the fork server, which dies with
         try:                     # the server) even if the pipe stays open somewhere
@@ -184,11 +186,12 @@ def _serve(conn: Connection, interrupt: Any, scenario_json: dict, seed: int,
         except OSError:
             pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the server handles Ctrl-C and closes us
-    import numba
-
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
+    # numba threads: ``threads``, or fitted to the cores the other processes (the other
+    # runs' engines among them) leave this one, now and then as they change
+    fit = sim.ThreadFit(threads, first_window=0.02)
+    fit.apply(force=True)
     try:
-        child = _Child(sim.Scenario.model_validate(scenario_json), seed)
+        child = _Child(sim.Scenario.model_validate(scenario_json), seed, fit)
         conn.send(("ok", child.view(None)))
     except Exception as exc:
         conn.send(("error", _error(exc)))
@@ -244,7 +247,7 @@ class Engine:
     (``ValueError`` for a rejected edit, :class:`RemoteError` otherwise) or
     :class:`EngineDied`."""
 
-    def __init__(self, scenario: sim.Scenario, seed: int, threads: int = 1,
+    def __init__(self, scenario: sim.Scenario, seed: int, threads: int | None = None,
                  watchdog: float | None = None) -> None:
         ctx = _context()
         self.watchdog = WATCHDOG_S if watchdog is None else watchdog

@@ -52,7 +52,7 @@ class LiveRun:
     """A run with its engine loop. All engine state is touched by the worker thread only."""
 
     def __init__(self, record: dict, scenario: sim.Scenario, store: Store,
-                 threads: int = 1) -> None:
+                 threads: int | None = None) -> None:
         self.threads = threads
         self.id: str = record["id"]
         self.record = record

@@ -21,7 +21,7 @@ class RunManager:
     """Every run the server knows: live ones (and the newest ended ones) in memory, all of
     them in the store."""
 
-    def __init__(self, store: Store, threads: int = 1) -> None:
+    def __init__(self, store: Store, threads: int | None = None) -> None:
         self.store = store
         self.threads = threads
         self.live: dict[str, LiveRun] = {}

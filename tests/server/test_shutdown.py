@@ -101,6 +101,33 @@ def test_a_signal_during_a_sweep_leaves_no_process_behind(tmp_path, sig):
     assert runs == ["stopped"]  # the default run: stopped by the shutdown, not interrupted
 
 
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_the_server_going_leaves_no_engine_process(tmp_path, sig):
+    """Live runs' engines (forked from multiprocessing's fork server): a SIGTERM ends them
+    with the runs (stopped); a SIGKILL, which gives the server no say, too (their pipes
+    close, and the kernel kills them with their parent, the fork server)."""
+    db = tmp_path / "covcon.sqlite"
+    proc, base = serve(db, "--no-default-run")
+    try:
+        rids = [httpx.post(base + "/api/runs", json={"preset": "ch3-s1", "start": True},
+                           timeout=60).json()["id"] for _ in range(2)]
+        for rid in rids:
+            wait_for(lambda rid=rid: httpx.get(f"{base}/api/runs/{rid}").json()["steps"] > 5,
+                     timeout=60)
+        below = descendants(proc.pid)  # the fork server and the two engines (at least)
+        assert len(below) >= 3, below
+        proc.send_signal(sig)
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    wait_for(lambda: not alive(below), timeout=15)
+    with sqlite3.connect(db) as conn:
+        statuses = sorted(s for (s,) in conn.execute("SELECT status FROM runs"))
+    assert statuses == (["stopped"] * 2 if sig == signal.SIGTERM else ["running"] * 2)
+
+
 def test_cancel_ends_the_workers_and_the_queue_moves_on(tmp_path):
     proc, base = serve(tmp_path / "covcon.sqlite", "--no-default-run")
     try:

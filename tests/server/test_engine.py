@@ -1,0 +1,119 @@
+"""A live run's engine in its own process (server/runs/_engine.py): a crash, a kill or a hang
+fails that run only, keeps what it stored, holds its vehicles; each run has its own
+process, which ends with the run; a fresh epoch reuses it."""
+
+import os
+import signal
+import threading
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+import covcon.server.runs._engine as engine_mod
+from covcon.server.api import create_app
+
+from .conftest import settings, wait_for
+from .test_zenoh import Collector, _start_fed_run, inproc  # noqa: F401 (a fixture)
+
+
+def _run(c, small, **kw):
+    r = c.post("/api/runs", json={"scenario": {**small, "t_final": 1000}, **kw})
+    assert r.status_code == 201, r.text
+    return c.app.state.covcon.runs.get(r.json()["id"])
+
+
+def _events(c, rid):
+    return c.get(f"/api/runs/{rid}/events").json()
+
+
+def test_each_run_has_its_own_engine_process_which_ends_with_it(client, small):
+    a, b = _run(client, small, start=True), _run(client, small, start=True)
+    pa, pb = a.engine.process, b.engine.process
+    assert pa.pid != pb.pid and pa.is_alive() and pb.is_alive()
+    assert pa.pid != os.getpid()
+    wait_for(lambda: a.state.k > 5 and b.state.k > 5, timeout=30)
+    assert client.post(f"/api/runs/{a.id}/stop").status_code == 200
+    wait_for(lambda: not pa.is_alive(), timeout=30)
+    assert pb.is_alive() and b.status == "running"
+    assert client.post(f"/api/runs/{a.id}/reset").status_code == 200  # a new engine
+    assert a.engine is not None and a.engine.process.is_alive()
+    assert client.post(f"/api/runs/{a.id}/step", json={"steps": 3}).json()["steps"] == 3
+
+
+def test_a_killed_engine_fails_its_run_only_keeps_its_steps_and_holds_its_vehicles(
+        inproc, small):  # noqa: F811
+    """SIGKILL (a segfault, the OOM killer): the run is ``failed`` with an event naming
+    the signal, its vehicle gets hold within the hold timeout, the steps stored stay, and
+    another run goes on."""
+    client, s = inproc
+    cmds = Collector(s, "covcon/kill/agents/a2/cmd")
+    stop = threading.Event()
+    run = _start_fed_run(client, s, "kill", stop)
+    other = _run(client, small, start=True)
+    try:
+        wait_for(lambda: sum(c["mode"] == "track" for _, c in cmds.items) >= 5, timeout=30)
+        killed = time.time()
+        os.kill(run.engine.pid, signal.SIGKILL)
+        wait_for(lambda: run.status == "failed", timeout=30)
+        ev = _events(client, run.id)[-1]
+        assert (ev["source"], ev["kind"]) == ("engine", "died")
+        assert "SIGKILL" in ev["body"]["cause"], ev
+        # what it stored stays, every step of it
+        rec = client.get(f"/api/runs/{run.id}").json()
+        assert rec["status"] == "failed" and rec["steps"] > 0
+        metrics = client.get(f"/api/runs/{run.id}/metrics").json()
+        assert [m["step"] for m in metrics] == list(range(rec["steps"] + 1))
+        # its vehicle holds (the burst, within the hold timeout), then its stream ends
+        def holds():
+            return [c for t, c in cmds.items if t > killed and c["mode"] == "hold"]
+        wait_for(lambda: len(holds()) >= 3, timeout=30)
+        first = min(t for t, c in cmds.items if t > killed and c["mode"] == "hold")
+        assert first - killed < 5.0  # (a generous bound; bench/zenoh.py measures it)
+        assert all(c["mode"] == "hold" for t, c in cmds.items if t > first)
+        # the other run was never touched
+        k = other.state.k
+        wait_for(lambda: other.state.k > k + 5, timeout=30)
+        assert other.status == "running" and other.engine.process.is_alive()
+    finally:
+        stop.set()
+
+
+@pytest.mark.parametrize("fault", ["hang", "crash"])
+def test_a_hung_or_crashed_step_fails_the_run(tmp_path, small, monkeypatch, fault):
+    """A step that never ends is killed by the watchdog; one that crashes its process is
+    seen at once. Both: ``failed``, an event saying why, the process gone, the server on."""
+    monkeypatch.setattr(engine_mod, "WATCHDOG_S", 1.5)
+    with TestClient(create_app(settings(tmp_path))) as c:
+        run = _run(c, small, speed="max")
+        assert run.engine.watchdog == 1.5
+        assert c.post(f"/api/runs/{run.id}/step", json={"steps": 5}).status_code == 200
+        process = run.engine.process
+        run.submit(lambda: run.engine.inject_fault(fault))
+        t0 = time.monotonic()
+        assert c.post(f"/api/runs/{run.id}/start").status_code == 200
+        wait_for(lambda: run.status == "failed", timeout=30)
+        took = time.monotonic() - t0
+        ev = _events(c, run.id)[-1]
+        assert (ev["source"], ev["kind"]) == ("engine", "died")
+        if fault == "hang":
+            assert "watchdog" in ev["body"]["cause"] and took >= 1.5
+        else:
+            assert "SIGKILL" in ev["body"]["cause"]
+        wait_for(lambda: not process.is_alive(), timeout=10)
+        assert c.get(f"/api/runs/{run.id}").json()["status"] == "failed"
+        assert c.get(f"/api/runs/{run.id}/state").json()["status"] == "failed"
+        assert c.get("/api/health").status_code == 200
+        # a failed run is ended: no edits, but a reset runs it again
+        assert c.post(f"/api/runs/{run.id}/start").status_code == 409
+        assert c.post(f"/api/runs/{run.id}/reset").status_code == 200
+        assert c.post(f"/api/runs/{run.id}/step", json={"steps": 2}).json()["steps"] == 2
+
+
+def test_an_engine_that_cannot_build_the_scenario_stores_nothing(client, small):
+    """The engine's own check fails (in its process): 422, and no run is stored."""
+    before = client.get("/api/runs").json()
+    bad = {**small, "agents": [{"id": "a0", "model": "double", "p": [50, 50]}]}
+    r = client.post("/api/runs", json={"scenario": bad})
+    assert r.status_code == 422, r.text
+    assert client.get("/api/runs").json() == before
