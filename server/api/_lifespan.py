@@ -6,6 +6,7 @@ way out sweeps first, then the view, the bridge (its hold burst), the live runs
 from __future__ import annotations
 
 import asyncio
+import sys
 import time
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
@@ -35,6 +36,10 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
     turns SIGTERM and SIGINT into this), the view, the bridge (its hold burst), every live
     run (``stopped``; a server that dies instead leaves them to ``mark_interrupted`` at the
     next start), the store."""
+    # the event loop and the runs' worker threads hand the interpreter to each other
+    # within 1 ms instead of 5 (the engines compute in processes of their own: what is left
+    # here is short work that waits on each other)
+    sys.setswitchinterval(0.001)
     async with AsyncExitStack() as stack:
         # every kernel a step can reach, compiled (or loaded from numba's cache) before any
         # run steps: a first compilation inside a step (10-20 s) would keep the commands
