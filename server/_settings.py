@@ -63,10 +63,10 @@ class Settings(BaseSettings):
         "started per sweep; tcp://HOST:8786, a running Dask scheduler (pip install "
         "covcon[cluster]). Never taken from a request")
     engine_threads: int | None = Field(
-        None, ge=1, le=256, description="numba threads per run's worker; none (the "
-        "default): automatic, COVCON_THREADS where set, else each live run its share of the "
-        "usable cores (sim.fit_threads with share = the live runs), fewer while other "
-        "processes keep some busy")
+        None, ge=1, le=256, description="numba threads of each live run's engine process; "
+        "none (the default): automatic, COVCON_THREADS where set, else the usable cores "
+        "the other processes (the other runs' engines among them) leave free "
+        "(sim.ThreadFit)")
     scenario_budget_s: float = Field(10.0, gt=0, le=600, allow_inf_nan=False,
                                      description="s an uploaded scenario may take to parse "
                                      "and build before it is refused (413)")

@@ -1,5 +1,6 @@
-"""Live runs and sweeps: one engine worker thread per live run (commands served between its
-steps), the manager of every run, and REST-started sweeps on process pools."""
+"""Live runs and sweeps: per live run a worker thread (commands, pace, store) and an engine
+process (``_engine``), the manager of every run, and REST-started sweeps on process
+pools."""
 
 from ._errors import Busy, Conflict, FieldError, NotFound
 from ._live import LiveRun, new_id
