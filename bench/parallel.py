@@ -32,17 +32,9 @@ import time
 import httpx
 
 from bench._util import covcon_server, machine_header, report, run_main
+from bench.server import SCENARIO
 
-TEAM_100 = {
-    "name": "bench-100",
-    "field": {"rectangle": [0, 0, 20, 20]},
-    "density": {"peaks": [{"mean": [5, 5], "sigma": 2.0}, {"mean": [15, 12], "sigma": 2.5}]},
-    "agents": [{"model": "double"}] * 100,
-    "placement": {"kind": "random", "min_separation": 0.3},
-    "gains": {"k1": 3.0, "k2": 2.0},
-    "dt": 0.02,
-    "t_final": 100_000,
-}
+TEAM_100 = {**SCENARIO, "t_final": 100_000}  # bench.server's 100-agent team, longer
 
 
 PLAIN = r"""

@@ -77,10 +77,21 @@ def serve(db: Path, *flags: str) -> tuple[subprocess.Popen, str]:
     return start_server(db, free_port(), "--no-viser", "--no-zenoh", *flags)
 
 
+def _gone(proc: subprocess.Popen, below: dict[int, str] | None = None) -> None:
+    """The server is gone (killed if it is not), and then, within 15 s, every process that
+    was below it (``below``; unset: the test failed before it looked)."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    if below is not None:
+        wait_for(lambda: not alive(below), timeout=15)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_during_a_sweep_leaves_no_process_behind(tmp_path, sig):
     db = tmp_path / "covcon.sqlite"
     proc, base = serve(db)
+    below = None
     try:
         sweep = httpx.post(base + "/api/sweeps", json=LONG).json()
         queued = httpx.post(base + "/api/sweeps", json={**LONG, "count": 2}).json()
@@ -90,10 +101,7 @@ def test_a_signal_during_a_sweep_leaves_no_process_behind(tmp_path, sig):
         proc.send_signal(sig)
         proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    wait_for(lambda: not alive(below), timeout=15)
+        _gone(proc, below)
     with sqlite3.connect(db) as conn:
         sweeps = dict(conn.execute("SELECT id, status FROM sweeps").fetchall())
         runs = [s for (s,) in conn.execute("SELECT status FROM runs")]
@@ -108,6 +116,7 @@ def test_the_server_going_leaves_no_engine_process(tmp_path, sig):
     close, and the kernel kills them with their parent, the fork server)."""
     db = tmp_path / "covcon.sqlite"
     proc, base = serve(db, "--no-default-run")
+    below = None
     try:
         rids = [httpx.post(base + "/api/runs", json={"preset": "ch3-s1", "start": True},
                            timeout=60).json()["id"] for _ in range(2)]
@@ -119,10 +128,7 @@ def test_the_server_going_leaves_no_engine_process(tmp_path, sig):
         proc.send_signal(sig)
         proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    wait_for(lambda: not alive(below), timeout=15)
+        _gone(proc, below)
     with sqlite3.connect(db) as conn:
         statuses = sorted(s for (s,) in conn.execute("SELECT status FROM runs"))
     assert statuses == (["stopped"] * 2 if sig == signal.SIGTERM else ["running"] * 2)
