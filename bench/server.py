@@ -12,7 +12,11 @@ Starts ``covcon serve`` on a free loopback port with a 100-agent run stepping at
   as other consoles would be) and 2 CPU hogs beside the server; latency of
   PATCH (health) and of pause / start, against ``GET /health`` and a ``GET /state`` (the
   same ~30 kB a PATCH answers with) under the same load; 5xx answers and edits lost (the
-  reply's state lacks the edit).
+  reply's state lacks the edit);
+- a 1,000-agent run stepping at speed max (its engine is a process of its own): ``GET
+  /state`` latency while it steps.
+Targets (issue 29): every command p99 <= 50 ms and ``GET /state`` p99 <= 10 ms under the
+load above; ``GET /state`` p99 <= 20 ms beside the stepping 1,000-agent run.
 """
 
 from __future__ import annotations
@@ -42,6 +46,11 @@ SCENARIO = {
     "dt": 0.02,
     "t_final": 3600,
 }
+
+TEAM_1000 = {**SCENARIO, "name": "bench-1000", "field": {"rectangle": [0, 0, 60, 60]},
+             "density": {"peaks": [{"mean": [15, 15], "sigma": 6.0},
+                                   {"mean": [45, 36], "sigma": 7.5}]},
+             "agents": [{"model": "double"}] * 1000}
 
 
 def pct(values: list[float], q: float) -> float:
@@ -247,10 +256,30 @@ def main() -> int:
                                     for k in p50)
               + f"; 5xx {load['5xx']}, lost {load['lost']}; p99 pause / GET health ratio "
               f"{p99['pause'] / p99['health']:.1f}")
-        checks.append(("command p99 <= 150 ms under load (PATCH, pause, start)",
-                       max(p99["patch"], p99["pause"], p99["start"]) <= 150))
+        for k in ("patch", "pause", "start"):
+            checks.append((f"{k} p99 <= 50 ms under load ({p99[k]:.0f} ms)", p99[k] <= 50))
+        checks.append((f"GET state p99 <= 10 ms under load ({p99['state']:.1f} ms)",
+                       p99["state"] <= 10))
         checks.append(("no 5xx, no command lost under load", load["5xx"] == 0
                        and load["lost"] == 0))
+
+        big = httpx.post(base + "/api/runs", json={"scenario": TEAM_1000, "start": True,
+                                                    "speed": "max"}, timeout=120).json()["id"]
+        time.sleep(2.0)
+        with httpx.Client() as c:
+            k0, t0 = c.get(f"{base}/api/runs/{big}").json()["steps"], time.monotonic()
+            lat = []
+            for _ in range(300):
+                a = time.perf_counter()
+                c.get(f"{base}/api/runs/{big}/state")
+                lat.append((time.perf_counter() - a) * 1e3)
+            rate = (c.get(f"{base}/api/runs/{big}").json()["steps"] - k0) / (
+                time.monotonic() - t0)
+            c.post(f"{base}/api/runs/{big}/stop")
+        print(f"1,000 agents stepping ({rate:.1f} steps/s): GET state p50 "
+              f"{pct(lat, 50):.1f} ms, p99 {pct(lat, 99):.1f} ms")
+        checks.append((f"GET state p99 <= 20 ms beside a stepping 1,000-agent run "
+                       f"({pct(lat, 99):.1f} ms)", pct(lat, 99) <= 20))
 
     ours, bare = ingest(tmp)
     print(f"store ingest: {ours:.0f} steps/s of 100-agent metrics + trajectory, no loss; "

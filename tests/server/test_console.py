@@ -75,9 +75,9 @@ def test_the_stream_comes_back_after_the_server_is_killed_and_restarted(tmp_path
         proc.wait(timeout=30)
         wait_for(lambda: text(page, "#conn").startswith("reconnecting (attempt "), timeout=15)
         assert "next try in" in text(page, "#conn")
-        time.sleep(2)  # a few tries fail, each waiting longer
-        failed = int(text(page, "#conn").split("attempt ")[1].split(",")[0])
-        assert failed >= 2
+        # a few tries fail, each waiting longer (a busy machine makes each try slower)
+        wait_for(lambda: int(text(page, "#conn").split("attempt ")[1].split(",")[0]) >= 2,
+                 timeout=15)
 
         proc, base2 = start_server(db, port, *flags)
         assert base2 == base
