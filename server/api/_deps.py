@@ -22,7 +22,16 @@ from starlette.requests import HTTPConnection
 from covcon import sim
 
 from .._settings import Settings
-from ..runs import Busy, Conflict, FieldError, LiveRun, NotFound, RunManager, SweepManager
+from ..runs import (
+    Busy,
+    Conflict,
+    EngineDied,
+    FieldError,
+    LiveRun,
+    NotFound,
+    RunManager,
+    SweepManager,
+)
 from ..store import Store
 from ._errors import invalid
 
@@ -204,6 +213,8 @@ async def submit(run: LiveRun, fn: Callable[[], T], quick: bool = False) -> T:
         return await run.submit_async(fn, quick=quick)
     except Busy as exc:
         raise HTTPException(503, str(exc), headers={"Retry-After": "1"}) from None
+    except EngineDied as exc:  # (the run fails at once: its worker sees it too)
+        raise HTTPException(503, f"run {run.id}: {exc.cause}; the run has failed") from None
     except NotFound as exc:
         raise HTTPException(404, str(exc)) from None
     except Conflict as exc:

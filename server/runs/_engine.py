@@ -348,6 +348,11 @@ class Engine:
             return EngineDied(f"engine process ended by {name}{why}")
         return EngineDied(f"engine process exited with code {code}")
 
+    def check(self) -> None:
+        """:class:`EngineDied` if the process is gone (an idle run notices it so)."""
+        if not self.process.is_alive():
+            raise self._died()
+
     def inject_fault(self, kind: str, arg: float = 0.0) -> None:
         """Tests only (call it on the run's worker, ``run.submit``): ``"hang"`` makes the
         next step never end, ``"sleep"`` the next step ``arg`` s longer, ``"slow"`` every

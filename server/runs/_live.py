@@ -255,6 +255,7 @@ class LiveRun:
             self._serve()  # commands first, whatever the pace
             if self._closing or self.status not in LIVE_STATUSES:
                 return
+            self._engine().check()  # (a paused run's engine may die too)
             if self.status == "running":
                 if self.speed != "max" and time.monotonic() < self.pace.next_tick:
                     self._serve(until=self.pace.next_tick)

@@ -81,8 +81,8 @@ def test_a_killed_engine_fails_its_run_only_keeps_its_steps_and_holds_its_vehicl
 
 @pytest.mark.parametrize("fault", ["hang", "crash"])
 def test_a_hung_or_crashed_step_fails_the_run(tmp_path, small, monkeypatch, fault):
-    """A step that never ends is killed by the watchdog; one that crashes its process is
-    seen at once. Both: ``failed``, an event saying why, the process gone, the server on."""
+    """A step that never ends is killed by the watchdog; a process that crashes is seen
+    at once. Both: ``failed``, an event saying why, the process gone, the server on."""
     monkeypatch.setattr(engine_mod, "WATCHDOG_S", 1.5)
     with TestClient(create_app(settings(tmp_path))) as c:
         run = _run(c, small, speed="max")
@@ -91,7 +91,8 @@ def test_a_hung_or_crashed_step_fails_the_run(tmp_path, small, monkeypatch, faul
         process = run.engine.process
         run.submit(lambda: run.engine.inject_fault(fault))
         t0 = time.monotonic()
-        assert c.post(f"/api/runs/{run.id}/start").status_code == 200
+        if fault == "hang":  # (a crash is seen by the idle worker, unstarted)
+            assert c.post(f"/api/runs/{run.id}/start").status_code == 200
         wait_for(lambda: run.status == "failed", timeout=30)
         took = time.monotonic() - t0
         ev = _events(c, run.id)[-1]
@@ -117,3 +118,17 @@ def test_an_engine_that_cannot_build_the_scenario_stores_nothing(client, small):
     r = client.post("/api/runs", json={"scenario": bad})
     assert r.status_code == 422, r.text
     assert client.get("/api/runs").json() == before
+
+
+def test_a_paused_runs_engine_that_dies_fails_the_run_without_a_command(client, small):
+    """A paused run computes nothing, yet its worker sees its engine go within a moment;
+    a command that meets the dead engine first gets a 503 that says so, never a 500."""
+    run = _run(client, small)
+    assert client.post(f"/api/runs/{run.id}/step", json={"steps": 2}).status_code == 200
+    os.kill(run.engine.pid, signal.SIGKILL)
+    r = client.patch(f"/api/runs/{run.id}/agents/a1", json={"health": 0.5})
+    assert r.status_code in (409, 503), r.text  # (409: the worker saw it first)
+    wait_for(lambda: run.status == "failed", timeout=10)
+    assert _events(client, run.id)[-1]["kind"] == "died"
+    assert client.patch(f"/api/runs/{run.id}/agents/a1",
+                        json={"health": 0.5}).status_code == 409
