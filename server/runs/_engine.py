@@ -69,7 +69,7 @@ class StepRecord:
 class EngineView:
     """What the server keeps of the engine after a request: its params (None: unchanged
     since the last view), state (without its cached observation), the observation, the
-    metrics, whether it is done; a mission's search view, its map layer (None: unchanged)
+    metrics; a mission's search view, its map layer (None: unchanged)
     and the priority ``(key, density)`` (None: unchanged; the key is a mission's search
     step, or counts a coverage run's changes of density)."""
 
@@ -77,7 +77,6 @@ class EngineView:
     state: sim.SimState
     obs: sim.Observation
     metrics: dict[str, float]
-    done: bool
     search: sim.SearchView | None
     map_layer: tuple[np.ndarray, tuple[float, float, float, float]] | None
     priority: tuple[Any, sim.Density] | None
@@ -136,7 +135,7 @@ class _Child:
                     held = map_priority(m.search.maps, mparams.sigma, mparams.normalisation)
                 priority = (k, held)
         return EngineView(params=params, state=replace(r.state, last=None), obs=obs,
-                          metrics=dict(r.metrics), done=r.done, search=search,
+                          metrics=dict(r.metrics), search=search,
                           map_layer=layer, priority=priority)
 
     def batch(self, inputs: sim.Inputs | None, limit: int, chunk_s: float,

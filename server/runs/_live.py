@@ -133,7 +133,7 @@ class LiveRun:
         self.obs = view.obs
         if view.params is not None:
             self.params = view.params
-        self.state, self.done = view.state, view.done
+        self.state = view.state
         #: the params ``obs`` was observed under (readers on other threads pair the two)
         self.obs_params = self.params
         self.metrics = view.metrics

@@ -5,15 +5,13 @@ client reports, so that pixel rules can say where each thing must be seen."""
 from __future__ import annotations
 
 import io
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 
 from covcon.server.view import _geometry as geo
 
-from .conftest import wait_for
+from .conftest import keep_shot, wait_for
 from .test_browser import _dismiss
 
 OUTLINE = (17, 24, 39)  #: _scene's field outline
@@ -160,7 +158,5 @@ def shot(v, page, layers: tuple[str, ...] | None, path: Path) -> np.ndarray:
     show(v, layers)
     page.wait_for_timeout(3000)  # software WebGL: let the change arrive and render
     page.screenshot(path=str(path))
-    if os.environ.get("COVCON_SHOTS_DIR"):
-        Path(os.environ["COVCON_SHOTS_DIR"]).mkdir(parents=True, exist_ok=True)
-        shutil.copy(path, Path(os.environ["COVCON_SHOTS_DIR"]) / path.name)
+    keep_shot(path)
     return np.asarray(Image.open(io.BytesIO(path.read_bytes())).convert("RGB"))

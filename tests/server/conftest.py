@@ -1,5 +1,6 @@
 import copy
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -54,6 +55,15 @@ def rclpy_ref():
     ref = RclpyReference.start_or_skip()
     yield ref
     ref.close()
+
+
+def keep_shot(src: Path, name: str | None = None) -> None:
+    """Copy a screenshot to ``$COVCON_SHOTS_DIR`` (as ``name``, else its own name) when that
+    is set: the browser tests' pictures, to look at."""
+    out = os.environ.get("COVCON_SHOTS_DIR")
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, Path(out) / (name or src.name))
 
 
 def free_port() -> int:

@@ -5,8 +5,6 @@ layer's checkbox takes its pixels away. Screenshots go to the test's temporary d
 (and to ``$COVCON_SHOTS_DIR`` when set)."""
 
 import base64
-import os
-import shutil
 from pathlib import Path
 
 import httpx
@@ -15,7 +13,7 @@ import pytest
 
 from covcon import sim
 
-from .conftest import SMALL, console_server
+from .conftest import SMALL, console_server, keep_shot
 from .test_browser import chromium
 from .test_console import until
 
@@ -39,12 +37,8 @@ def browser():
 
 
 def shoot(page, tmp_path: Path, name: str) -> None:
-    path = tmp_path / name
-    page.screenshot(path=str(path), full_page=True)
-    out = os.environ.get("COVCON_SHOTS_DIR")
-    if out:
-        Path(out).mkdir(parents=True, exist_ok=True)
-        shutil.copy(path, Path(out) / name)
+    page.screenshot(path=str(tmp_path / name), full_page=True)
+    keep_shot(tmp_path / name)
 
 
 def watch(page) -> list[str]:
@@ -90,6 +84,17 @@ def open_run(page, base: str, rid: str) -> None:
     page.click(row)
 
 
+def drawn(page, rid: str, settle_ms: int = 300) -> None:
+    """The console draws run ``rid``'s newest state with its cells, density and maps."""
+    until(page, """(rid) => { const s = covcon.state, L = covcon.layers;
+        return s && s.run_id === rid && covcon.cells && L.density.data
+          && L.density.data.run_id === rid && L.density.data.version === s.density_version
+          && (!s.search || (L.maps.data && L.maps.data.run_id === rid
+                            && L.maps.data.version === s.search.version)); }""",
+          arg=rid, timeout=60)
+    page.wait_for_timeout(settle_ms)
+
+
 def toggle(page, layer: str, on: bool) -> None:
     box = page.locator(f"#layers input[data-layer='{layer}']")
     if box.is_checked() != on:
@@ -116,9 +121,7 @@ def test_the_heat_map_is_most_intense_at_the_density_maximum(server, browser, tm
     page = browser.new_page()
     errors = watch(page)
     open_run(page, server, rid)
-    until(page, """(rid) => covcon.state && covcon.state.run_id === rid && covcon.cells
-        && covcon.layers.density.data && covcon.layers.density.data.run_id === rid""", arg=rid)
-    page.wait_for_timeout(200)
+    drawn(page, rid, 200)
     legend = page.text_content("[data-legend='density']") or ""
     assert legend.startswith("0 … ")
     with_heat = pixels(page)
@@ -177,9 +180,7 @@ def test_a_preset_with_every_layer(server, browser, tmp_path):
     page = browser.new_page()
     errors = watch(page)
     open_run(page, server, rid)
-    until(page, """(rid) => covcon.state && covcon.state.run_id === rid && covcon.cells
-        && covcon.layers.density.data && covcon.layers.density.data.run_id === rid""", arg=rid)
-    page.wait_for_timeout(300)
+    drawn(page, rid)
     shoot(page, tmp_path, "layers-ch3.png")
     # a uniform priority: one light shade and a legend that says so
     sc = {**SMALL, "density": {"kind": "uniform"}}

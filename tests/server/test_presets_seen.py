@@ -36,10 +36,20 @@ from covcon.server._settings import Settings
 from covcon.server.api import create_app
 
 from ._view3d import check_framed, open_view
-from .conftest import ROOT, free_port, wait_for
+from .conftest import ROOT, free_port, keep_shot, wait_for
 from .test_browser import _dismiss, chromium
 from .test_console import until
-from .test_console_layers import SEARCH_RGB, lightness, near, pixels, to_canvas, toggle, watch
+from .test_console_layers import (
+    SEARCH_RGB,
+    drawn,
+    lightness,
+    near,
+    open_run,
+    pixels,
+    to_canvas,
+    toggle,
+    watch,
+)
 
 pytestmark = pytest.mark.slow  # a browser (not in scripts/test --quick)
 uvicorn = pytest.importorskip("uvicorn")
@@ -121,10 +131,7 @@ README = {"console-ch6-sim.png": "console.png", "view-ch2-uav-ugv.png": "view.pn
 def keep(src: Path, name: str) -> None:
     """Copy a screenshot to ``$COVCON_SHOTS_DIR`` as ``name``, and to docs/img/ under
     ``COVCON_README_SHOTS`` when it is one of the README's pictures."""
-    if os.environ.get("COVCON_SHOTS_DIR"):
-        out = Path(os.environ["COVCON_SHOTS_DIR"])
-        out.mkdir(parents=True, exist_ok=True)
-        shutil.copy(src, out / name)
+    keep_shot(src, name)
     if os.environ.get("COVCON_README_SHOTS") and name in README:
         (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
         shutil.copy(src, ROOT / "docs" / "img" / README[name])
@@ -139,22 +146,8 @@ def create(base: str, preset: str, overrides: dict) -> str:
 
 
 def select(page, base: str, rid: str) -> None:
-    page.goto(base + "/")
-    row = f"#runs tbody tr[data-id='{rid}']"
-    page.wait_for_selector(row, timeout=30000)
-    page.click(row)
+    open_run(page, base, rid)
     _dismiss(page.query_selector("#view3d").content_frame())
-
-
-def drawn(page, rid: str) -> None:
-    """The console draws run ``rid``'s newest state with its cells, density and maps."""
-    until(page, """(rid) => { const s = covcon.state, L = covcon.layers;
-        return s && s.run_id === rid && covcon.cells && L.density.data
-          && L.density.data.run_id === rid && L.density.data.version === s.density_version
-          && (!s.search || (L.maps.data && L.maps.data.run_id === rid
-                            && L.maps.data.version === s.search.version)); }""",
-          arg=rid, timeout=60)
-    page.wait_for_timeout(300)
 
 
 def check_agents(img: np.ndarray, extent, state: dict) -> None:

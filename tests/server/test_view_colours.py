@@ -8,8 +8,6 @@ temporary directory, and also to ``COVCON_SHOTS_DIR`` when that is set.
 """
 
 import io
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +17,7 @@ from fastapi.testclient import TestClient
 from covcon.server.api import create_app
 from covcon.server.view import _geometry as geo
 
-from .conftest import free_port, settings, wait_for
+from .conftest import free_port, keep_shot, settings, wait_for
 from .test_browser import _dismiss, chromium
 
 pytestmark = pytest.mark.slow  # a browser (not in scripts/test --quick)
@@ -116,9 +114,7 @@ def _only(v, page, layer: str, path: Path) -> np.ndarray:
         h.visible = name == layer
     page.wait_for_timeout(2500)
     page.screenshot(path=str(path))
-    if os.environ.get("COVCON_SHOTS_DIR"):
-        Path(os.environ["COVCON_SHOTS_DIR"]).mkdir(parents=True, exist_ok=True)
-        shutil.copy(path, Path(os.environ["COVCON_SHOTS_DIR"]) / path.name)
+    keep_shot(path)
     return np.asarray(Image.open(io.BytesIO(path.read_bytes())).convert("RGB"))
 
 
