@@ -45,8 +45,13 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
         # run steps: a first compilation inside a step (10-20 s) would keep the commands
         # waiting behind it past COMMAND_TIMEOUT (sim.warm_up; once per process)
         t0 = time.monotonic()
-        await asyncio.to_thread(sim.warm_up)
-        if time.monotonic() - t0 > 5.0:  # a cold cache: the first start after an install
+        warming = asyncio.ensure_future(asyncio.to_thread(sim.warm_up))
+        done, _ = await asyncio.wait({warming}, timeout=3.0)
+        if not done:  # a cold cache: the first start after an install; say so before it
+            print("CovCon: compiling the engine's kernels (once after an install, a minute "
+                  "or two; the console answers when it is done)...", flush=True)
+        await warming
+        if not done:
             print(f"CovCon: compiled the engine's kernels in {time.monotonic() - t0:.0f} s "
                   f"(cached for later starts)", flush=True)
         ctx.store = Store(ctx.settings.db)
