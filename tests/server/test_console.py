@@ -51,6 +51,8 @@ def small_run(base: str, **kw) -> str:
 def test_the_stream_comes_back_after_the_server_is_killed_and_restarted(tmp_path, browser):
     db, port, vport = tmp_path / "k.sqlite", free_port(), free_port()
     flags = ("--viser-port", str(vport), "--no-zenoh", "--no-default-run")
+    # (its waits are upper bounds for "never": a busy machine may take long to re-render
+    # the embedded view and reconnect; 60 s each)
     proc, base = start_server(db, port, *flags)
     try:
         rid = small_run(base, start=True)
@@ -73,32 +75,33 @@ def test_the_stream_comes_back_after_the_server_is_killed_and_restarted(tmp_path
 
         proc.kill()  # SIGKILL: no goodbye to anyone
         proc.wait(timeout=30)
-        wait_for(lambda: text(page, "#conn").startswith("reconnecting (attempt "), timeout=15)
+        wait_for(lambda: text(page, "#conn").startswith("reconnecting (attempt "), timeout=60)
         assert "next try in" in text(page, "#conn")
         # a few tries fail, each waiting longer (a busy machine makes each try slower)
         wait_for(lambda: int(text(page, "#conn").split("attempt ")[1].split(",")[0]) >= 2,
-                 timeout=15)
+                 timeout=60)
 
         proc, base2 = start_server(db, port, *flags)
         assert base2 == base
-        wait_for(lambda: text(page, "#conn") == "online", timeout=30)
+        wait_for(lambda: text(page, "#conn") == "online", timeout=60)
         # the run, live at the kill, is interrupted now: the list, the title, the status and
         # the state at the kill (its cells, for the same step) come back
-        wait_for(lambda: text(page, "#run-status") == "interrupted", timeout=15)
+        wait_for(lambda: text(page, "#run-status") == "interrupted", timeout=60)
         assert text(page, "#run-title") == rid
-        wait_for(lambda: text(page, f"#runs tbody tr[data-id='{rid}'] .badge") == "interrupted")
+        wait_for(lambda: text(page, f"#runs tbody tr[data-id='{rid}'] .badge") == "interrupted",
+                 timeout=60)
         assert page.evaluate("() => [covcon.state.step, !!covcon.cells]") == [step, True]
-        seen(page, lambda: len(views) > views_before)  # the 3D view reloaded
+        seen(page, lambda: len(views) > views_before, timeout=60)  # the 3D view reloaded
         assert f":{vport}" in views[-1]
 
         # a live run on the new server streams into the same page
         # (the embedded view, loading again in software WebGL, may hold the page a while)
         new = small_run(base, start=True)
         page.click(f"#runs tbody tr[data-id='{new}']", timeout=60_000)
-        wait_for(lambda: text(page, "#run-title") == new)
-        until(page, "(id) => covcon.state && covcon.state.run_id === id", arg=new)
+        wait_for(lambda: text(page, "#run-title") == new, timeout=60)
+        until(page, "(id) => covcon.state && covcon.state.run_id === id", arg=new, timeout=60)
         t1 = page.evaluate("() => covcon.state.t")
-        until(page, "(t1) => covcon.state.t > t1 + 0.5", arg=t1)  # its frames come
+        until(page, "(t1) => covcon.state.t > t1 + 0.5", arg=t1, timeout=60)  # its frames come
         assert sockets[-1].endswith(f"/runs/{new}/stream")
         assert page.evaluate("() => covcon.link.ws.readyState") == 1
         httpx.post(f"{base}/api/runs/{new}/stop", timeout=30)
