@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import sys
+import threading
 import time
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
@@ -41,19 +42,12 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
     # here is short work that waits on each other)
     sys.setswitchinterval(0.001)
     async with AsyncExitStack() as stack:
-        # every kernel a step can reach, compiled (or loaded from numba's cache) before any
-        # run steps: a first compilation inside a step (10-20 s) would keep the commands
-        # waiting behind it past COMMAND_TIMEOUT (sim.warm_up; once per process)
-        t0 = time.monotonic()
-        warming = asyncio.ensure_future(asyncio.to_thread(sim.warm_up))
-        done, _ = await asyncio.wait({warming}, timeout=3.0)
-        if not done:  # a cold cache: the first start after an install; say so before it
-            print("CovCon: compiling the engine's kernels (once after an install, a minute "
-                  "or two; the console answers when it is done)...", flush=True)
-        await warming
-        if not done:
-            print(f"CovCon: compiled the engine's kernels in {time.monotonic() - t0:.0f} s "
-                  f"(cached for later starts)", flush=True)
+        # every kernel a step can reach, compiled (or loaded from numba's cache) in the
+        # background: a cold cache (the first start after an install) takes a minute or
+        # two, and the console answers meanwhile; a run's engine started before it is done
+        # compiles what it needs itself (its first steps slow, its quick commands still
+        # answered). Warm, this takes well under a second (sim.warm_up; once per process)
+        threading.Thread(target=_warm_up, name="covcon-warm-up", daemon=True).start()
         ctx.store = Store(ctx.settings.db)
         stack.callback(ctx.store.close)
         ctx.store.mark_interrupted()
@@ -118,3 +112,11 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     finally:
         if own_lock:
             lock.release()
+
+
+def _warm_up() -> None:
+    t0 = time.monotonic()
+    sim.warm_up()
+    if time.monotonic() - t0 > 5.0:  # a cold cache: say where the first minute went
+        print(f"CovCon: compiled the engine's kernels in {time.monotonic() - t0:.0f} s "
+              f"(cached for later starts)", flush=True)
