@@ -18,6 +18,7 @@ from fastapi import FastAPI
 
 from covcon import sim
 
+from .._heap import settle
 from ..runs import RunManager, SweepManager
 from ..store import DbLock, Store
 from ._deps import AppState
@@ -87,6 +88,7 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
             print(f"CovCon 3D view: {ctx.viser_url}/", flush=True)
         ctx.sweeps = SweepManager(ctx.store, ctx.settings.max_sweeps)
         stack.push_async_callback(asyncio.to_thread, ctx.sweeps.close)
+        settle()  # (again after the warm-up, which loads the kernels)
         yield
 
 
@@ -117,6 +119,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
 def _warm_up() -> None:
     t0 = time.monotonic()
     sim.warm_up()
+    settle()
     if time.monotonic() - t0 > 5.0:  # a cold cache: say where the first minute went
         print(f"CovCon: compiled the engine's kernels in {time.monotonic() - t0:.0f} s "
               f"(cached for later starts)", flush=True)

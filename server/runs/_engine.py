@@ -37,6 +37,8 @@ import numpy as np
 
 from covcon import sim
 
+from .._heap import settle
+
 __all__ = ["WATCHDOG_S", "Engine", "EngineDied", "EngineView", "StepRecord"]
 
 WATCHDOG_S = 10.0  #: s a request may take before its engine process is killed
@@ -195,6 +197,8 @@ def _serve(conn: Connection, interrupt: Any, scenario_json: dict, seed: int,
     except Exception as exc:
         conn.send(("error", _error(exc)))
         return
+    settle()
+    settled = False  # (again after the first batch, which loads the step's kernels)
     while True:
         try:
             msg = conn.recv()
@@ -224,6 +228,9 @@ def _serve(conn: Connection, interrupt: Any, scenario_json: dict, seed: int,
             else:
                 raise ValueError(f"unknown engine request {op!r}")
             conn.send(("ok", out))
+            if op == "batch" and not settled:
+                settle()
+                settled = True
         except Exception as exc:  # the server raises it in the run's worker
             conn.send(("error", _error(exc)))
 
