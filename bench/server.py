@@ -10,7 +10,7 @@ Starts ``covcon serve`` on a free loopback port with a 100-agent run stepping at
 - operator commands under load: the same run at speed 1000 (over its budget: it cannot
   keep up), 8 clients polling ``GET /state`` in a tight loop (threads of one other process,
   as other consoles would be) and 2 CPU hogs beside the server; latency of
-  PATCH (health) and of pause / start, against ``GET /health`` and a ``GET /state`` (the
+  PATCH (health), of hold / resume and of pause / start, against ``GET /health`` and a ``GET /state`` (the
   same ~30 kB a PATCH answers with) under the same load; 5xx answers and edits lost (the
   reply's state lacks the edit);
 - a 1,000-agent run stepping at speed max (its engine is a process of its own): ``GET
@@ -166,8 +166,8 @@ def command_latency(base: str, rid: str, trials: int = 150) -> dict:
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     pollers = subprocess.Popen([sys.executable, "-c", POLLERS, f"{base}/api/runs/{rid}/state",
                                 "8"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    out: dict = {"patch": [], "pause": [], "start": [], "health": [], "state": [], "5xx": 0,
-                 "lost": 0}
+    out: dict = {"patch": [], "pause": [], "start": [], "hold": [], "resume": [], "health": [],
+                 "state": [], "5xx": 0, "lost": 0}
     try:
         httpx.put(f"{base}/api/runs/{rid}/speed", json={"speed": 1000}, timeout=30)
         time.sleep(1.0)
@@ -179,6 +179,10 @@ def command_latency(base: str, rid: str, trials: int = 150) -> dict:
                             f"{base}/api/runs/{rid}/agents/{i}", json={"health": h})),
                         ("pause", lambda: c.post(f"{base}/api/runs/{rid}/pause")),
                         ("start", lambda: c.post(f"{base}/api/runs/{rid}/start")),
+                        ("hold", lambda i=k % 100: c.post(
+                            f"{base}/api/runs/{rid}/agents/{i}/hold")),
+                        ("resume", lambda i=k % 100: c.post(
+                            f"{base}/api/runs/{rid}/agents/{i}/resume")),
                         ("health", lambda: c.get(f"{base}/api/health")),
                         # the same ~30 kB state a PATCH answers with, only read
                         ("state", lambda: c.get(f"{base}/api/runs/{rid}/state"))):
@@ -189,7 +193,7 @@ def command_latency(base: str, rid: str, trials: int = 150) -> dict:
                     if name == "patch" and r.status_code == 200:
                         got = r.json()["agents"][k % 100]["health"]
                         out["lost"] += got != health
-                    elif name in ("pause", "start") and r.status_code != 200:
+                    elif name in ("pause", "start", "hold", "resume") and r.status_code != 200:
                         out["lost"] += 1
                 time.sleep(0.05)
         out["pace"] = httpx.get(f"{base}/api/runs/{rid}/state").json()
@@ -246,7 +250,7 @@ def main() -> int:
                        max(after) <= 20))
 
         load = command_latency(base, rid)
-        kinds = ("patch", "pause", "start", "health", "state")
+        kinds = ("patch", "pause", "start", "hold", "resume", "health", "state")
         p99 = {k: pct(load[k], 99) for k in kinds}
         p50 = {k: pct(load[k], 50) for k in kinds}
         pace = load["pace"]
@@ -256,7 +260,7 @@ def main() -> int:
                                     for k in p50)
               + f"; 5xx {load['5xx']}, lost {load['lost']}; p99 pause / GET health ratio "
               f"{p99['pause'] / p99['health']:.1f}")
-        for k in ("patch", "pause", "start"):
+        for k in ("patch", "pause", "start", "hold", "resume"):
             checks.append((f"{k} p99 <= 50 ms under load ({p99[k]:.0f} ms)", p99[k] <= 50))
         checks.append((f"GET state p99 <= 10 ms under load ({p99['state']:.1f} ms)",
                        p99["state"] <= 10))

@@ -587,7 +587,8 @@ class ZenohBridge:
                     self._last_error = f"run {run.id} agent {aid}: {exc}"
                     continue
             last = burst is not None and burst.left <= 1
-            c = cmd(i, aid, params.agents[i].mode if track and burst is None else "hold")
+            mode = "hold" if aid in run.held else params.agents[i].mode
+            c = cmd(i, aid, mode if track and burst is None else "hold")
             self._put(rl, aid, pub, c, mail.get(aid), params.agents[i], last, stalled)
             if burst is not None and self._burst_done(burst):
                 del rl.bursts[aid]
@@ -656,7 +657,7 @@ class ZenohBridge:
         with rl.lock:
             mail = dict(rl.mail)
         for a in run.params.agents:
-            if not a.external or a.mode != "track" or a.id in rl.pending:
+            if not a.external or a.mode != "track" or a.id in rl.pending or a.id in run.held:
                 continue
             ln = mail.get(a.id)
             if ln is not None:
@@ -672,13 +673,14 @@ class ZenohBridge:
 
         def hold() -> None:
             i = run.params.index.get(aid)
-            if i is None or run.params.agents[i].mode != "track" or run.status not in LIVE_STATUSES:
+            if (i is None or run.params.agents[i].mode != "track" or aid in run.held
+                    or run.status not in LIVE_STATUSES):
                 return
             run.cmd_mode(aid, "hold", source="zenoh")
             run._event("zenoh", "link_lost", {"agent": aid, "age": round(age, 3),
                                               "hold_timeout": self.hold_timeout})
         try:
-            run.submit(hold, timeout=10.0)
+            run.submit(hold, timeout=10.0, quick=True)  # (held at once, even mid-step)
             self._count("holds")
         except Exception:
             self._count("errors")

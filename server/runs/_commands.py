@@ -188,11 +188,30 @@ def cmd_frame(run: LiveRun, frame: dict, source: str = "rest") -> str:
 
 
 def cmd_mode(run: LiveRun, agent_id: str, mode: str, source: str = "rest") -> str:
+    """Hold an agent or resume it (mode ``track``). A hold is a quick command (submit it
+    with ``quick=mode == "hold"``): while the engine computes a step, the server holds the
+    agent at once (its vehicle's next cmds hold, the published state shows it) and the
+    engine's edit follows the step in flight, queued behind the commands before it, which
+    records the event where the engine applied it. A resume is an edit like the others."""
     run._require_live()
     if agent_id not in run.params.index:
         raise NotFound(f"unknown agent {agent_id!r}")
+    if mode == "hold" and run._engine().computing:
+        run._hold_mark(agent_id, +1)
+        run.commands.post(lambda: _hold_in_engine(run, agent_id, source))
+        return run.refresh_snapshot()
     return run.apply(run.params.with_agent(agent_id, mode=mode), source, mode,
+                     {"agent": agent_id})
+
+
+def _hold_in_engine(run: LiveRun, agent_id: str, source: str) -> None:
+    """The engine's side of a hold answered mid-step (on the worker, after the step)."""
+    try:
+        if run.status in LIVE_STATUSES and run.engine is not None:
+            run.apply(run.params.with_agent(agent_id, mode="hold"), source, "hold",
                       {"agent": agent_id})
+    finally:
+        run._hold_mark(agent_id, -1)
 
 
 def cmd_link(run: LiveRun, src: str, dst: str, delay: float | None,

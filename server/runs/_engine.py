@@ -270,6 +270,11 @@ class Engine:
         self.view: EngineView = self._reply()
 
     @property
+    def computing(self) -> bool:
+        """A request (a batch of steps) is in flight, its reply not yet taken."""
+        return self._pending
+
+    @property
     def pid(self) -> int | None:
         return self.process.pid
 

@@ -75,6 +75,10 @@ class LiveRun:
         #: the run's priority as drawn, its version counting its changes over the run's
         #: life (resets included); tracked on the worker by _snapshot
         self.priority = Priority()
+        #: agents the server holds while their engine edit waits for the step in flight
+        #: (any thread reads it: the bridge sends them hold; cmd_mode)
+        self.held: frozenset[str] = frozenset()
+        self._held_n: dict[str, int] = {}  # holds asked per agent, not yet in the engine
         self.engine: Engine | None = None  # the engine process (none once the run ended)
         self.commands.on_queue = self._interrupt
         self._build()
@@ -417,7 +421,16 @@ class LiveRun:
                          last_seen=self.last_seen, peaks=not self.is_mission,
                          links=links_out(self.params, self.ros2, self.link_stats), frame=self.frame,
                          search=None if ended else search_out(self._search),
-                         pace=self._pace_fields())
+                         pace=self._pace_fields(), held=self.held)
+
+    def _hold_mark(self, agent_id: str, change: int) -> None:
+        """Count a hold asked (+1) or applied by the engine (-1) (on the worker)."""
+        n = self._held_n.get(agent_id, 0) + change
+        if n > 0:
+            self._held_n[agent_id] = n
+        else:
+            self._held_n.pop(agent_id, None)
+        self.held = frozenset(self._held_n)
 
     # --- commands (``_commands.py``; run on the worker via submit) ------------------------
     apply = C.apply

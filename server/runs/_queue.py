@@ -77,6 +77,11 @@ class CommandQueue:
             fut.cancel()  # the request went away: never run it late
             raise
 
+    def post(self, fn: Callable[[], Any]) -> None:
+        """Queue ``fn`` behind the commands queued now, waiting for nothing: work a command
+        already answered for (a hold's engine edit); dropped if the worker has ended."""
+        self._enqueue(fn)
+
     def _enqueue(self, fn: Callable[[], Any], quick: bool = False) -> Future | None:
         """Queue ``fn`` for the worker; None when there is no worker."""
         with self._lock:

@@ -46,10 +46,12 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
               obs: sim.Observation, metrics: Mapping[str, float], last_seen: Mapping[str, float],
               peaks: bool, search: S.SearchOut | None, pace: Mapping[str, Any],
               links: Mapping[str, Mapping[str, Any]] | None = None,
-              frame: sim.FrameSpec | None = None, density_version: int = 0) -> S.StateOut:
+              frame: sim.FrameSpec | None = None, density_version: int = 0,
+              held: frozenset[str] = frozenset()) -> S.StateOut:
     """The state of a run observed as ``obs`` (positions ``(N, 2)`` m, centroids ``(N, 2)``
     m, masses ``(N,)``, commands ``(N, 2)``) under ``params``; ``peaks``: list the density's
-    Gaussian peaks (not for a mission, whose priority comes from its maps)."""
+    Gaussian peaks (not for a mission, whose priority comes from its maps); ``held``: agents
+    held by the server whose engine edit is still to come (shown in mode ``hold``)."""
     n = len(params.agents)
     z, yaw, v = state.altitudes, state.headings, state.velocities
     # the radius most agents hold for each agent (0 for fresh ones, v_max * age for stale)
@@ -62,7 +64,8 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
             "z": float(z[i]), "yaw": float(yaw[i]), "v": v[i].tolist(),
             "centroid": obs.centroid[i].tolist(), "mass": float(obs.mass[i]),
             "alpha": a.alpha, "health": a.health, "delay": a.delay, "faulty": a.faulty,
-            "source": "external" if a.external else "simulated", "mode": a.mode,
+            "source": "external" if a.external else "simulated",
+            "mode": "hold" if a.id in held else a.mode,
             "last_seen": last_seen.get(a.id), "body_radius": a.body_radius,
             "uncertainty": float(unc[i]), "command": obs.command[i].tolist(),
             "gains": {"k1": g.k1, "k2": g.k2, "kv": g.kv, "kw": g.kw, "nav": g.nav},

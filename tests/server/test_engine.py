@@ -132,3 +132,41 @@ def test_a_paused_runs_engine_that_dies_fails_the_run_without_a_command(client, 
     assert _events(client, run.id)[-1]["kind"] == "died"
     assert client.patch(f"/api/runs/{run.id}/agents/a1",
                         json={"health": 0.5}).status_code == 409
+
+
+def test_a_hold_takes_effect_at_once_while_a_long_step_computes(inproc):  # noqa: F811
+    """Mid-step, POST /hold answers before the step in flight ends, the vehicle's cmds
+    hold from then on and the state shows the hold; the engine's edit (and its event)
+    follows the step."""
+    client, s = inproc
+    cmds = Collector(s, "covcon/slowhold/agents/a2/cmd")
+    stop = threading.Event()
+    run = _start_fed_run(client, s, "slowhold", stop)
+    try:
+        wait_for(lambda: sum(c["mode"] == "track" for _, c in cmds.items) >= 5, timeout=30)
+        run.submit(lambda: run.engine.inject_fault("slow", 3.0))
+        k = run.state.k
+        wait_for(lambda: run.state.k > k, timeout=30)  # a slow step done: the next computes
+        time.sleep(0.3)
+        assert run.engine.computing
+        t0 = time.time()
+        r = client.post(f"/api/runs/{run.id}/agents/a2/hold")
+        took = time.time() - t0
+        assert r.status_code == 200, r.text
+        assert took < 2.0, took  # (the step in flight takes 3 s)
+        assert {a["id"]: a["mode"] for a in r.json()["agents"]}["a2"] == "hold"
+        assert run.params.agents[run.params.index["a2"]].mode == "track"  # engine: not yet
+        wait_for(lambda: any(t > t0 and c["mode"] == "hold" for t, c in cmds.items),
+                 timeout=2.0)
+        first = min(t for t, c in cmds.items if t > t0 and c["mode"] == "hold")
+        assert all(c["mode"] == "hold" for t, c in cmds.items if t > first)
+        # after the step, the engine holds it too, with the event recorded then
+        wait_for(lambda: run.params.agents[run.params.index["a2"]].mode == "hold", timeout=30)
+        assert run.held == frozenset()
+        ev = [e for e in _events(client, run.id) if e["kind"] == "hold"]
+        assert len(ev) == 1 and ev[0]["body"] == {"agent": "a2"} and ev[0]["wall"] > first
+        run.submit(lambda: run.engine.inject_fault("slow", 0.0))
+        r = client.post(f"/api/runs/{run.id}/agents/a2/resume")
+        assert {a["id"]: a["mode"] for a in r.json()["agents"]}["a2"] == "track"
+    finally:
+        stop.set()
