@@ -10,9 +10,9 @@ Starts ``covcon serve`` on a free loopback port with a 100-agent run stepping at
 - operator commands under load: the same run at speed 1000 (over its budget: it cannot
   keep up), 8 clients polling ``GET /state`` in a tight loop (threads of one other process,
   as other consoles would be) and 2 CPU hogs beside the server; latency of
-  PATCH (health), of hold / resume and of pause / start, against ``GET /health`` and a ``GET /state`` (the
-  same ~30 kB a PATCH answers with) under the same load; 5xx answers and edits lost (the
-  reply's state lacks the edit);
+  PATCH (health), hold / resume and pause / start, against ``GET /health`` and a
+  ``GET /state`` (the same ~30 kB a PATCH answers with) under the same load; 5xx answers
+  and edits lost (the reply's state lacks the edit);
 - a 1,000-agent run stepping at speed max (its engine is a process of its own): ``GET
   /state`` latency while it steps.
 Targets (issue 29): every command p99 <= 50 ms and ``GET /state`` p99 <= 10 ms under the

@@ -196,7 +196,7 @@ def cmd_mode(run: LiveRun, agent_id: str, mode: str, source: str = "rest") -> st
     run._require_live()
     if agent_id not in run.params.index:
         raise NotFound(f"unknown agent {agent_id!r}")
-    if mode == "hold" and run._engine().computing:
+    if mode == "hold" and run._engine().pending:
         run._hold_mark(agent_id, +1)
         run.commands.post(lambda: _hold_in_engine(run, agent_id, source))
         return run.refresh_snapshot()

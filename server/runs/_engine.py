@@ -215,6 +215,8 @@ def _serve(conn: Connection, interrupt: Any, scenario_json: dict, seed: int,
                 out = child.view(*args)
             elif op == "edit":
                 params, inputs = args
+                if child.fault is not None and child.fault[0] == "slow":
+                    time.sleep(child.fault[1])  # (a test's: an edit that takes long)
                 child.runner.edit(params, inputs)
                 out = child.view(inputs)
             elif op == "build":
@@ -268,11 +270,6 @@ class Engine:
         self._pending, self._sent = True, time.monotonic()  # (its first view comes)
         self._stashed: Any = None  # a reply taken early by call(), for take()
         self.view: EngineView = self._reply()
-
-    @property
-    def computing(self) -> bool:
-        """A request (a batch of steps) is in flight, its reply not yet taken."""
-        return self._pending
 
     @property
     def pid(self) -> int | None:
@@ -367,7 +364,7 @@ class Engine:
     def inject_fault(self, kind: str, arg: float = 0.0) -> None:
         """Tests only (call it on the run's worker, ``run.submit``): ``"hang"`` makes the
         next step never end, ``"sleep"`` the next step ``arg`` s longer, ``"slow"`` every
-        step, ``"raise"`` the next step raise, ``"crash"`` kills the process at once (as a
+        step and edit, ``"raise"`` the next step raise, ``"crash"`` kills the process at once (as a
         segfault or the kernel's OOM killer would)."""
         if kind == "crash":
             self.send("fault", kind, arg)

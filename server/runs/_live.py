@@ -155,15 +155,24 @@ class LiveRun:
     def _observe(self) -> sim.Observation:
         """The current state observed under the current params and poses (cached by the
         runner)."""
-        engine = self._engine()
-        engine.call("observe", self._inputs())
-        return self._adopt(engine.view)
+        return self._adopt(self._ask("observe", self._inputs()))
 
     def _edit(self, params: sim.Params) -> None:
         """Swap in edited params once the engine accepts them (ValueError otherwise)."""
+        self._adopt(self._ask("edit", params, self._inputs()))
+
+    def _ask(self, *msg: Any) -> EngineView:
+        """A request to the engine, the quick commands served while it computes (an edit
+        of a thousand agents takes a while); returns the engine's newest view."""
         engine = self._engine()
-        engine.call("edit", params, self._inputs())
-        self._adopt(engine.view)
+        if engine.pending:  # (a batch in flight: its reply first, kept for take)
+            engine.call(*msg)
+            return engine.view
+        engine.send(*msg)
+        while not engine.ready(POLL_S):
+            self._serve(quick_only=True)
+        engine.take()
+        return engine.view
 
     def map_layer(self) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
         """A mission's newest probability maps summed over the real targets ``(ny, nx)``,

@@ -148,7 +148,7 @@ def test_a_hold_takes_effect_at_once_while_a_long_step_computes(inproc):  # noqa
         k = run.state.k
         wait_for(lambda: run.state.k > k, timeout=30)  # a slow step done: the next computes
         time.sleep(0.3)
-        assert run.engine.computing
+        assert run.engine.pending
         t0 = time.time()
         r = client.post(f"/api/runs/{run.id}/agents/a2/hold")
         took = time.time() - t0

@@ -83,6 +83,31 @@ def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, s
         assert st["status"] == "paused" and st["step"] == taken
 
 
+def test_pause_is_answered_while_an_edit_computes(tmp_path, small):
+    """An edit whose engine work takes 2 s (a thousand agents on a slow machine) does not
+    hold up pause: it is answered meanwhile, and the edit still lands."""
+    with TestClient(create_app(settings(tmp_path))) as c:
+        body = {"scenario": {**small, "t_final": 1000}, "speed": 1.0, "start": True}
+        rid = c.post("/api/runs", json=body).json()["id"]
+        run = c.app.state.covcon.runs.get(rid)
+        run.submit(lambda: run.engine.inject_fault("slow", 2.0))  # steps and edits: +2 s
+        box: dict = {}
+        k0 = run.state.k
+        th = threading.Thread(target=lambda: box.update(r=c.patch(
+            f"/api/runs/{rid}/agents/a1", json={"health": 0.4})))
+        th.start()
+        # the step in flight ends (the queued edit ends the batch), then the edit computes
+        wait_for(lambda: run.state.k > k0 and run.engine.pending, timeout=30)
+        t0 = time.monotonic()
+        r = c.post(f"/api/runs/{rid}/pause")
+        assert r.status_code == 200 and r.json()["status"] == "paused"
+        assert time.monotonic() - t0 < 1.5  # (the engine's work in flight takes 2 s)
+        th.join(timeout=30)
+        assert box["r"].status_code == 200, box["r"].text
+        got = {a["id"]: a for a in box["r"].json()["agents"]}["a1"]
+        assert got["health"] == 0.4 and box["r"].json()["status"] == "paused"
+
+
 def test_a_command_the_worker_cannot_take_in_time_is_503_and_never_runs(tmp_path,
                                                                         monkeypatch, small):
     """The engine is inside a step that takes 3 s: an edit (it needs the engine) gets the
