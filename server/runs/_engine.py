@@ -34,6 +34,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
+from numba.core.event import Listener
 
 from covcon import sim
 
@@ -176,9 +177,29 @@ class _Child:
             raise RuntimeError("boom (an injected engine fault)")
 
 
+class _Compiling(Listener):
+    """Counts the numba compilations in progress in this process into a shared integer
+    (the server's watchdog does not count compiling as a hung step: on a cold cache the
+    first step to reach a kernel compiles it, for seconds, while the warm-up is still on
+    its way)."""
+
+    def __init__(self, depth: Any) -> None:
+        self.depth = depth
+
+    def on_start(self, event: Any) -> None:
+        self.depth.value += 1
+
+    def on_end(self, event: Any) -> None:
+        self.depth.value -= 1
+
+
 def _serve(conn: Connection, interrupt: Any, scenario_json: dict, seed: int,
-           threads: int | None) -> None:
+           threads: int | None, compiling: Any = None) -> None:
     """The engine process's loop: one reply per request until the pipe closes."""
+    if compiling is not None:
+        from numba.core import event
+
+        event.register("numba:compile", _Compiling(compiling))
     if sys.platform == "linux":  # die with the parent (the fork server, which dies with
         try:                     # the server) even if the pipe stays open somewhere
             import ctypes
@@ -260,11 +281,13 @@ class Engine:
         ctx = _context()
         self.watchdog = WATCHDOG_S if watchdog is None else watchdog
         self.interrupt = ctx.Event()
+        #: numba compilations in progress in the engine (written there, read here)
+        self.compiling = ctx.Value("i", 0, lock=False)
         self._conn, child = ctx.Pipe()
         self.process = ctx.Process(
             target=_serve, name="covcon-engine", daemon=True,
             args=(child, self.interrupt, scenario.model_dump(mode="json", by_alias=True),
-                  seed, threads))
+                  seed, threads, self.compiling))
         self.process.start()
         child.close()
         self._pending, self._sent = True, time.monotonic()  # (its first view comes)
@@ -300,7 +323,9 @@ class Engine:
             raise self._died() from None
         if not self.process.is_alive() and not self._conn.poll(0):
             raise self._died()
-        if time.monotonic() - self._sent > self.watchdog:
+        if self.compiling.value > 0:  # compiling is not hanging: the watchdog starts again
+            self._sent = time.monotonic()
+        elif time.monotonic() - self._sent > self.watchdog:
             self.kill()
             raise EngineDied(f"engine process killed by the watchdog: a request took over "
                              f"{self.watchdog:g} s")

@@ -170,3 +170,37 @@ def test_a_hold_takes_effect_at_once_while_a_long_step_computes(inproc):  # noqa
         assert {a["id"]: a["mode"] for a in r.json()["agents"]}["a2"] == "track"
     finally:
         stop.set()
+
+
+def test_the_watchdog_does_not_count_compiling(tmp_path, small, monkeypatch):
+    """A step that compiles kernels (a cold cache) is not a hung step: while the engine
+    says it compiles, the watchdog waits; once it stops, the watchdog counts again."""
+    monkeypatch.setattr(engine_mod, "WATCHDOG_S", 1.0)
+    with TestClient(create_app(settings(tmp_path))) as c:
+        run = _run(c, small, speed="max")
+        run.submit(lambda: run.engine.inject_fault("hang"))
+        run.engine.compiling.value += 1  # (as the engine's numba listener does)
+        assert c.post(f"/api/runs/{run.id}/start").status_code == 200
+        time.sleep(2.5)
+        assert run.status == "running" and run.engine.process.is_alive()
+        run.engine.compiling.value -= 1
+        wait_for(lambda: run.status == "failed", timeout=30)
+        assert "watchdog" in _events(c, run.id)[-1]["body"]["cause"]
+
+
+def test_the_engines_numba_listener_counts_compilations():
+    import multiprocessing as mp
+
+    import numba
+    from numba.core import event
+
+    depth, seen = mp.get_context("spawn").Value("i", 0, lock=False), []
+    listener = engine_mod._Compiling(depth)
+    on_start = listener.on_start
+    listener.on_start = lambda e: (on_start(e), seen.append(depth.value))
+    event.register("numba:compile", listener)
+    try:
+        numba.njit(lambda x: x + 1)(1)  # a fresh function: compiled now
+    finally:
+        event.unregister("numba:compile", listener)
+    assert seen and max(seen) >= 1 and depth.value == 0
