@@ -369,8 +369,12 @@ class LiveRun:
         if last.k % self.stride != 0:  # the newest state is always stored: it gets published
             traj.append((last.k, last.t, ids, last.rows))
         out = self._snapshot(self.obs)  # stored before it is published: never ahead
+        # the run's stored state (what a restart shows) follows the steps whenever the run
+        # is not running on: it ended, it takes POST /step's steps, or a pause or stop came
+        # while this batch's step was in flight (the state stored with the pause lacks it)
+        keep = last.done or self.status != "running"
         self.store.append_steps(self.id, self.epoch, metrics, traj, t=out.t, steps=out.step,
-                                snapshot=out.model_dump(mode="json") if last.done else None)
+                                snapshot=out.model_dump(mode="json") if keep else None)
         self._publish(out)
         if last.done and self.status in LIVE_STATUSES:
             self._set_status("finished")

@@ -81,6 +81,8 @@ def test_pause_is_answered_within_a_step_when_the_run_cannot_keep_up(tmp_path, s
         st = c.get(f"/api/runs/{rid}/state").json()
         assert st["achieved_speed"] is None and st["lag_s"] == 0
         assert st["status"] == "paused" and st["step"] == taken
+        # the state stored for a restart has the step that was in flight at the pause
+        assert c.app.state.covcon.store.run(rid)["snapshot"]["step"] == taken
 
 
 def test_pause_is_answered_while_an_edit_computes(tmp_path, small):
