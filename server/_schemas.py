@@ -457,9 +457,29 @@ class SweepOut(_Out):
     error: str | None = None
 
 
+class DatabaseOut(_Out):
+    """The database on disk and the retention policy's caps (docs/storage.md)."""
+
+    bytes: int = Field(description="bytes on disk: the file and its write-ahead log")
+    file_bytes: int
+    wal_bytes: int
+    used_bytes: int | None = Field(description="bytes the data fills (the rest are free "
+                                   "pages later writes reuse), as of the last retention "
+                                   "pass; null before one")
+    cap_bytes: int | None = Field(description="the policy's cap on the data of the whole "
+                                  "file (null: none)")
+    run_cap_bytes: int | None = Field(description="the policy's cap on one run's steps "
+                                      "(null: none)")
+    retention: bool = Field(description="whether the server applies the policy")
+    passes: int = Field(description="retention passes since the server started")
+    longest_hold_ms: float = Field(description="the longest a retention transaction held "
+                                   "the writer's lock, ms")
+
+
 class HealthOut(_Out):
     status: Literal["ok"]
     version: str
+    db: DatabaseOut | None = Field(None, description="null for an in-memory database")
 
 
 class PartitionKindOut(_Out):

@@ -71,6 +71,27 @@ class Settings(BaseSettings):
                                      description="s an uploaded scenario may take to parse "
                                      "and build before it is refused (413)")
 
+    # the retention policy (server/store/_retention.py, docs/storage.md)
+    retention: bool = Field(True, description="apply the retention policy in the "
+                            "background (off: keep every stored step; covcon db prune "
+                            "still applies it)")
+    retention_full_runs: int = Field(3, ge=0, le=1_000_000, description="the newest runs "
+                                     "kept as stored, however old their steps")
+    retention_tail_s: float = Field(300.0, ge=0, le=1e9, allow_inf_nan=False,
+                                    description="s of run time at the end of every run "
+                                    "epoch kept as stored")
+    retention_rate_hz: float = Field(1.0, gt=0, le=1e6, allow_inf_nan=False,
+                                     description="Hz of run time the older steps of the "
+                                     "other runs are thinned to (metrics and trajectory)")
+    retention_run_cap_mb: float | None = Field(
+        500.0, ge=0, allow_inf_nan=False, description="MB (10^6 bytes) one run's steps may "
+        "take before its early part is thinned further (0 or none: no cap)")
+    retention_file_cap_mb: float | None = Field(
+        2000.0, ge=0, allow_inf_nan=False, description="MB (10^6 bytes) the database's data "
+        "may take before the oldest ended runs are thinned further (0 or none: no cap)")
+    retention_interval_s: float = Field(60.0, ge=1, le=86_400, allow_inf_nan=False,
+                                        description="s between two retention passes")
+
     @field_validator("token", "read_token")
     @classmethod
     def _token(cls, v: str | None, info: ValidationInfo) -> str | None:

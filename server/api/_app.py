@@ -13,9 +13,10 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from .._settings import Settings
+from ..store import DiskFull
 from . import routes
 from ._deps import AppState
-from ._errors import BodyLimit, validation_error
+from ._errors import BodyLimit, disk_full, validation_error
 from ._fast import LiveState
 from ._guard import Guard, console_headers
 from ._lifespan import lifespan
@@ -46,6 +47,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(Guard, host=settings.host, trusted_hosts=settings.trusted_hosts,
                        origins=settings.cors_origins)  # outermost: before anything answers
     app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(DiskFull, disk_full)
     app.include_router(routes.router)
     install_links(app)  # OpenAPI links: the ids one operation returns and others take
     app.add_api_route("/", console, methods=["GET"], include_in_schema=False)

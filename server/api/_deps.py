@@ -32,7 +32,7 @@ from ..runs import (
     RunManager,
     SweepManager,
 )
-from ..store import Store
+from ..store import Maintenance, Store
 from ._errors import invalid
 
 if TYPE_CHECKING:
@@ -83,6 +83,7 @@ class AppState:
         self.viser_url: str | None = None
         self.view: View | None = None  # while the 3D view runs
         self.zenoh: ZenohBridge | None = None  # when enabled
+        self.retention: Maintenance | None = None  # the retention thread, once started
 
     @property
     def started(self) -> bool:

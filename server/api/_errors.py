@@ -1,6 +1,6 @@
 """How the API answers what it refuses: the 422 handler naming each bad field (``invalid``
-raises one from a route), and ``BodyLimit``, the middleware answering 413 for request
-bodies over the limit."""
+raises one from a route), the 507 of a full database (``disk_full``), and ``BodyLimit``,
+the middleware answering 413 for request bodies over the limit."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-__all__ = ["BodyLimit", "invalid", "validation_error"]
+__all__ = ["BodyLimit", "disk_full", "invalid", "validation_error"]
 
 
 def invalid(loc: tuple[str | int, ...], msg: str) -> RequestValidationError:
@@ -37,6 +37,13 @@ async def validation_error(request: Request, exc: Exception) -> JSONResponse:
             item["input"] = value
         detail.append(item)
     return JSONResponse({"detail": detail}, status_code=422)
+
+
+async def disk_full(request: Request, exc: Exception) -> JSONResponse:
+    """507 Insufficient Storage for a command whose write found the database full
+    (``DiskFull``): nothing stored was lost; a run it hit is paused."""
+    return JSONResponse({"detail": str(exc), "cause": getattr(exc, "cause", None)},
+                        status_code=507, headers={"Retry-After": "60"})
 
 
 class BodyLimit:

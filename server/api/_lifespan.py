@@ -20,7 +20,7 @@ from covcon import sim
 
 from .._heap import settle
 from ..runs import RunManager, SweepManager
-from ..store import DbLock, Store
+from ..store import DbLock, Maintenance, Policy, Store
 from ._deps import AppState
 from ._vet import close as close_vet
 
@@ -53,6 +53,10 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
         stack.callback(ctx.store.close)
         ctx.store.mark_interrupted()
         ctx.store.mark_sweeps_interrupted()
+        # the retention policy, applied in the background (server/store/_retention.py)
+        ctx.retention = Maintenance(ctx.store, Policy.from_settings(ctx.settings)).start()
+        stack.callback(ctx.retention.close)
+        ctx.store.on_full = ctx.retention.wake  # a full disk: a pass at once
         sim.env_threads()  # a bad COVCON_THREADS fails here, not in a run's engine
         # engine_threads None: each run's engine process fits its threads to the cores the
         # other processes (the other runs' engines among them) leave it (sim.ThreadFit)

@@ -43,6 +43,57 @@ def cluster(text: str) -> str:
     return text
 
 
+def non_negative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (np.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return v
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def add_retention_args(p: argparse.ArgumentParser) -> None:
+    """The retention policy's flags (``serve`` and ``db prune``; docs/storage.md)."""
+    g = p.add_argument_group("retention policy (docs/storage.md)")
+    g.add_argument("--keep-full-runs", type=non_negative_int, default=None, metavar="N",
+                   help="the newest N runs kept as stored (default 3, "
+                        "COVCON_RETENTION_FULL_RUNS)")
+    g.add_argument("--keep-tail", type=non_negative_float, default=None, metavar="S",
+                   help="s of run time at the end of each run kept as stored (default 300, "
+                        "COVCON_RETENTION_TAIL_S)")
+    g.add_argument("--thin-to", type=positive_float, default=None, metavar="HZ",
+                   help="the rate older steps are thinned to (default 1 Hz, "
+                        "COVCON_RETENTION_RATE_HZ)")
+    g.add_argument("--run-cap", type=non_negative_float, default=None, metavar="MB",
+                   help="MB one run may take (default 500, 0: none, "
+                        "COVCON_RETENTION_RUN_CAP_MB)")
+    g.add_argument("--db-cap", type=non_negative_float, default=None, metavar="MB",
+                   help="MB the database's data may take (default 2000, 0: none, "
+                        "COVCON_RETENTION_FILE_CAP_MB)")
+    g.add_argument("--prune-every", type=positive_float, default=None, metavar="S",
+                   help="s between two background passes (default 60, "
+                        "COVCON_RETENTION_INTERVAL_S)")
+
+
+def retention_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The retention flags given, as Settings fields."""
+    return {"retention_full_runs": args.keep_full_runs, "retention_tail_s": args.keep_tail,
+            "retention_rate_hz": args.thin_to, "retention_run_cap_mb": args.run_cap,
+            "retention_file_cap_mb": args.db_cap,
+            "retention_interval_s": args.prune_every}
+
+
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
     """The flags ``run`` and ``sweep`` share: the scenario, its overrides and the output."""
     p.add_argument("scenario", metavar="PRESET_OR_FILE",

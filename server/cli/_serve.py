@@ -6,7 +6,7 @@ import argparse
 
 from covcon import sim
 
-from ._common import cluster, positive_float, positive_int
+from ._common import add_retention_args, cluster, positive_float, positive_int, retention_overrides
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -20,12 +20,14 @@ def _serve(args: argparse.Namespace) -> int:
         "host": args.host, "port": args.port, "db": args.db, "viser_port": args.viser_port,
         "zenoh_listen": args.zenoh_listen, "zenoh_config": args.zenoh_config,
         "hold_timeout": args.hold_timeout, "default_preset": args.preset,
-        "max_sweeps": args.max_sweeps, "sweep_cluster": args.sweep_cluster}.items()
-        if v is not None}
+        "max_sweeps": args.max_sweeps, "sweep_cluster": args.sweep_cluster,
+        **retention_overrides(args)}.items() if v is not None}
     if args.no_viser:
         overrides["viser"] = False
     if args.no_zenoh:
         overrides["zenoh"] = False
+    if args.no_retention:
+        overrides["retention"] = False
     if args.no_default_run:
         overrides["default_preset"] = None
     try:
@@ -80,4 +82,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      metavar="local|tcp://HOST:8786",
                      help="run REST sweeps on a Dask cluster (default: a process pool, "
                           "COVCON_SWEEP_CLUSTER)")
+    srv.add_argument("--no-retention", action="store_true",
+                     help="keep every stored step (no background pruning; COVCON_RETENTION)")
+    add_retention_args(srv)
     srv.set_defaults(func=_serve)

@@ -59,6 +59,7 @@ def refresh_snapshot(run: LiveRun) -> str:
 def cmd_start(run: LiveRun, source: str = "rest") -> None:
     if run.status not in ("created", "paused"):
         raise Conflict(f"cannot start a run that is {run.status}")
+    run.flush_pending()  # (what a full disk held back: stored first, or 507)
     run._end_stepping()
     run._restart_pace()
     run.last_step_mono = time.monotonic()
@@ -82,6 +83,7 @@ def cmd_pause(run: LiveRun, source: str = "rest") -> None:
 def cmd_stop(run: LiveRun, source: str = "rest") -> None:
     if run.status not in LIVE_STATUSES:
         raise Conflict(f"cannot stop a run that is {run.status}")
+    run.flush_pending()
     run._end_stepping()
     run._set_status("stopped")
     run._event(source, "stop", {})
@@ -97,6 +99,7 @@ def cmd_step(run: LiveRun, steps: int, source: str = "rest") -> Future:
     if run._stepping is not None:
         raise Conflict(f"the run is still taking {run._stepping.left} steps of an "
                        f"earlier request; pause to end them")
+    run.flush_pending()
     if run.status == "created":
         run._set_status("paused")
     run._event(source, "step", {"steps": steps})
@@ -107,6 +110,7 @@ def cmd_step(run: LiveRun, steps: int, source: str = "rest") -> Future:
 def cmd_reset(run: LiveRun, source: str = "rest") -> None:
     if run.status == "running":
         raise Conflict("pause or stop the run before resetting it")
+    run.flush_pending()
     run._end_stepping()
     run.epoch += 1
     run._build()

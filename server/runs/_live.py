@@ -25,7 +25,7 @@ from covcon import sim
 
 from .. import _schemas as S
 from .._vocab import LIVE_STATUSES
-from ..store import Store, trajectory_stride
+from ..store import DiskFull, Store, trajectory_stride
 from . import _commands as C
 from ._commands import Stepping
 from ._engine import Engine, EngineDied, EngineView, StepRecord, traj_rows
@@ -76,6 +76,11 @@ class LiveRun:
         #: life (resets included); tracked on the worker by _snapshot
         self.priority = Priority()
         self.engine: Engine | None = None  # the engine process (none once the run ended)
+        #: what a full disk kept from the store: batches of steps ``(epoch, metrics,
+        #: trajectory, t, steps, snapshot)`` and events ``(source, kind, body, t)``, stored
+        #: first when the run is resumed (:meth:`flush_pending`)
+        self._pending_steps: list[tuple[int, list, list, float, int, dict | None]] = []
+        self._pending_events: list[tuple[str, str, dict, float]] = []
         self.commands.on_queue = self._interrupt
         self._build()
         #: the newest published state (the one wire model); ``version`` counts them
@@ -212,6 +217,8 @@ class LiveRun:
             while not self._closing and self.status in LIVE_STATUSES:
                 try:
                     self._run_loop()
+                except DiskFull as exc:  # the run pauses; nothing stored is lost
+                    self._disk_full(exc)
                 except Exception as exc:  # an engine failure ends this run, not the server
                     self._fail(exc)
         finally:
@@ -231,6 +238,41 @@ class LiveRun:
         except Exception:  # the store itself failed: fail in memory, the bridge holds
             self.status = "failed"
             self._publish(self.state_out.model_copy(update={"status": "failed"}))
+
+    def _disk_full(self, exc: DiskFull) -> None:
+        """A write found the database full: the run is ``paused`` (not failed), with an
+        event naming the cause; what could not be stored waits in memory for
+        :meth:`flush_pending` (a start, step, stop or reset stores it first)."""
+        self._end_stepping()
+        unstored = sum(len(p[1]) for p in self._pending_steps)
+        self._pending_events.append(("store", "disk_full", {
+            "cause": exc.cause, "unstored_steps": unstored,
+            "detail": "paused: free disk space (or covcon db prune) and start the run again"},
+            float(self.state.t)))
+        self.status = "paused"
+        self._publish(self.state_out.model_copy(
+            update={"status": "paused", **self._pace_fields()}))
+        try:  # (a small write may still fit: it says so at once)
+            self._flush_events()
+            self.store.update_run(self.id, status="paused")
+        except DiskFull:
+            pass
+
+    def _flush_events(self) -> None:
+        while self._pending_events:
+            source, kind, body, t = self._pending_events[0]
+            self.store.add_event(self.id, t, source, kind, body)
+            self._pending_events.pop(0)
+
+    def flush_pending(self) -> None:
+        """Store what a full disk held back (in order); :class:`DiskFull` (HTTP 507) when it
+        still does not fit: the run stays paused."""
+        while self._pending_steps:
+            epoch, metrics, traj, t, steps, snapshot = self._pending_steps[0]
+            self.store.append_steps(self.id, epoch, metrics, traj, t=t, steps=steps,
+                                    snapshot=snapshot)
+            self._pending_steps.pop(0)
+        self._flush_events()
 
     def _end(self) -> None:
         """The worker leaves: later commands run on their caller's thread, queued ones now;
@@ -292,7 +334,11 @@ class LiveRun:
         self._adopt(engine.view)
         for st in steps:
             for label, t in st.events:
-                self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t)
+                try:
+                    self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t)
+                except DiskFull:  # (the batch's commit pauses the run)
+                    self._pending_events.append(("schedule", "scheduled",
+                                                 {"label": label, "t": t}, st.t))
         self.last_step_mono = time.monotonic()
         self.pace.next_tick += period * len(steps)
         if paced:
@@ -356,8 +402,15 @@ class LiveRun:
         if last.k % self.stride != 0:  # the newest state is always stored: it gets published
             traj.append((last.k, last.t, ids, last.rows))
         out = self._snapshot(self.obs)  # stored before it is published: never ahead
-        self.store.append_steps(self.id, self.epoch, metrics, traj, t=out.t, steps=out.step,
-                                snapshot=out.model_dump(mode="json") if last.done else None)
+        snapshot = out.model_dump(mode="json") if last.done else None
+        try:
+            if self._pending_steps:  # (what a full disk held back goes first)
+                raise DiskFull("earlier steps are still waiting to be stored")
+            self.store.append_steps(self.id, self.epoch, metrics, traj, t=out.t,
+                                    steps=out.step, snapshot=snapshot)
+        except DiskFull:  # kept in memory, in order, for flush_pending; the run pauses
+            self._pending_steps.append((self.epoch, metrics, traj, out.t, out.step, snapshot))
+            raise
         self._publish(out)
         if last.done and self.status in LIVE_STATUSES:
             self._set_status("finished")

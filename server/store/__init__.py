@@ -1,12 +1,14 @@
 """The SQLite store: scenarios, runs, events, per-step metrics and trajectories, sweeps; the
-one-server-per-database lock."""
+one-server-per-database lock; the retention policy."""
 
+from ._retention import Maintenance, Policy, PruneReport, prune
 from ._store import (
     MAX_PAGE_ROWS,
     PAGE_ROWS,
     SCHEMA_VERSION,
     DatabaseInUse,
     DbLock,
+    DiskFull,
     Page,
     Store,
     dumps,
@@ -14,4 +16,5 @@ from ._store import (
 )
 
 __all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock",
-           "Page", "Store", "dumps", "trajectory_stride"]
+           "DiskFull", "Maintenance", "Page", "Policy", "PruneReport", "Store", "dumps", "prune",
+           "trajectory_stride"]

@@ -16,6 +16,7 @@ every step up to 20 Hz, see :func:`trajectory_stride`); metrics are stored every
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import math
@@ -24,7 +25,7 @@ import queue
 import sqlite3
 import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -32,8 +33,8 @@ import numpy as np
 
 from .._vocab import LIVE_STATUSES
 
-__all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock", "Page",
-           "Store", "trajectory_stride"]
+__all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock", "DiskFull",
+           "Page", "Store", "trajectory_stride"]
 
 PAGE_ROWS = 100_000  #: rows of an export page unless the client asks (``?limit=``)
 MAX_PAGE_ROWS = 1_000_000  #: the most rows one page may have
@@ -119,6 +120,34 @@ class DatabaseInUse(OSError):
     """Another process holds the database's lock file (another ``covcon serve``)."""
 
 
+class DiskFull(OSError):
+    """A write the database could not take: the disk is full (``SQLITE_FULL``, ``ENOSPC``)
+    or the file reached its size cap (``max_page_count``). The transaction was rolled back;
+    everything committed before it is kept. HTTP 507."""
+
+    def __init__(self, cause: str) -> None:
+        super().__init__(errno.ENOSPC, f"the database is full ({cause}); nothing stored was "
+                                       f"lost: free disk space (or prune: covcon db prune) "
+                                       f"and resume")
+        self.cause = cause
+
+
+_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def _full_cause(exc: BaseException) -> str | None:
+    """What made a write fail for want of space (None: something else)."""
+    if isinstance(exc, DiskFull):
+        return exc.cause
+    if isinstance(exc, sqlite3.OperationalError) and (
+            getattr(exc, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL
+            or "database or disk is full" in str(exc)):
+        return f"SQLITE_FULL: {exc}"
+    if isinstance(exc, OSError) and exc.errno in _FULL_ERRNOS:
+        return f"{errno.errorcode.get(exc.errno or 0, 'OSError')}: {exc.strerror}"
+    return None
+
+
 class DbLock:
     """An exclusive ``flock`` on ``<db>.lock`` (e.g. ``covcon.sqlite.lock``) holding the
     owner's pid: one server per database file. The kernel drops the lock when its holder
@@ -181,6 +210,8 @@ class Store:
         self._all_readers: list[sqlite3.Connection] = []
         self._readers_lock = threading.Lock()
         self._closed = False
+        #: called (on the writer's thread) when a write finds the database full
+        self.on_full: Callable[[], None] | None = None
 
     # --- schema ----------------------------------------------------------------------------
     def _migrate(self) -> None:
@@ -214,14 +245,21 @@ class Store:
             self._db.close()
 
     def _tx(self, statements: Iterable[tuple[str, Sequence[Any]]]) -> None:
+        """One transaction; :class:`DiskFull` (rolled back) when the file cannot grow."""
         with self._lock:
             self._db.execute("BEGIN")
             try:
                 for sql, args in statements:
                     self._db.execute(sql, args)
                 self._db.execute("COMMIT")
-            except BaseException:
-                self._db.execute("ROLLBACK")
+            except BaseException as exc:
+                if self._db.in_transaction:
+                    self._db.execute("ROLLBACK")
+                cause = _full_cause(exc)
+                if cause is not None and self.on_full is not None:
+                    self.on_full()
+                if cause is not None and not isinstance(exc, DiskFull):
+                    raise DiskFull(cause) from exc
                 raise
 
     def _rows(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
@@ -439,3 +477,58 @@ class Store:
         """Sweeps left running or queued by a server that died: ``interrupted``."""
         self._tx([("UPDATE sweeps SET status = 'interrupted' WHERE status IN ('running', "
                    "'queued')", ())])
+
+    # --- retention (server/store/_retention.py decides; these read and delete) --------------
+    def query(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
+        """Rows of a read-only query, through a reader connection (never the writer's
+        lock, except on a ``:memory:`` database)."""
+        return self._read_rows(sql, args)
+
+    def delete_steps(self, table: str, rid: str, epoch: int, steps: Sequence[int]) -> float:
+        """Delete the rows of ``steps`` of one run epoch from ``metrics`` or
+        ``trajectory`` in one short transaction; returns how long the writer's lock was
+        held, s."""
+        if table not in ("metrics", "trajectory"):
+            raise ValueError(f"not a per-step table: {table}")
+        marks = ", ".join("?" * len(steps))
+        with self._lock:
+            t0 = time.perf_counter()
+            self._tx([(f"DELETE FROM {table} WHERE run_id = ? AND epoch = ? AND step IN "
+                       f"({marks})", (rid, epoch, *steps))])
+            return time.perf_counter() - t0
+
+    def kept_rates(self, rid: str, epoch: int, table: str = "trajectory"
+                   ) -> list[tuple[int, int, int]]:
+        """Which stretches of a run epoch are stored at which stride: ``(first_step,
+        last_step, every)``, in step order, derived from the stored steps' gaps (``every``
+        1: every step; a trajectory stored every ``trajectory_stride`` steps says so; a
+        stretch the retention policy thinned says its coarser stride). Empty: nothing
+        stored."""
+        from ._retention import stretches
+
+        if table not in ("metrics", "trajectory"):
+            raise ValueError(f"not a per-step table: {table}")
+        rows = self._read_rows(f"SELECT step FROM {table} WHERE run_id = ? AND epoch = ? "
+                               f"ORDER BY step", (rid, epoch))
+        return stretches([r["step"] for r in rows])
+
+    def size(self) -> dict[str, int]:
+        """Bytes on disk: ``file``, ``wal`` and their ``total``; ``used``, the pages that
+        hold data (the rest are free pages that later writes reuse, or VACUUM returns)."""
+        if self.path == ":memory:":
+            file = wal = 0
+        else:
+            file = _file_size(self.path)
+            wal = _file_size(self.path + "-wal")
+        with self._reading() as conn:
+            page = conn.execute("PRAGMA page_size").fetchone()[0]
+            pages = conn.execute("PRAGMA page_count").fetchone()[0]
+            free = conn.execute("PRAGMA freelist_count").fetchone()[0]
+        return {"file": file, "wal": wal, "total": file + wal, "used": (pages - free) * page}
+
+
+def _file_size(path: str) -> int:
+    try:
+        return os.stat(path).st_size
+    except FileNotFoundError:
+        return 0

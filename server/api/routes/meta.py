@@ -4,6 +4,7 @@ the 3D view draws."""
 
 from __future__ import annotations
 
+import os
 from importlib import metadata
 from typing import Any
 
@@ -14,6 +15,7 @@ from covcon import sim
 from ... import _schemas as S
 from ... import _vocab as V
 from ...ros2._profiles import PROFILES
+from ...store import Policy
 from .._deps import AppState, Auth, Ctx, full_access, live_run
 
 __all__ = ["router", "version"]
@@ -30,8 +32,32 @@ def version() -> str:
 
 
 @router.get("/health", response_model=S.HealthOut, operation_id="health")
-async def health() -> dict[str, Any]:
-    return {"status": "ok", "version": version()}
+async def health(ctx: Ctx) -> dict[str, Any]:
+    """Up, its version, and the database's size on disk beside the retention policy's caps
+    (two ``stat`` calls: as cheap as before)."""
+    return {"status": "ok", "version": version(), "db": _db_out(ctx)}
+
+
+def _db_out(ctx: AppState) -> dict[str, Any] | None:
+    path = str(ctx.settings.db)
+    if path == ":memory:":
+        return None
+    file, wal = (_size(path), _size(path + "-wal"))
+    policy = Policy.from_settings(ctx.settings)
+    m = ctx.retention
+    last = None if m is None else m.last
+    return {"bytes": file + wal, "file_bytes": file, "wal_bytes": wal,
+            "used_bytes": None if last is None else last.used_after,
+            "cap_bytes": policy.file_cap_bytes, "run_cap_bytes": policy.run_cap_bytes,
+            "retention": policy.enabled, "passes": 0 if m is None else m.passes,
+            "longest_hold_ms": 0.0 if m is None else round(m.longest_hold_s * 1e3, 3)}
+
+
+def _size(path: str) -> int:
+    try:
+        return os.stat(path).st_size
+    except OSError:
+        return 0
 
 
 def _model_out(name: sim.ModelName) -> dict[str, Any]:
