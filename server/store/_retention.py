@@ -208,7 +208,7 @@ def _strides(ep: _Epoch, policy: Policy, level: int) -> tuple[int, int, int] | N
         every = ep.last - ep.first + 1  # none between the first and the last
     hi = ep.last
     if tail_kept:
-        hi = (ep.last - math.ceil(policy.tail_s / ep.dt - 1e-9)) // every * every
+        hi = (ep.last - math.ceil(policy.tail_s / ep.dt - 1e-6)) // every * every
     if hi <= ep.first + 1:
         return None
     return ep.first, hi, every
