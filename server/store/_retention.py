@@ -6,8 +6,9 @@ session keeps, so that a console left running for a day does not fill its disk.
   rest thinned to ``rate_hz`` (metrics and trajectory alike: the steps kept are the
   multiples of one stride, a multiple of the trajectory's own stride).
 - A run over ``run_cap_bytes`` is thinned further, level by level (:data:`LEVELS`): its
-  early part 4, 16, 64, 256 times coarser, then its tail too, then down to its first and
-  last step.
+  early part 4, 16, 64, 256 times coarser, then its tail kept as stored shortened (a half,
+  a quarter, a tenth, none of ``tail_s``), then down to its first and last step. The
+  level is chosen afresh at each pass (what went stays gone).
 - A file over ``file_cap_bytes`` (the bytes its data fills) is thinned in rounds, each
   taking every run one level further, oldest ended runs first, live runs last, until it is
   under 80 % of the cap (pruning starts at 90 %: the file stays under the cap between
@@ -42,10 +43,11 @@ __all__ = ["LEVELS", "Maintenance", "Policy", "PruneReport", "prune", "stretches
 MB = 1_000_000
 
 #: the thinning levels beyond the newest runs' (level -1: as stored): (the early part's
-#: stride as a multiple of the policy's, or None: first and last step only; whether the
-#: tail stays as stored)
-LEVELS: tuple[tuple[int | None, bool], ...] = (
-    (1, True), (4, True), (16, True), (64, True), (256, True), (256, False), (None, False))
+#: stride as a multiple of the policy's, or None: first and last step only; the share of
+#: ``tail_s`` kept as stored)
+LEVELS: tuple[tuple[int | None, float], ...] = (
+    (1, 1.0), (4, 1.0), (16, 1.0), (64, 1.0), (256, 1.0), (256, 0.5), (256, 0.25),
+    (256, 0.1), (256, 0.0), (None, 0.0))
 _TABLES = ("metrics", "trajectory")
 _ROW_OVERHEAD = 40  #: bytes a row takes beside its body / blob (key, record header, cell)
 _START, _TARGET = 0.9, 0.8  #: of a cap: pruning starts over the first, stops under the second
@@ -155,11 +157,10 @@ class PruneReport:
 
 class _State:
     """What a maintenance thread remembers between passes: how far each epoch was thinned
-    at which level (so a pass scans only the new rows), the runs' levels."""
+    at which level (so a pass at the same level scans only the new rows)."""
 
     def __init__(self) -> None:
         self.done: dict[tuple[str, int, str], tuple[int, int]] = {}  # -> (level, up to step)
-        self.levels: dict[str, int] = {}
 
 
 def _epochs(store: Store) -> dict[str, list[_Epoch]]:
@@ -200,15 +201,16 @@ def _strides(ep: _Epoch, policy: Policy, level: int) -> tuple[int, int, int] | N
 
     if level < 0 or ep.dt <= 0 or ep.last - ep.first < 2:
         return None
-    mult, tail_kept = LEVELS[min(level, len(LEVELS) - 1)]
+    mult, tail_share = LEVELS[min(level, len(LEVELS) - 1)]
     stride = trajectory_stride(ep.dt)
     base = max(1, round(1.0 / (ep.dt * policy.rate_hz)))
     every = math.ceil(base / stride) * stride * (mult or 1)
     if mult is None:
         every = ep.last - ep.first + 1  # none between the first and the last
     hi = ep.last
-    if tail_kept:
-        hi = (ep.last - math.ceil(policy.tail_s / ep.dt - 1e-6)) // every * every
+    if tail_share > 0:
+        tail = math.ceil(policy.tail_s * tail_share / ep.dt - 1e-6)
+        hi = (ep.last - tail) // every * every
     if hi <= ep.first + 1:
         return None
     return ep.first, hi, every
@@ -236,7 +238,7 @@ def _thin(store: Store, ep: _Epoch, policy: Policy, level: int, state: _State,
             steps = [k for k in steps if k not in seen]
             seen.update(steps)
         else:
-            batch = policy.batch
+            batch = min(200, policy.batch)  # grown while the holds stay short
             i = 0
             while i < len(steps):
                 chunk = steps[i:i + batch]
@@ -267,8 +269,7 @@ def prune(store: Store, policy: Policy, dry_run: bool = False,
     runs = store.query("SELECT id, status, created FROM runs ORDER BY created")
     epochs = _epochs(store)
     newest = {r["id"] for r in runs[-policy.full_runs:]} if policy.full_runs > 0 else set()
-    levels = {r["id"]: max(state.levels.get(r["id"], -1), -1 if r["id"] in newest else 0)
-              for r in runs}
+    levels = {r["id"]: -1 if r["id"] in newest else 0 for r in runs}
     top = len(LEVELS) - 1
 
     def thin(rid: str) -> int:
@@ -304,8 +305,6 @@ def prune(store: Store, policy: Policy, dry_run: bool = False,
         report.over_cap = used > cap
     report.used_after = used
     report.levels = levels
-    if not dry_run:
-        state.levels.update(levels)
     report.seconds = time.monotonic() - t0
     return report
 
