@@ -203,8 +203,8 @@ def summarize(out: dict, minutes: float, window_s: float, cap_mb: float) -> int:
           f"{last['db']['bytes'] / 1e6:.1f} MB (data {(last['db']['used_bytes'] or 0) / 1e6:.1f}"
           f" MB) against the cap {cap / 1e6:.1f} MB (run cap "
           f"{last['db']['run_cap_bytes'] / 1e6:.1f} MB); {last['db']['passes']} retention "
-          f"passes, the longest transaction held the lock {last['db']['longest_hold_ms']:.1f} "
-          f"ms")
+          f"passes, {last['db']['transactions']} delete transactions, the longest held the "
+          f"lock {last['db']['longest_hold_ms']:.1f} ms, {last['db']['slow_holds']} over 20 ms")
     print("db over time (s: MB on disk / data):",
           ", ".join(f"{s['t']:.0f}: {s['db']['bytes'] / 1e6:.0f}/"
                     f"{(s['db']['used_bytes'] or 0) / 1e6:.0f}" for s in samples[::3]))

@@ -474,6 +474,9 @@ class DatabaseOut(_Out):
     passes: int = Field(description="retention passes since the server started")
     longest_hold_ms: float = Field(description="the longest a retention transaction held "
                                    "the writer's lock, ms")
+    transactions: int = Field(description="retention delete transactions since the server "
+                              "started")
+    slow_holds: int = Field(description="those of them that held the lock over 20 ms")
 
 
 class HealthOut(_Out):

@@ -176,16 +176,27 @@ class LiveRun:
 
     # --- called from other threads -----------------------------------------------------
     def start_thread(self) -> None:
-        self._store_initial()
+        try:
+            self._store_initial()
+        except DiskFull:  # (step 0 waits in memory: a start stores it first, or is 507)
+            pass
         self.thread.start()
 
     def _store_initial(self) -> None:
-        """Step 0 of an epoch: stored before anyone can read it."""
+        """Step 0 of an epoch: stored before anyone can read it (a full database: kept for
+        :meth:`flush_pending`, and DiskFull raised)."""
         obs = self.obs
-        self.store.append_steps(
-            self.id, self.epoch, [(0, obs.t, self.metrics)],
-            [(0, obs.t, self.state.ids, traj_rows(self.state, obs))], t=obs.t, steps=0,
-            snapshot=self.snapshot)
+        batch = (self.epoch, [(0, obs.t, self.metrics)],
+                 [(0, obs.t, self.state.ids, traj_rows(self.state, obs))], float(obs.t), 0,
+                 self.snapshot)
+        try:
+            if self._pending_steps:
+                raise DiskFull("earlier steps are still waiting to be stored")
+            self.store.append_steps(self.id, batch[0], batch[1], batch[2], t=batch[3],
+                                    steps=0, snapshot=batch[5])
+        except DiskFull:
+            self._pending_steps.append(batch)
+            raise
 
     def submit(self, fn: Callable[[], Any], timeout: float | None = None,
                quick: bool = False) -> Any:

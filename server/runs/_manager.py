@@ -47,7 +47,12 @@ class RunManager:
                       "speed": speed, "status": "created"}
             # built first: bad input stores nothing
             run = LiveRun(record, scenario, self.store, self.threads)
-            self.store.add_run(record)
+            try:
+                self.store.add_run(record)
+            except BaseException:  # (a full database: 507) the engine process ends too
+                if run.engine is not None:
+                    run.engine.close()
+                raise
             self.live[rid] = run
             self._forget_ended()
         run.start_thread()

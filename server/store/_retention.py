@@ -127,10 +127,11 @@ class _Epoch:
     dt: float
     rows: dict[str, int]
     row_bytes: dict[str, float]
+    scale: float = 1.0  #: the file's pages per byte of rows (indexes, page slack)
 
     @property
     def bytes(self) -> float:
-        return sum(self.rows[t] * self.row_bytes[t] for t in _TABLES)
+        return self.scale * sum(self.rows[t] * self.row_bytes[t] for t in _TABLES)
 
 
 @dataclass
@@ -144,6 +145,7 @@ class PruneReport:
     levels: dict[str, int] = field(default_factory=dict)  #: per run: its level (-1: as stored)
     transactions: int = 0
     longest_hold_s: float = 0.0
+    slow_holds: int = 0  #: transactions that held the lock over ``max_hold_s``
     over_cap: bool = False  #: the file is still over its cap at the strongest level
     seconds: float = 0.0
 
@@ -152,6 +154,7 @@ class PruneReport:
                 "used_after": self.used_after, "deleted": dict(self.deleted),
                 "transactions": self.transactions,
                 "longest_hold_ms": round(self.longest_hold_s * 1e3, 3),
+                "slow_holds": self.slow_holds,
                 "over_cap": self.over_cap, "seconds": round(self.seconds, 3)}
 
 
@@ -248,13 +251,14 @@ def _thin(store: Store, ep: _Epoch, policy: Policy, level: int, state: _State,
                 i += len(chunk)
                 if held > policy.max_hold_s:  # a shorter one next time
                     batch = max(50, batch // 2)
+                    report.slow_holds += 1
                 elif held < policy.max_hold_s / 4:
                     batch = min(policy.batch, batch * 2)
-                time.sleep(0)  # (let a waiting commit take the lock)
+                time.sleep(0.002)  # (a waiting commit takes the lock meanwhile)
             state.done[key] = (level, max(hi - 1, done_hi if done_level >= level else 0))
         report.deleted[table] += len(steps)
         ep.rows[table] -= len(steps)
-        freed += len(steps) * ep.row_bytes[table]
+        freed += len(steps) * ep.row_bytes[table] * ep.scale
     return int(freed)
 
 
@@ -268,6 +272,11 @@ def prune(store: Store, policy: Policy, dry_run: bool = False,
     gone: dict[tuple[str, int, str], set[int]] = {}
     runs = store.query("SELECT id, status, created FROM runs ORDER BY created")
     epochs = _epochs(store)
+    rows = sum(ep.bytes for eps in epochs.values() for ep in eps)
+    scale = min(3.0, max(1.0, used / rows)) if rows else 1.0  # what the rows take in pages
+    for eps in epochs.values():
+        for ep in eps:
+            ep.scale = scale
     newest = {r["id"] for r in runs[-policy.full_runs:]} if policy.full_runs > 0 else set()
     levels = {r["id"]: -1 if r["id"] in newest else 0 for r in runs}
     top = len(LEVELS) - 1
@@ -322,6 +331,8 @@ class Maintenance:
         self.last: PruneReport | None = None
         self.longest_hold_s = 0.0  #: over every pass of this server
         self.passes = 0
+        self.transactions = 0  #: delete transactions over every pass
+        self.slow_holds = 0  #: those that held the lock over ``policy.max_hold_s``
         self._thread = threading.Thread(target=self._loop, name="covcon-retention",
                                         daemon=True)
 
@@ -338,6 +349,8 @@ class Maintenance:
         self.last = report
         self.passes += 1
         self.longest_hold_s = max(self.longest_hold_s, report.longest_hold_s)
+        self.transactions += report.transactions
+        self.slow_holds += report.slow_holds
         return report
 
     def _loop(self) -> None:

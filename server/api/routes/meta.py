@@ -50,7 +50,9 @@ def _db_out(ctx: AppState) -> dict[str, Any] | None:
             "used_bytes": None if last is None else last.used_after,
             "cap_bytes": policy.file_cap_bytes, "run_cap_bytes": policy.run_cap_bytes,
             "retention": policy.enabled, "passes": 0 if m is None else m.passes,
-            "longest_hold_ms": 0.0 if m is None else round(m.longest_hold_s * 1e3, 3)}
+            "longest_hold_ms": 0.0 if m is None else round(m.longest_hold_s * 1e3, 3),
+            "transactions": 0 if m is None else m.transactions,
+            "slow_holds": 0 if m is None else m.slow_holds}
 
 
 def _size(path: str) -> int:
