@@ -20,7 +20,9 @@ stored steps' gaps (:func:`stretches`, ``Store.kept_rates``). Deletes go in shor
 transactions (at most ``batch`` steps, fewer when one takes longer than ``max_hold_s``),
 so a live run's commit waits for one of them at most. The server applies the policy in a
 background thread (:class:`Maintenance`) every ``interval_s``; ``covcon db prune`` applies
-it at once.
+it at once. The same thread takes the WAL's checkpoints off the writer's commits (a commit
+that crossed 1,000 WAL pages copied them into the file, holding the lock 30-70 ms on a
+busy machine): a second thread checkpoints every second beside the writer.
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ LEVELS: tuple[tuple[int | None, float], ...] = (
 _TABLES = ("metrics", "trajectory")
 _ROW_OVERHEAD = 40  #: bytes a row takes beside its body / blob (key, record header, cell)
 _START, _TARGET = 0.9, 0.8  #: of a cap: pruning starts over the first, stops under the second
+CHECKPOINT_S = 1.0  #: s between two WAL checkpoints of the server's maintenance
 
 
 @dataclass(frozen=True)
@@ -335,11 +338,27 @@ class Maintenance:
         self.slow_holds = 0  #: those that held the lock over ``policy.max_hold_s``
         self._thread = threading.Thread(target=self._loop, name="covcon-retention",
                                         daemon=True)
+        self._checkpoints = threading.Thread(target=self._checkpoint_loop,
+                                             name="covcon-checkpoint", daemon=True)
 
     def start(self) -> Maintenance:
+        """The passes, and the WAL's checkpoints taken off the writer's commits onto a
+        thread of their own (every ``CHECKPOINT_S``; with the policy off, neither)."""
         if self.policy.enabled:
+            self.store.offload_checkpoints()
+            self._checkpoints.start()
             self._thread.start()
         return self
+
+    def _checkpoint_loop(self) -> None:
+        while not self._stop.wait(CHECKPOINT_S):
+            try:
+                self.store.checkpoint()
+            except Exception as exc:  # (busy, closing): the next one
+                if self._stop.is_set():
+                    return
+                print(f"CovCon: checkpoint failed: {type(exc).__name__}: {exc}",
+                      file=sys.stderr, flush=True)
 
     def wake(self) -> None:
         self._wake.set()
@@ -368,8 +387,9 @@ class Maintenance:
     def close(self) -> None:
         self._stop.set()
         self._wake.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=30.0)
+        for th in (self._thread, self._checkpoints):
+            if th.is_alive():
+                th.join(timeout=30.0)
 
     def info(self) -> dict[str, Any]:
         last = self.last

@@ -212,6 +212,7 @@ class Store:
         self._closed = False
         #: called (on the writer's thread) when a write finds the database full
         self.on_full: Callable[[], None] | None = None
+        self._checkpointer: sqlite3.Connection | None = None
 
     # --- schema ----------------------------------------------------------------------------
     def _migrate(self) -> None:
@@ -241,6 +242,8 @@ class Store:
             self._closed = True
             for conn in self._all_readers:
                 conn.close()
+            if self._checkpointer is not None:
+                self._checkpointer.close()
         with self._lock:
             self._db.close()
 
@@ -511,6 +514,28 @@ class Store:
         rows = self._read_rows(f"SELECT step FROM {table} WHERE run_id = ? AND epoch = ? "
                                f"ORDER BY step", (rid, epoch))
         return stretches([r["step"] for r in rows])
+
+    def offload_checkpoints(self) -> None:
+        """The writer's commits stop copying the WAL into the file (``wal_autocheckpoint``
+        off: a commit that crossed 1,000 pages did it, holding the writer's lock for tens
+        of ms); whoever calls this calls :meth:`checkpoint` every second or so."""
+        if self.path != ":memory:":
+            with self._lock:
+                self._db.execute("PRAGMA wal_autocheckpoint = 0")
+
+    def checkpoint(self) -> None:
+        """A PASSIVE checkpoint on a connection of its own: copies what readers allow of
+        the WAL into the file, never taking the writer's lock (SQLite lets it run beside
+        a writer); the writer starts the WAL over once all of it is copied."""
+        if self.path == ":memory:":
+            return
+        with self._readers_lock:
+            if self._closed:
+                return
+            if self._checkpointer is None:
+                self._checkpointer = sqlite3.connect(self.path, check_same_thread=False,
+                                                     isolation_level=None, timeout=10.0)
+            self._checkpointer.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
 
     def size(self) -> dict[str, int]:
         """Bytes on disk: ``file``, ``wal`` and their ``total``; ``used``, the pages that

@@ -158,17 +158,32 @@ def test_background_pass_holds_the_lock_briefly_while_a_run_writes(store):
 
     th = threading.Thread(target=writer)
     th.start()
+    m = Maintenance(store, Policy(full_runs=1, tail_s=10.0, run_cap_bytes=None,
+                                  file_cap_bytes=None))
     try:
-        m = Maintenance(store, Policy(full_runs=1, tail_s=10.0, run_cap_bytes=None,
-                                      file_cap_bytes=None))
-        report = m.run_once()
+        m.start()  # (its first pass at once; the checkpoints on a thread of their own)
+        wait_for(lambda: m.passes >= 1, timeout=60)
     finally:
         stop.set()
         th.join()
-    assert report.deleted["metrics"] > 90_000
+        m.close()
+    report = m.last
+    assert report is not None and report.deleted["metrics"] > 90_000
     assert m.longest_hold_s < 0.1, m.longest_hold_s  # aims at 20 ms; slack for a busy CI
     assert max(waits) < 0.25, max(waits)
     assert steps_of(store, "live", "metrics") == list(range(len(waits)))  # none lost
+
+
+def test_the_wal_is_checkpointed_off_the_writers_commits(store):
+    m = Maintenance(store, Policy(interval_s=3600)).start()
+    try:
+        with store._lock:
+            assert store._db.execute("PRAGMA wal_autocheckpoint").fetchone()[0] == 0
+        file0 = store.size()["file"]
+        fill(store, "a", 4000, agents=20)  # ~3.5 MB of WAL: the writer copies none of it
+        wait_for(lambda: store.size()["file"] > file0 + 2_000_000, timeout=30)
+    finally:
+        m.close()
 
 
 def test_health_has_the_database_size_and_the_cap(tmp_path):
