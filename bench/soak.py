@@ -4,21 +4,22 @@ Starts ``covcon serve`` (no 3D view, no Zenoh) on a throw-away database with the
 policy on, runs a 100-agent run at speed 10 (dt 0.02 s: 500 steps a wall second) for M
 minutes beside one console-like poller (the runs list, the new metrics and events, the
 health) and one WebSocket client, and an operator's commands: a PATCH (an agent's health)
-every 0.5 s and a pause / start every 30 s. Reports:
+every 0.5 s and a pause / start every 10 s. Reports:
 
 - the RSS of the server and of its engine processes (every descendant): at the end of the
   first window and at the end, growth in %;
 - the database on disk (file + WAL, as ``GET /api/health`` says) against the policy's
   cap, sampled every 10 s, and the longest retention transaction;
 - command latency p50 / p99 in the first and the last window (5 minutes; a fifth of the
-  run when shorter).
+  run when shorter), per command and over all of them (the target's figure).
 
 Shorter runs (``--minutes 5``) scale the policy with them: the caps and the tail kept as
 stored by M / 60 (a 60-minute soak keeps the defaults, 500 MB a run, 2000 MB the file, 300
 s) and the pass interval by M / 60 (at least 5 s), so that the policy is exercised as in
 an hour. Targets (issue 30): RSS
-growth <= 10 %, the database within the cap, command p99 in the last window within
-1.5 times the first's (or within 10 ms of it).
+growth <= 10 %, the database within the cap, the commands' p99 in the last window within
+1.5 times the first's (or within 10 ms of it). The first window begins with the engine's
+first steps: RSS growth is counted from its end.
 """
 
 from __future__ import annotations
@@ -137,7 +138,7 @@ async def soak(base: str, server_pid: int, minutes: float, window_s: float) -> d
 
         async def operator() -> None:
             k = 0
-            next_pause = t0 + 30
+            next_pause = t0 + 10
             while time.monotonic() < end:
                 h = round(0.5 + 0.4 * (k % 2), 2)
                 for name, call in [("patch", lambda h=h, k=k: c.patch(
@@ -157,7 +158,7 @@ async def soak(base: str, server_pid: int, minutes: float, window_s: float) -> d
                         continue
                     out["commands"].append((ts - t0, name, (time.monotonic() - ts) * 1e3))
                 if time.monotonic() >= next_pause:
-                    next_pause += 30
+                    next_pause += 10
                 k += 1
                 await asyncio.sleep(0.5)
 
@@ -211,17 +212,19 @@ def summarize(out: dict, minutes: float, window_s: float, cap_mb: float) -> int:
     checks = [(f"RSS growth {growth:+.1f} % <= 10 %", growth <= 10.0),
               (f"database max {db_max / 1e6:.1f} MB within the cap {cap / 1e6:.1f} MB",
                db_max <= cap)]
-    for name in ("patch", "pause", "start"):
-        a = [ms for t, n, ms in out["commands"] if n == name and t < window_s]
-        b = [ms for t, n, ms in out["commands"] if n == name and t >= seconds - window_s]
+    for name in ("patch", "pause", "start", "all"):
+        a = [ms for t, n, ms in out["commands"] if name in (n, "all") and t < window_s]
+        b = [ms for t, n, ms in out["commands"] if name in (n, "all")
+             and t >= seconds - window_s]
         if not a or not b:
             continue
         p99a, p99b = pct(a, 99), pct(b, 99)
         print(f"{name:>5}: first {window_s / 60:g} min p50 {statistics.median(a):.1f} ms p99 "
               f"{p99a:.1f} ms (n={len(a)}); last {window_s / 60:g} min p50 "
               f"{statistics.median(b):.1f} ms p99 {p99b:.1f} ms (n={len(b)})")
-        checks.append((f"{name} p99 last window {p99b:.1f} ms vs first {p99a:.1f} ms",
-                       p99b <= max(1.5 * p99a, p99a + 10.0)))
+        if name == "all":
+            checks.append((f"command p99 last window {p99b:.1f} ms vs first {p99a:.1f} ms",
+                           p99b <= max(1.5 * p99a, p99a + 10.0)))
     checks.append(("no 5xx", out["5xx"] == 0))
     report(checks)
     return 0 if all(ok for _, ok in checks) else 1
