@@ -190,6 +190,7 @@ def summarize(out: dict, minutes: float, window_s: float, cap_mb: float) -> int:
     rss1 = last["server_kb"] + last["engines_kb"]
     growth = 100.0 * (rss1 - rss0) / rss0
     db_max = max(s["db"]["bytes"] for s in samples)
+    wal_max = max(s["db"]["wal_bytes"] for s in samples)
     cap = last["db"]["cap_bytes"]
     print(f"run {out['rid']}: {last['steps']} steps in {minutes:g} min "
           f"({last['steps'] / seconds:.0f} steps/s; pace at the end {out['final_state']})")
@@ -202,7 +203,8 @@ def summarize(out: dict, minutes: float, window_s: float, cap_mb: float) -> int:
           f"t = {base['t']:.0f} s to the end")
     print(f"database on disk: max {db_max / 1e6:.1f} MB, at the end "
           f"{last['db']['bytes'] / 1e6:.1f} MB (data {(last['db']['used_bytes'] or 0) / 1e6:.1f}"
-          f" MB) against the cap {cap / 1e6:.1f} MB (run cap "
+          f" MB; the WAL at most {wal_max / 1e6:.1f} MB) against the cap {cap / 1e6:.1f} MB "
+          f"(run cap "
           f"{last['db']['run_cap_bytes'] / 1e6:.1f} MB); {last['db']['passes']} retention "
           f"passes, {last['db']['transactions']} delete transactions, the longest held the "
           f"lock {last['db']['longest_hold_ms']:.1f} ms, {last['db']['slow_holds']} over 20 ms")

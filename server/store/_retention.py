@@ -258,6 +258,8 @@ def _thin(store: Store, ep: _Epoch, policy: Policy, level: int, state: _State,
                 elif held < policy.max_hold_s / 4:
                     batch = min(policy.batch, batch * 2)
                 time.sleep(0.002)  # (a waiting commit takes the lock meanwhile)
+                if report.transactions % 10 == 0:  # what went so far, into the file: the
+                    store.checkpoint()  # WAL starts over instead of growing by the pass
             state.done[key] = (level, max(hi - 1, done_hi if done_level >= level else 0))
         report.deleted[table] += len(steps)
         ep.rows[table] -= len(steps)

@@ -40,6 +40,7 @@ PAGE_ROWS = 100_000  #: rows of an export page unless the client asks (``?limit=
 MAX_PAGE_ROWS = 1_000_000  #: the most rows one page may have
 
 SCHEMA_VERSION = 1
+WAL_LIMIT_BYTES = 16_000_000  #: the WAL is cut back to this when it starts over
 
 _MIGRATIONS: dict[int, str] = {
     0: """
@@ -522,6 +523,8 @@ class Store:
         if self.path != ":memory:":
             with self._lock:
                 self._db.execute("PRAGMA wal_autocheckpoint = 0")
+                # a WAL that a burst of writes grew is cut back to this when it starts over
+                self._db.execute(f"PRAGMA journal_size_limit = {WAL_LIMIT_BYTES}")
 
     def checkpoint(self) -> None:
         """A PASSIVE checkpoint on a connection of its own: copies what readers allow of

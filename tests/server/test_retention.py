@@ -275,3 +275,17 @@ def test_store_maps_sqlite_full_to_disk_full(store):
         fill(store, "a", 5000)
     assert exc.value.errno == 28 and "SQLITE_FULL" in exc.value.cause
     assert store.metrics("a", 0)[:100] == before
+
+
+def test_enospc_quota_and_file_size_limits_read_as_a_full_disk():
+    import errno
+    import sqlite3
+
+    from covcon.server.store._store import _full_cause
+
+    assert _full_cause(OSError(errno.ENOSPC, "No space left on device")).startswith("ENOSPC")
+    assert _full_cause(OSError(errno.EDQUOT, "Disk quota exceeded")).startswith("EDQUOT")
+    assert _full_cause(OSError(errno.EFBIG, "File too large")).startswith("EFBIG")
+    assert _full_cause(sqlite3.OperationalError("database or disk is full"))
+    assert _full_cause(OSError(errno.EACCES, "Permission denied")) is None
+    assert _full_cause(sqlite3.OperationalError("no such table: x")) is None
