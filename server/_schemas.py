@@ -276,6 +276,9 @@ class RunOut(_Out):
     steps: int
     created: float = Field(description="unix time, s")
     updated: float
+    parent: str | None = Field(None, description="a forked run's parent run (POST /fork)")
+    parent_epoch: int | None = Field(None, description="the parent's epoch it was forked from")
+    parent_step: int | None = Field(None, description="the parent's step it was forked at")
 
 
 class AgentOut(_Out):
@@ -397,6 +400,9 @@ class EventOut(_Out):
     source: str
     kind: str
     body: dict[str, Any]
+    epoch: int | None = Field(None, description="the run's epoch when it happened (null: "
+                              "recorded by a server older than schema 2)")
+    step: int | None = Field(None, description="the engine's step when it happened")
 
 
 class ScenarioOut(_Out):

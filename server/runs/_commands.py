@@ -1,6 +1,7 @@
 """A live run's commands: the operator's (start, pause, step, stop, reset, speed) and the
 edits (agents, links, density, partition, law, the map frame), each run on the run's worker
-between steps (:meth:`LiveRun.submit`). An edit builds complete new parameters, which
+between steps (:meth:`LiveRun.submit`). An edit builds complete new parameters (the pure
+functions of ``_edits.py``, which a replay re-applies too), which
 replace the old ones only once the engine accepts them, so a run is never left half-edited;
 each is recorded as an event and publishes the state re-observed."""
 
@@ -9,12 +10,13 @@ from __future__ import annotations
 import math
 import time
 from concurrent.futures import Future
-from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from covcon import sim
 
 from .._vocab import LIVE_STATUSES
+from . import _edits as E
 from ._errors import Conflict, FieldError, NotFound
 
 if TYPE_CHECKING:
@@ -139,23 +141,7 @@ def cmd_agent(run: LiveRun, agent_id: str, patch: dict, source: str = "rest") ->
     run._require_live()
     if agent_id not in run.params.index:
         raise NotFound(f"unknown agent {agent_id!r}")
-    a = run.params.agents[run.params.index[agent_id]]
-    changes: dict[str, Any] = {}
-    for key in ("health", "alpha", "delay", "faulty", "body_radius"):
-        if patch.get(key) is not None:
-            changes[key] = patch[key]
-    if patch.get("source") is not None:
-        changes["external"] = patch["source"] == "external"
-    if patch.get("gains"):
-        gains = {k: v for k, v in patch["gains"].items() if v is not None}
-        try:
-            changes["gains"] = replace(a.gains, **gains)
-        except ValueError as exc:
-            raise FieldError(["body", "gains"], str(exc)) from None
-    try:
-        params = run.params.with_agent(agent_id, **changes)
-    except ValueError as exc:
-        raise FieldError(["body"], str(exc)) from None
+    params = E.agent_params(run.params, agent_id, patch)  # (a ROS 2 link: external)
     ros2 = dict(run.ros2)
     if patch.get("ros2") is not None:
         link = ros2[agent_id] = sim.Ros2LinkSpec.model_validate(patch["ros2"])
@@ -164,11 +150,10 @@ def cmd_agent(run: LiveRun, agent_id: str, patch: dict, source: str = "rest") ->
         if other is not None:
             raise FieldError(["body", "ros2", "namespace"], f"agent {other!r} already "
                              f"links to this vehicle ({link.dialect} {link.namespace})")
-        if not a.external:
-            params = params.with_agent(agent_id, external=True)
-    if patch.get("clear_ros2") or changes.get("external") is False:
+    simulated = patch.get("source") is not None and patch["source"] != "external"
+    if patch.get("clear_ros2") or simulated:
         ros2.pop(agent_id, None)
-    if changes.get("external") is False:
+    if simulated:
         run.poses.pop(agent_id, None)
     body = {"agent": agent_id, **{k: v for k, v in patch.items() if k != "clear_ros2"
                                   or v}}
@@ -203,7 +188,7 @@ def cmd_link(run: LiveRun, src: str, dst: str, delay: float | None,
             raise NotFound(f"unknown agent {end!r}")
     if src == dst:
         raise FieldError(["path"], "a link joins two different agents")
-    return run.apply(run.params.with_link(src, dst, delay), source, "link",
+    return run.apply(E.link_params(run.params, src, dst, delay), source, "link",
                       {"source": src, "target": dst, "delay": delay})
 
 
@@ -212,49 +197,21 @@ def cmd_density(run: LiveRun, peaks: list[dict], source: str = "rest") -> str:
     if run.is_mission:
         raise Conflict("a search mission's priority comes from its probability maps; "
                        "it has no peaks to edit")
-    f = run.params.field
-    for k, pk in enumerate(peaks):
-        if not f.outer_shape.covers(_point(pk["mean"])):
-            raise FieldError(["body", "peaks", k, "mean"], "peak lies outside the field")
-    try:
-        spec = sim.DensitySpec(kind="gaussian", peaks=peaks,
-                               normalisation=run._normalisation())
-        density = sim.build_density(spec)
-    except ValueError as exc:  # pydantic's ValidationError is a ValueError too
-        raise FieldError(["body", "peaks"], str(exc).splitlines()[-1].strip()) from None
-    return run.apply(replace(run.params, density=density), source, "density",
+    return run.apply(E.density_params(run.params, peaks), source, "density",
                       {"peaks": peaks})
 
 
 def _normalisation(run: LiveRun) -> str:
-    d = run.params.density
-    return d.normalisation if isinstance(d, sim.GaussianMixture) else "source"
+    return E.normalisation(run.params)
 
 
 def cmd_partition(run: LiveRun, body: dict, source: str = "rest") -> str:
     run._require_live()
-    changes: dict[str, Any] = {}
-    for key in ("kind", "limited", "uncertainty", "comm_range"):
-        if body.get(key) is not None:
-            changes[key] = body[key]
-    if body.get("clear_comm_range"):
-        changes["comm_range"] = None
-    try:
-        params = replace(run.params, **changes)
-    except ValueError as exc:
-        raise FieldError(["body"], str(exc)) from None
-    return run.apply(params, source, "partition", body)
+    return run.apply(E.partition_params(run.params, body), source, "partition", body)
 
 
 def cmd_controller(run: LiveRun, law: str, source: str = "rest") -> str:
     """Switch the coverage law ("source" or "normalised", :data:`sim.LAW_KINDS`)."""
     run._require_live()
-    if law not in sim.LAW_KINDS:
-        raise FieldError(["body", "law"], f"law must be one of {', '.join(sim.LAW_KINDS)}")
-    return run.apply(replace(run.params, law=law), source, "controller", {"law": law})
-
-
-def _point(p: Any) -> Any:
-    from shapely.geometry import Point
-
-    return Point(float(p[0]), float(p[1]))
+    return run.apply(E.controller_params(run.params, law), source, "controller",
+                      {"law": law})

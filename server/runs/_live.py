@@ -292,7 +292,8 @@ class LiveRun:
         self._adopt(engine.view)
         for st in steps:
             for label, t in st.events:
-                self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t)
+                self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t,
+                            step=st.k - 1)
         self.last_step_mono = time.monotonic()
         self.pace.next_tick += period * len(steps)
         if paced:
@@ -397,8 +398,12 @@ class LiveRun:
             update={"status": status, **self._pace_fields()}))
         self.store.update_run(self.id, status=status, snapshot=self.snapshot)
 
-    def _event(self, source: str, kind: str, body: dict, t: float | None = None) -> None:
-        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body)
+    def _event(self, source: str, kind: str, body: dict, t: float | None = None,
+               step: int | None = None) -> None:
+        """Record an event at the engine's step now (``t``, ``step``: another instant's),
+        with the epoch: a replay re-applies an edit at that step."""
+        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body,
+                             epoch=self.epoch, step=int(self.state.k) if step is None else step)
 
     # --- snapshot ------------------------------------------------------------------------
     def priority_density(self) -> tuple[int, sim.Density]:

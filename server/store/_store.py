@@ -38,7 +38,7 @@ __all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbL
 PAGE_ROWS = 100_000  #: rows of an export page unless the client asks (``?limit=``)
 MAX_PAGE_ROWS = 1_000_000  #: the most rows one page may have
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 _MIGRATIONS: dict[int, str] = {
     0: """
@@ -66,10 +66,20 @@ _MIGRATIONS: dict[int, str] = {
         done INTEGER NOT NULL DEFAULT 0, results TEXT NOT NULL DEFAULT '[]',
         mean TEXT, error TEXT);
     """,
+    # replay and fork (issue 30): each event's (epoch, step) of the engine when it was
+    # recorded (null in older files: replay infers them from t and the resets), and a
+    # forked run's parent run, epoch and step
+    1: """
+    ALTER TABLE events ADD COLUMN epoch INTEGER;
+    ALTER TABLE events ADD COLUMN step INTEGER;
+    ALTER TABLE runs ADD COLUMN parent TEXT;
+    ALTER TABLE runs ADD COLUMN parent_epoch INTEGER;
+    ALTER TABLE runs ADD COLUMN parent_step INTEGER;
+    """,
 }
 
 _RUN_SUMMARY = ("id, name, preset, scenario_id, seed, fleet, speed, status, epoch, t, steps, "
-                "created, updated")
+                "created, updated, parent, parent_epoch, parent_step")
 TRAJ_FIELDS = ("x", "y", "z", "yaw", "vx", "vy")
 
 
@@ -295,10 +305,12 @@ class Store:
     def add_run(self, run: dict) -> None:
         now = time.time()
         self._tx([("INSERT INTO runs (id, name, preset, scenario_id, scenario, seed, fleet, "
-                   "speed, status, created, updated) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                   "speed, status, created, updated, parent, parent_epoch, parent_step) "
+                   "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                    (run["id"], run["name"], run.get("preset"), run.get("scenario_id"),
                     dumps(run["scenario"]), run["seed"], run["fleet"], str(run["speed"]),
-                    run["status"], now, now))])
+                    run["status"], now, now, run.get("parent"), run.get("parent_epoch"),
+                    run.get("parent_step")))])
 
     def update_run(self, rid: str, **fields: Any) -> None:
         self._update("runs", rid, {**fields, "updated": time.time()}, ("snapshot", "summary"))
@@ -395,12 +407,16 @@ class Store:
         return Page(out, nxt)
 
     # --- events ----------------------------------------------------------------------------
-    def add_event(self, rid: str, t: float, source: str, kind: str, body: dict) -> int:
+    def add_event(self, rid: str, t: float, source: str, kind: str, body: dict,
+                  epoch: int | None = None, step: int | None = None) -> int:
+        """Record an event at run time ``t`` s; ``epoch`` and ``step``: the engine's when it
+        happened (replay re-applies an edit there)."""
         with self._lock:
             seq = self._db.execute("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE "
                                    "run_id = ?", (rid,)).fetchone()[0]
-            self._tx([("INSERT INTO events VALUES (?, ?, ?, ?, ?, ?, ?)",
-                       (rid, seq, time.time(), t, source, kind, dumps(body)))])
+            self._tx([("INSERT INTO events (run_id, seq, wall, t, source, kind, body, epoch, "
+                       "step) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                       (rid, seq, time.time(), t, source, kind, dumps(body), epoch, step))])
             return int(seq)
 
     def events(self, rid: str) -> list[dict]:
@@ -411,7 +427,8 @@ class Store:
                     limit: int | None = PAGE_ROWS) -> Page:
         """Events with ``seq > since_seq`` (all: None), at most ``limit``, in order."""
         rows = self._read_rows(
-            "SELECT seq, wall, t, source, kind, body FROM events WHERE run_id = ? AND seq > ? "
+            "SELECT seq, wall, t, source, kind, body, epoch, step FROM events WHERE run_id = ? "
+            "AND seq > ? "
             "ORDER BY seq LIMIT ?", (rid, -1 if since_seq is None else since_seq,
                                      -1 if limit is None else limit + 1))
         for r in rows:

@@ -1,0 +1,301 @@
+"""Replay of a stored run epoch: :class:`Replay` re-simulates it (``_resim.py``) from its
+stored scenario, seed and edits, and gives :class:`ReplayFrame` s: the state model of
+``GET /state``, the exact cells, the priority density and a mission's maps at a step.
+
+Random access (:meth:`Replay.frame`) goes from the nearest checkpoint at or before the step
+(checkpoints every few steps, kept within a memory budget: the spacing doubles when they
+would not fit); :meth:`Replay.frames` walks the epoch once. A replay never touches the run
+itself: it reads the store, and for a live run :meth:`Replay.refresh` takes in the steps
+and edits stored since.
+"""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from covcon import sim
+
+from .. import _schemas as S
+from ..runs._links import links_out
+from ..runs._snapshot import search_out, state_out
+from ..store import Store
+from ._data import (
+    RunInfo,
+    UnknownStep,
+    edits_of,
+    events_of,
+    pose_feed,
+    run_info,
+    stored_steps,
+)
+from ._resim import Checkpoint, Edit, Resim
+
+__all__ = ["CELL_PIXELS", "Grid", "Replay", "ReplayFrame"]
+
+CELL_PIXELS = 160  #: the cells' tracing resolution: ``GET /cells``' default ``max_pixels``
+DENSITY_PIXELS = 128  #: the density grid's longer side: ``GET /density``' default
+CHECKPOINT_EVERY = 8  #: steps between two checkpoints (before any thinning)
+CHECKPOINT_BYTES = 96 * 2**20  #: the checkpoints' memory budget per replay
+
+Grid = tuple[np.ndarray, tuple[float, float, float, float]]
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayFrame:
+    """One replayed instant of a run epoch.
+
+    step, t (s); epoch; state: the wire state (``GET /state``'s model) as the run showed it
+    then (its status: the run's now; pace fields: its speed, no lag); cells: per agent of
+    ``state.agents``, the outer ring ``(K, 2)`` float64 m of its cell's exact boundary
+    (``Cells.boundaries``, the largest ring the agent owns; ``(0, 2)`` for an agent
+    without a cell); boundaries: every ring (cells and neutral regions) as ``GET /cells``
+    traces them, with ``cell_agents`` the ids of its owner indices (None: no cells);
+    density: the priority sampled over the field's bounding box ``(ny, nx)`` (NaN outside
+    the free area) with its extent ``(x0, y0, x1, y1)`` m, as ``GET /density``; maps: a
+    mission's probability maps summed over the real targets with their extent, as ``GET
+    /maps`` (None for coverage); events: the events since the previous frame yielded (for
+    :meth:`Replay.frame`: those recorded at this step); kept_every: the stride at which
+    the store kept the trajectory around this step.
+    """
+
+    step: int
+    t: float
+    epoch: int
+    state: S.StateOut
+    cells: list[np.ndarray]
+    boundaries: sim.Boundaries | None
+    cell_agents: list[str]
+    density: Grid | None
+    maps: Grid | None
+    events: list[S.EventOut]
+    kept_every: int
+
+
+class Replay:
+    """The re-simulation of epoch ``epoch`` (None: the newest) of run ``run_id`` of
+    ``store``. :class:`UnknownRun` (a ``LookupError``) for an unknown run or epoch.
+    Not thread-safe: one user at a time."""
+
+    def __init__(self, store: Store, run_id: str, epoch: int | None = None, *,
+                 cell_pixels: int = CELL_PIXELS, density_pixels: int = DENSITY_PIXELS,
+                 checkpoint_every: int = CHECKPOINT_EVERY,
+                 checkpoint_bytes: int = CHECKPOINT_BYTES) -> None:
+        self.store = store
+        self.run_id = run_id
+        self.info: RunInfo = run_info(store, run_id)
+        self.epoch = self.info.epoch if epoch is None else int(epoch)
+        self.cell_pixels = cell_pixels
+        self.density_pixels = density_pixels
+        self.every = max(1, int(checkpoint_every))
+        self.budget = checkpoint_bytes
+        self._ros2 = {aid: a.ros2 for aid, a in zip(self.info.scenario.agent_ids(),
+                                                    self.info.scenario.agents, strict=True)
+                      if a.ros2 is not None}
+        self._resim: Resim | None = None
+        self._checkpoints: dict[int, Checkpoint] = {}
+        self._max_checkpoints: int | None = None
+        self._density: tuple[Any, Grid] | None = None
+        self._versions: dict[int, tuple[Any, int]] = {}
+        self._load()
+
+    # --- what the store holds -------------------------------------------------------------
+    def _load(self) -> None:
+        self.first, self.last, self.kept = stored_steps(self.store, self.run_id, self.epoch)
+        self.edits: list[Edit] = edits_of(self.store, self.info, self.epoch)
+        self.feed = pose_feed(self.store, self.info, self.epoch, self.edits)
+        self._events = events_of(self.store, self.run_id, self.epoch)
+
+    def refresh(self) -> None:
+        """Take in what a live run stored since (steps, edits, poses): checkpoints at or
+        after a new edit's step are dropped."""
+        old = {(e.step, e.seq) for e in self.edits}
+        old_kept = int(self.kept[-1]) if len(self.kept) else 0
+        self.info = run_info(self.store, self.run_id)
+        self._load()
+        cuts = [e.step for e in self.edits if (e.step, e.seq) not in old]
+        if self.feed is not None and len(self.kept) and int(self.kept[-1]) > old_kept:
+            cuts.append(old_kept + 1)  # (the poses of the new stored steps feed on)
+        if cuts:
+            cut = min(cuts)
+            self._checkpoints = {k: c for k, c in self._checkpoints.items() if k < cut}
+            self._resim = None
+
+    @property
+    def scenario(self) -> sim.Scenario:
+        return self.info.scenario
+
+    def kept_every(self, step: int) -> int:
+        """The stride at which the trajectory was kept around ``step``."""
+        kept = self.kept
+        if len(kept) < 2:
+            return 1
+        i = int(np.searchsorted(kept, step, side="right"))
+        i = min(max(i, 1), len(kept) - 1)
+        return int(kept[i] - kept[i - 1])
+
+    # --- frames ----------------------------------------------------------------------------
+    def frame(self, step: int) -> ReplayFrame:
+        """The frame of stored step ``step`` (UnknownStep beyond the stored steps)."""
+        self._check(step)
+        self._goto(step)
+        return self._frame([e for e in self._events if e["step"] == step])
+
+    def frames(self, every: int = 1, start: int = 0, stop: int | None = None
+               ) -> Iterator[ReplayFrame]:
+        """Frames of steps ``start, start + every, ...`` up to ``stop`` (inclusive; None:
+        the last stored step), in one pass; each frame's events are those since the
+        previous one."""
+        if every < 1:
+            raise ValueError("every must be >= 1")
+        stop = self.last if stop is None else min(int(stop), self.last)
+        prev = start - 1
+        for k in range(max(0, start), stop + 1, every):
+            self._goto(k)
+            yield self._frame([e for e in self._events if prev < e["step"] <= k])
+            prev = k
+
+    def _check(self, step: int) -> None:
+        if not (0 <= step <= self.last):
+            raise UnknownStep(f"run {self.run_id!r} epoch {self.epoch} has steps 0 to "
+                              f"{self.last}; no step {step}")
+
+    # --- the re-simulation ------------------------------------------------------------------
+    def _new_resim(self) -> Resim:
+        return Resim(self.scenario, self.info.seed, self.edits, self.feed)
+
+    def _goto(self, k: int) -> None:
+        """The re-simulation at step ``k``: on from where it stands when that is at most
+        a checkpoint spacing behind, else from the nearest checkpoint at or before k."""
+        rs = self._resim
+        base = max((s for s in self._checkpoints if s <= k), default=None)
+        if rs is None or rs.step > k or (base is not None and base > rs.step):
+            if base is None:
+                rs = self._resim = self._new_resim()
+                self._keep(rs)
+            else:
+                rs = self._resim = Resim.resume(self._checkpoints[base], self.edits, self.feed)
+        while rs.step < k and not rs.done:
+            rs.advance()
+            self._keep(rs)
+
+    def _keep(self, rs: Resim) -> None:
+        k = rs.step
+        if k % self.every or k in self._checkpoints:
+            return
+        if self._max_checkpoints is None:
+            size = len(pickle.dumps(rs.runner.state, protocol=5)) + 4096
+            mission = getattr(rs.runner, "mission", None)
+            if mission is not None:
+                size += len(pickle.dumps(mission.search, protocol=5))
+            self._max_checkpoints = max(16, self.budget // size)
+        self._checkpoints[k] = rs.checkpoint()
+        if len(self._checkpoints) > self._max_checkpoints:  # thin: every other one
+            self.every *= 2
+            self._checkpoints = {s: c for s, c in self._checkpoints.items()
+                                 if s % self.every == 0}
+
+    # --- one frame ------------------------------------------------------------------------------
+    def _frame(self, events: list[dict[str, Any]]) -> ReplayFrame:
+        rs = self._resim
+        assert rs is not None
+        r = rs.runner
+        obs = rs.observe()
+        params = r.params
+        speed: Any = self.info.speed
+        try:
+            speed = float(speed)
+        except ValueError:
+            speed = "max"
+        density = self._density_grid(r)
+        state = state_out(
+            run_id=self.run_id, status=self.info.status, params=params, state=r.state,
+            obs=obs, metrics=r.metrics, last_seen={}, peaks=not r.is_mission,
+            search=search_out(r.search_view()),
+            pace={"speed": speed, "achieved_speed": None, "lag_s": 0.0, "stepping": 0},
+            links=links_out(params, self._ros2, {}), frame=self.scenario.frame,
+            density_version=self._version(density[0]))
+        b, agents, cells = self._cells(obs, params)
+        return ReplayFrame(step=int(r.state.k), t=float(obs.t), epoch=self.epoch, state=state,
+                           cells=cells, boundaries=b, cell_agents=agents,
+                           density=density[1], maps=r.map_layer(),
+                           events=[S.EventOut.model_validate(e) for e in events],
+                           kept_every=self.kept_every(int(r.state.k)))
+
+    def _cells(self, obs: sim.Observation, params: sim.Params
+               ) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:
+        c = obs.cells
+        ids = [a.id for a in params.agents]
+        empty = [np.zeros((0, 2)) for _ in ids]
+        if c is None:
+            return None, [], empty
+        active = [a.id for a in params.agents if a.active]
+        if c.n != len(active) or c.field is None:
+            return None, active, empty
+        b = c.boundaries(None if c.grid is None else max(128, self.cell_pixels))
+        best: dict[int, tuple[float, np.ndarray]] = {}
+        for ring, o in zip(b.rings, b.owner.tolist(), strict=True):
+            if o < 0:
+                continue
+            x, y = ring[:, 0], ring[:, 1]
+            area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+            if o not in best or area > best[o][0]:
+                best[o] = (area, ring)
+        where = {aid: j for j, aid in enumerate(active)}
+        cells = [np.asarray(best[where[aid]][1], dtype=np.float64)
+                 if aid in where and where[aid] in best else np.zeros((0, 2)) for aid in ids]
+        return b, active, cells
+
+    def _priority(self, r: sim.Runner) -> tuple[Any, sim.Density]:
+        """(key, density): a coverage run's density, a mission's priority of its maps."""
+        if isinstance(r, sim.MissionRunner):
+            m, mp = r.mission, r.mission_params
+            k = int(m.search.k)
+            held = m.priority.get(k)
+            if held is None:
+                from covcon.sim.search import map_priority
+
+                held = map_priority(m.search.maps, mp.sigma, mp.normalisation)
+            return ("maps", k), held
+        return r.params.density, r.params.density
+
+    def _version(self, key: Any) -> int:
+        if isinstance(key, tuple):
+            return int(key[1])
+        slot = self._versions.get(id(key))
+        if slot is None or slot[0] is not key:
+            slot = self._versions[id(key)] = (key, len(self._versions))
+        return slot[1]
+
+    def _density_grid(self, r: sim.Runner) -> tuple[Any, Grid]:
+        key, dens = self._priority(r)
+        cached = self._density
+        if cached is None or not (cached[0] is key or cached[0] == key
+                                  if isinstance(key, tuple) else cached[0] is key):
+            cached = self._density = (key, sample_density(dens, r.params.field,
+                                                          self.density_pixels))
+        return cached
+
+
+def sample_density(dens: sim.Density, field: sim.Field, pixels: int) -> Grid:
+    """``dens`` at the pixel centres of a grid over the field's bounding box (square
+    pixels, ``pixels`` along the longer side; NaN outside the free area), with its extent:
+    the grid of ``GET /density``."""
+    import shapely
+
+    x0, y0, x1, y1 = field.bounds
+    w, h = x1 - x0, y1 - y0
+    d = max(w, h) / pixels
+    nx, ny = max(1, round(w / d)), max(1, round(h / d))
+    xs = x0 + (np.arange(nx) + 0.5) * w / nx
+    ys = y0 + (np.arange(ny) + 0.5) * h / ny
+    X, Y = np.meshgrid(xs, ys)
+    v = np.asarray(dens(np.column_stack([X.ravel(), Y.ravel()])), dtype=float).reshape(ny, nx)
+    inside = shapely.contains_xy(field.shape, X, Y) & np.isfinite(v)
+    v = np.where(inside, v, np.nan)
+    v.setflags(write=False)
+    return v, (float(x0), float(y0), float(x1), float(y1))
