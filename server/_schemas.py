@@ -405,6 +405,32 @@ class EventOut(_Out):
     step: int | None = Field(None, description="the engine's step when it happened")
 
 
+class ForkRequest(_In):
+    """Where to fork a run: a stored step of one of its epochs."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"step": 200}]})
+    step: int = Field(ge=0, le=2**62, description="the parent's stored step to fork at")
+    epoch: int | None = Field(None, ge=0, le=2**62,
+                              description="the parent's epoch (default: its newest)")
+
+
+class FrameOut(StateOut):
+    """A replayed frame (``GET /runs/{id}/frame``): the state of ``GET /state`` as the run
+    showed it at that step, with what the console draws beside it."""
+
+    epoch: int
+    kept_every: int = Field(description="the stride (steps) at which the store kept the "
+                            "trajectory around this step")
+    events: list[EventOut] = Field(description="the events recorded at this step")
+    cells: dict[str, Any] = Field(description="kind, agents (the ids of the cells' owners) "
+                                  "and boundaries: the rings as GET /cells gives them "
+                                  "(null: no cells)")
+    density: dict[str, Any] | None = Field(None, description="with ?density=true: the "
+                                           "priority grid as GET /density (no version)")
+    maps: dict[str, Any] | None = Field(None, description="with ?maps=true: a mission's "
+                                        "probability maps as GET /maps (no version)")
+
+
 class ScenarioOut(_Out):
     id: str
     name: str

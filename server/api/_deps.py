@@ -37,6 +37,7 @@ from ._errors import invalid
 
 if TYPE_CHECKING:
     from ..bridge import ZenohBridge
+    from ..replay import ReplayService
     from ..view import View
 
 __all__ = ["WS_PROTOCOL", "AppState", "Auth", "Ctx", "OffLoop", "Read", "full_access",
@@ -83,6 +84,7 @@ class AppState:
         self.viser_url: str | None = None
         self.view: View | None = None  # while the 3D view runs
         self.zenoh: ZenohBridge | None = None  # when enabled
+        self.replay: ReplayService | None = None  # GET /frame's replays (the lifespan's)
 
     @property
     def started(self) -> bool:

@@ -19,6 +19,7 @@ from fastapi import FastAPI
 from covcon import sim
 
 from .._heap import settle
+from ..replay import ReplayService
 from ..runs import RunManager, SweepManager
 from ..store import DbLock, Store
 from ._deps import AppState
@@ -57,6 +58,9 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
         # engine_threads None: each run's engine process fits its threads to the cores the
         # other processes (the other runs' engines among them) leave it (sim.ThreadFit)
         ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
+        # GET /frame's replays: a worker process of their own, started on the first frame
+        ctx.replay = ReplayService(str(ctx.settings.db), ctx.store)
+        stack.callback(ctx.replay.close)
         # the scenario checker's worker process (started on the first upload) ends with us
         stack.push_async_callback(asyncio.to_thread, close_vet)
         stack.push_async_callback(asyncio.to_thread, partial(ctx.runs.close, status="stopped"))

@@ -95,7 +95,8 @@ def edits_of(store: Store, info: RunInfo, epoch: int, upto: int | None = None) -
     if info.parent is not None and epoch == 0 and info.parent_step is not None:
         parent = run_info(store, info.parent)
         pe = parent.epoch if info.parent_epoch is None else info.parent_epoch
-        out += edits_of(store, parent, pe, info.parent_step)
+        out += edits_of(store, parent, pe, info.parent_step if upto is None
+                        else min(upto, info.parent_step))
         base = len(out)
     else:
         base = 0

@@ -105,6 +105,24 @@ class _Child:
         self._density: Any = None  # (a coverage run's, as last sent)
         self._density_key = 0
         self.fault: tuple[str, float] | None = None  # (a test's: Engine.inject_fault)
+        self._resim: Any = None  # a fork's re-simulation on its way (``replay``)
+
+    def replay(self, edits: Any, poses: Any, k: int, chunk_s: float) -> Any:
+        """A fork's engine re-simulates its parent to step ``k`` (``server.replay``),
+        ``chunk_s`` of it per request: the step reached, or once at ``k`` the view (the
+        re-simulated runner is then this engine's)."""
+        from covcon.server.replay import Resim
+
+        r = self.runner
+        if self._resim is None:
+            self._resim = Resim(r.scenario, r.seed, edits, poses)
+        rs, end = self._resim, time.monotonic() + chunk_s
+        while rs.step < k and not rs.done and time.monotonic() < end:
+            rs.advance()
+        if rs.step < k and not rs.done:
+            return rs.step
+        self.runner, self._resim = rs.runner, None
+        return self.view(rs.inputs())
 
     def view(self, inputs: sim.Inputs | None) -> EngineView:
         r = self.runner
@@ -217,6 +235,8 @@ def _serve(conn: Connection, interrupt: Any, scenario_json: dict, seed: int,
                 params, inputs = args
                 child.runner.edit(params, inputs)
                 out = child.view(inputs)
+            elif op == "replay":  # a fork's way to its step (server.replay)
+                out = child.replay(*args)
             elif op == "build":
                 child.build(sim.Scenario.model_validate(args[0]), args[1])
                 out = child.view(None)

@@ -52,8 +52,11 @@ class LiveRun:
     """A run with its engine loop. All engine state is touched by the worker thread only."""
 
     def __init__(self, record: dict, scenario: sim.Scenario, store: Store,
-                 threads: int | None = None) -> None:
+                 threads: int | None = None,
+                 fork: Callable[[Engine], None] | None = None) -> None:
         self.threads = threads
+        #: a fork's way to its parent's step: given the new engine, re-simulates to it
+        self._fork = fork
         self.id: str = record["id"]
         self.record = record
         self.scenario = scenario
@@ -96,6 +99,9 @@ class LiveRun:
         seed = self.record["seed"]
         if self.engine is None:
             self.engine = Engine(self.scenario, seed, self.threads)
+            fork, self._fork = self._fork, None
+            if fork is not None:
+                fork(self.engine)
         else:
             self.engine.call("build", self.scenario.model_dump(mode="json", by_alias=True),
                              seed)
@@ -175,11 +181,11 @@ class LiveRun:
         self.thread.start()
 
     def _store_initial(self) -> None:
-        """Step 0 of an epoch: stored before anyone can read it."""
-        obs = self.obs
+        """Step 0 of an epoch (a fork's step): stored before anyone can read it."""
+        obs, k = self.obs, int(self.state.k)
         self.store.append_steps(
-            self.id, self.epoch, [(0, obs.t, self.metrics)],
-            [(0, obs.t, self.state.ids, traj_rows(self.state, obs))], t=obs.t, steps=0,
+            self.id, self.epoch, [(k, obs.t, self.metrics)],
+            [(k, obs.t, self.state.ids, traj_rows(self.state, obs))], t=obs.t, steps=k,
             snapshot=self.snapshot)
 
     def submit(self, fn: Callable[[], Any], timeout: float | None = None,

@@ -4,11 +4,13 @@ in the store."""
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 from covcon import sim
 
 from .._vocab import LIVE_STATUSES
 from ..store import Store
+from ._engine import Engine
 from ._errors import Conflict, NotFound
 from ._live import LiveRun, new_id
 
@@ -29,9 +31,13 @@ class RunManager:
 
     def create(self, scenario: sim.Scenario, *, seed: int | None, fleet: str | None,
                speed: float | str, preset: str | None = None,
-               scenario_id: str | None = None, max_live: int | None = None) -> LiveRun:
+               scenario_id: str | None = None, max_live: int | None = None,
+               parent: dict | None = None,
+               fork: Callable[[Engine], None] | None = None) -> LiveRun:
         """Build, store and start a run; :class:`Conflict` when its fleet is taken or
-        ``max_live`` runs are live (checked and taken under one lock)."""
+        ``max_live`` runs are live (checked and taken under one lock). A fork (POST
+        /fork, ``server.replay``): ``parent`` its record's parent, parent_epoch and
+        parent_step, ``fork`` what takes its new engine there; it starts paused."""
         rid = new_id()
         fleet = fleet or rid
         with self._lock:
@@ -44,9 +50,10 @@ class RunManager:
                       "scenario_id": scenario_id,
                       "scenario": scenario.model_dump(mode="json", by_alias=True),
                       "seed": int(scenario.seed if seed is None else seed), "fleet": fleet,
-                      "speed": speed, "status": "created"}
+                      "speed": speed, "status": "created" if fork is None else "paused",
+                      **(parent or {})}
             # built first: bad input stores nothing
-            run = LiveRun(record, scenario, self.store, self.threads)
+            run = LiveRun(record, scenario, self.store, self.threads, fork=fork)
             self.store.add_run(record)
             self.live[rid] = run
             self._forget_ended()

@@ -174,6 +174,49 @@ def _boundaries(c: sim.Cells, field: sim.Field, agents: list[str], max_pixels: i
     return done[max_pixels]
 
 
+@router.get("/runs/{run_id}/frame", response_model=S.FrameOut, operation_id="get_run_frame",
+            responses={404: {"description": "unknown run, epoch or step"},
+                       409: {"description": "the run cannot be replayed"}})
+async def frame(run_id: str, ctx: Ctx,
+                step: Annotated[int, Query(ge=0, le=2**62, description="a stored step")],
+                epoch: Annotated[int | None, Query(ge=0, le=2**62, description=(
+                    "default: the run's newest epoch"))] = None,
+                density: Annotated[bool, Query(description="add the priority grid")] = False,
+                maps: Annotated[bool, Query(description="add a mission's maps")] = False
+                ) -> Response:
+    """A stored step of a run (live, ended or known only from the store) replayed by the
+    deterministic engine from its scenario, seed and edits (docs/rest.md, "Replay"): the
+    state as ``GET /state`` gave it then, the cells, the events of that step. Never
+    changes the run; computed in a worker process of its own."""
+    service = ctx.replay
+    if service is None:
+        raise HTTPException(503, "the replay service is not running")
+    status, body = await service.frame(run_id, epoch, step, density, maps)
+    return Response(body, status_code=status, media_type="application/json")
+
+
+@router.post("/runs/{run_id}/fork", status_code=201, response_model=S.RunOut,
+             operation_id="fork_run", dependencies=[Auth],
+             responses={404: {"description": "unknown run, epoch or step"}})
+async def fork(run_id: str, body: S.ForkRequest, ctx: Ctx) -> dict[str, Any]:
+    """A new paused run whose state is the parent's at that stored step (positions,
+    velocities, maps, every edit in force), re-simulated in its own engine process;
+    linked to its parent (``parent``, ``parent_epoch``, ``parent_step``)."""
+    from ...replay import ReplayError, fork_run
+
+    try:
+        run = await asyncio.to_thread(fork_run, ctx.runs, run_id, body.step, body.epoch,
+                                      max_live=ctx.settings.max_live_runs)
+    except ReplayError as exc:
+        raise HTTPException(404, str(exc)) from None
+    except Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+    except Exception as exc:  # an engine that cannot re-simulate it: not the server's 500
+        raise HTTPException(409, f"the run cannot be forked: {type(exc).__name__}: {exc}"
+                            ) from None
+    return ctx.runs.record(run.id)
+
+
 MAX_DENSITY_PIXELS = 512  #: the longest side of GET /density's grid
 
 
