@@ -1,0 +1,179 @@
+"""Replay (issue 30): a stored run epoch re-simulated from its scenario, seed and edits.
+Replayed positions equal the stored trajectory exactly, a frame's cells equal what GET
+/cells gave live at that step, GET /frame's errors, and an old (schema 1) file opens."""
+
+from __future__ import annotations
+
+import sqlite3
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from covcon.server.api import create_app
+from covcon.server.replay import Replay, UnknownRun, UnknownStep
+from covcon.server.store import SCHEMA_VERSION, Store
+
+from .conftest import settings
+
+
+def _step(c, rid: str, n: int) -> None:
+    c.post(f"/api/runs/{rid}/step", json={"steps": n}).raise_for_status()
+
+
+def _edited_run(c, scenario: dict) -> tuple[str, dict[int, dict]]:
+    """A run of ``scenario`` stepped with health, link, density, partition and hold edits
+    between the steps; returns its id and GET /cells as it was live at some steps."""
+    rid = c.post("/api/runs", json={"scenario": scenario, "speed": "max"}).json()["id"]
+    cells: dict[int, dict] = {}
+    _step(c, rid, 6)
+    c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.3}).raise_for_status()
+    _step(c, rid, 5)
+    cells[11] = c.get(f"/api/runs/{rid}/cells").json()  # (a frame shows a step's edits:
+    _step(c, rid, 1)                                     # none at the steps compared)
+    c.put(f"/api/runs/{rid}/links/a0/a2", json={"delay": 0.2}).raise_for_status()
+    _step(c, rid, 5)
+    c.put(f"/api/runs/{rid}/density", json={"peaks": [{"mean": [5, 5], "sigma": 2.0}]}
+          ).raise_for_status()
+    _step(c, rid, 4)
+    cells[21] = c.get(f"/api/runs/{rid}/cells").json()
+    _step(c, rid, 1)
+    c.put(f"/api/runs/{rid}/partition", json={"kind": "gv"}).raise_for_status()
+    _step(c, rid, 4)
+    cells[26] = c.get(f"/api/runs/{rid}/cells").json()
+    _step(c, rid, 1)
+    c.post(f"/api/runs/{rid}/agents/a3/hold").raise_for_status()
+    _step(c, rid, 3)
+    return rid, cells
+
+
+def _stored_xy(store: Store, rid: str, epoch: int = 0) -> dict[int, np.ndarray]:
+    out: dict[int, list] = {}
+    for r in store.trajectory(rid, epoch):
+        out.setdefault(r["step"], []).append((r["x"], r["y"], r["vx"], r["vy"]))
+    return {k: np.array(v, dtype=np.float32) for k, v in out.items()}
+
+
+def test_replayed_frames_equal_the_stored_trajectory_and_the_live_cells(tmp_path, small):
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid, live_cells = _edited_run(c, small)
+        events = c.get(f"/api/runs/{rid}/events").json()
+        assert [(e["kind"], e["step"]) for e in events if e["kind"] not in ("step",)] == [
+            ("agent", 6), ("link", 12), ("density", 17), ("partition", 22), ("hold", 27)]
+        assert {e["epoch"] for e in events} == {0}
+        store = Store(tmp_path / "covcon.sqlite")
+        try:
+            stored = _stored_xy(store, rid)
+            rp = Replay(store, rid)
+            assert rp.last == 30 and len(stored) == 31
+            seen = 0
+            for f in rp.frames():
+                got = np.array([[*a.p, *a.v] for a in f.state.agents], dtype=np.float32)
+                assert np.array_equal(got, stored[f.step]), f.step
+                assert len(f.cells) == 4 and f.kept_every == 1
+                seen += 1
+            assert seen == 31
+            # random access (from checkpoints) gives the same, and the stored metrics
+            metrics = {m["step"]: m for m in store.metrics(rid, 0)}
+            for k in (25, 3, 19, 0, 30, 9):  # (steps without an edit: H as stored)
+                f = rp.frame(k)
+                got = np.array([[*a.p, *a.v] for a in f.state.agents], dtype=np.float32)
+                assert np.array_equal(got, stored[k]), k
+                assert f.state.H == metrics[k]["H"]
+            assert rp.frame(27).state.agents[3].mode == "hold"
+            assert rp.frame(26).state.agents[3].mode == "track"
+            assert rp.frame(22).state.partition.kind == "gv"
+            assert [e.kind for e in rp.frame(17).events][:1] == ["density"]
+        finally:
+            store.close()
+        # GET /frame: the state's fields and the cells GET /cells gave live at that step
+        for k, want in live_cells.items():
+            got = c.get(f"/api/runs/{rid}/frame", params={"step": k}).json()
+            assert got["step"] == k and got["epoch"] == 0
+            assert got["cells"]["boundaries"] == want["boundaries"], k
+            assert got["cells"]["agents"] == want["agents"]
+        got = c.get(f"/api/runs/{rid}/frame", params={"step": 30, "density": "true"}).json()
+        assert got["density"]["shape"] and "maps" not in got
+        assert c.get(f"/api/runs/{rid}/state").json()["step"] == 30  # the run is untouched
+
+
+def test_frame_errors_are_404_and_422_never_500(tmp_path, small):
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid = c.post("/api/runs", json={"scenario": small, "speed": "max"}).json()["id"]
+        _step(c, rid, 3)
+        url = f"/api/runs/{rid}/frame"
+        assert c.get(url, params={"step": 3}).status_code == 200
+        assert c.get("/api/runs/nosuchrun/frame", params={"step": 0}).status_code == 404
+        assert c.get(url, params={"step": 4}).status_code == 404
+        assert c.get(url, params={"step": 0, "epoch": 1}).status_code == 404
+        for bad in ({}, {"step": -1}, {"step": "x"}, {"step": 0, "epoch": -2},
+                    {"step": 2**63}):
+            r = c.get(url, params=bad)
+            assert r.status_code == 422, bad
+            assert r.json()["detail"][0]["loc"][-1] in ("step", "epoch")
+        fork = f"/api/runs/{rid}/fork"
+        assert c.post("/api/runs/nosuchrun/fork", json={"step": 0}).status_code == 404
+        assert c.post(fork, json={"step": 9}).status_code == 404
+        assert c.post(fork, json={"step": -1}).status_code == 422
+        assert c.post(fork, json={"steps": 1}).status_code == 422
+
+
+def test_a_stored_only_run_replays_after_a_restart_and_after_a_reset(tmp_path, small):
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid = c.post("/api/runs", json={"scenario": small, "speed": "max"}).json()["id"]
+        _step(c, rid, 4)
+        c.put(f"/api/runs/{rid}/controller", json={"law": "normalised"}).raise_for_status()
+        _step(c, rid, 4)
+        c.post(f"/api/runs/{rid}/reset").raise_for_status()
+        _step(c, rid, 2)
+    with TestClient(create_app(settings(tmp_path))) as c:  # a new server: stored only
+        r = c.get(f"/api/runs/{rid}/frame", params={"step": 8, "epoch": 0})
+        assert r.status_code == 200 and r.json()["controller"]["law"] == "normalised"
+        assert r.json()["status"] == "stopped"  # (the run as it is now: stopped at exit)
+        assert c.get(f"/api/runs/{rid}/frame", params={"step": 2}).json()["epoch"] == 1
+        assert c.get(f"/api/runs/{rid}/frame", params={"step": 3}).status_code == 404
+    store = Store(tmp_path / "covcon.sqlite")
+    try:
+        stored = _stored_xy(store, rid, 0)
+        f = Replay(store, rid, epoch=0).frame(8)
+        assert np.array_equal(np.array([[*a.p, *a.v] for a in f.state.agents],
+                                       dtype=np.float32), stored[8])
+        with pytest.raises(UnknownRun):
+            Replay(store, rid, epoch=5)
+        with pytest.raises(UnknownStep):
+            Replay(store, rid).frame(3)
+    finally:
+        store.close()
+
+
+def test_a_schema_1_file_opens_and_its_runs_replay(tmp_path, small):
+    """An old file (no event epoch / step, no parent columns) migrates to schema 2; replay
+    infers each edit's epoch from the resets and its step from t."""
+    db = tmp_path / "covcon.sqlite"
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid = c.post("/api/runs", json={"scenario": small, "speed": "max"}).json()["id"]
+        _step(c, rid, 5)
+        c.patch(f"/api/runs/{rid}/agents/a2", json={"health": 0.5}).raise_for_status()
+        _step(c, rid, 5)
+    store = Store(db)
+    want = _stored_xy(store, rid)
+    store.close()
+    # make it a schema 1 file: the columns schema 2 added gone
+    con = sqlite3.connect(db)
+    for table, col in (("events", "epoch"), ("events", "step"), ("runs", "parent"),
+                       ("runs", "parent_epoch"), ("runs", "parent_step")):
+        con.execute(f"ALTER TABLE {table} DROP COLUMN {col}")
+    con.execute("UPDATE schema_version SET version = 1")
+    con.commit()
+    con.close()
+    store = Store(db)
+    try:
+        assert store.schema_version() == SCHEMA_VERSION == 2
+        assert store.run_summary(rid)["parent"] is None
+        assert {e["step"] for e in store.events(rid)} == {None}
+        f = Replay(store, rid).frame(10)
+        assert f.state.agents[2].health == 0.5
+        assert np.array_equal(np.array([[*a.p, *a.v] for a in f.state.agents],
+                                       dtype=np.float32), want[10])
+    finally:
+        store.close()
