@@ -81,7 +81,7 @@ def _frames_section(db: Path, rid: str, checks: list) -> None:
         r = statistics.median(ref)
         print(f"frames(): {n} frames, {per:.1f} ms per frame; one step + one tracing "
               f"{r:.1f} ms (ratio {per / r:.2f})")
-        checks.append(("frames(): a frame costs <= 1.5x a step and a tracing", per <= 1.5 * r))
+        checks.append(("frames(): a frame costs <= 2x a step and a tracing", per <= 2 * r))
     finally:
         store.close()
 

@@ -176,7 +176,8 @@ def _boundaries(c: sim.Cells, field: sim.Field, agents: list[str], max_pixels: i
 
 @router.get("/runs/{run_id}/frame", response_model=S.FrameOut, operation_id="get_run_frame",
             responses={404: {"description": "unknown run, epoch or step"},
-                       409: {"description": "the run cannot be replayed"}})
+                       409: {"description": "the run cannot be replayed"},
+                       503: {"description": "the replay worker died (ask again)"}})
 async def frame(run_id: str, ctx: Ctx,
                 step: Annotated[int, Query(ge=0, le=2**62, description="a stored step")],
                 epoch: Annotated[int | None, Query(ge=0, le=2**62, description=(
@@ -197,7 +198,9 @@ async def frame(run_id: str, ctx: Ctx,
 
 @router.post("/runs/{run_id}/fork", status_code=201, response_model=S.RunOut,
              operation_id="fork_run", dependencies=[Auth],
-             responses={404: {"description": "unknown run, epoch or step"}})
+             responses={404: {"description": "unknown run, epoch or step"},
+                        409: {"description": "too many live runs, or the engine cannot "
+                                             "re-simulate the parent"}})
 async def fork(run_id: str, body: S.ForkRequest, ctx: Ctx) -> dict[str, Any]:
     """A new paused run whose state is the parent's at that stored step (positions,
     velocities, maps, every edit in force), re-simulated in its own engine process;
