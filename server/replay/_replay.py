@@ -149,11 +149,11 @@ class Replay:
                ) -> Iterator[ReplayFrame]:
         """Frames of steps ``start, start + every, ...`` up to ``stop`` (inclusive; None:
         the last stored step), in one pass; each frame's events are those since the
-        previous one."""
+        previous one (the first frame's: every event up to its step)."""
         if every < 1:
             raise ValueError("every must be >= 1")
         stop = self.last if stop is None else min(int(stop), self.last)
-        prev = start - 1
+        prev = -1
         for k in range(max(0, start), stop + 1, every):
             self._goto(k)
             yield self._frame([e for e in self._events if prev < e["step"] <= k])

@@ -45,13 +45,28 @@ class Edit:
 class PoseFeed:
     """The stored poses of external agents (real vehicles), as step inputs: the step to
     ``k`` gets each external agent's pose of the newest stored step <= ``k`` (the store
-    keeps them every ``kept_every`` steps, as float32)."""
+    keeps them every ``kept_every`` steps, as float32), once its vehicle has moved: until
+    a live run heard its vehicle, an external agent had no pose and kept its state, and so
+    it does here."""
 
     def __init__(self, steps: np.ndarray, ids: Sequence[Sequence[str]],
                  rows: Sequence[np.ndarray]) -> None:
         self.steps = np.asarray(steps, dtype=np.int64)  # ascending
         self.ids = [list(i) for i in ids]
         self.rows = list(rows)
+        # per stored step, per agent: its row has differed from its first one by then
+        self._moved: list[dict[str, bool]] = []
+        first: dict[str, np.ndarray] = {}
+        moved: dict[str, bool] = {}
+        for i_ids, arr in zip(self.ids, self.rows, strict=True):
+            for j, aid in enumerate(i_ids):
+                row = arr[j]
+                if aid not in first:
+                    first[aid] = row
+                    moved[aid] = False
+                elif not moved[aid] and not np.array_equal(row, first[aid]):
+                    moved[aid] = True
+            self._moved.append(dict(moved))
 
     def inputs(self, k: int, params: sim.Params) -> sim.Inputs | None:
         ext = [a.id for a in params.agents if a.external]
@@ -60,12 +75,12 @@ class PoseFeed:
         i = int(np.searchsorted(self.steps, k, side="right")) - 1
         if i < 0:
             return None
-        ids, rows = self.ids[i], self.rows[i]
+        ids, rows, moved = self.ids[i], self.rows[i], self._moved[i]
         index = {a: j for j, a in enumerate(ids)}
         poses: dict[str, sim.Pose] = {}
         for aid in ext:
             j = index.get(aid)
-            if j is None:
+            if j is None or not moved.get(aid, False):
                 continue
             x, y, z, yaw, vx, vy = (float(v) for v in rows[j][:6])
             poses[aid] = sim.Pose(p=(x, y), yaw=yaw, v=(vx, vy), z=z)

@@ -177,3 +177,31 @@ def test_a_schema_1_file_opens_and_its_runs_replay(tmp_path, small):
                                        dtype=np.float32), want[10])
     finally:
         store.close()
+
+
+def test_a_live_runs_new_steps_and_edits_replay_and_so_does_a_silent_external_agent(
+        tmp_path, small):
+    """Frames of a live run follow what it stores (a replay refreshed after more steps and
+    edits); an agent made external whose vehicle never spoke keeps its state, as live."""
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid = c.post("/api/runs", json={"scenario": small, "speed": "max"}).json()["id"]
+        _step(c, rid, 5)
+        assert c.get(f"/api/runs/{rid}/frame", params={"step": 5}).status_code == 200
+        c.patch(f"/api/runs/{rid}/agents/a0", json={"source": "external"}).raise_for_status()
+        _step(c, rid, 4)
+        c.patch(f"/api/runs/{rid}/agents/a2", json={"faulty": True, "delay": 0.1}
+                ).raise_for_status()
+        _step(c, rid, 4)
+        got = c.get(f"/api/runs/{rid}/frame", params={"step": 13}).json()  # refreshed
+        store = Store(tmp_path / "covcon.sqlite")
+        try:
+            stored = _stored_xy(store, rid)
+            assert np.array_equal(np.array([[*a["p"], *a["v"]] for a in got["agents"]],
+                                           dtype=np.float32), stored[13])
+            assert got["agents"][0]["source"] == "external" and got["agents"][2]["faulty"]
+            rp = Replay(store, rid)
+            for f in rp.frames(every=2, start=1):
+                assert np.array_equal(np.array([[*a.p, *a.v] for a in f.state.agents],
+                                               dtype=np.float32), stored[f.step]), f.step
+        finally:
+            store.close()
