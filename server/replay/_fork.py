@@ -35,11 +35,16 @@ def fork_plan(store: Store, run_id: str, step: int, epoch: int | None = None
 
 
 def _reach(engine: Engine, edits: list[Edit], poses: PoseFeed | None, step: int) -> None:
-    """Take a fork's new engine to ``step`` (a request per ``FORK_CHUNK_S``)."""
-    while True:
-        out = engine.call("replay", edits, poses, step, FORK_CHUNK_S)
-        if isinstance(out, EngineView):
-            return
+    """Take a fork's new engine to ``step`` (a request per ``FORK_CHUNK_S``); an engine
+    that fails on the way is ended, and the error raised."""
+    try:
+        while True:
+            out = engine.call("replay", edits, poses, step, FORK_CHUNK_S)
+            if isinstance(out, EngineView):
+                return
+    except BaseException:
+        engine.close()
+        raise
 
 
 def fork_run(runs: RunManager, run_id: str, step: int, epoch: int | None = None,

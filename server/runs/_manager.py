@@ -37,28 +37,45 @@ class RunManager:
         """Build, store and start a run; :class:`Conflict` when its fleet is taken or
         ``max_live`` runs are live (checked and taken under one lock). A fork (POST
         /fork, ``server.replay``): ``parent`` its record's parent, parent_epoch and
-        parent_step, ``fork`` what takes its new engine there; it starts paused."""
+        parent_step, ``fork`` what takes its new engine there (built outside the lock: its
+        re-simulation may take a while; the checks are made again once it is built); it
+        starts paused."""
         rid = new_id()
         fleet = fleet or rid
+        record = {"id": rid, "name": scenario.name, "preset": preset,
+                  "scenario_id": scenario_id,
+                  "scenario": scenario.model_dump(mode="json", by_alias=True),
+                  "seed": int(scenario.seed if seed is None else seed), "fleet": fleet,
+                  "speed": speed, "status": "created" if fork is None else "paused",
+                  **(parent or {})}
+        built = None
+        if fork is not None:
+            with self._lock:
+                self._check(fleet, max_live)
+            built = LiveRun(record, scenario, self.store, self.threads, fork=fork)
         with self._lock:
-            live = [r for r in self.live.values() if r.status in LIVE_STATUSES]
-            if max_live is not None and len(live) >= max_live:
-                raise Conflict(f"at most {max_live} live runs; stop one")
-            if any(r.record["fleet"] == fleet for r in live):
-                raise Conflict(f"fleet {fleet!r} is used by another live run")
-            record = {"id": rid, "name": scenario.name, "preset": preset,
-                      "scenario_id": scenario_id,
-                      "scenario": scenario.model_dump(mode="json", by_alias=True),
-                      "seed": int(scenario.seed if seed is None else seed), "fleet": fleet,
-                      "speed": speed, "status": "created" if fork is None else "paused",
-                      **(parent or {})}
+            try:
+                self._check(fleet, max_live)
+            except Conflict:
+                if built is not None and built.engine is not None:
+                    built.engine.close()
+                raise
             # built first: bad input stores nothing
-            run = LiveRun(record, scenario, self.store, self.threads, fork=fork)
+            run = built if built is not None else LiveRun(record, scenario, self.store,
+                                                          self.threads)
             self.store.add_run(record)
             self.live[rid] = run
             self._forget_ended()
         run.start_thread()
         return run
+
+    def _check(self, fleet: str, max_live: int | None) -> None:
+        """:class:`Conflict` when ``max_live`` runs are live or ``fleet`` is taken."""
+        live = [r for r in self.live.values() if r.status in LIVE_STATUSES]
+        if max_live is not None and len(live) >= max_live:
+            raise Conflict(f"at most {max_live} live runs; stop one")
+        if any(r.record["fleet"] == fleet for r in live):
+            raise Conflict(f"fleet {fleet!r} is used by another live run")
 
     def _forget_ended(self) -> None:
         """Keep the newest ``KEEP_ENDED`` ended runs in memory; older ones read from the
