@@ -1,7 +1,8 @@
 """Replay benchmark: ``python -m bench.replay [--steps N]``.
 
 Starts ``covcon serve`` with a 100-agent run (``bench.server``'s team: double integrators,
-dt 0.02 s), steps it ``--steps`` steps with an edit half-way, stops it, then times:
+dt 0.02 s; partition ``--kind``), steps it ``--steps`` steps with an edit half-way, stops
+it, then times:
 
 - ``frames()``: :meth:`Replay.frames` in this process, ms per frame over the whole epoch
   (one re-simulation pass, the exact cells traced per frame), against one engine step
@@ -44,9 +45,10 @@ def _timed(c: httpx.Client, url: str, params: dict | None = None) -> float:
     return ms
 
 
-def _make_run(base: str, steps: int) -> str:
+def _make_run(base: str, steps: int, kind: str) -> str:
+    scenario = {**SCENARIO, "partition": {"kind": kind}}
     with httpx.Client(base_url=base, timeout=120) as c:
-        rid = c.post("/api/runs", json={"scenario": SCENARIO, "speed": "max"}).json()["id"]
+        rid = c.post("/api/runs", json={"scenario": scenario, "speed": "max"}).json()["id"]
         half = steps // 2
         c.post(f"/api/runs/{rid}/step", json={"steps": half}).raise_for_status()
         c.patch(f"/api/runs/{rid}/agents/3", json={"health": 0.5}).raise_for_status()
@@ -111,15 +113,17 @@ def _route_section(base: str, rid: str, steps: int, checks: list) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=1500, help="steps of the run (default 1500)")
+    ap.add_argument("--kind", default="voronoi", help="partition kind (default voronoi: "
+                    "exact cells; mw / gv / gmw: raster cells, traced per frame)")
     args = ap.parse_args()
     print(machine_header(("numpy", "numba", "shapely", "fastapi")))
     print(f"load average: {os.getloadavg()[0]:.2f} (1 min)\n")
     checks: list[tuple[str, bool]] = []
     db = Path(tempfile.mkdtemp(prefix="covcon-bench-replay-")) / "replay.sqlite"
     with covcon_server("--db", str(db)) as (_, base):  # (the later --db wins)
-        rid = _make_run(base, args.steps)
-        print(f"a 100-agent run of {args.steps} steps (an edit at {args.steps // 2}), "
-              f"stopped\n")
+        rid = _make_run(base, args.steps, args.kind)
+        print(f"a 100-agent {args.kind} run of {args.steps} steps (an edit at "
+              f"{args.steps // 2}), stopped\n")
         _route_section(base, rid, args.steps, checks)
         _frames_section(db, rid, checks)
     report(checks)

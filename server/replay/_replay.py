@@ -12,6 +12,7 @@ and edits stored since.
 from __future__ import annotations
 
 import pickle
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -39,7 +40,8 @@ __all__ = ["CELL_PIXELS", "Grid", "Replay", "ReplayFrame"]
 
 CELL_PIXELS = 160  #: the cells' tracing resolution: ``GET /cells``' default ``max_pixels``
 DENSITY_PIXELS = 128  #: the density grid's longer side: ``GET /density``' default
-CHECKPOINT_EVERY = 8  #: steps between two checkpoints (before any thinning)
+CHECKPOINT_EVERY = 8  #: steps between two checkpoints, until the steps are timed
+CHECKPOINT_STEPS_S = 0.02  #: s of steps from a checkpoint to a frame, at most (spacing)
 CHECKPOINT_BYTES = 96 * 2**20  #: the checkpoints' memory budget per replay
 
 Grid = tuple[np.ndarray, tuple[float, float, float, float]]
@@ -99,6 +101,7 @@ class Replay:
         self._resim: Resim | None = None
         self._checkpoints: dict[int, Checkpoint] = {}
         self._max_checkpoints: int | None = None
+        self._step_s: list[float] | None = []  # the first steps' times (None: spaced)
         self._density: tuple[Any, Grid] | None = None
         self._versions: dict[int, tuple[Any, int]] = {}
         self._load()
@@ -180,20 +183,35 @@ class Replay:
             else:
                 rs = self._resim = Resim.resume(self._checkpoints[base], self.edits, self.feed)
         while rs.step < k and not rs.done:
+            t0 = time.perf_counter()
             rs.advance()
+            if self._step_s is not None:
+                self._space(time.perf_counter() - t0)
             self._keep(rs)
+
+    def _space(self, step_s: float) -> None:
+        """Once 8 steps are timed: checkpoints every ``CHECKPOINT_STEPS_S`` of steps (at
+        least every step, at most every 16; thinned later to fit the memory budget)."""
+        times = self._step_s
+        assert times is not None
+        times.append(step_s)
+        if len(times) >= 8:
+            typical = sorted(times)[len(times) // 2]
+            self.every = max(1, min(16, int(CHECKPOINT_STEPS_S / max(typical, 1e-6))))
+            self._step_s = None
 
     def _keep(self, rs: Resim) -> None:
         k = rs.step
         if k % self.every or k in self._checkpoints:
             return
-        if self._max_checkpoints is None:
-            size = len(pickle.dumps(rs.runner.state, protocol=5)) + 4096
-            mission = getattr(rs.runner, "mission", None)
-            if mission is not None:
-                size += len(pickle.dumps(mission.search, protocol=5))
+        cp = rs.checkpoint()
+        if self._max_checkpoints is None:  # (a checkpoint's own arrays, about)
+            held = cp.runner
+            size = len(pickle.dumps(held.state, protocol=5)) + 4096
+            if isinstance(held, sim.MissionRunner):
+                size += len(pickle.dumps(held.mission, protocol=5))
             self._max_checkpoints = max(16, self.budget // size)
-        self._checkpoints[k] = rs.checkpoint()
+        self._checkpoints[k] = cp
         if len(self._checkpoints) > self._max_checkpoints:  # thin: every other one
             self.every *= 2
             self._checkpoints = {s: c for s, c in self._checkpoints.items()

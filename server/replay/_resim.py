@@ -17,7 +17,7 @@ from __future__ import annotations
 import copy
 import logging
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -180,8 +180,17 @@ class Resim:
 def _snapshot(r: sim.Runner) -> sim.Runner:
     """A copy of a runner that shares what no step changes (the scenario, the params, the
     states, which every step replaces) and owns what steps change in place: the random
-    generator and the step cache (a new one: the same results to the bit)."""
+    generator and the step cache (a new one: the same results to the bit). The state's
+    ``last`` observation (which no step reads: a step only records it) and the runner's
+    cached one are left out, so a checkpoint holds no cells (a raster's labels are a
+    megabyte); the next observation is computed again, to the same bits."""
     out = copy.copy(r)
     out.rng = copy.deepcopy(r.rng)
     out._cache = sim.StepCache()
+    out._seen = None
+    if isinstance(out, sim.MissionRunner):
+        m = out._mission
+        out._mission = replace(m, coverage=replace(m.coverage, last=None))
+    elif isinstance(out, sim.CoverageRunner):
+        out._state = replace(out._state, last=None)
     return out
