@@ -26,9 +26,11 @@ from ._replay import CELL_PIXELS, Replay, ReplayFrame
 __all__ = ["KEEP_REPLAYS", "ReplayService", "frame_json"]
 
 KEEP_REPLAYS = 4  #: replays (run, epoch) a worker keeps, newest used first
+KEEP_FRAMES = 256  #: frames' JSON a worker keeps (scrubbing back over a stretch is free)
 
 _store: Store | None = None
 _replays: OrderedDict[tuple[str, int], tuple[tuple[Any, ...], Replay]] = OrderedDict()
+_frames: OrderedDict[tuple[Any, ...], bytes] = OrderedDict()
 _lock = threading.Lock()
 
 
@@ -92,6 +94,10 @@ def serve_frame(run_id: str, epoch: int | None, step: int, density: bool, maps: 
                     raise UnknownRun(f"unknown run {run_id!r}")
             key = (run_id, epoch)
             stamp = _stamp(st, run_id, epoch)
+            done = (key, stamp, step, density, maps)
+            if done in _frames:
+                _frames.move_to_end(done)
+                return 200, _frames[done]
             held = _replays.pop(key, None)
             if held is None:
                 rp = Replay(st, run_id, epoch)
@@ -102,8 +108,12 @@ def serve_frame(run_id: str, epoch: int | None, step: int, density: bool, maps: 
             _replays[key] = (stamp, rp)
             while len(_replays) > KEEP_REPLAYS:
                 _replays.popitem(last=False)
-            body = frame_json(rp.frame(step), density, maps)
-        return 200, json.dumps(body, separators=(",", ":")).encode()
+            text = json.dumps(frame_json(rp.frame(step), density, maps),
+                              separators=(",", ":")).encode()
+            _frames[done] = text  # (a new stamp: the old frames age out unasked)
+            while len(_frames) > KEEP_FRAMES:
+                _frames.popitem(last=False)
+        return 200, text
     except ReplayError as exc:
         return 404, json.dumps({"detail": str(exc)}).encode()
     except Exception as exc:  # noqa: BLE001 - a replay that fails is the client's 409
