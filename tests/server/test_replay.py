@@ -205,3 +205,35 @@ def test_a_live_runs_new_steps_and_edits_replay_and_so_does_a_silent_external_ag
                                                dtype=np.float32), stored[f.step]), f.step
         finally:
             store.close()
+
+
+def test_numba_threads_change_no_number_a_replay_reproduces():
+    """Replay holds only if the thread count (fitted to the load, live) changes nothing:
+    the raster kernels sum over fixed chunks in a fixed order (sim/_threads.py)."""
+    import numba
+
+    from covcon import sim
+    from covcon.server.replay import Resim
+
+    most = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    if most < 2:
+        pytest.skip("one numba thread only")
+    sc = sim.Scenario.model_validate({
+        "name": "threads", "field": {"rectangle": [0, 0, 20, 20]},
+        "density": {"peaks": [{"mean": [5, 5], "sigma": 2.0}, {"mean": [15, 12], "sigma": 2.5}]},
+        "agents": [{"model": "double"}] * 40, "placement": {"kind": "random"},
+        "partition": {"kind": "gmw"}, "dt": 0.02, "t_final": 1})
+    before = numba.get_num_threads()
+    out = []
+    try:
+        for threads in (1, min(most, 4)):
+            numba.set_num_threads(threads)
+            rs = Resim(sc, 3, [])
+            rs.run_to(15)
+            obs = rs.observe()
+            assert obs.cells is not None and obs.cells.labels is not None
+            out.append((obs.positions.copy(), obs.cells.labels.copy(), dict(rs.runner.metrics)))
+    finally:
+        numba.set_num_threads(before)
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+    assert out[0][2] == out[1][2]
