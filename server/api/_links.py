@@ -33,6 +33,14 @@ LINKS: dict[str, dict[str, dict[str, dict]]] = {
     "create_run": {"201": {
         **{op: _to(op, {"run_id": "$response.body#/id"}) for op in _RUN_OPS},
         "put_view": _to("put_view", body={"run_id": "$response.body#/id"})}},
+    # replay: a frame of the run's newest stored step, a fork there (itself a run)
+    "step_run": {"200": {
+        "get_run_frame": _to("get_run_frame", {**_SAME_RUN, "step": "$response.body#/steps",
+                                               "epoch": "$response.body#/epoch"}),
+        "fork_run": _to("fork_run", _SAME_RUN, body={"step": "$response.body#/steps",
+                                                     "epoch": "$response.body#/epoch"})}},
+    "fork_run": {"201": {op: _to(op, {"run_id": "$response.body#/id"})
+                         for op in ("get_run", "step_run", "get_run_state", "stop_run")}},
     "list_runs": {"200": {op: _to(op, {"run_id": "$response.body#/0/id"})
                           for op in ("get_run", "get_run_state", "get_run_events")}},
     "get_run": {"200": {op: _to(op, {**_SAME_RUN, "epoch": "$response.body#/epoch"})
