@@ -292,8 +292,9 @@ class Replay:
     def _density_grid(self, r: sim.Runner) -> tuple[Any, Grid]:
         key, dens = self._priority(r)
         cached = self._density
-        if cached is None or not (cached[0] is key or cached[0] == key
-                                  if isinstance(key, tuple) else cached[0] is key):
+        same = cached is not None and (cached[0] == key if isinstance(key, tuple)
+                                       else cached[0] is key)
+        if not same or cached is None:
             cached = self._density = (key, sample_density(dens, r.params.field,
                                                           self.density_pixels))
         return cached

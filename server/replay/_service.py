@@ -40,12 +40,12 @@ def _init(db: str) -> None:
 
 
 def _grid(values: np.ndarray, extent: Any, digits: int) -> dict[str, Any]:
-    v = np.round(values, digits)
-    finite = np.isfinite(v)
-    rows = np.where(finite, v, np.nan).tolist()
+    """A grid as ``GET /density`` (``GET /maps``) writes it: rounded, NaN as null."""
+    finite = np.isfinite(values)
+    rows = np.round(values, digits).tolist()
     return {"extent": [float(x) for x in extent], "shape": list(values.shape),
             "values": [[None if x != x else x for x in row] for row in rows],
-            "max": float(v[finite].max()) if finite.any() else 0.0}
+            "max": max(float(values[finite].max()), 0.0) if finite.any() else 0.0}
 
 
 def frame_json(f: ReplayFrame, density: bool = False, maps: bool = False,

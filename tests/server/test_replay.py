@@ -37,6 +37,7 @@ def _edited_run(c, scenario: dict) -> tuple[str, dict[int, dict]]:
           ).raise_for_status()
     _step(c, rid, 4)
     cells[21] = c.get(f"/api/runs/{rid}/cells").json()
+    cells[21]["density"] = c.get(f"/api/runs/{rid}/density").json()
     _step(c, rid, 1)
     c.put(f"/api/runs/{rid}/partition", json={"kind": "gv"}).raise_for_status()
     _step(c, rid, 4)
@@ -92,8 +93,11 @@ def test_replayed_frames_equal_the_stored_trajectory_and_the_live_cells(tmp_path
             assert got["step"] == k and got["epoch"] == 0
             assert got["cells"]["boundaries"] == want["boundaries"], k
             assert got["cells"]["agents"] == want["agents"]
-        got = c.get(f"/api/runs/{rid}/frame", params={"step": 30, "density": "true"}).json()
-        assert got["density"]["shape"] and "maps" not in got
+        got = c.get(f"/api/runs/{rid}/frame", params={"step": 21, "density": "true"}).json()
+        want = live_cells[21]["density"]  # (the edited peak's, as GET /density gave it)
+        assert {k: got["density"][k] for k in ("extent", "shape", "values", "max")} == {
+            k: want[k] for k in ("extent", "shape", "values", "max")}
+        assert "maps" not in got
         assert c.get(f"/api/runs/{rid}/state").json()["step"] == 30  # the run is untouched
 
 
@@ -237,3 +241,20 @@ def test_numba_threads_change_no_number_a_replay_reproduces():
         numba.set_num_threads(before)
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
     assert out[0][2] == out[1][2]
+
+
+def test_a_mission_frame_has_the_live_maps_search_and_positions(tmp_path):
+    """ch6-sim: a frame's probability maps and search side are those GET /maps and GET
+    /state gave live at that step."""
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid = c.post("/api/runs", json={"preset": "ch6-sim", "speed": "max"}).json()["id"]
+        _step(c, rid, 5)
+        live_maps = c.get(f"/api/runs/{rid}/maps").json()
+        live = c.get(f"/api/runs/{rid}/state").json()
+        _step(c, rid, 2)
+        got = c.get(f"/api/runs/{rid}/frame", params={"step": 5, "maps": "true"}).json()
+        assert got["maps"]["values"] == live_maps["values"]
+        assert got["maps"]["extent"] == live_maps["extent"]
+        assert got["search"] == live["search"]
+        assert [a["p"] for a in got["agents"]] == [a["p"] for a in live["agents"]]
+        assert got["H"] == live["H"] and got["metrics"] == live["metrics"]
