@@ -9,6 +9,10 @@ has a single connection, so it reads through the writer's. Exports come in pages
 holds ``<db>.lock``. The schema is versioned in ``schema_version``;
 ``_MIGRATIONS[k]`` upgrades version k to k + 1, so an old file opens on a new server.
 
+Each event keeps the run's epoch and the engine's step when it happened (schema 2), so
+that a replay (``server.replay``) re-applies an edit where it was applied live; a forked
+run keeps its ``parent``, ``parent_epoch`` and ``parent_step``.
+
 Trajectories are stored at most every ``trajectory_every`` steps (decimation, default
 every step up to 20 Hz, see :func:`trajectory_stride`); metrics are stored every step.
 """
