@@ -102,6 +102,9 @@ class Replay:
         self._checkpoints: dict[int, Checkpoint] = {}
         self._max_checkpoints: int | None = None
         self._step_s: list[float] | None = []  # the first steps' times (None: spaced)
+        #: numba's threads fitted to the load (two threads beside a busy core are many
+        #: times slower than one, docs/benchmarks.md): as the live engine's
+        self.fit = sim.ThreadFit(None, first_window=0.02)
         self._density: tuple[Any, Grid] | None = None
         self._versions: dict[int, tuple[Any, int]] = {}
         self._load()
@@ -169,7 +172,7 @@ class Replay:
 
     # --- the re-simulation ------------------------------------------------------------------
     def _new_resim(self) -> Resim:
-        return Resim(self.scenario, self.info.seed, self.edits, self.feed)
+        return Resim(self.scenario, self.info.seed, self.edits, self.feed, self.fit)
 
     def _goto(self, k: int) -> None:
         """The re-simulation at step ``k``: on from where it stands when that is at most
@@ -181,7 +184,8 @@ class Replay:
                 rs = self._resim = self._new_resim()
                 self._keep(rs)
             else:
-                rs = self._resim = Resim.resume(self._checkpoints[base], self.edits, self.feed)
+                rs = self._resim = Resim.resume(self._checkpoints[base], self.edits,
+                                                self.feed, self.fit)
         while rs.step < k and not rs.done:
             t0 = time.perf_counter()
             rs.advance()
@@ -222,6 +226,7 @@ class Replay:
         rs = self._resim
         assert rs is not None
         r = rs.runner
+        self.fit.apply()
         obs = rs.observe()
         params = r.params
         speed: Any = self.info.speed

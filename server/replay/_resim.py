@@ -100,14 +100,17 @@ class Resim:
     """One epoch's runner, stepped as the live engine stepped it.
 
     ``edits``: the epoch's edits (any order: sorted by step, then seq); ``poses``: the
-    external agents' stored poses (None: no external agent). After construction the runner
-    stands at step 0 with step 0's edits applied.
+    external agents' stored poses (None: no external agent); ``fit``: numba's threads
+    fitted to the machine's load before each step, as the live engine fits them (they
+    change the speed, never a number). After construction the runner stands at step 0
+    with step 0's edits applied.
     """
 
     def __init__(self, scenario: sim.Scenario, seed: int, edits: Sequence[Edit],
-                 poses: PoseFeed | None = None) -> None:
+                 poses: PoseFeed | None = None, fit: sim.ThreadFit | None = None) -> None:
         self.edits = sorted(edits, key=lambda e: (e.step, e.seq))
         self.poses = poses
+        self.fit = fit
         self.runner = sim.make_runner(scenario, seed)
         self.runner.observe(None)  # the engine's first view (an observation, no inputs)
         self.next_edit = 0
@@ -146,6 +149,8 @@ class Resim:
         """One step as the live engine takes it: advance, observe, then the edits of the
         new step."""
         r = self.runner
+        if self.fit is not None:
+            self.fit.apply()  # (a clock compare; the load read once a second)
         inputs = self.inputs(self.step + 1)
         r.advance(inputs)
         r.observe(inputs)
@@ -165,13 +170,14 @@ class Resim:
         return Checkpoint(self.step, self.next_edit, _snapshot(self.runner))
 
     @classmethod
-    def resume(cls, cp: Checkpoint, edits: Sequence[Edit], poses: PoseFeed | None = None
-               ) -> Resim:
+    def resume(cls, cp: Checkpoint, edits: Sequence[Edit], poses: PoseFeed | None = None,
+               fit: sim.ThreadFit | None = None) -> Resim:
         """The re-simulation going on from a checkpoint of one with these edits and poses
         (the checkpoint stays usable)."""
         self = cls.__new__(cls)
         self.edits = sorted(edits, key=lambda e: (e.step, e.seq))
         self.poses = poses
+        self.fit = fit
         self.runner = _snapshot(cp.runner)
         self.next_edit = cp.next_edit
         return self

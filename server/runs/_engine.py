@@ -115,7 +115,7 @@ class _Child:
 
         r = self.runner
         if self._resim is None:
-            self._resim = Resim(r.scenario, r.seed, edits, poses)
+            self._resim = Resim(r.scenario, r.seed, edits, poses, self.fit)
         rs, end = self._resim, time.monotonic() + chunk_s
         while rs.step < k and not rs.done and time.monotonic() < end:
             rs.advance()
