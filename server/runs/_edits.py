@@ -3,7 +3,10 @@
 where the run's event says it was applied live, from the event's stored body.
 
 Each builds complete new :class:`sim.Params` (never changes ``params``) or raises
-:class:`FieldError` (the reply's 422) for an edit the params cannot take.
+:class:`FieldError` (the reply's 422) for an edit the params cannot take. A new command
+that edits the engine's params records its event with a kind listed in
+:data:`EDIT_KINDS` and a body :func:`apply_edit` rebuilds the params from; an event kind
+not listed here is not replayed.
 """
 
 from __future__ import annotations
