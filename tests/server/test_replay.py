@@ -258,3 +258,32 @@ def test_a_mission_frame_has_the_live_maps_search_and_positions(tmp_path):
         assert got["search"] == live["search"]
         assert [a["p"] for a in got["agents"]] == [a["p"] for a in live["agents"]]
         assert got["H"] == live["H"] and got["metrics"] == live["metrics"]
+
+
+def test_a_paced_run_edited_while_it_runs_replays_exactly(tmp_path, small):
+    """Pace and batches change nothing: a run at speed 4, edited while its engine steps
+    (the edit lands between two steps of a batch in flight), replays to its stored
+    trajectory."""
+    from .conftest import wait_for
+
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid = c.post("/api/runs", json={"scenario": {**small, "t_final": 1.5}, "speed": 4,
+                                         "start": True}).json()["id"]
+        wait_for(lambda: c.get(f"/api/runs/{rid}").json()["steps"] >= 5)
+        c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.5}).raise_for_status()
+        wait_for(lambda: c.get(f"/api/runs/{rid}").json()["steps"] >= 15)
+        c.put(f"/api/runs/{rid}/partition", json={"kind": "mw"}).raise_for_status()
+        wait_for(lambda: c.get(f"/api/runs/{rid}").json()["status"] == "finished")
+        steps = {e["kind"]: e["step"] for e in c.get(f"/api/runs/{rid}/events").json()}
+        assert 5 <= steps["agent"] < steps["partition"] < 30
+    store = Store(tmp_path / "covcon.sqlite")
+    try:
+        stored = _stored_xy(store, rid)
+        n = 0
+        for f in Replay(store, rid).frames():
+            assert np.array_equal(np.array([[*a.p, *a.v] for a in f.state.agents],
+                                           dtype=np.float32), stored[f.step]), f.step
+            n += 1
+        assert n == 31
+    finally:
+        store.close()
