@@ -14,7 +14,8 @@ from __future__ import annotations
 import pickle
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -36,7 +37,7 @@ from ._data import (
 )
 from ._resim import Checkpoint, Edit, Resim
 
-__all__ = ["CELL_PIXELS", "Grid", "Replay", "ReplayFrame"]
+__all__ = ["CELL_PIXELS", "Grid", "Replay", "ReplayFrame", "sample_density", "trace_cells"]
 
 CELL_PIXELS = 160  #: the cells' tracing resolution: ``GET /cells``' default ``max_pixels``
 DENSITY_PIXELS = 128  #: the density grid's longer side: ``GET /density``' default
@@ -62,20 +63,66 @@ class ReplayFrame:
     mission's probability maps summed over the real targets with their extent, as ``GET
     /maps`` (None for coverage); events: the events since the previous frame yielded (for
     :meth:`Replay.frame`: those recorded at this step); kept_every: the stride at which
-    the store kept the trajectory around this step.
+    the store kept the trajectory around this step. The cells (``cells``, ``boundaries``,
+    ``cell_agents``) are traced on first use: a reader of poses alone does not pay for
+    them.
     """
 
     step: int
     t: float
     epoch: int
     state: S.StateOut
-    cells: list[np.ndarray]
-    boundaries: sim.Boundaries | None
-    cell_agents: list[str]
     density: Grid | None
     maps: Grid | None
     events: list[S.EventOut]
     kept_every: int
+    observation: sim.Observation = field(repr=False)
+    params: sim.Params = field(repr=False)
+    cell_pixels: int = field(default=CELL_PIXELS, repr=False)
+
+    @cached_property
+    def _traced(self) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:
+        return trace_cells(self.observation, self.params, self.cell_pixels)
+
+    @property
+    def cells(self) -> list[np.ndarray]:
+        return self._traced[2]
+
+    @property
+    def boundaries(self) -> sim.Boundaries | None:
+        return self._traced[0]
+
+    @property
+    def cell_agents(self) -> list[str]:
+        return self._traced[1]
+
+
+def trace_cells(obs: sim.Observation, params: sim.Params, cell_pixels: int = CELL_PIXELS
+                ) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:
+    """``(boundaries, owners' ids, per agent its outer ring)`` of an observation's cells,
+    traced as ``GET /cells`` traces them (raster cells on ``max(128, cell_pixels)``
+    lattice points along the longer side)."""
+    c = obs.cells
+    ids = [a.id for a in params.agents]
+    empty = [np.zeros((0, 2)) for _ in ids]
+    if c is None:
+        return None, [], empty
+    active = [a.id for a in params.agents if a.active]
+    if c.n != len(active) or c.field is None:
+        return None, active, empty
+    b = c.boundaries(None if c.grid is None else max(128, cell_pixels))
+    best: dict[int, tuple[float, np.ndarray]] = {}
+    for ring, o in zip(b.rings, b.owner.tolist(), strict=True):
+        if o < 0:
+            continue
+        x, y = ring[:, 0], ring[:, 1]
+        area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+        if o not in best or area > best[o][0]:
+            best[o] = (area, ring)
+    where = {aid: j for j, aid in enumerate(active)}
+    cells = [np.asarray(best[where[aid]][1], dtype=np.float64)
+             if aid in where and where[aid] in best else np.zeros((0, 2)) for aid in ids]
+    return b, active, cells
 
 
 class Replay:
@@ -242,36 +289,11 @@ class Replay:
             pace={"speed": speed, "achieved_speed": None, "lag_s": 0.0, "stepping": 0},
             links=links_out(params, self._ros2, {}), frame=self.scenario.frame,
             density_version=self._version(density[0]))
-        b, agents, cells = self._cells(obs, params)
         return ReplayFrame(step=int(r.state.k), t=float(obs.t), epoch=self.epoch, state=state,
-                           cells=cells, boundaries=b, cell_agents=agents,
                            density=density[1], maps=r.map_layer(),
                            events=[S.EventOut.model_validate(e) for e in events],
-                           kept_every=self.kept_every(int(r.state.k)))
-
-    def _cells(self, obs: sim.Observation, params: sim.Params
-               ) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:
-        c = obs.cells
-        ids = [a.id for a in params.agents]
-        empty = [np.zeros((0, 2)) for _ in ids]
-        if c is None:
-            return None, [], empty
-        active = [a.id for a in params.agents if a.active]
-        if c.n != len(active) or c.field is None:
-            return None, active, empty
-        b = c.boundaries(None if c.grid is None else max(128, self.cell_pixels))
-        best: dict[int, tuple[float, np.ndarray]] = {}
-        for ring, o in zip(b.rings, b.owner.tolist(), strict=True):
-            if o < 0:
-                continue
-            x, y = ring[:, 0], ring[:, 1]
-            area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
-            if o not in best or area > best[o][0]:
-                best[o] = (area, ring)
-        where = {aid: j for j, aid in enumerate(active)}
-        cells = [np.asarray(best[where[aid]][1], dtype=np.float64)
-                 if aid in where and where[aid] in best else np.zeros((0, 2)) for aid in ids]
-        return b, active, cells
+                           kept_every=self.kept_every(int(r.state.k)), observation=obs,
+                           params=params, cell_pixels=self.cell_pixels)
 
     def _priority(self, r: sim.Runner) -> tuple[Any, sim.Density]:
         """(key, density): a coverage run's density, a mission's priority of its maps."""
