@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import pickle
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, partial
 from typing import Any
 
 import numpy as np
@@ -64,21 +64,25 @@ class ReplayFrame:
     /maps`` (None for coverage); events: the events since the previous frame yielded (for
     :meth:`Replay.frame`: those recorded at this step); kept_every: the stride at which
     the store kept the trajectory around this step. The cells (``cells``, ``boundaries``,
-    ``cell_agents``) are traced on first use: a reader of poses alone does not pay for
-    them.
+    ``cell_agents``) are traced, and the density sampled, on first use: a reader of poses
+    alone does not pay for them.
     """
 
     step: int
     t: float
     epoch: int
     state: S.StateOut
-    density: Grid | None
     maps: Grid | None
     events: list[S.EventOut]
     kept_every: int
     observation: sim.Observation = field(repr=False)
     params: sim.Params = field(repr=False)
     cell_pixels: int = field(default=CELL_PIXELS, repr=False)
+    sample: Callable[[], Grid] | None = field(default=None, repr=False)
+
+    @cached_property
+    def density(self) -> Grid | None:
+        return None if self.sample is None else self.sample()
 
     @cached_property
     def _traced(self) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:
@@ -281,16 +285,17 @@ class Replay:
             speed = float(speed)
         except ValueError:
             speed = "max"
-        density = self._density_grid(r)
+        key, dens = self._priority(r)
         state = state_out(
             run_id=self.run_id, status=self.info.status, params=params, state=r.state,
             obs=obs, metrics=r.metrics, last_seen={}, peaks=not r.is_mission,
             search=search_out(r.search_view()),
             pace={"speed": speed, "achieved_speed": None, "lag_s": 0.0, "stepping": 0},
             links=links_out(params, self._ros2, {}), frame=self.scenario.frame,
-            density_version=self._version(density[0]))
+            density_version=self._version(key))
         return ReplayFrame(step=int(r.state.k), t=float(obs.t), epoch=self.epoch, state=state,
-                           density=density[1], maps=r.map_layer(),
+                           sample=partial(self._sampled, key, dens, params.field),
+                           maps=r.map_layer(),
                            events=[S.EventOut.model_validate(e) for e in events],
                            kept_every=self.kept_every(int(r.state.k)), observation=obs,
                            params=params, cell_pixels=self.cell_pixels)
@@ -316,15 +321,14 @@ class Replay:
             slot = self._versions[id(key)] = (key, len(self._versions))
         return slot[1]
 
-    def _density_grid(self, r: sim.Runner) -> tuple[Any, Grid]:
-        key, dens = self._priority(r)
+    def _sampled(self, key: Any, dens: sim.Density, f: sim.Field) -> Grid:
+        """The density grid of priority ``key`` (the newest one kept)."""
         cached = self._density
         same = cached is not None and (cached[0] == key if isinstance(key, tuple)
                                        else cached[0] is key)
         if not same or cached is None:
-            cached = self._density = (key, sample_density(dens, r.params.field,
-                                                          self.density_pixels))
-        return cached
+            cached = self._density = (key, sample_density(dens, f, self.density_pixels))
+        return cached[1]
 
 
 def sample_density(dens: sim.Density, field: sim.Field, pixels: int) -> Grid:
