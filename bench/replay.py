@@ -10,7 +10,9 @@ it, then times:
   can cost);
 - ``GET /api/runs/{id}/frame``: random scrubbing (uniform steps) and sequential play
   (consecutive steps), p50 / p99 ms, against ``GET /state`` of the same run timed in the
-  same run (the issue's target: frame p99 <= 100 ms).
+  same run (the issue's target: frame p99 <= 100 ms);
+- the ``demo`` preset's ``frames()``, poses alone and with the cells, against the live
+  run's own ms per step (what an export of it costs at least).
 
 (The MCAP export section is added by the export's own work.)
 """
@@ -110,6 +112,39 @@ def _route_section(base: str, rid: str, steps: int, checks: list) -> None:
                        p99 <= FRAME_P99_MS))
 
 
+def _demo_section(base: str, db: Path, steps: int, checks: list) -> None:
+    """The ``demo`` preset (the export's run): ``frames()`` reading poses alone and with
+    the cells traced, against the live run's own ms per step (POST /step, stored)."""
+    from covcon.server.replay import Replay
+    from covcon.server.store import Store
+
+    with httpx.Client(base_url=base, timeout=600) as c:
+        rid = c.post("/api/runs", json={"preset": "demo", "speed": "max"}).json()["id"]
+        c.post(f"/api/runs/{rid}/step", json={"steps": 100}).raise_for_status()  # (warm)
+        t0 = time.perf_counter()
+        c.post(f"/api/runs/{rid}/step", json={"steps": steps}).raise_for_status()
+        live = (time.perf_counter() - t0) * 1e3 / steps
+        c.post(f"/api/runs/{rid}/stop").raise_for_status()
+    store = Store(db)
+    try:
+        out = {}
+        for what in ("poses", "cells"):
+            rp = Replay(store, rid)
+            t0 = time.perf_counter()
+            n = 0
+            for f in rp.frames():
+                _ = f.state.agents[0].p, (f.cells if what == "cells" else None)
+                n += 1
+            out[what] = (time.perf_counter() - t0) * 1e3 / n
+    finally:
+        store.close()
+    print(f"demo ({steps} steps after 100): live {live:.2f} ms per step; frames() poses only "
+          f"{out['poses']:.2f} ms per frame (ratio {out['poses'] / live:.2f}), with the cells "
+          f"{out['cells']:.2f} ms")
+    checks.append(("demo frames(), poses only: <= 2x the live run's ms per step",
+                   out["poses"] <= 2 * live))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=1500, help="steps of the run (default 1500)")
@@ -120,12 +155,14 @@ def main() -> int:
     print(f"load average: {os.getloadavg()[0]:.2f} (1 min)\n")
     checks: list[tuple[str, bool]] = []
     db = Path(tempfile.mkdtemp(prefix="covcon-bench-replay-")) / "replay.sqlite"
-    with covcon_server("--db", str(db)) as (_, base):  # (the later --db wins)
+    # (the later --db wins; no 3D view or Zenoh: they would draw and publish the runs)
+    with covcon_server("--db", str(db), "--no-viser", "--no-zenoh") as (_, base):
         rid = _make_run(base, args.steps, args.kind)
         print(f"a 100-agent {args.kind} run of {args.steps} steps (an edit at "
               f"{args.steps // 2}), stopped\n")
         _route_section(base, rid, args.steps, checks)
         _frames_section(db, rid, checks)
+        _demo_section(base, db, 2000, checks)
     report(checks)
     return 0 if all(ok for _, ok in checks) else 1
 
