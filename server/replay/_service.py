@@ -15,6 +15,7 @@ import threading
 from collections import OrderedDict
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -126,7 +127,7 @@ class ReplayService:
     the first request; a worker thread for a ``:memory:`` store)."""
 
     def __init__(self, db: str, store: Store) -> None:
-        self.db = str(db)
+        self.db = str(db) if str(db) == ":memory:" else str(Path(db).resolve())
         self.store = store
         self._pool: Executor | None = None
         self._lock = threading.Lock()
