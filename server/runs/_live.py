@@ -52,8 +52,11 @@ class LiveRun:
     """A run with its engine loop. All engine state is touched by the worker thread only."""
 
     def __init__(self, record: dict, scenario: sim.Scenario, store: Store,
-                 threads: int | None = None) -> None:
+                 threads: int | None = None,
+                 fork: Callable[[Engine], None] | None = None) -> None:
         self.threads = threads
+        #: a fork's way to its parent's step: given the new engine, re-simulates to it
+        self._fork = fork
         self.id: str = record["id"]
         self.record = record
         self.scenario = scenario
@@ -81,10 +84,10 @@ class LiveRun:
         self._held_n: dict[str, int] = {}  # holds asked per agent, not yet in the engine
         self.engine: Engine | None = None  # the engine process (none once the run ended)
         #: what a full disk kept from the store: batches of steps ``(epoch, metrics,
-        #: trajectory, t, steps, snapshot)`` and events ``(source, kind, body, t)``, stored
-        #: first when the run is resumed (:meth:`flush_pending`)
+        #: trajectory, t, steps, snapshot)`` and events ``(source, kind, body, t, epoch,
+        #: step)``, stored first when the run is resumed (:meth:`flush_pending`)
         self._pending_steps: list[tuple[int, list, list, float, int, dict | None]] = []
-        self._pending_events: list[tuple[str, str, dict, float]] = []
+        self._pending_events: list[tuple[str, str, dict, float, int, int]] = []
         self.commands.on_queue = self._interrupt
         self._build()
         #: the newest published state (the one wire model); ``version`` counts them
@@ -105,6 +108,9 @@ class LiveRun:
         seed = self.record["seed"]
         if self.engine is None:
             self.engine = Engine(self.scenario, seed, self.threads)
+            fork, self._fork = self._fork, None
+            if fork is not None:
+                fork(self.engine)
         else:
             self.engine.call("build", self.scenario.model_dump(mode="json", by_alias=True),
                              seed)
@@ -196,17 +202,17 @@ class LiveRun:
         self.thread.start()
 
     def _store_initial(self) -> None:
-        """Step 0 of an epoch: stored before anyone can read it (a full database: kept for
-        :meth:`flush_pending`, and DiskFull raised)."""
-        obs = self.obs
-        batch = (self.epoch, [(0, obs.t, self.metrics)],
-                 [(0, obs.t, self.state.ids, traj_rows(self.state, obs))], float(obs.t), 0,
+        """Step 0 of an epoch (a fork's step): stored before anyone can read it (a full
+        database: kept for :meth:`flush_pending`, and DiskFull raised)."""
+        obs, k = self.obs, int(self.state.k)
+        batch = (self.epoch, [(k, obs.t, self.metrics)],
+                 [(k, obs.t, self.state.ids, traj_rows(self.state, obs))], float(obs.t), k,
                  self.snapshot)
         try:
             if self._pending_steps:
                 raise DiskFull("earlier steps are still waiting to be stored")
             self.store.append_steps(self.id, batch[0], batch[1], batch[2], t=batch[3],
-                                    steps=0, snapshot=batch[5])
+                                    steps=k, snapshot=batch[5])
         except DiskFull:
             self._pending_steps.append(batch)
             raise
@@ -272,7 +278,7 @@ class LiveRun:
         self._pending_events.append(("store", "disk_full", {
             "cause": exc.cause, "unstored_steps": unstored,
             "detail": "paused: free disk space (or covcon db prune) and start the run again"},
-            float(self.state.t)))
+            float(self.state.t), self.epoch, int(self.state.k)))
         self.status = "paused"
         self._publish(self.state_out.model_copy(
             update={"status": "paused", **self._pace_fields()}))
@@ -284,8 +290,8 @@ class LiveRun:
 
     def _flush_events(self) -> None:
         while self._pending_events:
-            source, kind, body, t = self._pending_events[0]
-            self.store.add_event(self.id, t, source, kind, body)
+            source, kind, body, t, epoch, step = self._pending_events[0]
+            self.store.add_event(self.id, t, source, kind, body, epoch=epoch, step=step)
             self._pending_events.pop(0)
 
     def flush_pending(self) -> None:
@@ -359,10 +365,12 @@ class LiveRun:
         for st in steps:
             for label, t in st.events:
                 try:
-                    self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t)
+                    self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t,
+                                step=st.k - 1)
                 except DiskFull:  # (the batch's commit pauses the run)
                     self._pending_events.append(("schedule", "scheduled",
-                                                 {"label": label, "t": t}, st.t))
+                                                 {"label": label, "t": t}, st.t, self.epoch,
+                                                 st.k - 1))
         self.last_step_mono = time.monotonic()
         self.pace.next_tick += period * len(steps)
         if paced:
@@ -478,8 +486,12 @@ class LiveRun:
             update={"status": status, **self._pace_fields()}))
         self.store.update_run(self.id, status=status, snapshot=self.snapshot)
 
-    def _event(self, source: str, kind: str, body: dict, t: float | None = None) -> None:
-        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body)
+    def _event(self, source: str, kind: str, body: dict, t: float | None = None,
+               step: int | None = None) -> None:
+        """Record an event at the engine's step now (``t``, ``step``: another instant's),
+        with the epoch: a replay re-applies an edit at that step."""
+        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body,
+                             epoch=self.epoch, step=int(self.state.k) if step is None else step)
 
     # --- snapshot ------------------------------------------------------------------------
     def priority_density(self) -> tuple[int, sim.Density]:
