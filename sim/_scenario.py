@@ -81,10 +81,13 @@ MAX_EVENTS = 1000
 MAX_TEXT = 10_000  # characters of a description, source or choices
 MAX_ID = 64  # characters of an agent id
 
+MAX_COORD = 1e7  # m, any coordinate (10,000 km): areas and squared distances stay finite
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Point = tuple[Finite, Finite]
+Coord = Annotated[float, Field(ge=-MAX_COORD, le=MAX_COORD, allow_inf_nan=False)]
+Point = tuple[Coord, Coord]
 
 
 class ScenarioError(ValueError):
@@ -98,7 +101,7 @@ class _Spec(BaseModel):
 class FieldSpec(_Spec):
     """The mission area: ``rectangle`` or ``polygon`` (convex), plus obstacles (m)."""
 
-    rectangle: tuple[Finite, Finite, Finite, Finite] | None = Field(
+    rectangle: tuple[Coord, Coord, Coord, Coord] | None = Field(
         None, description="(x0, y0, x1, y1), m")
     polygon: list[Point] | None = Field(None, max_length=MAX_VERTICES,
                                         description="convex outer boundary, m")

@@ -179,3 +179,17 @@ def test_a_goal_inside_an_obstacle_is_moved_out_of_it():
     goal_x = 4.0 - 0.2 - 0.8 / 4
     np.testing.assert_allclose(s.positions[0], [goal_x, 5.0], atol=0.01)
     assert np.linalg.norm(s.velocities[0]) < 1e-3  # at rest: no chatter at a stiff goal
+
+
+@pytest.mark.parametrize("patch, where", [
+    ({"field": {"rectangle": [0, 0, 1e308, 1e308]}}, "field.rectangle"),
+    ({"field": {"polygon": [[0, 0], [1e300, 0], [0, 1e300]]}}, "field.polygon"),
+    ({"agents": [{"id": "a", "model": "single", "p": [-1e9, 0]}]}, "agents.0.p"),
+])
+def test_a_coordinate_beyond_the_bound_is_refused_by_name(patch, where):
+    """Coordinates past sim.MAX_COORD (10,000 km) would overflow the field's areas: the
+    scenario names the field instead (an upload's 422, not a 500)."""
+    data = {"name": "far", "field": {"rectangle": [0, 0, 10, 10]},
+            "agents": [{"id": "a", "model": "single", "p": [1, 1]}], **patch}
+    with pytest.raises(sim.ScenarioError, match=where.replace(".", r"\.")):
+        sim.parse_scenario(data)
