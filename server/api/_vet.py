@@ -113,3 +113,6 @@ async def vet(budget: float, loc: tuple[str, ...], *, text: str | None = None,
                                  "memory?); make it smaller") from None
     except ValueError as exc:  # ScenarioError, and the engine's own
         raise invalid(loc, str(exc)) from None
+    except ArithmeticError as exc:  # (values the checks let by that still overflow)
+        raise invalid(loc, f"the scenario cannot be built: {type(exc).__name__}: {exc}"
+                      ) from None
