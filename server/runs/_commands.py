@@ -24,7 +24,8 @@ if TYPE_CHECKING:
 
 __all__ = ["Stepping", "apply", "refresh", "refresh_snapshot", "cmd_start", "cmd_pause",
            "cmd_stop", "cmd_step", "cmd_reset", "cmd_speed", "cmd_agent", "cmd_frame",
-           "cmd_mode", "cmd_link", "cmd_density", "cmd_partition", "cmd_controller"]
+           "cmd_mode", "cmd_link", "cmd_density", "cmd_partition", "cmd_controller",
+           "step_chunk", "end_stepping"]
 
 
 @dataclass
@@ -238,3 +239,28 @@ def cmd_controller(run: LiveRun, law: str, source: str = "rest") -> str:
     run._require_live()
     return run.apply(E.controller_params(run.params, law), source, "controller",
                       {"law": law})
+
+
+# --- steps on request (POST /step), taken by the worker ---------------------------------
+def step_chunk(run: LiveRun) -> None:
+    """The next chunk of a POST /step request's steps (commands are served between)."""
+    st = run._stepping
+    assert st is not None
+    batch = run._batch(paced=False, limit=st.left)
+    st.left -= len(batch)
+    st.taken += len(batch)
+    last = st.left <= 0 or batch[-1].done or run.status not in LIVE_STATUSES
+    if last:
+        run._stepping = None  # the state published with the last chunk: none to go
+    try:
+        run._commit(batch)  # (stored before the request hears it is done)
+    finally:
+        if last and not st.done.done():
+            st.done.set_result(st.taken)
+
+
+def end_stepping(run: LiveRun) -> None:
+    """End a POST /step request (its reply gets the steps taken so far)."""
+    st, run._stepping = run._stepping, None
+    if st is not None and not st.done.done():
+        st.done.set_result(st.taken)

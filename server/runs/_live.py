@@ -27,13 +27,14 @@ from .. import _schemas as S
 from .._vocab import LIVE_STATUSES
 from ..store import DiskFull, Store, trajectory_stride
 from . import _commands as C
+from . import _persist as P
+from . import _snapshot as N
 from ._commands import Stepping
-from ._engine import Engine, EngineDied, EngineView, StepRecord, traj_rows
-from ._links import LinkStats, links_out
+from ._engine import Engine, EngineDied, EngineView, StepRecord
+from ._links import LinkStats
 from ._pace import Pace
 from ._priority import Priority
 from ._queue import CommandQueue
-from ._snapshot import search_out, state_out
 
 __all__ = ["CHUNK_S", "IDLE_REFRESH_S", "LinkStats", "LiveRun", "new_id"]
 
@@ -201,22 +202,6 @@ class LiveRun:
             pass
         self.thread.start()
 
-    def _store_initial(self) -> None:
-        """Step 0 of an epoch (a fork's step): stored before anyone can read it (a full
-        database: kept for :meth:`flush_pending`, and DiskFull raised)."""
-        obs, k = self.obs, int(self.state.k)
-        batch = (self.epoch, [(k, obs.t, self.metrics)],
-                 [(k, obs.t, self.state.ids, traj_rows(self.state, obs))], float(obs.t), k,
-                 self.snapshot)
-        try:
-            if self._pending_steps:
-                raise DiskFull("earlier steps are still waiting to be stored")
-            self.store.append_steps(self.id, batch[0], batch[1], batch[2], t=batch[3],
-                                    steps=k, snapshot=batch[5])
-        except DiskFull:
-            self._pending_steps.append(batch)
-            raise
-
     def submit(self, fn: Callable[[], Any], timeout: float | None = None,
                quick: bool = False) -> Any:
         """Run ``fn`` on the worker between steps (``quick``, a command that does not need
@@ -268,41 +253,6 @@ class LiveRun:
         except Exception:  # the store itself failed: fail in memory, the bridge holds
             self.status = "failed"
             self._publish(self.state_out.model_copy(update={"status": "failed"}))
-
-    def _disk_full(self, exc: DiskFull) -> None:
-        """A write found the database full: the run is ``paused`` (not failed), with an
-        event naming the cause; what could not be stored waits in memory for
-        :meth:`flush_pending` (a start, step, stop or reset stores it first)."""
-        self._end_stepping()
-        unstored = sum(len(p[1]) for p in self._pending_steps)
-        self._pending_events.append(("store", "disk_full", {
-            "cause": exc.cause, "unstored_steps": unstored,
-            "detail": "paused: free disk space (or covcon db prune) and start the run again"},
-            float(self.state.t), self.epoch, int(self.state.k)))
-        self.status = "paused"
-        self._publish(self.state_out.model_copy(
-            update={"status": "paused", **self._pace_fields()}))
-        try:  # (a small write may still fit: it says so at once)
-            self._flush_events()
-            self.store.update_run(self.id, status="paused")
-        except DiskFull:
-            pass
-
-    def _flush_events(self) -> None:
-        while self._pending_events:
-            source, kind, body, t, epoch, step = self._pending_events[0]
-            self.store.add_event(self.id, t, source, kind, body, epoch=epoch, step=step)
-            self._pending_events.pop(0)
-
-    def flush_pending(self) -> None:
-        """Store what a full disk held back (in order); :class:`DiskFull` (HTTP 507) when it
-        still does not fit: the run stays paused."""
-        while self._pending_steps:
-            epoch, metrics, traj, t, steps, snapshot = self._pending_steps[0]
-            self.store.append_steps(self.id, epoch, metrics, traj, t=t, steps=steps,
-                                    snapshot=snapshot)
-            self._pending_steps.pop(0)
-        self._flush_events()
 
     def _end(self) -> None:
         """The worker leaves: later commands run on their caller's thread, queued ones now;
@@ -383,31 +333,11 @@ class LiveRun:
     def _restart_pace(self) -> None:
         self.pace.restart(float(self.state.t))
 
-    def _pace_fields(self) -> dict[str, Any]:
-        """The snapshot's pace: asked and achieved speed, lag, steps left to take."""
-        return self.pace.fields(self.status == "running", self.speed, float(self.state.t),
+    def _pace_fields(self, status: str | None = None) -> dict[str, Any]:
+        """The snapshot's pace (``status``: another than now's): speed asked, achieved, lag."""
+        running = (status or self.status) == "running"
+        return self.pace.fields(running, self.speed, float(self.state.t),
                                 0 if self._stepping is None else self._stepping.left)
-
-    # --- stepping on request -------------------------------------------------------------------
-    def _step_chunk(self) -> None:
-        st = self._stepping
-        assert st is not None
-        batch = self._batch(paced=False, limit=st.left)
-        st.left -= len(batch)
-        st.taken += len(batch)
-        last = st.left <= 0 or batch[-1].done or self.status not in LIVE_STATUSES
-        if last:
-            self._stepping = None  # the state published with the last chunk: none to go
-        try:
-            self._commit(batch)  # (stored before the request hears it is done)
-        finally:
-            if last and not st.done.done():
-                st.done.set_result(st.taken)
-
-    def _end_stepping(self) -> None:
-        st, self._stepping = self._stepping, None
-        if st is not None and not st.done.done():
-            st.done.set_result(st.taken)
 
     def _refresh_idle(self) -> None:
         """A run that is not stepping (created, paused) still shows its real vehicles: with
@@ -423,103 +353,29 @@ class LiveRun:
         self._observe()
         self.refresh_snapshot()
 
-    def _commit(self, batch: list[StepRecord]) -> None:
-        """Store a batch of steps in one transaction, then publish the newest."""
-        if not batch:
-            return
-        ids = self.state.ids
-        metrics = [(st.k, st.t, st.metrics) for st in batch]  # NaN / inf stored as null
-        traj = [(st.k, st.t, ids, st.rows) for st in batch if st.k % self.stride == 0]
-        last = batch[-1]
-        if last.k % self.stride != 0:  # the newest state is always stored: it gets published
-            traj.append((last.k, last.t, ids, last.rows))
-        out = self._snapshot(self.obs)  # stored before it is published: never ahead
-        # the run's stored state (what a restart shows) follows the steps whenever the run
-        # is not running on: it ended, it takes POST /step's steps, or a pause or stop came
-        # while this batch's step was in flight (the state stored with the pause lacks it)
-        keep = last.done or self.status != "running"
-        snapshot = out.model_dump(mode="json") if keep else None
-        try:
-            if self._pending_steps:  # (what a full disk held back goes first)
-                raise DiskFull("earlier steps are still waiting to be stored")
-            self.store.append_steps(self.id, self.epoch, metrics, traj, t=out.t,
-                                    steps=out.step, snapshot=snapshot)
-        except DiskFull:  # kept in memory, in order, for flush_pending; the run pauses
-            self._pending_steps.append((self.epoch, metrics, traj, out.t, out.step, snapshot))
-            raise
-        self._publish(out)
-        if last.done and self.status in LIVE_STATUSES:
-            self._set_status("finished")
-
-    def snapshot_text(self) -> tuple[int, str]:
-        """``(version, JSON text)`` of the newest state, encoded once per version."""
-        version, text, _ = self._encoded()
-        return version, text
-
-    def snapshot_bytes(self) -> bytes:
-        """The newest state's JSON as UTF-8 (what ``GET /state`` sends)."""
-        return self._encoded()[2]
-
-    def _encoded(self) -> tuple[int, str, bytes]:
-        cached, version, out = self._text, self.version, self.state_out
-        if cached is None or cached[0] != version:
-            text = out.model_dump_json()
-            cached = self._text = (version, text, text.encode())
-        return cached
-
-    @property
-    def snapshot(self) -> dict:
-        """The newest state as JSON-ready data (built once per version)."""
-        cached, version, out = self._dict, self.version, self.state_out
-        if cached is None or cached[0] != version:
-            cached = self._dict = (version, out.model_dump(mode="json"))
-        return cached[1]
-
-    def _publish(self, out: S.StateOut) -> None:
-        # the state first, then its version: a reader never caches an old state as new
-        self.state_out = out.model_copy(update={"revision": self.version + 1})
-        self.version += 1
-
-    def _set_status(self, status: str) -> None:
-        self.status = status
-        self._publish(self.state_out.model_copy(
-            update={"status": status, **self._pace_fields()}))
-        self.store.update_run(self.id, status=status, snapshot=self.snapshot)
-
-    def _event(self, source: str, kind: str, body: dict, t: float | None = None,
-               step: int | None = None) -> None:
-        """Record an event at the engine's step now (``t``, ``step``: another instant's),
-        with the epoch: a replay re-applies an edit at that step."""
-        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body,
-                             epoch=self.epoch, step=int(self.state.k) if step is None else step)
-
     # --- snapshot ------------------------------------------------------------------------
     def priority_density(self) -> tuple[int, sim.Density]:
         """``(version, density)``: the run's priority now (any thread): the coverage
         density, or a mission's priority of its newest maps [6.7]."""
         return self.priority.density(self.params.density)
 
-    def _snapshot(self, obs: sim.Observation) -> S.StateOut:
-        """The run's wire state now, observed as ``obs``."""
-        ended = self.engine is None
-        key, dens = self._priority_now or (None, None)
-        density_version = self.priority.track(key, None if ended else dens)
-        return state_out(run_id=self.id, status=self.status, params=self.params,
-                         density_version=density_version,
-                         state=self.state, obs=obs, metrics=self.metrics,
-                         last_seen=self.last_seen, peaks=not self.is_mission,
-                         links=links_out(self.params, self.ros2, self.link_stats), frame=self.frame,
-                         search=None if ended else search_out(self._search),
-                         pace=self._pace_fields(), held=self.held)
+    # --- what it publishes (``_snapshot.py``) -------------------------------------------
+    snapshot_text = N.snapshot_text
+    snapshot_bytes = N.snapshot_bytes
+    _encoded = N.encoded
+    snapshot = property(N.snapshot_dict)
+    _publish = N.publish
+    _snapshot = N.snapshot_of
+    _hold_mark = N.hold_mark
 
-    def _hold_mark(self, agent_id: str, change: int) -> None:
-        """Count a hold asked (+1) or applied by the engine (-1) (on the worker)."""
-        n = self._held_n.get(agent_id, 0) + change
-        if n > 0:
-            self._held_n[agent_id] = n
-        else:
-            self._held_n.pop(agent_id, None)
-        self.held = frozenset(self._held_n)
+    # --- the store (``_persist.py``; on the worker) -----------------------------------
+    _store_initial = P.store_initial
+    _commit = P.commit
+    _set_status = P.set_status
+    _event = P.event
+    _disk_full = P.disk_full
+    _flush_events = P.flush_events
+    flush_pending = P.flush_pending
 
     # --- commands (``_commands.py``; run on the worker via submit) ------------------------
     apply = C.apply
@@ -529,6 +385,8 @@ class LiveRun:
     cmd_pause = C.cmd_pause
     cmd_stop = C.cmd_stop
     cmd_step = C.cmd_step
+    _step_chunk = C.step_chunk
+    _end_stepping = C.end_stepping
     cmd_reset = C.cmd_reset
     cmd_speed = C.cmd_speed
     _require_live = C._require_live

@@ -10,15 +10,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from covcon import sim
 
 from .. import _schemas as S
+from ._links import links_out
 
-__all__ = ["finite", "search_out", "state_out"]
+if TYPE_CHECKING:
+    from ._live import LiveRun
+
+__all__ = ["encoded", "finite", "hold_mark", "publish", "search_out", "snapshot_bytes",
+           "snapshot_dict", "snapshot_of", "snapshot_text", "state_out"]
 
 
 def finite(x: float) -> float | None:
@@ -87,3 +92,62 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
         "field": {"polygon": [list(p) for p in params.field.polygon],
                   "obstacles": [[list(p) for p in ob] for ob in params.field.obstacles]},
         "search": search, "frame": frame, "density_version": density_version, **pace})
+
+
+# --- a live run's published state (bound as LiveRun methods, ``_live.py``) -----------------
+def snapshot_text(run: LiveRun) -> tuple[int, str]:
+    """``(version, JSON text)`` of the newest state, encoded once per version."""
+    version, text, _ = run._encoded()
+    return version, text
+
+
+def snapshot_bytes(run: LiveRun) -> bytes:
+    """The newest state's JSON as UTF-8 (what ``GET /state`` sends)."""
+    return run._encoded()[2]
+
+
+def encoded(run: LiveRun) -> tuple[int, str, bytes]:
+    """``(version, text, bytes)`` of the newest state's JSON, cached per version."""
+    cached, version, out = run._text, run.version, run.state_out
+    if cached is None or cached[0] != version:
+        text = out.model_dump_json()
+        cached = run._text = (version, text, text.encode())
+    return cached
+
+
+def snapshot_dict(run: LiveRun) -> dict:
+    """The newest state as JSON-ready data (built once per version; ``LiveRun.snapshot``)."""
+    cached, version, out = run._dict, run.version, run.state_out
+    if cached is None or cached[0] != version:
+        cached = run._dict = (version, out.model_dump(mode="json"))
+    return cached[1]
+
+
+def publish(run: LiveRun, out: S.StateOut) -> None:
+    # the state first, then its version: a reader never caches an old state as new
+    run.state_out = out.model_copy(update={"revision": run.version + 1})
+    run.version += 1
+
+
+def snapshot_of(run: LiveRun, obs: sim.Observation) -> S.StateOut:
+    """The run's wire state now, observed as ``obs``."""
+    ended = run.engine is None
+    key, dens = run._priority_now or (None, None)
+    density_version = run.priority.track(key, None if ended else dens)
+    return state_out(run_id=run.id, status=run.status, params=run.params,
+                     density_version=density_version,
+                     state=run.state, obs=obs, metrics=run.metrics,
+                     last_seen=run.last_seen, peaks=not run.is_mission,
+                     links=links_out(run.params, run.ros2, run.link_stats), frame=run.frame,
+                     search=None if ended else search_out(run._search),
+                     pace=run._pace_fields(), held=run.held)
+
+
+def hold_mark(run: LiveRun, agent_id: str, change: int) -> None:
+    """Count a hold asked (+1) or applied by the engine (-1) (on the worker)."""
+    n = run._held_n.get(agent_id, 0) + change
+    if n > 0:
+        run._held_n[agent_id] = n
+    else:
+        run._held_n.pop(agent_id, None)
+    run.held = frozenset(run._held_n)

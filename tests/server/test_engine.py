@@ -10,6 +10,7 @@ import time
 import pytest
 from fastapi.testclient import TestClient
 
+import covcon.server.runs._child as child_mod
 import covcon.server.runs._engine as engine_mod
 from covcon.server.api import create_app
 
@@ -195,7 +196,7 @@ def test_the_engines_numba_listener_counts_compilations():
     from numba.core import event
 
     depth, seen = mp.get_context("spawn").Value("i", 0, lock=False), []
-    listener = engine_mod._Compiling(depth)
+    listener = child_mod._Compiling(depth)
     on_start = listener.on_start
     listener.on_start = lambda e: (on_start(e), seen.append(depth.value))
     event.register("numba:compile", listener)

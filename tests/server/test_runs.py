@@ -94,12 +94,18 @@ def test_pause_is_answered_while_an_edit_computes(tmp_path, small):
         run = c.app.state.covcon.runs.get(rid)
         run.submit(lambda: run.engine.inject_fault("slow", 2.0))  # steps and edits: +2 s
         box: dict = {}
-        k0 = run.state.k
+        edit_sent, send = threading.Event(), run.engine.send
+
+        def sending(*msg):  # (the moment the edit goes to the engine)
+            send(*msg)
+            if msg[0] == "edit":
+                edit_sent.set()
+        run.engine.send = sending
         th = threading.Thread(target=lambda: box.update(r=c.patch(
             f"/api/runs/{rid}/agents/a1", json={"health": 0.4})))
         th.start()
-        # the step in flight ends (the queued edit ends the batch), then the edit computes
-        wait_for(lambda: run.state.k > k0 and run.engine.pending, timeout=30)
+        assert edit_sent.wait(30)  # the edit computes (2 s) from now
+        assert run.engine.pending
         t0 = time.monotonic()
         r = c.post(f"/api/runs/{rid}/pause")
         assert r.status_code == 200 and r.json()["status"] == "paused"
