@@ -52,8 +52,11 @@ class LiveRun:
     """A run with its engine loop. All engine state is touched by the worker thread only."""
 
     def __init__(self, record: dict, scenario: sim.Scenario, store: Store,
-                 threads: int | None = None) -> None:
+                 threads: int | None = None,
+                 fork: Callable[[Engine], None] | None = None) -> None:
         self.threads = threads
+        #: a fork's way to its parent's step: given the new engine, re-simulates to it
+        self._fork = fork
         self.id: str = record["id"]
         self.record = record
         self.scenario = scenario
@@ -100,6 +103,9 @@ class LiveRun:
         seed = self.record["seed"]
         if self.engine is None:
             self.engine = Engine(self.scenario, seed, self.threads)
+            fork, self._fork = self._fork, None
+            if fork is not None:
+                fork(self.engine)
         else:
             self.engine.call("build", self.scenario.model_dump(mode="json", by_alias=True),
                              seed)
@@ -188,11 +194,11 @@ class LiveRun:
         self.thread.start()
 
     def _store_initial(self) -> None:
-        """Step 0 of an epoch: stored before anyone can read it."""
-        obs = self.obs
+        """Step 0 of an epoch (a fork's step): stored before anyone can read it."""
+        obs, k = self.obs, int(self.state.k)
         self.store.append_steps(
-            self.id, self.epoch, [(0, obs.t, self.metrics)],
-            [(0, obs.t, self.state.ids, traj_rows(self.state, obs))], t=obs.t, steps=0,
+            self.id, self.epoch, [(k, obs.t, self.metrics)],
+            [(k, obs.t, self.state.ids, traj_rows(self.state, obs))], t=obs.t, steps=k,
             snapshot=self.snapshot)
 
     def submit(self, fn: Callable[[], Any], timeout: float | None = None,
@@ -305,7 +311,8 @@ class LiveRun:
         self._adopt(engine.view)
         for st in steps:
             for label, t in st.events:
-                self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t)
+                self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t,
+                            step=st.k - 1)
         self.last_step_mono = time.monotonic()
         self.pace.next_tick += period * len(steps)
         if paced:
@@ -410,8 +417,12 @@ class LiveRun:
             update={"status": status, **self._pace_fields()}))
         self.store.update_run(self.id, status=status, snapshot=self.snapshot)
 
-    def _event(self, source: str, kind: str, body: dict, t: float | None = None) -> None:
-        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body)
+    def _event(self, source: str, kind: str, body: dict, t: float | None = None,
+               step: int | None = None) -> None:
+        """Record an event at the engine's step now (``t``, ``step``: another instant's),
+        with the epoch: a replay re-applies an edit at that step."""
+        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body,
+                             epoch=self.epoch, step=int(self.state.k) if step is None else step)
 
     # --- snapshot ------------------------------------------------------------------------
     def priority_density(self) -> tuple[int, sim.Density]:
