@@ -27,16 +27,29 @@ function decimate(pts, x0, dx, columns) {
   return out;
 }
 
-export function chart(canvas, xs, ys, label, color, band) {
+const finitePoints = (xs, ys) => {
+  const pts = [];
+  for (let i = 0; i < xs.length; i++) if (ys[i] != null && isFinite(ys[i])) pts.push([xs[i], ys[i], i]);
+  return pts;
+};
+
+// `opts.others`: lines drawn under it on the same axes ({xs, ys, color, label}, e.g. a
+// fork's parent); `opts.cursor`: a time marked by a vertical line (a replayed frame's)
+export function chart(canvas, xs, ys, label, color, band, opts = {}) {
   const g = canvas.getContext("2d"), W = canvas.width, Hh = canvas.height, pad = 28;
   g.clearRect(0, 0, W, Hh);
   g.fillStyle = "#374151"; g.fillText(label, pad, 10);
-  let pts = [];
-  for (let i = 0; i < xs.length; i++) if (ys[i] != null && isFinite(ys[i])) pts.push([xs[i], ys[i], i]);
+  const others = (opts.others || []).map((o) => ({ ...o, pts: finitePoints(o.xs, o.ys) }))
+    .filter((o) => o.pts.length >= 2);
+  let pts = finitePoints(xs, ys);
   if (pts.length < 2) return;
   let xmin = pts[0][0], xmax = pts[pts.length - 1][0], ymin = Infinity, ymax = -Infinity;
-  if (!band) pts = decimate(pts, xmin, xmax - xmin, Math.max(1, Math.round(W - pad - 6)));
+  for (const o of others) { xmin = Math.min(xmin, o.pts[0][0]); xmax = Math.max(xmax, o.pts[o.pts.length - 1][0]); }
+  const columns = Math.max(1, Math.round(W - pad - 6));
+  if (!band) pts = decimate(pts, xmin, xmax - xmin, columns);
+  for (const o of others) o.pts = decimate(o.pts, xmin, xmax - xmin, columns);
   for (const [, y] of pts) { ymin = Math.min(ymin, y); ymax = Math.max(ymax, y); }
+  for (const o of others) for (const [, y] of o.pts) { ymin = Math.min(ymin, y); ymax = Math.max(ymax, y); }
   if (band) for (const [, y, i] of pts) { ymax = Math.max(ymax, y + band[i]); ymin = Math.min(ymin, y - band[i]); }
   if (ymax === ymin) ymax = ymin + 1;
   const X = (x) => pad + (x - xmin) / (xmax - xmin || 1) * (W - pad - 6);
@@ -52,9 +65,21 @@ export function chart(canvas, xs, ys, label, color, band) {
     for (let k = pts.length - 1; k >= 0; k--) g.lineTo(X(pts[k][0]), Y(pts[k][1] - band[pts[k][2]]));
     g.fill();
   }
+  let lx = pad + 2 + g.measureText(label).width + 12;
+  for (const o of others) {
+    g.strokeStyle = o.color; g.lineWidth = 1.5; g.setLineDash([4, 3]); g.beginPath();
+    o.pts.forEach(([x, y], i) => { i ? g.lineTo(X(x), Y(y)) : g.moveTo(X(x), Y(y)); });
+    g.stroke(); g.setLineDash([]);
+    if (o.label) { g.fillStyle = o.color; g.fillText(o.label, lx, 10); lx += g.measureText(o.label).width + 10; }
+  }
   g.strokeStyle = color; g.lineWidth = 1.5; g.beginPath();
   pts.forEach(([x, y], i) => { i ? g.lineTo(X(x), Y(y)) : g.moveTo(X(x), Y(y)); });
   g.stroke();
+  if (opts.cursor != null && isFinite(opts.cursor)) {
+    const u = Math.floor(X(Math.min(xmax, Math.max(xmin, opts.cursor)))) + 0.5;  // (crisp)
+    g.strokeStyle = "#111827"; g.lineWidth = 1; g.beginPath();
+    g.moveTo(u, 16); g.lineTo(u, Hh - 14); g.stroke();
+  }
 }
 
 // The history's bounds: points kept per series (`cap`), metrics rows per request (`page`),
@@ -122,9 +147,11 @@ class Series {
 export class History {
   static limits = LIMITS;
 
-  constructor(run = null, changed = () => {}) {
+  // `epoch`: the epoch to load (default: the run's newest)
+  constructor(run = null, changed = () => {}, epoch = null) {
     this.run = run;
     this.changed = changed;
+    this.wantEpoch = epoch;
     this.gen = 0;          // the load in progress (a newer one, or a closed history, ends it)
     this.epoch = null;     // the epoch loaded
     this.lastFrame = -1;   // the step of the newest frame
@@ -161,11 +188,11 @@ export class History {
     try {
       const run = await api("GET", `/runs/${id}`);
       if (!current()) return;
-      this.epoch = run.epoch;
+      this.epoch = this.wantEpoch == null ? run.epoch : this.wantEpoch;
       let since = null;
       for (;;) {
         const meta = {};
-        const q = `epoch=${run.epoch}&limit=${LIMITS.page}${since == null ? "" : `&since_step=${since}`}`;
+        const q = `epoch=${this.epoch}&limit=${LIMITS.page}${since == null ? "" : `&since_step=${since}`}`;
         const rows = await api("GET", `/runs/${id}/metrics?${q}`, undefined, false, meta);
         if (!current()) return;
         for (const m of rows) this.add(m.step, m.t, m.H, m.min_pairwise_distance);
@@ -202,8 +229,11 @@ export class History {
     this.changed();
   }
 
-  draw(canvasH, canvasD) {
-    chart(canvasH, this.H.t, this.H.y, "H", "#2563eb");
-    chart(canvasD, this.d.t, this.d.y, "min distance (m)", "#dc2626");
+  // `cursor`: a time to mark (s); `parent`: another History drawn under it (a fork's
+  // parent, labelled `parentLabel`)
+  draw(canvasH, canvasD, { cursor = null, parent = null, parentLabel = "parent" } = {}) {
+    const other = (s) => (parent ? [{ xs: parent[s].t, ys: parent[s].y, color: "#9ca3af", label: parentLabel }] : []);
+    chart(canvasH, this.H.t, this.H.y, "H", "#2563eb", null, { cursor, others: other("H") });
+    chart(canvasD, this.d.t, this.d.y, "min distance (m)", "#dc2626", null, { cursor, others: other("d") });
   }
 }

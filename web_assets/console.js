@@ -7,6 +7,7 @@ import { History } from "./charts.js";
 import { $, el, say, setClass, setOptions, setText, showValue } from "./dom.js";
 import { dragPeaks, drawField } from "./field.js";
 import { FieldLayers } from "./layers.js";
+import { Replay } from "./replay.js";
 import { markSelected, showRuns } from "./runs.js";
 import { showAgents } from "./agents.js";
 import { Link } from "./stream.js";
@@ -26,6 +27,8 @@ const app = {
   viewOn: false,         // the server runs the 3D view (Viser)
   link: null,
   layers: null,          // the field's layers (layers.js): toggles, density, maps, trails
+  replay: null,          // looking back (replay.js): the slider and the frame shown
+  parent: null,          // a fork's parent's history (its H(t) drawn under the fork's)
 };
 window.covcon = app;     // for a look from the browser's tools (and the tests)
 
@@ -105,12 +108,25 @@ function select(id, again = false) {
   app.run = id;
   app.history.close();  // (a load still on its way for the run before goes nowhere)
   app.history = new History(id, drawCharts);
+  if (app.parent) app.parent.close();
+  app.parent = null;
+  setText($("run-parent"), "");
+  app.replay.select(null);
   setText($("run-title"), id);
   $("exp-metrics").href = `${API}/runs/${id}/metrics?format=csv`;
   $("exp-traj").href = `${API}/runs/${id}/trajectory?format=csv`;
   $("exp-events").href = `${API}/runs/${id}/events`;
   markSelected($("runs"), id);
-  api("GET", `/runs/${id}`).then((r) => { if (app.run === id && !app.state) showStatus(r.status); }).catch(() => {});
+  api("GET", `/runs/${id}`).then((r) => {
+    if (app.run !== id) return;
+    if (!app.state) showStatus(r.status);
+    app.replay.select(r);
+    if (app.state) app.replay.track(app.state);
+    if (r.parent) {  // a fork: its parent's curves under its own, from the fork's step
+      setText($("run-parent"), `forked from ${r.parent.slice(0, 6)} at step ${r.parent_step}`);
+      app.parent = new History(r.parent, drawCharts, r.parent_epoch);
+    }
+  }).catch(() => {});
   app.link.open(id);
   api("GET", `/runs/${id}/state`).then((s) => onState(s, true)).catch(() => {});
   if (app.viewOn) api("PUT", "/view", { run_id: id }).catch(() => {});  // the 3D view follows
@@ -146,6 +162,8 @@ function onState(s, rest = false) {
   if (!s || s.run_id !== app.run) return;
   app.state = s;
   app.history.frame(s, rest);
+  app.replay.track(s);
+  if (app.replay.active) { showStatus(s.status); return; }  // (a replayed frame is shown)
   showState(s);
   draw();
   showAgents($("agents"), s.agents, editAgent);
@@ -153,14 +171,48 @@ function onState(s, rest = false) {
   app.layers.update(s);  // trails; the density and maps when their version changed
 }
 
-function draw() { drawField($("field"), app.state, app.cells, app.drag, app.layers); }
+// a replayed frame of the selected run (GET /frame): drawn in the newest state's place
+function showFrame(f) {
+  app.drag = null;
+  setText($("t-now"), `replay t = ${f.t.toFixed(2)} s, H = ${f.H == null ? "—" : f.H.toPrecision(5)}`);
+  app.layers.showFrame(f);
+  draw();
+  showAgents($("agents"), f.agents, editAgent);
+  drawCharts();
+}
+
+// back from a replay to the newest state
+function showNewest() {
+  const s = app.state;
+  if (!s) return;
+  showState(s);
+  app.layers.leaveFrame(s);
+  draw();
+  showAgents($("agents"), s.agents, editAgent);
+  drawCharts();
+  wantCells();
+}
+
+// what the field shows: the replayed frame, else the newest state and its cells
+const onField = () => (app.replay.active && app.replay.frame
+  ? { state: app.replay.frame, cells: app.replay.frame.cells } : { state: app.state, cells: app.cells });
+
+function draw() {
+  const { state, cells } = onField();
+  drawField($("field"), state, cells, app.drag, app.layers);
+}
 
 // the charts are drawn at most once a frame, however many states and pages come
 let chartsDue = false;
 function drawCharts() {
   if (chartsDue) return;
   chartsDue = true;
-  requestAnimationFrame(() => { chartsDue = false; app.history.draw($("chart-h"), $("chart-d")); });
+  requestAnimationFrame(() => {
+    chartsDue = false;
+    const f = app.replay.active && app.replay.frame;
+    app.history.draw($("chart-h"), $("chart-d"), {
+      cursor: f ? f.t : null, parent: app.parent, parentLabel: "parent (dashed)" });
+  });
 }
 
 // The cells change only with a new published state: they are fetched when the state's
@@ -230,7 +282,7 @@ function editAgent(id, what, c) {
 }
 
 dragPeaks($("field"), {
-  get: () => ({ state: app.state, drag: app.drag }),
+  get: () => ({ state: app.replay.active ? null : app.state, drag: app.drag }),  // (not a frame's)
   setDrag: (d) => { app.drag = d; },
   redraw: draw,
   drop: (peaks) => runCommand("PUT", "/density", { peaks }),
@@ -259,6 +311,12 @@ async function loadView() {
 
 // --- start ----------------------------------------------------------------------------------
 app.layers = new FieldLayers($("layers"), { redraw: () => draw(), online: () => !!(app.link && app.link.online) });
+app.replay = new Replay({
+  show: showFrame,
+  back: showNewest,
+  forked: async (run) => { await refreshRuns(); select(run.id); },
+  ask: () => app.layers.ask(app.state),
+});
 app.link = new Link($("conn"), {
   onState,
   resync,

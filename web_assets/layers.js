@@ -161,10 +161,35 @@ export class FieldLayers {
     if (!s) return;
     this.state = s;
     this.track(s);
+    if (s.kept_every !== undefined) { this.legend(); return; }  // a frame brings its own
     const online = this.online;
     if (this.on("density")) this.density.want(`${s.run_id}@${s.density_version}`, s.run_id, online);
     if (s.search && this.on("maps")) this.maps.want(`${s.run_id}@${s.search.version}`, s.run_id, online);
     this.legend();
+  }
+
+  // a replayed frame (GET /frame, asked with `ask()`): its density and maps come with it
+  showFrame(f) {
+    this.state = f;
+    this.track(f);
+    for (const kind of ["density", "maps"]) {
+      if (f[kind] === undefined) continue;  // (not asked: its layer is off)
+      this[kind].data = f[kind] && { ...f[kind], run_id: f.run_id };
+      this[kind].key = `${f.run_id}@frame`;
+    }
+    this.legend();
+  }
+
+  // what a frame should bring: the grids of the layers shown
+  ask(s) {
+    return (this.on("density") ? "&density=true" : "") + (s && s.search && this.on("maps") ? "&maps=true" : "");
+  }
+
+  // back from a replay: the newest state's density and maps are fetched again
+  leaveFrame(s) {
+    this.density.reset(); this.maps.reset();
+    this.trails = new Map(); this.trailOf = null;
+    this.update(s);
   }
 
   track(s) {
