@@ -214,9 +214,23 @@ class FramePut(sim.FrameSpec):
 
 
 class ViewFollow(_In):
-    """Which live run the 3D view draws: one run's id, or null for the newest live run."""
+    """Which run the 3D view draws: one live run's id, or null for the newest live run; with
+    ``step``, that stored step of any run the store has (live, ended or stored-only),
+    replayed (``GET /runs/{id}/frame``'s frame) and shown until the next request."""
 
     run_id: Annotated[str, Field(min_length=1, max_length=64)] | None = None
+    step: int | None = Field(None, ge=0, le=2**62, description=(
+        "a stored step to show (needs run_id; null: the run live)"))
+    epoch: int | None = Field(None, ge=0, le=2**62, description=(
+        "the step's epoch (needs step; default: the run's newest)"))
+
+    @model_validator(mode="after")
+    def _needs(self) -> ViewFollow:
+        if self.step is not None and self.run_id is None:
+            raise ValueError("step needs run_id")
+        if self.epoch is not None and self.step is None:
+            raise ValueError("epoch needs step")
+        return self
 
 
 MAX_SWEEP_RUNS = 10_000  #: grid points x seeds of one sweep
@@ -553,6 +567,9 @@ class ViewOut(_Out):
     viser_url: str | None
     following: str | None = Field(description="the run asked for (null: the newest live)")
     run_id: str | None = Field(description="the run drawn now")
+    step: int | None = Field(None, description="the replayed step shown (null: live)")
+    epoch: int | None = Field(None, description="its epoch (null: live)")
+    t: float | None = Field(None, description="its run time, s (null: live)")
     read_only: bool = Field(description="the view offers no edits (a token is set, or the "
                             "server listens beyond loopback)")
 

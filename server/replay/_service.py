@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import asyncio
 import json
+import pickle
 import threading
 from collections import OrderedDict
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
@@ -23,7 +24,7 @@ from ..store import Store
 from ._data import ReplayError, UnknownRun
 from ._replay import CELL_PIXELS, Replay, ReplayFrame
 
-__all__ = ["KEEP_REPLAYS", "ReplayService", "frame_json"]
+__all__ = ["KEEP_REPLAYS", "FrameMeta", "ReplayService", "frame_json", "serve_frame_pickled"]
 
 KEEP_REPLAYS = 4  #: replays (run, epoch) a worker keeps, newest used first
 
@@ -146,8 +147,69 @@ class ReplayService:
                     self._pool = None
             return 503, b'{"detail":"the replay worker died; ask again"}'
 
+    # --- the 3D view's frames (issue 30: the view follows the console's replay) ----------
+    def frame_object(self, run_id: str, epoch: int | None, step: int
+                     ) -> Future[tuple[int, FrameMeta | None, bytes]]:
+        """The frame as :func:`serve_frame_pickled` answers it, as a future (from any
+        thread; the view's path: the worker computes it, the view's thread unpickles it)."""
+        pool = self._executor()
+        store = self.store if isinstance(pool, ThreadPoolExecutor) else None
+        return pool.submit(serve_frame_pickled, run_id, epoch, step, store)
+
+    async def frame_pickled(self, run_id: str, epoch: int | None, step: int
+                            ) -> tuple[int, FrameMeta | None, bytes]:
+        """:meth:`frame_object` awaited (503 when the worker died, as :meth:`frame`)."""
+        fut = self.frame_object(run_id, epoch, step)
+        try:
+            return await asyncio.wrap_future(fut)
+        except BrokenProcessPool:
+            with self._lock:
+                self._pool = None
+            return 503, None, b'{"detail":"the replay worker died; ask again"}'
+
     def close(self) -> None:
         with self._lock:
             pool, self._pool = self._pool, None
         if pool is not None:
             pool.shutdown(wait=False, cancel_futures=True)
+
+
+# --- the 3D view's frames (issue 30: the view follows the console's replay) ----------------
+FrameMeta = tuple[int, int, float]  #: a frame's (epoch, step, t)
+
+
+def serve_frame_pickled(run_id: str, epoch: int | None, step: int,
+                        store: Store | None = None) -> tuple[int, FrameMeta | None, bytes]:
+    """``(200, (epoch, step, t), pickled ReplayFrame)`` of one frame, or ``(status, None,
+    JSON detail)`` as :func:`serve_frame` answers an error (in the worker; the same
+    replays, so the view's frame after the console's of the same step costs a
+    re-observation, no re-simulation)."""
+    st = store or _store
+    assert st is not None
+    try:
+        with _lock:
+            if epoch is None:
+                epoch = st.run_epoch(run_id)
+                if epoch is None:
+                    raise UnknownRun(f"unknown run {run_id!r}")
+            key = (run_id, epoch)
+            stamp = _stamp(st, run_id, epoch)
+            held = _replays.pop(key, None)
+            if held is None:
+                rp = Replay(st, run_id, epoch)
+            else:
+                rp = held[1]
+                if held[0] != stamp:
+                    rp.refresh()
+            _replays[key] = (stamp, rp)
+            while len(_replays) > KEEP_REPLAYS:
+                _replays.popitem(last=False)
+            frame = rp.frame(step)
+        meta = (frame.epoch, frame.step, frame.t)
+        return 200, meta, pickle.dumps(frame, protocol=pickle.HIGHEST_PROTOCOL)
+    except ReplayError as exc:
+        return 404, None, json.dumps({"detail": str(exc)}).encode()
+    except Exception as exc:  # noqa: BLE001 - as serve_frame
+        return 409, None, json.dumps({"detail": f"the run cannot be replayed: "
+                                          f"{type(exc).__name__}: {exc}"}).encode()
+

@@ -225,6 +225,29 @@ def fan(polygon: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
     return verts, faces
 
 
+def triangulate(ring: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """A simple polygon ``(k, 2)`` (convex or not: a curved cell's ring) at height ``z`` as
+    triangles (constrained Delaunay): vertices ``(3T, 3)``, faces ``(T, 3)``; a convex ring
+    is a fan."""
+    import shapely
+
+    ring = np.asarray(ring, dtype=float)
+    k = len(ring)
+    x, y = ring[:, 0], ring[:, 1]
+    cross = (np.roll(x, -1) - x) * (np.roll(y, -2) - np.roll(y, -1)) - \
+        (np.roll(y, -1) - y) * (np.roll(x, -2) - np.roll(x, -1))
+    if k >= 3 and (np.all(cross >= 0) or np.all(cross <= 0)):
+        return fan(ring, z)
+    poly = shapely.make_valid(shapely.Polygon(ring))
+    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
+    tris = tris[shapely.get_type_id(tris) == 3]  # (polygons only)
+    if len(tris) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=int)
+    xy = shapely.get_coordinates(shapely.get_exterior_ring(tris)).reshape(len(tris), 4, 2)
+    verts = np.column_stack([xy[:, :3].reshape(-1, 2), np.full(3 * len(tris), z)])
+    return verts, np.arange(3 * len(tris)).reshape(-1, 3)
+
+
 def prism(polygon: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
     """A (possibly non-convex) polygon ``(k, 2)`` extruded from 0 to ``height``: vertices
     ``(2k, 3)`` (bottom ring, then top) and faces ``(F, 3)`` uint32: the caps' triangles

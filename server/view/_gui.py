@@ -6,6 +6,11 @@ Values written while syncing are written quietly (``Edits.quiet``), so they are 
 back as edits; a control is rewritten only when the run's value changed, so an operator's
 half-done drag is not fought.
 
+While the view shows a replayed frame (the console's time slider) the panel says so
+("replay: step k, t = ... s") and offers no edits: every control is disabled (an edit of the
+frame shown would change the run's newest state, not what is seen), and so is the run menu
+(the console leads); leaving the replay in the console gives them back.
+
 A read-only panel (``Edits.read_only``) has the run's status and the plots only: no
 controls, no run menu. Viser's share button (any client could ask it for a public tunnel
 to the view) is hidden and its request ignored in every case.
@@ -33,6 +38,8 @@ BUTTONS = {"play", "pause", "step", "reset", "add_peak", "remove_peak", "hold", 
            "link_clear"}
 PLOT_PERIOD = 0.5  # s between plot updates
 PLOT_SAMPLES = 3000  # then every other sample is dropped
+REPLAYING = ("*Replaying a stored frame: no edits here meanwhile (leave the replay in the "
+             "console to edit the run's newest state).*")
 READ_ONLY = ("*Read-only view: a token guards the edits (or the server listens beyond "
              "loopback); change the run in the console.*")
 
@@ -48,6 +55,7 @@ class Panel:
                  follow: Callable[[str | None], None]) -> None:
         self.edits = edits
         self.run: LiveRun | None = None
+        self.replaying = False  # a replayed frame is shown: no edits
         self.handles: dict[str, Any] = {}
         self._follow = follow
         self._reset()
@@ -65,11 +73,39 @@ class Panel:
         """Edit this run from now on, forgetting its predecessor's plots and values."""
         self.run = run
         self._reset()
+        if self.replaying:
+            self.replaying = False
+            self._enable(True)
+            self.say("")
+
+    def show_frame(self, frame: Any, snap: dict) -> None:
+        """Show a replayed frame (a ``ReplayFrame``, its state as ``snap``): its step and
+        time, no edits (call inside ``edits.quiet()``)."""
+        if not self.replaying:
+            self.replaying = True
+            self.run = None  # (edits go nowhere)
+            self._reset()
+            self._enable(False)
+            self.handles["message"].content = REPLAYING
+        h, d = snap.get("H"), snap["metrics"].get("min_pairwise_distance")
+        self.handles["status"].content = (
+            f"**replay: step {frame.step}, t = {frame.t:.2f} s**  \n{snap['run_id']} "
+            f"(epoch {frame.epoch}, {snap['status']})  \n"
+            f"H = {'-' if h is None else f'{h:.5g}'}, min distance "
+            f"{'-' if d is None else f'{d:.3g}'} m")
+
+    def _enable(self, on: bool) -> None:
+        """Enable (or disable) every control."""
+        for name, h in self.handles.items():
+            if name in ("status", "message") or name.startswith("plot_"):
+                continue
+            if hasattr(h, "disabled") and h.disabled == on:
+                h.disabled = not on
 
     def say(self, text: str) -> None:
         """Show the outcome of the last edit ("" for success)."""
         self.handles["message"].content = f"**{text}**" if text else (
-            READ_ONLY if self.edits.read_only else "")
+            READ_ONLY if self.edits.read_only else REPLAYING if self.replaying else "")
 
     def show_runs(self, ids: tuple[str, ...], following: str | None) -> None:
         """The run dropdown offers ``ids`` and shows ``following`` (None: ``NEWEST``)."""

@@ -1,6 +1,10 @@
-"""One live run drawn into the Viser scene: its node handles by name and the per-layer
-updates from each snapshot (field, density, cells, agents, trails, links, badges, search,
-peaks).
+"""One run drawn into the Viser scene: its node handles by name and the per-layer updates
+from each snapshot (field, density, cells, agents, trails, links, badges, search, peaks).
+
+A snapshot comes either from a live run (``draw``: its snapshot dict, ``sim.Observation``
+and params) or from a replayed frame (``draw_frame``: a ``ReplayFrame``'s state, cells
+rings, exact boundaries, density grid and maps); both go through the same layers, only the
+density, the cells and the maps differ in where they come from.
 
 Every assignment to a handle is a message to every client, so a layer is created once and
 then only the properties that change are assigned; layers whose inputs did not change (the
@@ -20,6 +24,7 @@ import numpy as np
 
 from covcon import sim
 
+from ..replay import ReplayFrame
 from ..runs import LiveRun
 from . import _geometry as geo
 from ._edits import Edits
@@ -42,8 +47,13 @@ SEARCH = (217, 70, 239)  # the search team: vehicles, plans, regions, map
 
 
 class Scene:
-    """The scene of one run: ``draw_field`` once, ``draw`` each new snapshot, ``remove``
-    when the view moves on to another run.
+    """The scene of one run: ``draw_field`` once, ``draw`` each new snapshot of the live run
+    (or ``draw_frame`` each replayed frame), ``remove`` when the view moves on to another run
+    (or another field).
+
+    ``field`` is the run's field; ``run`` the live run (None for a run known only from the
+    store): its altitude set-points frame the camera, its maps are drawn live and its peaks
+    can be dragged (an edit of that run).
 
     ``nodes`` maps names to Viser handles (at ``/name``; the field's under ``/field``). It
     also keeps what it drew last (for tests): ``density (ny, nx)`` (row 0 at y0) over
@@ -52,8 +62,11 @@ class Scene:
     exact outlines ``boundaries`` (``sim.Boundaries``, owners indexing the active agents).
     """
 
-    def __init__(self, server: Any, run: LiveRun, edits: Edits, trail_s: float) -> None:
+    def __init__(self, server: Any, run_id: str, field: sim.Field, edits: Edits,
+                 trail_s: float, run: LiveRun | None = None) -> None:
         self.server = server
+        self.run_id = run_id
+        self.field = field
         self.run = run
         self.edits = edits
         self.trail_s = trail_s
@@ -63,7 +76,7 @@ class Scene:
         self.cell_owner: np.ndarray | None = None
         self.cell_area: np.ndarray | None = None
         self.boundaries: sim.Boundaries | None = None
-        self._peaks_drawn: list | None = None
+        self._peaks_drawn: Any = None  # the peaks (a frame: its density key) drawn
         self._map_version: Any = None
         self._trail_t: deque[float] = deque(maxlen=TRAIL_SAMPLES)
         self._trail_p: deque[np.ndarray] = deque(maxlen=TRAIL_SAMPLES)
@@ -73,7 +86,7 @@ class Scene:
         self._cells_at = -np.inf  # time.monotonic() of the last cells drawn
         self._peak_pos: dict[int, tuple[float, float, float]] = {}
         self._dragging: set[int] = set()
-        x0, y0, x1, y1 = run.params.field.bounds
+        x0, y0, x1, y1 = field.bounds
         self.size = max(x1 - x0, y1 - y0)  # every size in the scene scales with the field
         self.z_eps = 0.002 * self.size  # layers stack this far apart
         self.camera: geo.Camera | None = None  # the camera that frames it (draw_field)
@@ -83,44 +96,40 @@ class Scene:
             h.remove()
         self.nodes.clear()
 
-    def draw_field(self) -> None:
-        """The static parts: the field's outline and obstacles, and the camera's start."""
-        params = self.run.params
+    def draw_field(self, snap: dict) -> None:
+        """The static parts: the field's outline and obstacles, and the camera's start
+        (framing the field and the heights of ``snap``)."""
+        field = self.field
         sc = self.server.scene
-        outline = geo.lift(geo.polyline(np.array(params.field.polygon), closed=True), 0.0)
+        outline = geo.lift(geo.polyline(np.array(field.polygon), closed=True), 0.0)
         self.nodes["field"] = sc.add_line_segments("/field/outline", outline, (17, 24, 39),
                                                    thickness=0.004 * self.size)
-        for k, ob in enumerate(params.field.obstacles):
+        for k, ob in enumerate(field.obstacles):
             v, f = geo.prism(np.array(ob), 0.04 * self.size)
             self.nodes[f"obstacle{k}"] = sc.add_mesh_simple(f"/field/obstacle{k}", v, f,
                                                             color=(75, 85, 99))
-        self.camera = geo.camera(params.field.bounds, CAMERA_FOV, CAMERA_ELEVATION,
-                                 self._top())
+        self.camera = geo.camera(field.bounds, CAMERA_FOV, CAMERA_ELEVATION, self._top(snap))
         cam = self.server.initial_camera  # new clients start (and "Reset View" returns) here
         cam.fov, cam.near, cam.far = self.camera.fov, self.camera.near, self.camera.far
         cam.position, cam.look_at = self.camera.position, self.camera.look_at
 
-    def _top(self) -> float:
-        """How high the scene reaches, m: the agents' altitudes (and their altitude
+    def _top(self, snap: dict) -> float:
+        """How high the scene reaches, m: the agents' altitudes (and a live run's altitude
         set-points), the search vehicles' layer, the obstacles."""
-        heights = [a["z"] for a in self.run.snapshot["agents"]]
+        heights = [a["z"] for a in snap["agents"]]
         state = getattr(self.run, "state", None)
         if state is not None:
             heights += np.asarray(state.altitude_setpoints, dtype=float).tolist()
-        if self.run.snapshot.get("search"):
+        if snap.get("search"):
             heights.append(0.08 * self.size)
-        if self.run.params.field.obstacles:
+        if self.field.obstacles:
             heights.append(0.04 * self.size)
         return float(max(heights, default=0.0))
 
     def draw(self, snap: dict, obs: sim.Observation, params: sim.Params) -> None:
-        """Bring every layer up to this snapshot (call inside ``server.atomic()``)."""
+        """Bring every layer up to this snapshot of the live run (call inside
+        ``server.atomic()``)."""
         agents = snap["agents"]
-        n = len(agents)
-        p = np.array([a["p"] for a in agents], dtype=float).reshape(n, 2)
-        z = np.array([a["z"] for a in agents], dtype=float)
-        p3 = np.column_stack([p, z])
-        cols = geo.colours(n)
         self._draw_density(snap, params)
         # tracing curved cells costs about as much as the rest of a redraw: while the run
         # runs they follow at up to 1 / CELL_PERIOD Hz; a paused run's are always current
@@ -129,12 +138,33 @@ class Scene:
         if not traced or snap["status"] != "running" or now - self._cells_at >= CELL_PERIOD:
             self._draw_cells(obs, params, agents)
             self._cells_at = now
+        map_layer = getattr(self.run, "map_layer", None)
+        self._draw_rest(snap, map_layer, editable=True)
+
+    def draw_frame(self, frame: ReplayFrame, snap: dict | None = None) -> None:
+        """Bring every layer up to a replayed frame (``snap``: its state as a dict, by
+        default ``frame.state``'s JSON); its peaks are not offered for dragging (call
+        inside ``server.atomic()``)."""
+        snap = frame.state.model_dump(mode="json") if snap is None else snap
+        self._draw_density_grid(frame)
+        self._draw_rings(frame, len(snap["agents"]))
+        self._draw_rest(snap, (lambda: frame.maps), editable=False)
+
+    def _draw_rest(self, snap: dict, map_layer: Callable[[], Any] | None,
+                   editable: bool) -> None:
+        """The layers drawn from the snapshot alone (and a mission's maps)."""
+        agents = snap["agents"]
+        n = len(agents)
+        p = np.array([a["p"] for a in agents], dtype=float).reshape(n, 2)
+        z = np.array([a["z"] for a in agents], dtype=float)
+        p3 = np.column_stack([p, z])
+        cols = geo.colours(n)
         self._draw_agents(agents, p3, cols)
         self._draw_trails(snap, p3, cols)
         self._draw_links(snap, agents, p3)
         self._draw_badges(agents, p3)
-        self._draw_search(snap)
-        self._draw_peaks(snap)
+        self._draw_search(snap, map_layer)
+        self._draw_peaks(snap, editable)
 
     # --- nodes -------------------------------------------------------------------------
     def _put(self, name: str, make: Callable[[], Any], **props: Any) -> Any:
@@ -193,6 +223,60 @@ class Scene:
         self.density, self.density_extent = values, extent
         self._image("density", geo.density_texture(values, inside), extent, 0.0)
         self._peaks_drawn = snap["peaks"]  # only once drawn: a failed draw is retried
+
+    def _draw_density_grid(self, frame: ReplayFrame) -> None:
+        """A frame's density grid (NaN outside the free area), redrawn when it changed."""
+        if frame.density is None:
+            self._drop("density")
+            self.density = self.density_extent = None
+            self._peaks_drawn = None
+            return
+        values, extent = frame.density
+        key = ("frame", frame.state.density_version, extent)
+        if key == self._peaks_drawn and "density" in self.nodes:
+            return
+        inside = np.isfinite(values)
+        values = np.where(inside, values, 0.0)
+        self.density, self.density_extent = values, extent
+        self._image("density", geo.density_texture(values, inside), extent, 0.0)
+        self._peaks_drawn = key
+
+    def _draw_rings(self, frame: ReplayFrame, n: int) -> None:
+        """A frame's cells: each agent's outer ring filled (triangulated: a curved cell
+        need not be convex) in its colour, every exact boundary outlined."""
+        z = self.z_eps
+        self._drop("cells/raster")
+        self.cell_owner = self.cell_area = None
+        count = 0
+        for i, ring in enumerate(frame.cells):
+            name = f"cells/{i}"
+            if len(ring) < 3:
+                self._drop(name)
+                continue
+            count = i + 1
+            v, f = geo.triangulate(ring, z)
+            col = geo.colour(i)
+            h = self.nodes.get(name)
+            if h is None:
+                self.nodes[name] = self.server.scene.add_mesh_simple(
+                    f"/{name}", v, f, color=col, opacity=0.45, side="double",
+                    material="toon3", cast_shadow=False, receive_shadow=False)
+                continue
+            if len(h.vertices) != len(v):
+                h.faces = f.astype(np.uint32)
+            h.vertices = v.astype(np.float32)
+            if h.color != col:
+                h.color = col
+        for k in range(count, max(self._cell_count, n)):
+            self._drop(f"cells/{k}")
+        self._cell_count = count
+        b = self.boundaries = frame.boundaries
+        if b is None:
+            self._drop("cells/boundary")
+            return
+        segs = b.simplified(0.25 * self.size / BOUNDARY_LATTICE).segments()
+        self._segments("cells/boundary", geo.lift(segs, 2 * z), (55, 65, 81),
+                       0.0025 * self.size)
 
     def _draw_cells(self, obs: sim.Observation, params: sim.Params, agents: list) -> None:
         c = obs.cells
@@ -344,7 +428,7 @@ class Scene:
                 items.append((" ".join([a["id"], *tags]), p3[i] + [0, 0, 0.04 * self.size]))
         self._labels("badges/", items[:60])
 
-    def _draw_search(self, snap: dict) -> None:
+    def _draw_search(self, snap: dict, map_layer: Callable[[], Any] | None) -> None:
         search = snap.get("search")
         if not search:
             self._drop_all("search")
@@ -379,7 +463,6 @@ class Scene:
                    for r in search.get("regions") or []]
         self._segments("search/regions", geo.lift(np.concatenate(regions), 3 * self.z_eps)
                        if regions else np.zeros((0, 2, 3)), SEARCH, 0.003 * self.size)
-        map_layer = getattr(self.run, "map_layer", None)
         if map_layer is None or search.get("version") == self._map_version:
             return
         self._map_version = search.get("version")
@@ -389,10 +472,11 @@ class Scene:
         values, extent = layer
         self._image("search/map", geo.map_texture(values, SEARCH), extent, 1.5 * self.z_eps)
 
-    def _draw_peaks(self, snap: dict) -> None:
+    def _draw_peaks(self, snap: dict, editable: bool = True) -> None:
         """One x-y transform control per priority peak (drag it: the density follows); none
-        in a read-only view."""
-        peaks = [] if self.edits.read_only else snap["peaks"]
+        in a read-only view, nor for a replayed frame."""
+        live = editable and self.run is not None and not self.edits.read_only
+        peaks = snap["peaks"] if live else []
         for k, pk in enumerate(peaks):
             name = f"peaks/{k}"
             pos = (float(pk["mean"][0]), float(pk["mean"][1]), 6 * self.z_eps)
@@ -422,8 +506,11 @@ class Scene:
         if phase == "end":
             self._dragging.discard(k)
         x, y = (float(v) for v in event.target.position[:2])
-        peaks = [dict(pk) for pk in self.run.snapshot["peaks"]]
+        run = self.run
+        if run is None:
+            return
+        peaks = [dict(pk) for pk in run.snapshot["peaks"]]
         if k >= len(peaks):
             return
         peaks[k]["mean"] = [x, y]
-        self.edits.submit_latest(self.run, lambda r: r.cmd_density(peaks, source="viser"))
+        self.edits.submit_latest(run, lambda r: r.cmd_density(peaks, source="viser"))

@@ -1,8 +1,13 @@
-"""The operator's 3D view: one Viser server that follows a live run.
+"""The operator's 3D view: one Viser server that follows a live run, or a replayed frame of
+any stored run (the console's time slider).
 
 ``View`` owns the Viser server's lifecycle, which run is drawn (the newest live run, or the
 one ``follow`` names) and the view thread: it polls the drawn run's ``version`` (up to
 ``rate`` Hz) and redraws from its published ``snapshot`` and ``obs`` in one atomic batch.
+``show_frame`` hands it a replayed frame instead (pickled ``ReplayFrame``, computed by the
+replay service's worker process, unpickled and drawn on the view thread): it is drawn once
+and stays until ``follow`` (or a newer frame) replaces it; meanwhile the panel offers no
+edits.
 It composes the scene (``_scene``), the control panel (``_gui``) and the edit path
 (``_edits``). It never touches engine state: every operator edit made in the view goes
 through the run's commands on its worker, so it is recorded as an event and every other
@@ -12,6 +17,7 @@ operator, REST or view, sees it.
 from __future__ import annotations
 
 import logging
+import pickle
 import threading
 import time
 from typing import Any
@@ -21,6 +27,7 @@ import numpy as np
 from covcon import sim
 
 from .._vocab import LIVE_STATUSES
+from ..replay import ReplayFrame
 from ..runs import LiveRun, RunManager
 from ._edits import Edits
 from ._geometry import Camera, Extent
@@ -54,6 +61,16 @@ class View:
         self.last_push: tuple[int, float] = (-1, 0.0)  # (run version drawn, perf_counter)
         self.message = ""
         self._follow: str | None = None  # None: the newest live run
+        # the replayed frame asked for (run id, epoch, step, t), its pickle until the view
+        # thread takes it, the frame drawn; and the newest request applied (a PUT /view
+        # whose frame comes back after a newer request does not replace it)
+        self._shown: tuple[str, int, int, float] | None = None
+        self._pending: bytes | None = None
+        self._frame: ReplayFrame | None = None
+        self._ticket = 0
+        self._applied = 0
+        self._ask_lock = threading.Lock()
+        self.frame_draw_s: list[float] = []  # per replayed frame drawn: unpickle + draw, s
         self._run: LiveRun | None = None
         self._seen = -1
         self._scene: Scene | None = None  # the drawn run's
@@ -106,13 +123,48 @@ class View:
             self._stop.wait(max(0.0, next_t - time.monotonic()))
 
     # --- which run -----------------------------------------------------------------------
-    def follow(self, run_id: str | None) -> None:
-        """Draw this live run from now on (None: always the newest live run)."""
+    def ticket(self) -> int:
+        """A number for a request about to change what is drawn: of two requests, the one
+        that took the later ticket wins, whichever is applied last."""
+        with self._ask_lock:
+            self._ticket += 1
+            return self._ticket
+
+    def follow(self, run_id: str | None, ticket: int | None = None) -> None:
+        """Draw this live run from now on (None: always the newest live run), leaving a
+        replayed frame."""
         if run_id is not None:
             self.runs.get(run_id)  # NotFound for unknown / stored-only runs
-        with self._lock:
+        ticket = self.ticket() if ticket is None else ticket
+        with self._ask_lock:
+            if ticket < self._applied:
+                return
+            self._applied = ticket
             self._follow = run_id
+            self._shown = self._pending = None
+        with self._lock:
             self._show_runs()
+
+    def show_frame(self, run_id: str, meta: tuple[int, int, float], data: bytes,
+                   ticket: int | None = None) -> bool:
+        """Draw this replayed frame of ``run_id`` (``meta``: its epoch, step and t; ``data``
+        the pickled ``ReplayFrame``) until ``follow`` or a newer frame; False (nothing
+        changes) when a request with a later ticket was applied meanwhile. Cheap: the view
+        thread unpickles and draws it."""
+        ticket = self.ticket() if ticket is None else ticket
+        with self._ask_lock:
+            if ticket < self._applied:
+                return False
+            self._applied = ticket
+            self._follow = run_id
+            self._shown = (run_id, int(meta[0]), int(meta[1]), float(meta[2]))
+            self._pending = data
+        return True
+
+    @property
+    def shown(self) -> tuple[str, int, int, float] | None:
+        """The replayed frame asked for: (run id, epoch, step, t s); None: live."""
+        return self._shown
 
     def _set_follow(self, run_id: str | None) -> None:
         """The operator picked a run in the panel (one of those it offers)."""
@@ -125,7 +177,10 @@ class View:
 
     @property
     def run_id(self) -> str | None:
-        """The run drawn now."""
+        """The run drawn now (a replayed frame's, while one is shown)."""
+        shown = self._shown
+        if shown is not None:
+            return shown[0]
         run = self._target()
         return None if run is None else run.id
 
@@ -142,7 +197,7 @@ class View:
 
     def _show_runs(self) -> None:
         """Offer the live runs (and the followed one) in the panel's run dropdown."""
-        if self._panel is None:
+        if self._panel is None or self._panel.replaying:
             return
         ids = (NEWEST, *[r.id for r in self.runs.live.values() if r.status in LIVE_STATUSES])
         if self._follow is not None and self._follow not in ids:
@@ -151,8 +206,21 @@ class View:
 
     # --- drawing -----------------------------------------------------------------------
     def sync(self, force: bool = False) -> bool:
-        """Draw the followed run if it changed since the last call; True if it drew."""
+        """Draw the followed run if it changed since the last call (or the replayed frame
+        asked for, once); True if it drew."""
         with self._lock:
+            with self._ask_lock:
+                data, self._pending = self._pending, None
+                replaying = self._shown is not None
+            if data is not None:
+                return self._draw_frame(data)
+            if replaying:
+                return False  # (the frame drawn stays)
+            if self._frame is not None:  # back from a replay: the live run again
+                self._frame = None
+                if self._panel is not None:
+                    self._panel.show(self._run)
+                force = True
             run = self._target()
             if run is not self._run:
                 self._switch(run)
@@ -177,26 +245,65 @@ class View:
             self.last_push = (version, time.perf_counter())
             return True
 
+    def _draw_frame(self, data: bytes) -> bool:
+        """Draw a replayed frame (its run's scene kept when it is the one drawn)."""
+        t0 = time.perf_counter()
+        frame: ReplayFrame = pickle.loads(data)
+        snap = frame.state.model_dump(mode="json")
+        field = sim.Field(polygon=tuple(map(tuple, snap["field"]["polygon"])),
+                          obstacles=tuple(tuple(map(tuple, ob))
+                                          for ob in snap["field"]["obstacles"]))
+        run_id = frame.state.run_id
+        if self._scene is None or self._scene.run_id != run_id or self._scene.field != field:
+            self._new_scene(run_id, field, snap, self.runs.live.get(run_id))
+        self._run = None  # (back live, the run is switched to again: its scene kept)
+        scene, panel = self._scene, self._panel
+        assert scene is not None and panel is not None
+        with self._edits.quiet():
+            with self.server.atomic():
+                scene.draw_frame(frame, snap)
+            panel.show_frame(frame, snap)
+        self.server.flush()
+        self._frame = frame
+        self._seen = -1
+        self.pushes += 1
+        self.last_push = (-1, time.perf_counter())
+        self.frame_draw_s.append(self.last_push[1] - t0)
+        del self.frame_draw_s[:-1000]
+        return True
+
     def _switch(self, run: LiveRun | None) -> None:
-        """A new run: clear its predecessor's scene and draw the static parts."""
-        if self._scene is not None:
-            self._scene.remove()
+        """A new run: clear its predecessor's scene and draw the static parts (the scene
+        kept when it is this run's, drawn for a replayed frame of it)."""
         self._run = run
         self._seen = -1
-        self._scene = None if run is None else Scene(self.server, run, self._edits,
-                                                     self.trail_s)
         if self._panel is not None:
             self._panel.show(run)
+        if run is None:
+            if self._scene is not None:
+                self._scene.remove()
+            self._scene = None
+        elif self._scene is None or self._scene.run_id != run.id or \
+                self._scene.field != run.params.field:
+            self._new_scene(run.id, run.params.field, run.snapshot, run)
+        else:
+            self._scene.run = run
         self._show_runs()
+
+    def _new_scene(self, run_id: str, field: sim.Field, snap: dict,
+                   run: LiveRun | None) -> None:
+        """Clear the scene drawn, start this run's and draw its static parts."""
         if self._scene is not None:
-            self._scene.draw_field()
-            cam = self._scene.camera
-            if cam is not None and cam != self._framed:
-                # a new field (or new heights): every open view frames it. The initial
-                # camera (draw_field) only moves clients that connect from now on.
-                self._framed = cam
-                for client in self.server.get_clients().values():
-                    _frame(client.camera, cam)
+            self._scene.remove()
+        self._scene = Scene(self.server, run_id, field, self._edits, self.trail_s, run)
+        self._scene.draw_field(snap)
+        cam = self._scene.camera
+        if cam is not None and cam != self._framed:
+            # a new field (or new heights): every open view frames it. The initial
+            # camera (draw_field) only moves clients that connect from now on.
+            self._framed = cam
+            for client in self.server.get_clients().values():
+                _frame(client.camera, cam)
 
     def _connected(self, client: Any) -> None:
         """A new client: the initial camera placed it; let it dolly out as far as the

@@ -1,9 +1,10 @@
 """The server itself: ``/api/health``, ``/api/config`` (versions, URLs, Zenoh, database,
 auth), ``/api/vocabulary`` (every choice the console offers) and ``/api/view``, which live run
-the 3D view draws."""
+(or which replayed step of a stored run) the 3D view draws."""
 
 from __future__ import annotations
 
+import json
 from importlib import metadata
 from typing import Any
 
@@ -87,10 +88,14 @@ async def config(ctx: Ctx, request: Request) -> dict[str, Any]:
 
 def _view_out(ctx: AppState) -> dict[str, Any]:
     v = ctx.view
+    shown = None if v is None else v.shown
     return {"enabled": v is not None, "viser_url": ctx.viser_url,
             "following": None if v is None else v.following,
             "run_id": None if v is None else v.run_id,
-            "read_only": ctx.settings.view_read_only}
+            "read_only": ctx.settings.view_read_only,
+            "step": None if shown is None else shown[2],
+            "epoch": None if shown is None else shown[1],
+            "t": None if shown is None else shown[3]}
 
 
 @router.get("/view", response_model=S.ViewOut, operation_id="get_view")
@@ -98,12 +103,29 @@ async def get_view(ctx: Ctx) -> dict[str, Any]:
     return _view_out(ctx)
 
 
-@router.put("/view", response_model=S.ViewOut, operation_id="put_view", dependencies=[Auth])
+@router.put("/view", response_model=S.ViewOut, operation_id="put_view", dependencies=[Auth],
+            responses={404: {"description": "unknown run, epoch or step"},
+                       409: {"description": "the view is off; a stored-only run without "
+                                            "step; a run that cannot be replayed"}})
 async def put_view(body: S.ViewFollow, ctx: Ctx) -> dict[str, Any]:
-    """Make the 3D view draw this live run (null: the newest live run)."""
-    if ctx.view is None:
+    """Make the 3D view draw this live run (null: the newest live run), or with ``step``
+    that stored step of any run the store has, replayed as ``GET /runs/{id}/frame`` (by
+    the replay service's worker process; answered once the view has the frame)."""
+    view = ctx.view
+    if view is None:
         raise HTTPException(409, "the 3D view is off (--no-viser)")
+    ticket = view.ticket()  # (of two requests in flight, the later one asked wins)
+    if body.step is not None:
+        assert body.run_id is not None  # (ViewFollow)
+        if ctx.replay is None:
+            raise HTTPException(503, "the replay service is not running")
+        status, meta, data = await ctx.replay.frame_pickled(body.run_id, body.epoch,
+                                                            body.step)
+        if status != 200 or meta is None:
+            raise HTTPException(status, json.loads(data)["detail"])
+        view.show_frame(body.run_id, meta, data, ticket)
+        return _view_out(ctx)
     if body.run_id is not None:
         live_run(ctx, body.run_id)  # 404 unknown, 409 stored-only
-    ctx.view.follow(body.run_id)
+    view.follow(body.run_id, ticket)
     return _view_out(ctx)
