@@ -385,6 +385,7 @@ class Scene:
             self._trail_t.popleft()
             self._trail_p.popleft()
         if len(self._trail_p) < 2:
+            self._drop("trails")  # (cleared: a reset, a replayed frame before the last)
             return
         segs, col = geo.trail_segments(np.stack(self._trail_p), cols)
         self._segments("trails", segs, col, 0.002 * self.size)
