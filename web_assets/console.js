@@ -7,7 +7,7 @@ import { History } from "./charts.js";
 import { $, el, say, setClass, setOptions, setText, showValue } from "./dom.js";
 import { dragPeaks, drawField } from "./field.js";
 import { FieldLayers } from "./layers.js";
-import { Replay } from "./replay.js";
+import { Replay, ViewFollower } from "./replay.js";
 import { markSelected, showRuns } from "./runs.js";
 import { showAgents } from "./agents.js";
 import { Link } from "./stream.js";
@@ -28,6 +28,7 @@ const app = {
   link: null,
   layers: null,          // the field's layers (layers.js): toggles, density, maps, trails
   replay: null,          // looking back (replay.js): the slider and the frame shown
+  view: null,            // what the 3D view is asked to show (replay.js ViewFollower)
   parent: null,          // a fork's parent's history (its H(t) drawn under the fork's)
 };
 window.covcon = app;     // for a look from the browser's tools (and the tests)
@@ -129,7 +130,7 @@ function select(id, again = false) {
   }).catch(() => {});
   app.link.open(id);
   api("GET", `/runs/${id}/state`).then((s) => onState(s, true)).catch(() => {});
-  if (app.viewOn) api("PUT", "/view", { run_id: id }).catch(() => {});  // the 3D view follows
+  app.view.want({ run_id: id });  // the 3D view follows (live: a replay asks for its frames)
 }
 
 // the server answers again: everything the console shows comes back from it
@@ -306,16 +307,21 @@ async function loadView() {
   $("view-open").hidden = false;
   $("view3d").src = cfg.viser_url + "/";  // (set again after a reconnect: the view reloads)
   $("view-open").href = cfg.viser_url + "/";
-  if (app.run) api("PUT", "/view", { run_id: app.run }).catch(() => {});
+  if (app.run) {
+    const f = app.replay.active && app.replay.frame;  // (a replayed frame: the view shows it too)
+    app.view.want(f ? { run_id: app.run, step: f.step, epoch: f.epoch } : { run_id: app.run });
+  }
 }
 
 // --- start ----------------------------------------------------------------------------------
 app.layers = new FieldLayers($("layers"), { redraw: () => draw(), online: () => !!(app.link && app.link.online) });
+app.view = new ViewFollower(() => app.viewOn);  // what the 3D view shows (PUT /view)
 app.replay = new Replay({
   show: showFrame,
   back: showNewest,
   forked: async (run) => { await refreshRuns(); select(run.id); },
   ask: () => app.layers.ask(app.state),
+  view: app.view,
 });
 app.link = new Link($("conn"), {
   onState,

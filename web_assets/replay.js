@@ -2,17 +2,46 @@
 // while it is not running), play / pause at a chosen speed, a way back to the newest state,
 // and a fork at the step shown. Each position is a frame the server replays from the store
 // (GET /runs/{id}/frame): the console draws it instead of the newest state; the run itself
-// never changes.
+// never changes. The 3D view follows: each frame shown is sent to it (PUT /view {run_id,
+// step, epoch}; at most one request in flight, the newest wins), and leaving the replay
+// sends it back to the live run (PUT /view {run_id}).
 import { api } from "./api.js";
 import { $, say, setText } from "./dom.js";
 
 export const SPEEDS = [0.25, 1, 4, 16, 64];  // simulated s per wall s while playing
 
+// What the 3D view should show, sent to it as PUT /view bodies: one request in flight at a
+// time; a body asked meanwhile waits, replaced by any newer one (scrubbing sends the step the
+// slider is at when the view is ready, not every step it passed). `on()`: the view is there.
+export class ViewFollower {
+  constructor(on) { this.on = on; this.busy = false; this.next = null; this.sent = null; }
+
+  want(body) {
+    if (!this.on()) return;
+    this.next = body;
+    if (!this.busy) this.send();
+  }
+
+  async send() {
+    while (this.next) {
+      const body = this.next;
+      this.next = null;
+      this.busy = true;
+      try {
+        await api("PUT", "/view", body);
+        this.sent = body;
+      } catch (e) { /* the view is off, or the frame is gone: the console's own message says */ }
+      finally { this.busy = false; }
+    }
+  }
+}
+
 export class Replay {
   // `show(frame)`: draw a replayed frame; `back()`: draw the newest state again;
-  // `forked(run)`: a fork was made (select it); `ask()`: the frame's extras to ask for
-  constructor({ show, back, forked, ask }) {
-    Object.assign(this, { show, back, forked, ask });
+  // `forked(run)`: a fork was made (select it); `ask()`: the frame's extras to ask for;
+  // `view`: a ViewFollower, told each frame shown and each return to the newest state
+  constructor({ show, back, forked, ask, view }) {
+    Object.assign(this, { show, back, forked, ask, view });
     this.box = $("replay");
     this.slider = $("replay-step");
     this.playBtn = $("replay-play");
@@ -78,6 +107,7 @@ export class Replay {
         say("replay-msg", "");
         if (f.step > 0) this.dt = f.t / f.step;
         this.show(f);
+        if (this.view) this.view.want({ run_id: run, step: f.step, epoch: f.epoch });
       }
     } catch (e) {
       if (run === this.run) { this.stop(); say("replay-msg", `frame ${k}: ${e.message}`); }
@@ -120,6 +150,7 @@ export class Replay {
     if (!this.active) return;
     this.step = null; this.frame = null;
     this.back();
+    if (this.view) this.view.want({ run_id: this.run });
     this.render();
   }
 

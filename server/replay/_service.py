@@ -148,7 +148,7 @@ class ReplayService:
             return 503, b'{"detail":"the replay worker died; ask again"}'
 
     # --- the 3D view's frames (issue 30: the view follows the console's replay) ----------
-    def frame_object(self, run_id: str, epoch: int | None, step: int
+    def frame_object(self, run_id: str, epoch: int | None, step: int | None
                      ) -> Future[tuple[int, FrameMeta | None, bytes]]:
         """The frame as :func:`serve_frame_pickled` answers it, as a future (from any
         thread; the view's path: the worker computes it, the view's thread unpickles it)."""
@@ -156,7 +156,7 @@ class ReplayService:
         store = self.store if isinstance(pool, ThreadPoolExecutor) else None
         return pool.submit(serve_frame_pickled, run_id, epoch, step, store)
 
-    async def frame_pickled(self, run_id: str, epoch: int | None, step: int
+    async def frame_pickled(self, run_id: str, epoch: int | None, step: int | None
                             ) -> tuple[int, FrameMeta | None, bytes]:
         """:meth:`frame_object` awaited (503 when the worker died, as :meth:`frame`)."""
         fut = self.frame_object(run_id, epoch, step)
@@ -178,9 +178,10 @@ class ReplayService:
 FrameMeta = tuple[int, int, float]  #: a frame's (epoch, step, t)
 
 
-def serve_frame_pickled(run_id: str, epoch: int | None, step: int,
+def serve_frame_pickled(run_id: str, epoch: int | None, step: int | None,
                         store: Store | None = None) -> tuple[int, FrameMeta | None, bytes]:
-    """``(200, (epoch, step, t), pickled ReplayFrame)`` of one frame, or ``(status, None,
+    """``(200, (epoch, step, t), pickled ReplayFrame)`` of one frame (``step`` None: the
+    epoch's last stored step), or ``(status, None,
     JSON detail)`` as :func:`serve_frame` answers an error (in the worker; the same
     replays, so the view's frame after the console's of the same step costs a
     re-observation, no re-simulation)."""
@@ -204,7 +205,7 @@ def serve_frame_pickled(run_id: str, epoch: int | None, step: int,
             _replays[key] = (stamp, rp)
             while len(_replays) > KEEP_REPLAYS:
                 _replays.popitem(last=False)
-            frame = rp.frame(step)
+            frame = rp.frame(rp.last if step is None else step)
         meta = (frame.epoch, frame.step, frame.t)
         return 200, meta, pickle.dumps(frame, protocol=pickle.HIGHEST_PROTOCOL)
     except ReplayError as exc:

@@ -72,7 +72,8 @@ def test_view_follows_the_newest_run_or_the_one_asked_for(app):
 def test_view_route_without_viser(client):
     assert client.get("/api/view").json() == {"enabled": False, "viser_url": None,
                                               "following": None, "run_id": None,
-                                              "read_only": False}
+                                              "read_only": False, "step": None,
+                                              "epoch": None, "t": None}
     assert client.put("/api/view", json={"run_id": None}).status_code == 409
 
 

@@ -160,8 +160,9 @@ def test_the_view_follows_the_replayed_step(tmp_path):
         # a run only the store has (the server forgot it, as it does old ended runs)
         httpx.post(f"{api}/runs/{rid}/stop", timeout=30).raise_for_status()
         del state.runs.live[rid]
-        r = put_view(base, {"run_id": rid})
-        assert r.status_code == 409, r.text  # (live only: a stored-only run needs a step)
+        r = put_view(base, {"run_id": rid})  # without a step: its newest (last) stored step
+        assert r.status_code == 200 and r.json()["step"] == 45, r.text
+        frame_drawn(view, 45, rid)
         r = put_view(base, {"run_id": rid, "step": 30})
         assert r.status_code == 200 and r.json()["step"] == 30, r.text
         frame_drawn(view, 30, rid)

@@ -105,17 +105,19 @@ async def get_view(ctx: Ctx) -> dict[str, Any]:
 
 @router.put("/view", response_model=S.ViewOut, operation_id="put_view", dependencies=[Auth],
             responses={404: {"description": "unknown run, epoch or step"},
-                       409: {"description": "the view is off; a stored-only run without "
-                                            "step; a run that cannot be replayed"}})
+                       409: {"description": "the view is off; a run that cannot be "
+                                            "replayed"}})
 async def put_view(body: S.ViewFollow, ctx: Ctx) -> dict[str, Any]:
     """Make the 3D view draw this live run (null: the newest live run), or with ``step``
     that stored step of any run the store has, replayed as ``GET /runs/{id}/frame`` (by
-    the replay service's worker process; answered once the view has the frame)."""
+    the replay service's worker process; answered once the view has the frame). A run
+    only the store has, without ``step``: its last stored step (its newest state)."""
     view = ctx.view
     if view is None:
         raise HTTPException(409, "the 3D view is off (--no-viser)")
     ticket = view.ticket()  # (of two requests in flight, the later one asked wins)
-    if body.step is not None:
+    stored_only = body.run_id is not None and body.run_id not in ctx.runs.live
+    if body.step is not None or stored_only:
         assert body.run_id is not None  # (ViewFollow)
         if ctx.replay is None:
             raise HTTPException(503, "the replay service is not running")
@@ -126,6 +128,6 @@ async def put_view(body: S.ViewFollow, ctx: Ctx) -> dict[str, Any]:
         view.show_frame(body.run_id, meta, data, ticket)
         return _view_out(ctx)
     if body.run_id is not None:
-        live_run(ctx, body.run_id)  # 404 unknown, 409 stored-only
+        live_run(ctx, body.run_id)  # (live: checked above)
     view.follow(body.run_id, ticket)
     return _view_out(ctx)
