@@ -5,7 +5,8 @@ test_presets_seen does): each agent's glyph where the frame puts it and not wher
 other frame does, the cells in their agents' colours, the density of the edit in force;
 ``GET /view`` reports the step; leaving the replay follows the live run again; a run the
 server no longer holds (only the store has it) can be shown; unknown runs and steps are
-404, bad fields 422. Screenshots are kept (``$COVCON_SHOTS_DIR``) to look at."""
+404, bad fields 422; the console's slider drives it (web_assets/replay.js). Screenshots
+are kept (``$COVCON_SHOTS_DIR``) to look at."""
 
 from __future__ import annotations
 
@@ -18,8 +19,10 @@ import pytest
 from covcon.server.view import _geometry as geo
 
 from ._view3d import open_view, patch, projection, shot, show
-from .conftest import SMALL, wait_for
+from .conftest import SMALL, keep_shot, wait_for
 from .test_browser import chromium
+from .test_console_layers import open_run
+from .test_console_replay import seek
 from .test_presets_seen import VIEW_H, VIEW_W, serving
 
 pytestmark = pytest.mark.slow  # a browser (not in scripts/test --quick)
@@ -175,3 +178,19 @@ def test_the_view_follows_the_replayed_step(tmp_path):
         shot(view, page, None, tmp_path / "replay-stored-all.png")
         show(view)
         page.close()
+
+        # the console leads: selecting the run shows its newest state (the last stored
+        # step), its slider sends the frame shown, leaving the replay sends the run again
+        con = browser.new_page()
+        open_run(con, base, rid)
+        wait_for(lambda: view.shown is not None and view.shown[2] == 45, timeout=30)
+        seek(con, 10)
+        wait_for(lambda: view.shown is not None and view.shown[2] == 10, timeout=30)
+        frame_drawn(view, 10, rid)
+        con.wait_for_timeout(3000)  # (the console's embedded view renders it)
+        con.screenshot(path=str(tmp_path / "replay-console.png"))
+        keep_shot(tmp_path / "replay-console.png")
+        con.click("#replay-live")
+        wait_for(lambda: view.shown is not None and view.shown[2] == 45, timeout=30)
+        frame_drawn(view, 45, rid)
+        con.close()
