@@ -167,8 +167,10 @@ class View:
         return self._shown
 
     def _set_follow(self, run_id: str | None) -> None:
-        """The operator picked a run in the panel (one of those it offers)."""
-        self._follow = run_id
+        """The operator picked a run in the panel (one of those it offers; its menu is off
+        while a replayed frame is shown: the console leads)."""
+        if self._shown is None:
+            self._follow = run_id
 
     @property
     def following(self) -> str | None:

@@ -177,6 +177,13 @@ def test_the_view_follows_the_replayed_step(tmp_path):
         assert not missing, missing
         shot(view, page, None, tmp_path / "replay-stored-all.png")
         show(view)
+        # the panel, opened, says what is shown (markdown rendered in the page)
+        page.get_by_text("CovCon 3D view").first.click()
+        page.get_by_text(f"replay: step 30, t = {f30['t']:.2f} s").first.wait_for(
+            state="visible", timeout=30000)
+        page.wait_for_timeout(1000)
+        page.screenshot(path=str(tmp_path / "replay-panel.png"))
+        keep_shot(tmp_path / "replay-panel.png")
         page.close()
 
         # the console leads: selecting the run shows its newest state (the last stored
@@ -188,6 +195,8 @@ def test_the_view_follows_the_replayed_step(tmp_path):
         wait_for(lambda: view.shown is not None and view.shown[2] == 10, timeout=30)
         frame_drawn(view, 10, rid)
         con.wait_for_timeout(3000)  # (the console's embedded view renders it)
+        con.locator("#view3d").scroll_into_view_if_needed()
+        con.wait_for_timeout(1000)
         con.screenshot(path=str(tmp_path / "replay-console.png"))
         keep_shot(tmp_path / "replay-console.png")
         con.click("#replay-live")
