@@ -14,7 +14,7 @@ import json
 import pickle
 import threading
 from collections import OrderedDict
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
@@ -148,23 +148,20 @@ class ReplayService:
             return 503, b'{"detail":"the replay worker died; ask again"}'
 
     # --- the 3D view's frames (issue 30: the view follows the console's replay) ----------
-    def frame_object(self, run_id: str, epoch: int | None, step: int | None
-                     ) -> Future[tuple[int, FrameMeta | None, bytes]]:
-        """The frame as :func:`serve_frame_pickled` answers it, as a future (from any
-        thread; the view's path: the worker computes it, the view's thread unpickles it)."""
-        pool = self._executor()
-        store = self.store if isinstance(pool, ThreadPoolExecutor) else None
-        return pool.submit(serve_frame_pickled, run_id, epoch, step, store)
-
     async def frame_pickled(self, run_id: str, epoch: int | None, step: int | None
                             ) -> tuple[int, FrameMeta | None, bytes]:
-        """:meth:`frame_object` awaited (503 when the worker died, as :meth:`frame`)."""
-        fut = self.frame_object(run_id, epoch, step)
+        """The frame as :func:`serve_frame_pickled` answers it (the 3D view's path: the worker
+        computes and pickles it, the view's thread unpickles and draws it); 503 when the
+        worker died, as :meth:`frame`."""
+        pool = self._executor()
+        store = self.store if isinstance(pool, ThreadPoolExecutor) else None
         try:
-            return await asyncio.wrap_future(fut)
+            return await asyncio.wrap_future(pool.submit(serve_frame_pickled, run_id, epoch,
+                                                         step, store))
         except BrokenProcessPool:
             with self._lock:
-                self._pool = None
+                if self._pool is pool:
+                    self._pool = None
             return 503, None, b'{"detail":"the replay worker died; ask again"}'
 
     def close(self) -> None:
