@@ -15,17 +15,17 @@ import time
 import httpx
 import numpy as np
 import pytest
+from fastapi.testclient import TestClient
 
+from covcon.server.api import create_app
 from covcon.server.view import _geometry as geo
 
 from ._view3d import open_view, patch, projection, shot, show
-from .conftest import SMALL, keep_shot, wait_for
+from .conftest import SMALL, free_port, keep_shot, settings, wait_for
 from .test_browser import chromium
 from .test_console_layers import open_run
 from .test_console_replay import seek
 from .test_presets_seen import VIEW_H, VIEW_W, serving
-
-pytestmark = pytest.mark.slow  # a browser (not in scripts/test --quick)
 
 MOVED = [{"mean": [3, 7], "sigma": 1.5}, {"mean": [7, 3], "sigma": 1.5}]  # the edit
 SIZE = 10.0  # SMALL's field
@@ -56,6 +56,7 @@ def density_at(view, x: float, y: float) -> float:
     return float(view.density[int((y - y0) / (y1 - y0) * ny), int((x - x0) / (x1 - x0) * nx)])
 
 
+@pytest.mark.slow  # a browser (not in scripts/test --quick)
 def test_the_view_follows_the_replayed_step(tmp_path):
     with serving(tmp_path) as (base, state), chromium(1500, 1000) as browser:
         view = state.view
@@ -203,3 +204,44 @@ def test_the_view_follows_the_replayed_step(tmp_path):
         wait_for(lambda: view.shown is not None and view.shown[2] == 45, timeout=30)
         frame_drawn(view, 45, rid)
         con.close()
+
+
+def test_curved_cells_of_a_frame_and_the_newest_request_wins(tmp_path, small):
+    """Multiplicatively weighted (mw) cells of a frame: each agent's ring filled
+    (triangulated: a ring need not be convex) and every exact boundary outlined; of two
+    requests, the one that took the later ticket wins whichever is applied last (no
+    browser)."""
+    sc = {**small, "partition": {"kind": "mw"}}
+    with TestClient(create_app(settings(tmp_path, viser=True, viser_port=free_port()))) as c:
+        view = c.app.state.covcon.view
+        rid = c.post("/api/runs", json={"scenario": sc, "speed": "max"}).json()["id"]
+        # a weaker a1: its weight sqrt(h / alpha) shrinks, its cell a disc-like Apollonius one
+        c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.3}).raise_for_status()
+        c.post(f"/api/runs/{rid}/step", json={"steps": 10}).raise_for_status()
+        r = c.put("/api/view", json={"run_id": rid, "step": 10, "epoch": 0})
+        assert r.status_code == 200 and r.json()["step"] == 10, r.text
+        frame_drawn(view, 10, rid)
+        frame = view._frame
+        for i, ring in enumerate(frame.cells):
+            h = view.nodes[f"cells/{i}"]
+            t = np.asarray(h.vertices, dtype=float)[np.asarray(h.faces)][..., :2]  # (T, 3, 2)
+            e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+            area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+            x, y = ring[:, 0], ring[:, 1]
+            exact = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+            assert abs(area - exact) < 1e-3 * exact, (i, area, exact)  # the ring, filled
+        # (a non-convex ring is triangulated, not fanned from its first vertex)
+        assert any(len(view.nodes[f"cells/{i}"].vertices) != len(ring)
+                   for i, ring in enumerate(frame.cells))
+        assert "cells/raster" not in view.nodes and view.boundaries is frame.boundaries
+        assert len(view.nodes["cells/boundary"].points) > 20  # curved: many chords
+        assert "density" in view.nodes and view.density is not None
+        # two requests in flight: the later ticket wins, though applied first
+        older, newer = view.ticket(), view.ticket()
+        c.put("/api/view", json={"run_id": rid, "step": 3})  # (takes its own, later, ticket)
+        assert c.get("/api/view").json()["step"] == 3
+        view.follow(rid, newer)  # stale: a later request (the PUT) was applied
+        assert c.get("/api/view").json()["step"] == 3
+        assert not view.show_frame(rid, (0, 5, 0.25), b"", older)
+        assert c.get("/api/view").json()["step"] == 3
+        assert c.put("/api/view", json={"run_id": rid}).json()["step"] is None
