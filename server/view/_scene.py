@@ -91,6 +91,14 @@ class Scene:
         self.z_eps = 0.002 * self.size  # layers stack this far apart
         self.camera: geo.Camera | None = None  # the camera that frames it (draw_field)
 
+    def clear_trails(self) -> None:
+        """Forget the trails (between the live run and its replayed frames: neither's
+        positions belong to the other's trail)."""
+        self._trail_t.clear()
+        self._trail_p.clear()
+        self._last_t = -np.inf
+        self._drop("trails")
+
     def remove(self) -> None:
         for h in self.nodes.values():
             h.remove()

@@ -222,6 +222,9 @@ class View:
                 self._frame = None
                 if self._panel is not None:
                     self._panel.show(self._run)
+                if self._scene is not None:
+                    with self.server.atomic():
+                        self._scene.clear_trails()
                 force = True
             run = self._target()
             if run is not self._run:
@@ -263,6 +266,8 @@ class View:
         assert scene is not None and panel is not None
         with self._edits.quiet():
             with self.server.atomic():
+                if self._frame is None:  # (from the live run)
+                    scene.clear_trails()
                 scene.draw_frame(frame, snap)
             panel.show_frame(frame, snap)
         self.server.flush()
