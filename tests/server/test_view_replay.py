@@ -77,6 +77,12 @@ def test_the_view_follows_the_replayed_step(tmp_path):
         page.set_viewport_size({"width": VIEW_W, "height": VIEW_H})
         client = open_view(page, view)
         wait_for(lambda: view.run_id == rid and view.last_push[0] >= 0, timeout=30)
+        # the client's camera, as it reports it, is the one the view framed the run with
+        # (a client that connected before the run was drawn is framed after: wait for it)
+        wait_for(lambda: view._framed is not None and np.allclose(
+            client.camera.position, view._framed.position, atol=1e-3) and np.allclose(
+            client.camera.look_at, view._framed.look_at, atol=1e-3), timeout=30)
+        page.wait_for_timeout(500)
         project = projection(client, (VIEW_H, VIEW_W))
         uv = {k: uv_of(project, f["agents"]) for k, f in frames.items()}
         far = np.linalg.norm(uv[0] - uv[last], axis=1) > 30  # agents that moved on screen
