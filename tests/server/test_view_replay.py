@@ -50,6 +50,14 @@ def glyph_at(img: np.ndarray, uv) -> bool:
     return px is not None and (px.min(axis=2) < 235).sum() >= 15
 
 
+def look(view, page, path) -> None:
+    """A screenshot of every layer, to look at (no pixel rule: a shorter settle)."""
+    show(view)
+    page.wait_for_timeout(1200)
+    page.screenshot(path=str(path))
+    keep_shot(path)
+
+
 def density_at(view, x: float, y: float) -> float:
     x0, y0, x1, y1 = view.density_extent
     ny, nx = view.density.shape
@@ -141,7 +149,7 @@ def test_the_view_follows_the_replayed_step(tmp_path):
                 seen = np.median(px.reshape(-1, 3), axis=0)
                 assert int(np.argmin(np.linalg.norm(blends - seen, axis=1))) == i, \
                     (k, a["id"], seen, blends[i])
-            shot(view, page, None, tmp_path / f"replay-{k}-all.png")  # to look at
+            look(view, page, tmp_path / f"replay-{k}-all.png")
         print("PUT /view -> frame drawn, s:", [round(x, 3) for x in timings],
               "draw (unpickle + scene), s:", [round(x, 4) for x in view.frame_draw_s])
 
@@ -182,15 +190,12 @@ def test_the_view_follows_the_replayed_step(tmp_path):
         missing = [a["id"] for a, at in zip(f30["agents"], uv_of(project, f30["agents"]),
                                             strict=True) if not glyph_at(img, at)]
         assert not missing, missing
-        shot(view, page, None, tmp_path / "replay-stored-all.png")
         show(view)
         # the panel, opened, says what is shown (markdown rendered in the page)
         page.get_by_text("CovCon 3D view").first.click()
         page.get_by_text(f"replay: step 30, t = {f30['t']:.2f} s").first.wait_for(
             state="visible", timeout=30000)
-        page.wait_for_timeout(1000)
-        page.screenshot(path=str(tmp_path / "replay-panel.png"))
-        keep_shot(tmp_path / "replay-panel.png")
+        look(view, page, tmp_path / "replay-panel.png")
         page.close()
 
         # the console leads: selecting the run shows its newest state (the last stored
@@ -201,9 +206,8 @@ def test_the_view_follows_the_replayed_step(tmp_path):
         seek(con, 10)
         wait_for(lambda: view.shown is not None and view.shown[2] == 10, timeout=30)
         frame_drawn(view, 10, rid)
-        con.wait_for_timeout(3000)  # (the console's embedded view renders it)
         con.locator("#view3d").scroll_into_view_if_needed()
-        con.wait_for_timeout(1000)
+        con.wait_for_timeout(2000)  # (the console's embedded view renders it)
         con.screenshot(path=str(tmp_path / "replay-console.png"))
         keep_shot(tmp_path / "replay-console.png")
         con.click("#replay-live")
