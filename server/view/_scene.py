@@ -41,6 +41,7 @@ BOUNDARY_LATTICE = 192
 CELL_PERIOD = 0.1  # s: traced cells redrawn at most this often while a run runs
 DENSITY_PIXELS = 128
 TRAIL_SAMPLES = 60
+TRAIL_JUMP = 4  # replayed frames further apart than this many trail samples: a new trail
 CAMERA_FOV = np.radians(50.0)  # the initial camera: vertical field of view,
 CAMERA_ELEVATION = np.radians(55.0)  # and its angle above the field's plane
 SEARCH = (217, 70, 239)  # the search team: vehicles, plans, regions, map
@@ -81,6 +82,7 @@ class Scene:
         self._trail_t: deque[float] = deque(maxlen=TRAIL_SAMPLES)
         self._trail_p: deque[np.ndarray] = deque(maxlen=TRAIL_SAMPLES)
         self._last_t = -np.inf
+        self._frame_t: float | None = None  # the replayed frame drawn last, s
         self._glyph_kinds: dict[str, int] | None = None
         self._cell_count = 0
         self._cells_at = -np.inf  # time.monotonic() of the last cells drawn
@@ -97,6 +99,7 @@ class Scene:
         self._trail_t.clear()
         self._trail_p.clear()
         self._last_t = -np.inf
+        self._frame_t = None
         self._drop("trails")
 
     def remove(self) -> None:
@@ -154,6 +157,12 @@ class Scene:
         default ``frame.state``'s JSON); its peaks are not offered for dragging (call
         inside ``server.atomic()``)."""
         snap = frame.state.model_dump(mode="json") if snap is None else snap
+        # a trail follows frames played forward; a jump (the slider moved, back or far on)
+        # starts it again: a straight line across the jump is no path the agents took
+        if self._frame_t is not None and not (
+                0 <= frame.t - self._frame_t <= TRAIL_JUMP * self.trail_s / TRAIL_SAMPLES):
+            self.clear_trails()
+        self._frame_t = frame.t
         self._draw_density_grid(frame)
         self._draw_rings(frame, len(snap["agents"]))
         self._draw_rest(snap, (lambda: frame.maps), editable=False)

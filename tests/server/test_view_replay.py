@@ -112,6 +112,7 @@ def test_the_view_follows_the_replayed_step(tmp_path):
             assert f"replay: step {k}, t = {frames[k]['t']:.2f} s" in view.gui["status"].content
             assert view.gui["play"].disabled and view.gui["health"].disabled
             assert not any(n.startswith("peaks/") for n in view.nodes)  # nothing to drag
+            assert "trails" not in view.nodes  # (no line across a jump of the slider)
             # the glyphs' positions are the frame's (to the float32 Viser sends)
             pos = np.asarray(view.nodes["agents/ugv"].batched_positions)[:, :2]
             assert np.allclose(pos, [a["p"] for a in frames[k]["agents"]], atol=1e-4)
@@ -227,7 +228,7 @@ def test_curved_cells_of_a_frame_and_the_newest_request_wins(tmp_path, small):
         rid = c.post("/api/runs", json={"scenario": sc, "speed": "max"}).json()["id"]
         # a weaker a1: its weight sqrt(h / alpha) shrinks, its cell a disc-like Apollonius one
         c.patch(f"/api/runs/{rid}/agents/a1", json={"health": 0.3}).raise_for_status()
-        c.post(f"/api/runs/{rid}/step", json={"steps": 10}).raise_for_status()
+        c.post(f"/api/runs/{rid}/step", json={"steps": 20}).raise_for_status()
         r = c.put("/api/view", json={"run_id": rid, "step": 10, "epoch": 0})
         assert r.status_code == 200 and r.json()["step"] == 10, r.text
         frame_drawn(view, 10, rid)
@@ -246,6 +247,14 @@ def test_curved_cells_of_a_frame_and_the_newest_request_wins(tmp_path, small):
         assert "cells/raster" not in view.nodes and view.boundaries is frame.boundaries
         assert len(view.nodes["cells/boundary"].points) > 20  # curved: many chords
         assert "density" in view.nodes and view.density is not None
+        # frames played forward draw a trail; a jump back starts it again
+        for k in (14, 18):  # (a trail keeps a sample per 10 s / 60)
+            c.put("/api/view", json={"run_id": rid, "step": k}).raise_for_status()
+            frame_drawn(view, k, rid)
+        assert len(view.nodes["trails"].points) > 0
+        c.put("/api/view", json={"run_id": rid, "step": 2}).raise_for_status()
+        frame_drawn(view, 2, rid)
+        assert "trails" not in view.nodes
         # two requests in flight: the later ticket wins, though applied first
         older, newer = view.ticket(), view.ticket()
         c.put("/api/view", json={"run_id": rid, "step": 3})  # (takes its own, later, ticket)
