@@ -20,8 +20,8 @@ from pathlib import Path
 
 import httpx
 
-from bench._util import free_port, machine_header, pct, report, run_main
-from bench.server import SCENARIO
+from bench._util import free_port, machine_header, report, run_main
+from bench.server import SCENARIO, pct
 
 
 def _ms(values: list[float]) -> str:
