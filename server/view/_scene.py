@@ -165,6 +165,9 @@ class Scene:
         self._frame_t = frame.t
         self._draw_density_grid(frame)
         self._draw_rings(frame, len(snap["agents"]))
+        if frame.maps is None:  # (a frame before a mission's search began: no map yet)
+            self._drop("search/map")
+            self._map_version = None
         self._draw_rest(snap, (lambda: frame.maps), editable=False)
 
     def _draw_rest(self, snap: dict, map_layer: Callable[[], Any] | None,
