@@ -394,6 +394,23 @@ class Store:
                 cur.close()  # ends the read transaction of a page cut short
         return Page(out, nxt)
 
+    def trajectory_steps(self, rid: str, epoch: int, since_step: int | None = None,
+                         limit: int = 4096) -> list[tuple[int, float, list[str], np.ndarray]]:
+        """Stored steps with ``step > since_step`` as ``(step, t, ids, rows)``, ``rows``
+        ``(N, 6)`` float32 in :data:`TRAJ_FIELDS` order; at most ``limit`` steps, in step
+        order (the MCAP export reads them without making a dict per agent)."""
+        with self._reading() as conn:
+            rows = conn.execute(
+                "SELECT step, t, ids, data FROM trajectory WHERE run_id = ? AND epoch = ? AND "
+                "step > ? ORDER BY step LIMIT ?",
+                (rid, epoch, -1 if since_step is None else since_step, limit)).fetchall()
+        out = []
+        for step, t, ids_text, data in rows:
+            ids = json.loads(ids_text)
+            out.append((int(step), float(t), ids, np.frombuffer(data, dtype=np.float32)
+                        .reshape(len(ids), len(TRAJ_FIELDS))))
+        return out
+
     # --- events ----------------------------------------------------------------------------
     def add_event(self, rid: str, t: float, source: str, kind: str, body: dict) -> int:
         with self._lock:
