@@ -1,0 +1,4 @@
+"""Placeholder (filled below)."""
+
+class FoxgloveLive:
+    pass
