@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
-from . import _agent, _demo, _run, _serve, _sweep
+from . import _agent, _demo, _export, _run, _serve, _sweep
 
 __all__ = ["main"]
 
@@ -23,7 +23,7 @@ class _Parser(argparse.ArgumentParser):
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="covcon", description="CovCon cooperative coverage mission console")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for module in (_demo, _serve, _agent, _run, _sweep):  # the order of covcon --help
+    for module in (_demo, _serve, _agent, _run, _sweep, _export):  # the order of covcon --help
         module.add_parser(sub)
     return parser
 

@@ -255,3 +255,100 @@ def test_unknown_runs_and_epochs_are_export_errors(recorded, tmp_path):
     with pytest.raises(ExportError, match="no epoch 3"):
         export_mcap(store, rid, tmp_path / "x.mcap", epoch=3)
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_directory_is_a_rosbag2_bag_that_rosbags_reads(recorded, tmp_path):
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
+
+    c, rid, frames = recorded
+    store = c.app.state.covcon.store
+    bag = tmp_path / "flight"
+    full, _ = export_path(store, rid, f"{bag}/", frames=frames)
+    assert full == bag / f"{rid}-e0.mcap" and (bag / "metadata.yaml").is_file()
+    rows = store.trajectory(rid, 0)
+    with Reader(bag) as reader:
+        assert reader.message_count == len(rows)
+        assert {x.topic: x.msgtype for x in reader.connections} == {
+            f"/team/a{i}/pose": POSE_STAMPED for i in range(4)}
+    with AnyReader([bag]) as reader:
+        got = [(conn.topic, ts, reader.deserialize(raw, conn.msgtype))
+               for conn, ts, raw in reader.messages()]
+    run = run_epoch(store, rid)
+    by = {(f"/team/{r['agent']}/pose", run.stamp(r["t"])): r for r in rows}
+    mf = MapFrame.from_spec(sim.FrameSpec(x=5, y=-2, z=0.5, yaw=0.7, frame_id="lab"))
+    assert len(got) == len(by)
+    for topic, ts, msg in got:
+        r = by[(topic, ts)]
+        X, Y, Z, _ = mf.to_map(r["x"], r["y"], r["z"], r["yaw"])
+        assert (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z) == (
+            pytest.approx((X, Y, Z), abs=1e-9))
+        assert msg.header.frame_id == "lab"
+    # the Foxglove file beside it has the scene
+    info, _ = _read(full)
+    assert "/covcon/scene" in {ch.topic for ch in info.channels.values()}
+
+
+def test_covcon_export_writes_the_file_and_says_what_is_wrong_in_one_line(
+        recorded, tmp_path, capsys):
+    c, rid, _ = recorded
+    db = str(c.app.state.covcon.store.path)
+    out = tmp_path / "cli.mcap"
+    assert cli(["export", rid, "--mcap", str(out), "--db", db]) == 0
+    assert out.stat().st_size > 0 and f"{out}:" in capsys.readouterr().out
+    info, msgs = _read(out)
+    assert len(msgs) == len(c.app.state.covcon.store.trajectory(rid, 0))
+    for argv, what in (
+            (["export", "nope", "--mcap", str(out), "--db", db], "unknown run 'nope'"),
+            (["export", rid, "--mcap", str(out), "--epoch", "5", "--db", db], "no epoch 5"),
+            (["export", rid, "--mcap", "/nonexistent/dir/x.mcap", "--db", db],
+             "/nonexistent/dir is not a directory"),
+            (["export", rid, "--mcap", str(out), "--db", str(tmp_path / "none.sqlite")],
+             "no database at")):
+        assert cli(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("covcon: error: ") and what in err and err.count("\n") == 1
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o500)
+    try:
+        if not __import__("os").access(ro, __import__("os").W_OK):  # root writes anyway
+            assert cli(["export", rid, "--mcap", str(ro / "x.mcap"), "--db", db]) == 2
+            assert "cannot write in" in capsys.readouterr().err
+    finally:
+        ro.chmod(0o700)
+    with pytest.raises(SystemExit):
+        cli(["export", rid, "--mcap", str(out), "--scene-hz", "0", "--db", db])
+
+
+def test_rest_streams_the_export_in_chunks(recorded, tmp_path):
+    c, rid, _ = recorded
+    store = c.app.state.covcon.store
+    with c.stream("GET", f"/api/runs/{rid}/export.mcap?scene_hz=5") as r:
+        assert r.status_code == 200
+        assert r.headers["content-type"] == "application/octet-stream"
+        assert f'filename="{rid}-e0.mcap"' in r.headers["content-disposition"]
+        assert "content-length" not in r.headers  # streamed
+        data = b"".join(r.iter_bytes())
+    path = tmp_path / "rest.mcap"
+    path.write_bytes(data)
+    info, msgs = _read(path)
+    assert len(msgs) == len(store.trajectory(rid, 0))
+    assert c.get("/api/runs/nope/export.mcap").status_code == 404
+    r = c.get(f"/api/runs/{rid}/export.mcap?epoch=4")
+    assert r.status_code == 404 and "no epoch 4" in r.json()["detail"]
+    assert c.get(f"/api/runs/{rid}/export.mcap?scene_hz=0").status_code == 422
+
+
+def test_a_stream_never_holds_more_than_its_queue():
+    from covcon.server.export import McapStream
+
+    s = McapStream(chunk=1024, depth=2)
+    for _ in range(2):
+        s.write(b"x" * 1024)
+    assert s.q.qsize() == 2 and s.tell() == 2048
+    s.stop()  # the reader went away: the writer no longer waits
+    s.write(b"y" * 4096)
+    assert s.q.qsize() == 2
+    assert s.seek(0, 1) == 2048 + 4096
+    with pytest.raises(OSError):
+        s.seek(0)

@@ -1,0 +1,58 @@
+"""``covcon export``: a stored run out of the database, as an MCAP file for Foxglove and
+ROS 2 (``--mcap FILE``), or a rosbag2 directory (``--mcap DIR/``). docs/foxglove.md."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ._common import positive_float
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def _export(args: argparse.Namespace) -> int:
+    from ..export import DEFAULT_SCENE_HZ, export_path
+    from ..store import Store
+
+    db = Path(args.db)
+    if not db.is_file():
+        raise FileNotFoundError(f"no database at {db} (pass --db, the file covcon serve "
+                                f"was given)")
+    store = Store(db)
+    try:
+        hz = DEFAULT_SCENE_HZ if args.scene_hz is None else args.scene_hz
+        path, summary = export_path(store, args.run_id, args.mcap, epoch=args.epoch,
+                                    scene_hz=hz)
+    finally:
+        store.close()
+    total = sum(summary.messages.values())
+    size = path.stat().st_size / 1e6
+    print(f"{path}: {total} messages on {len(summary.messages)} topics, {size:.1f} MB",
+          flush=True)
+    for note in summary.notes:
+        print(f"  note: {note}")
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="export a stored run (MCAP for Foxglove / ROS 2)")
+    p.add_argument("run_id", metavar="RUN_ID", help="a run's id (GET /api/runs)")
+    p.add_argument("--mcap", required=True, metavar="FILE|DIR/",
+                   help="the MCAP file to write; a directory (ending in /, or existing): a "
+                        "rosbag2 bag with metadata.yaml beside the Foxglove file")
+    p.add_argument("--epoch", type=_nonneg_int, default=None, metavar="E",
+                   help="the run's epoch (+1 at each reset; default: its current one)")
+    p.add_argument("--scene-hz", type=positive_float, default=None, metavar="H",
+                   help="scene frames per run second (default 10)")
+    p.add_argument("--db", default="covcon.sqlite", help="SQLite file (default "
+                   "./covcon.sqlite)")
+    p.set_defaults(func=_export)
