@@ -46,6 +46,10 @@ class Settings(BaseSettings):
     default_preset: str | None = Field("demo", description="run created at start-up")
     viser: bool = True
     viser_port: int = Field(8080, ge=0, le=65535)
+    foxglove_port: int | None = Field(
+        None, ge=0, le=65535, description="port of the live Foxglove WebSocket channel "
+        "(covcon serve --foxglove [PORT], default 8765; 0: any free; none: off); beyond "
+        "loopback it needs the token")
     zenoh: bool = True
     zenoh_listen: str = "tcp/127.0.0.1:7447"
     zenoh_config: Path | None = Field(None, description="Zenoh JSON5 config for a lab "
@@ -101,6 +105,11 @@ class Settings(BaseSettings):
         if self.read_token is not None and self.token is None:
             raise ValueError("COVCON_READ_TOKEN needs COVCON_TOKEN (what else may change "
                              "things?)")
+        if not is_loopback(self.host) and not self.token and self.foxglove_port is not None:
+            raise ValueError(f"--foxglove on --host {self.host} (not loopback) needs "
+                             f"COVCON_TOKEN (16+ characters): the Foxglove SDK's server has "
+                             f"no authentication of its own, so CovCon asks its clients for "
+                             f"the token")
         if not is_loopback(self.host) and not self.token:
             raise ValueError(f"--host {self.host} is not loopback: set COVCON_TOKEN (16+ "
                              f"characters) so mutating requests need a bearer token")

@@ -83,6 +83,7 @@ class AppState:
         self.viser_url: str | None = None
         self.view: View | None = None  # while the 3D view runs
         self.zenoh: ZenohBridge | None = None  # when enabled
+        self.foxglove: Any = None  # the live Foxglove channel (export.FoxgloveLive), if on
 
     @property
     def started(self) -> bool:

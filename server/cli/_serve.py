@@ -20,7 +20,8 @@ def _serve(args: argparse.Namespace) -> int:
         "host": args.host, "port": args.port, "db": args.db, "viser_port": args.viser_port,
         "zenoh_listen": args.zenoh_listen, "zenoh_config": args.zenoh_config,
         "hold_timeout": args.hold_timeout, "default_preset": args.preset,
-        "max_sweeps": args.max_sweeps, "sweep_cluster": args.sweep_cluster}.items()
+        "max_sweeps": args.max_sweeps, "sweep_cluster": args.sweep_cluster,
+        "foxglove_port": args.foxglove}.items()
         if v is not None}
     if args.no_viser:
         overrides["viser"] = False
@@ -69,6 +70,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           "authentication and access control)")
     srv.add_argument("--zenoh-config", default=None, metavar="FILE",
                      help="Zenoh JSON5 config, e.g. docs/zenoh-lab.json5")
+    srv.add_argument("--foxglove", type=int, nargs="?", const=8765, default=None,
+                     metavar="PORT", help="serve the live runs to Foxglove over WebSocket "
+                     "(default port 8765; beyond loopback clients need COVCON_TOKEN; "
+                     "COVCON_FOXGLOVE_PORT)")
     srv.add_argument("--viser-port", type=int, default=None, metavar="N", help="default 8080")
     srv.add_argument("--hold-timeout", type=positive_float, default=None, metavar="S",
                      help="hold an external agent after this long without a fresh pose "

@@ -173,8 +173,9 @@ class _Export:
         assert self.ch.scene is not None
         self.ch.scene.log(update, log_time=ns)
         self.summary.count(self.ch.scene.topic(), 1, ns, ns)
-        for layer, chan, attr in ((fr.density, self.ch.density, "density_last"),
-                                  (getattr(fr, "maps", None), self.ch.maps, "maps_last")):
+        for layer, chan, attr, name in (
+                (fr.density, self.ch.density, "density_last", "phi"),
+                (getattr(fr, "maps", None), self.ch.maps, "maps_last", "p")):
             if layer is None or chan is None:
                 continue
             values, extent = layer
@@ -183,7 +184,7 @@ class _Export:
                     last, values, equal_nan=True):
                 continue
             setattr(self, attr, np.array(values, copy=True))
-            chan.log(grid(values, extent, ns), log_time=ns)
+            chan.log(grid(values, extent, ns, name=name), log_time=ns)
             self.summary.count(chan.topic(), 1, ns, ns)
 
     # --- poses --------------------------------------------------------------------------
