@@ -86,16 +86,16 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
             stack.push_async_callback(_close_view, ctx, view)
             ctx.viser_url = view.url  # the port Viser really took
             print(f"CovCon 3D view: {ctx.viser_url}/", flush=True)
-        if ctx.settings.foxglove_port is not None:
+        if (fox_port := ctx.settings.foxglove_port) is not None:
             from ..export import FoxgloveLive
 
             try:
                 live = await asyncio.to_thread(lambda: FoxgloveLive(
-                    ctx.runs, host=ctx.settings.host, port=ctx.settings.foxglove_port,
+                    ctx.runs, host=ctx.settings.host, port=fox_port,
                     token=ctx.settings.token, read_token=ctx.settings.read_token).start())
             except Exception as exc:  # the port taken (the SDK raises its own errors)
                 raise RuntimeError(f"the Foxglove channel could not start on port "
-                                   f"{ctx.settings.foxglove_port}: {exc} (see --foxglove)"
+                                   f"{fox_port}: {exc} (see --foxglove)"
                                    ) from None
             ctx.foxglove = live
             stack.push_async_callback(asyncio.to_thread, live.close)

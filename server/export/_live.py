@@ -264,9 +264,9 @@ class FoxgloveLive:
         assert self.ch.density is not None and self.ch.maps is not None
         if st.density_version != seen.density_version or seen.density is None:
             version, dens = run.priority_density()
-            seen.density = sample_density(dens, run.params.field)
+            values, extent = seen.density = sample_density(dens, run.params.field)
             seen.density_version = st.density_version
-            self.ch.density.log(grid(*seen.density, ns, name="phi"), log_time=ns)
+            self.ch.density.log(grid(values, extent, ns, name="phi"), log_time=ns)
         layer = run.map_layer()
         mv = st.search.version if st.search is not None else None
         if layer is not None and (mv != seen.maps_version or seen.maps is None):

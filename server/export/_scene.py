@@ -128,7 +128,8 @@ def scene_update(frame: SceneFrame, stamp_ns: int, prefix: str = "",
         _cell(ents, prefix, i, a, np.asarray(ring, dtype=float))
     for i, a in enumerate(st.agents):
         _agent(ents, prefix, i, a)
-    for k, pk in enumerate(st.peaks):
+    peaks: list[Any] = list(st.peaks)  # sim.PeakSpec's fields (S.PeakOut)
+    for k, pk in enumerate(peaks):
         ring = _circle(pk.mean[0], pk.mean[1], pk.sigma)
         ents.add(f"{prefix}peak/{k}", metadata=[
             M.KeyValuePair(key="sigma", value=f"{pk.sigma:g}"),

@@ -12,6 +12,8 @@ the scene (``centroid/<id>``).
 
 from __future__ import annotations
 
+import importlib
+import io
 import json
 import math
 import threading
@@ -26,8 +28,8 @@ from foxglove.mcap import MCAPWriteOptions
 
 from ..store import Store
 from ._channels import Channels, pose_topic
-from ._run import RunEpoch, run_epoch
 from ._ros2 import pose_stamped_batch
+from ._run import RunEpoch, run_epoch
 from ._scene import frame_transforms, grid, log_message, scene_update
 
 __all__ = ["DEFAULT_SCENE_HZ", "Summary", "export_mcap", "map_poses", "replay_frames"]
@@ -76,14 +78,14 @@ def map_poses(rows: np.ndarray, spec: Any) -> tuple[np.ndarray, np.ndarray]:
 def replay_frames(store: Store, run: RunEpoch, every: int) -> Iterator[Any] | None:
     """The replay core's frames of the epoch, every ``every`` steps; None where this
     server has no replay core (``server.replay``), so the file has no scene."""
-    try:
-        from ..replay import Replay  # type: ignore[import-not-found,unused-ignore]
+    try:  # imported by name: the replay core may be absent (an older server)
+        replay = importlib.import_module("..replay", __package__)
     except ImportError:
         return None
-    return iter(Replay(store, run.run_id, epoch=run.epoch).frames(every=every))
+    return iter(replay.Replay(store, run.run_id, epoch=run.epoch).frames(every=every))
 
 
-def _writer(dest: str | Path | BinaryIO, ctx: foxglove.Context, profile: str,
+def _writer(dest: str | Path | BinaryIO | io.RawIOBase, ctx: foxglove.Context, profile: str,
             stream: bool) -> Any:
     opts = MCAPWriteOptions(profile=profile, disable_seeking=stream,
                             compression_threads=0)
@@ -216,7 +218,7 @@ class _Export:
             msgs = [pose_stamped_batch(stamps[k:k + 1], xyz[k:k + 1], quat[k:k + 1],
                                        str(per_row[k]))[0] for k in range(len(rows))]
         k = 0
-        for (step, t, ids, _), n in zip(block, counts, strict=True):
+        for (step, t, _, _), n in zip(block, counts, strict=True):
             self._metrics_until(step)
             self._events_until(t)
             self._frames_until(step)
@@ -247,7 +249,7 @@ class _Cancelled(Exception):
     """The reader of a streamed export went away."""
 
 
-def export_mcap(store: Store, run_id: str, dest: str | Path | BinaryIO, *,
+def export_mcap(store: Store, run_id: str, dest: str | Path | BinaryIO | io.RawIOBase, *,
                 epoch: int | None = None, scene_hz: float = DEFAULT_SCENE_HZ,
                 frames: Iterable[Any] | None = None, ros2_only: bool = False,
                 cancel: threading.Event | None = None,

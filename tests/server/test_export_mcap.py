@@ -29,7 +29,6 @@ from covcon.server.export import (
     map_poses,
     pose_stamped_batch,
     run_epoch,
-    scene_update,
 )
 from covcon.server.ros2 import _msgs
 from covcon.server.ros2._frames import MapFrame
@@ -108,7 +107,8 @@ def _read(path: Path, encoding: str = "cdr") -> tuple[Any, list[tuple[Any, Any, 
 def _pb(msg: Any) -> Any:
     """A foxglove message decoded from its own schema (as a reader of the file would)."""
     fs = msg.get_schema()
-    decode = PbDecoders().decoder_for("protobuf", Schema(id=1, name=fs.name, encoding=fs.encoding, data=fs.data))
+    schema = Schema(id=1, name=fs.name, encoding=fs.encoding, data=fs.data)
+    decode = PbDecoders().decoder_for("protobuf", schema)
     assert decode is not None
     return decode(msg.encode())
 
