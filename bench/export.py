@@ -1,0 +1,160 @@
+"""MCAP export of the 30-minute ``demo`` run: ``python -m bench.export``.
+
+The run (36,000 steps of 0.05 s, ten agents) is taken by the server itself (``POST /step``
+at speed max, so what is stored is what a console stores), into ``--db`` (kept: a second
+run of the bench reuses it). Then, each timed ``--reps`` times (median):
+
+- reference: reading the stored trajectory back (``Store.trajectory``, a dict per agent
+  per step: what ``GET /trajectory`` pages serve) and the raw rows alone
+  (``Store.trajectory_steps``);
+- ``export_mcap`` to a file (poses, metrics, events, transform; the scene too when the
+  server has the replay core), ``covcon export --mcap DIR/`` (the rosbag2 bag and the
+  Foxglove file), and ``GET /export.mcap`` streamed through the app;
+- the scene encoding of one frame of the run (its cells, agents, centroids, discs, peaks
+  and density grid), times the frames at ``--scene-hz``: the encoding share of a scene
+  export (the frames' recomputation is the replay core's, ``bench.replay``).
+
+Figures are printed as measured, with ratios to the trajectory read of the same session.
+Target (issue 30): the export <= 30 s, its size in MB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from bench._util import machine_header, report, run_main
+
+STEPS = 36_000
+
+
+def _record(db: Path) -> str:
+    """The id of the demo run in ``db`` that has taken its 36,000 steps (taken now when
+    the database has none)."""
+    from fastapi.testclient import TestClient
+
+    from covcon.server._settings import Settings
+    from covcon.server.api import create_app
+    from covcon.server.store import Store
+
+    if db.exists():
+        store = Store(db)
+        try:
+            for row in store.runs():
+                if row["preset"] == "demo" and row["steps"] >= STEPS:
+                    return str(row["id"])
+        finally:
+            store.close()
+    s = Settings(db=db, viser=False, zenoh=False, default_preset=None,
+                 trusted_hosts=["testserver"])
+    t0 = time.perf_counter()
+    with TestClient(create_app(s)) as c:
+        rid = c.post("/api/runs", json={"preset": "demo", "speed": "max"}).json()["id"]
+        assert c.post(f"/api/runs/{rid}/step", json={"steps": STEPS}).status_code == 200
+        while c.get(f"/api/runs/{rid}").json()["steps"] < STEPS:
+            time.sleep(0.5)
+    print(f"recorded the demo run {rid} ({STEPS} steps) in {time.perf_counter() - t0:.0f} s")
+    return rid
+
+
+def _median_s(fn, reps: int) -> float:
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _scene_frame_ms(db: Path, rid: str, reps: int = 200) -> tuple[float, int]:
+    """ms to encode one scene frame (scene and density grid) of the demo's last state, and
+    its size in bytes."""
+    from fastapi.testclient import TestClient
+
+    from covcon.server._settings import Settings
+    from covcon.server.api import create_app
+    from covcon.server.export import grid, scene_update
+    from covcon.server.export._live import _Frame, live_cells, sample_density
+
+    s = Settings(db=db.with_name("scene.sqlite"), viser=False, zenoh=False,
+                 default_preset=None, trusted_hosts=["testserver"])
+    with TestClient(create_app(s)) as c:
+        r = c.post("/api/runs", json={"preset": "demo"}).json()["id"]
+        c.post(f"/api/runs/{r}/step", json={"steps": 100})
+        run = c.app.state.covcon.runs.live[r]
+        while run.state_out.step < 100:
+            time.sleep(0.05)
+        st = run.state_out
+        frame = _Frame(t=st.t, state=st, cells=live_cells(run.obs.cells, run.obs_params))
+        dens = sample_density(run.priority_density()[1], run.params.field)
+
+        def one() -> int:
+            upd, _ = scene_update(frame, 0)
+            return len(upd.encode()) + len(grid(*dens, 0).encode())
+
+        size = one()
+        return _median_s(one, reps) * 1e3, size
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--db", type=Path, default=Path(tempfile.gettempdir()) /
+                    "covcon-bench-export.sqlite", help="the database (kept; reused)")
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--scene-hz", type=float, default=10.0)
+    args = ap.parse_args()
+    print(machine_header(("numpy", "foxglove-sdk", "mcap")))
+    from fastapi.testclient import TestClient
+
+    from covcon.server._settings import Settings
+    from covcon.server.api import create_app
+    from covcon.server.export import export_mcap, export_path
+    from covcon.server.store import Store
+
+    rid = _record(args.db)
+    store = Store(args.db)
+    out = Path(tempfile.mkdtemp(prefix="covcon-bench-export-"))
+    try:
+        n_rows = len(store.trajectory(rid, 0))
+        read = _median_s(lambda: store.trajectory(rid, 0), args.reps)
+        raw = _median_s(lambda: store.trajectory_steps(rid, 0, limit=10**9), args.reps)
+        path = out / "demo.mcap"
+        summary = export_mcap(store, rid, path, scene_hz=args.scene_hz)
+        exp = _median_s(lambda: export_mcap(store, rid, path, scene_hz=args.scene_hz),
+                        args.reps)
+        mb = path.stat().st_size / 1e6
+        bag = _median_s(lambda: export_path(store, rid, f"{out}/bag/",
+                                            scene_hz=args.scene_hz), 1)
+    finally:
+        store.close()
+    s = Settings(db=args.db, viser=False, zenoh=False, default_preset=None,
+                 trusted_hosts=["testserver"])
+    with TestClient(create_app(s)) as c:
+        def rest() -> int:
+            with c.stream("GET", f"/api/runs/{rid}/export.mcap") as r:
+                return sum(len(b) for b in r.iter_bytes())
+
+        rest_s = _median_s(rest, 1)
+    frame_ms, frame_b = _scene_frame_ms(args.db, rid)
+    frames = round(STEPS * 0.05 * args.scene_hz)
+    total = sum(summary.messages.values())
+    print(f"\nrun {rid}: {STEPS} steps, {n_rows:,} trajectory rows, {total:,} messages "
+          f"({summary.messages.get('/covcon/scene', 0):,} scene frames: "
+          f"{'; '.join(summary.notes)})")
+    print(f"  trajectory read (Store.trajectory)     {read:7.2f} s   1.00x  (reference)")
+    print(f"  raw rows (Store.trajectory_steps)      {raw:7.2f} s   {raw / read:.2f}x")
+    print(f"  export_mcap -> file                    {exp:7.2f} s   {exp / read:.2f}x   "
+          f"{mb:.1f} MB")
+    print(f"  covcon export --mcap DIR/ (bag + file) {bag:7.2f} s   {bag / read:.2f}x")
+    print(f"  GET /export.mcap streamed              {rest_s:7.2f} s   {rest_s / read:.2f}x")
+    print(f"  scene frame encoding                   {frame_ms:7.2f} ms  ({frame_b / 1e3:.1f} "
+          f"kB); x {frames:,} frames at {args.scene_hz:g} Hz = {frame_ms * frames / 1e3:.1f} s")
+    report([(f"export <= 30 s ({exp:.1f} s, {mb:.1f} MB)", exp <= 30.0)])
+    return 0 if exp <= 30.0 else 1
+
+
+if __name__ == "__main__":
+    run_main(main)
