@@ -116,13 +116,14 @@ HELP_FLAGS = {
     "partition-demo": ["--n", "--kind", "--seed", "--radius", "--resolution"],
     "serve": ["--host", "--port", "--db", "--preset", "--no-default-run", "--no-viser",
               "--no-zenoh", "--zenoh-listen", "--zenoh-config", "--max-sweeps",
-              "--sweep-cluster"],
+              "--sweep-cluster", "--foxglove"],
     "agent": ["--fleet", "--id", "--model", "--p", "--connect", "--distributed", "--rate",
               "--duration"],
     "swarm": ["--fleet", "--count", "--model", "--connect", "--zenoh-config", "--distributed"],
     "presets": [],
     "run": ["PRESET_OR_FILE", "--out", "--seed", "--set", "--t-final", "--plot"],
     "sweep": ["PRESET_OR_FILE", "--out", "--seeds", "--grid", "--jobs", "--cluster", "--plot"],
+    "export": ["RUN_ID", "--mcap", "--epoch", "--scene-hz", "--db"],
 }
 
 
