@@ -24,6 +24,7 @@ from typing import Any, BinaryIO
 
 import foxglove
 import numpy as np
+from foxglove import messages as M
 from foxglove.mcap import MCAPWriteOptions
 
 from ..store import Store
@@ -109,7 +110,7 @@ class _Export:
         self.tf_spec: Any = None
         self.density_last: np.ndarray | None = None
         self.maps_last: np.ndarray | None = None
-        self.scene_ids: set[str] | None = None
+        self.kept_every: int | None = None
 
     # --- streams that are not poses ---------------------------------------------------
     def _tf(self, spec: Any, ns: int) -> None:
@@ -171,6 +172,14 @@ class _Export:
         ns = self.run.stamp(float(fr.t))
         if fr.state.frame is not None:
             self._tf(fr.state.frame, ns)
+        kept = getattr(fr, "kept_every", None)
+        if kept is not None and kept != self.kept_every and self.ch.log is not None:
+            self.kept_every = kept  # the rate the store kept this stretch at
+            self.ch.log.log(M.Log(timestamp=M.Timestamp(ns // 10**9, ns % 10**9),
+                                  level=M.LogLevel.Info, name=f"{self.run.fleet}/export",
+                                  message=f"trajectory kept every {kept} steps from here"),
+                            log_time=ns)
+            self.summary.count(self.ch.log.topic(), 1, ns, ns)
         update, _ = scene_update(fr, ns)
         assert self.ch.scene is not None
         self.ch.scene.log(update, log_time=ns)
