@@ -69,9 +69,9 @@ def _median_s(fn, reps: int) -> float:
     return statistics.median(times)
 
 
-def _scene_frame_ms(db: Path, rid: str, reps: int = 200) -> tuple[float, int]:
-    """ms to encode one scene frame (scene and density grid) of the demo's last state, and
-    its size in bytes."""
+def _scene_frame_ms(db: Path, rid: str, reps: int = 200) -> tuple[float, int, int]:
+    """ms to encode one scene frame of the demo (100 steps in), its size and the density
+    grid's in bytes."""
     from fastapi.testclient import TestClient
 
     from covcon.server._settings import Settings
@@ -93,10 +93,11 @@ def _scene_frame_ms(db: Path, rid: str, reps: int = 200) -> tuple[float, int]:
 
         def one() -> int:
             upd, _ = scene_update(frame, 0)
-            return len(upd.encode()) + len(grid(*dens, 0).encode())
+            return len(upd.encode())
 
         size = one()
-        return _median_s(one, reps) * 1e3, size
+        grid_b = len(grid(*dens, 0).encode())  # sent only when the density changes
+        return _median_s(one, reps) * 1e3, size, grid_b
 
 
 def main() -> int:
@@ -104,16 +105,19 @@ def main() -> int:
     ap.add_argument("--db", type=Path, default=Path(tempfile.gettempdir()) /
                     "covcon-bench-export.sqlite", help="the database (kept; reused)")
     ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--scene-hz", type=float, default=10.0)
+    ap.add_argument("--scene-hz", type=float, default=None,
+                    help="scene frames per run second (default: the export's)")
     args = ap.parse_args()
     print(machine_header(("numpy", "foxglove-sdk", "mcap")))
     from fastapi.testclient import TestClient
 
     from covcon.server._settings import Settings
     from covcon.server.api import create_app
-    from covcon.server.export import export_mcap, export_path
+    from covcon.server.export import DEFAULT_SCENE_HZ, export_mcap, export_path
     from covcon.server.store import Store
 
+    if args.scene_hz is None:
+        args.scene_hz = DEFAULT_SCENE_HZ
     rid = _record(args.db)
     store = Store(args.db)
     out = Path(tempfile.mkdtemp(prefix="covcon-bench-export-"))
@@ -138,7 +142,7 @@ def main() -> int:
                 return sum(len(b) for b in r.iter_bytes())
 
         rest_s = _median_s(rest, 1)
-    frame_ms, frame_b = _scene_frame_ms(args.db, rid)
+    frame_ms, frame_b, grid_b = _scene_frame_ms(args.db, rid)
     frames = round(STEPS * 0.05 * args.scene_hz)
     total = sum(summary.messages.values())
     print(f"\nrun {rid}: {STEPS} steps, {n_rows:,} trajectory rows, {total:,} messages "
@@ -151,7 +155,8 @@ def main() -> int:
     print(f"  covcon export --mcap DIR/ (bag + file) {bag:7.2f} s   {bag / read:.2f}x")
     print(f"  GET /export.mcap streamed              {rest_s:7.2f} s   {rest_s / read:.2f}x")
     print(f"  scene frame encoding                   {frame_ms:7.2f} ms  ({frame_b / 1e3:.1f} "
-          f"kB); x {frames:,} frames at {args.scene_hz:g} Hz = {frame_ms * frames / 1e3:.1f} s")
+          f"kB; a density grid {grid_b / 1e3:.1f} kB); x {frames:,} frames at "
+          f"{args.scene_hz:g} Hz = {frame_ms * frames / 1e3:.1f} s")
     report([(f"export <= 30 s ({exp:.1f} s, {mb:.1f} MB)", exp <= 30.0)])
     return 0 if exp <= 30.0 else 1
 

@@ -52,7 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epoch", type=_nonneg_int, default=None, metavar="E",
                    help="the run's epoch (+1 at each reset; default: its current one)")
     p.add_argument("--scene-hz", type=positive_float, default=None, metavar="H",
-                   help="scene frames per run second (default 10)")
+                   help="scene frames per run second (default 2; the poses: every stored step)")
     p.add_argument("--db", default="covcon.sqlite", help="SQLite file (default "
                    "./covcon.sqlite)")
     p.set_defaults(func=_export)

@@ -79,22 +79,33 @@ def _is_convex(ring: np.ndarray) -> bool:
     return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
 
 
-def triangles(ring: np.ndarray) -> np.ndarray:
-    """The triangles ``(T, 3, 2)`` filling the simple polygon ``ring`` ``(K, 2)``: a fan
-    for a convex one, a constrained Delaunay triangulation (shapely) otherwise."""
+FILL_TOLERANCE = 1e-3  #: a fill's ring is simplified to within this share of its size
+
+
+def triangles(ring: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles filling the simple polygon ``ring`` ``(K, 2)``: ``(points (P, 2), indices
+    (T, 3))``. A convex ring: a fan over its own vertices. Otherwise a constrained Delaunay
+    triangulation (shapely) of the ring simplified to within ``FILL_TOLERANCE`` of its size
+    (an MW cell's arcs have hundreds of vertices; the fill's edge then stays within a
+    millimetre of the exact outline of a 1 m cell, drawn beside it)."""
     k = len(ring)
+    none = (np.zeros((0, 2)), np.zeros((0, 3), dtype=np.int64))
     if k < 3:
-        return np.zeros((0, 3, 2))
+        return none
     if _is_convex(ring):
-        idx = np.column_stack([np.zeros(k - 2, dtype=int), np.arange(1, k - 1),
-                               np.arange(2, k)])
-        return ring[idx]
+        return ring, np.column_stack([np.zeros(k - 2, dtype=np.int64), np.arange(1, k - 1),
+                                      np.arange(2, k)])
     poly = shapely.Polygon(ring)
-    if not poly.is_valid:
-        poly = shapely.make_valid(poly)
+    size = float(np.ptp(ring, axis=0).max())
+    simple = shapely.simplify(poly, FILL_TOLERANCE * size, preserve_topology=False)
+    poly = simple if simple.is_valid and not simple.is_empty else shapely.make_valid(poly)
     tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
-    out = [np.asarray(tri.exterior.coords)[:3] for tri in tris if not tri.is_empty]
-    return np.array(out) if out else np.zeros((0, 3, 2))
+    if len(tris) == 0:
+        return none
+    xy = shapely.get_coordinates(shapely.get_exterior_ring(tris)).reshape(len(tris), 4, 2)
+    index: dict[tuple[float, float], int] = {}
+    idx = [index.setdefault((x, y), len(index)) for x, y in xy[:, :3].reshape(-1, 2).tolist()]
+    return np.array(list(index), dtype=float), np.array(idx, dtype=np.int64).reshape(-1, 3)
 
 
 class _Entities(list[M.SceneEntity]):
@@ -152,12 +163,15 @@ def scene_update(frame: SceneFrame, stamp_ns: int, prefix: str = "",
 def _cell(ents: _Entities, prefix: str, i: int, a: S.AgentOut, ring: np.ndarray) -> None:
     if len(ring) < 3:
         return
-    tris = triangles(ring).reshape(-1, 2)
+    outline = _points(ring, 0.01)
+    fill_xy, tris = triangles(ring)
+    fill = outline if fill_xy is ring else _points(fill_xy, 0.01)
     ents.add(
         f"{prefix}cell/{a.id}", metadata=[M.KeyValuePair(key="mass", value=f"{a.mass:g}")],
         lines=[M.LinePrimitive(type=M.LinePrimitiveLineType.LineLoop, thickness=0.03,
-                               points=_points(ring, 0.01), color=_color(i))],
-        triangles=[M.TriangleListPrimitive(points=_points(tris), color=_color(i, 0.18))])
+                               points=outline, color=_color(i))],
+        triangles=[M.TriangleListPrimitive(points=fill, indices=tris.ravel().tolist(),
+                                           color=_color(i, 0.18))])
 
 
 def _agent(ents: _Entities, prefix: str, i: int, a: S.AgentOut) -> None:

@@ -35,7 +35,10 @@ from ._scene import frame_transforms, grid, log_message, scene_update
 
 __all__ = ["DEFAULT_SCENE_HZ", "Summary", "export_mcap", "map_poses", "replay_frames"]
 
-DEFAULT_SCENE_HZ = 10.0  #: scene frames per run second unless asked
+DEFAULT_SCENE_HZ = 2.0
+"""Scene frames per run second unless asked: a frame of the demo's ten MW cells takes about
+4 ms to draw (their arcs have hundreds of vertices), so a 30-minute run's 3,600 frames
+stay within the export's budget; the poses carry every stored step (up to 20 Hz)."""
 _BLOCK = 2048  #: stored steps read and encoded at once
 
 
