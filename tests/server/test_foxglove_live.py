@@ -136,3 +136,29 @@ def test_beyond_loopback_it_needs_the_token_or_refuses_to_start():
         assert asyncio.run(_receive(url, [], n=0, additional_headers=headers))[0]
     finally:
         fox.close()
+
+
+class _Runs:
+    def __init__(self, runs: dict[str, Any]) -> None:
+        self.live = runs
+
+
+def test_each_look_sends_the_newest_state_once_and_an_ended_run_leaves_the_scene(live):
+    c, _, rid = live
+    run = c.app.state.covcon.runs.live[rid]
+    runs = _Runs({rid: run})
+    fox = FoxgloveLive(runs, port=0, repeat_s=3600).start(thread=False)
+    try:
+        fox.sync()
+        assert fox.sent == 1 and fox._seen[rid].ids
+        fox.sync()  # nothing new published: nothing sent
+        assert fox.sent == 1
+        v = run.version
+        wait_for(lambda: run.version >= v + 3)  # several states published meanwhile
+        fox.sync()
+        assert fox.sent == 2  # one look, one update: the newest
+        runs.live = {}
+        fox.sync()
+        assert rid not in fox._seen
+    finally:
+        fox.close()
