@@ -32,11 +32,12 @@ from ..runs import (
     RunManager,
     SweepManager,
 )
-from ..store import Store
+from ..store import Maintenance, Store
 from ._errors import invalid
 
 if TYPE_CHECKING:
     from ..bridge import ZenohBridge
+    from ..replay import ReplayService
     from ..view import View
 
 __all__ = ["WS_PROTOCOL", "AppState", "Auth", "Ctx", "OffLoop", "Read", "full_access",
@@ -83,6 +84,8 @@ class AppState:
         self.viser_url: str | None = None
         self.view: View | None = None  # while the 3D view runs
         self.zenoh: ZenohBridge | None = None  # when enabled
+        self.replay: ReplayService | None = None  # GET /frame's replays (the lifespan's)
+        self.retention: Maintenance | None = None  # the retention thread, once started
         self.foxglove: Any = None  # the live Foxglove channel (export.FoxgloveLive), if on
 
     @property

@@ -19,8 +19,9 @@ from fastapi import FastAPI
 from covcon import sim
 
 from .._heap import settle
+from ..replay import ReplayService
 from ..runs import RunManager, SweepManager
-from ..store import DbLock, Store
+from ..store import DbLock, Maintenance, Policy, Store
 from ._deps import AppState
 from ._vet import close as close_vet
 
@@ -53,10 +54,17 @@ async def _serving(ctx: AppState) -> AsyncIterator[None]:
         stack.callback(ctx.store.close)
         ctx.store.mark_interrupted()
         ctx.store.mark_sweeps_interrupted()
+        # the retention policy, applied in the background (server/store/_retention.py)
+        ctx.retention = Maintenance(ctx.store, Policy.from_settings(ctx.settings)).start()
+        stack.callback(ctx.retention.close)
+        ctx.store.on_full = ctx.retention.wake  # a full disk: a pass at once
         sim.env_threads()  # a bad COVCON_THREADS fails here, not in a run's engine
         # engine_threads None: each run's engine process fits its threads to the cores the
         # other processes (the other runs' engines among them) leave it (sim.ThreadFit)
         ctx.runs = RunManager(ctx.store, ctx.settings.engine_threads)
+        # GET /frame's replays: a worker process of their own, started on the first frame
+        ctx.replay = ReplayService(str(ctx.settings.db), ctx.store)
+        stack.callback(ctx.replay.close)
         # the scenario checker's worker process (started on the first upload) ends with us
         stack.push_async_callback(asyncio.to_thread, close_vet)
         stack.push_async_callback(asyncio.to_thread, partial(ctx.runs.close, status="stopped"))

@@ -25,7 +25,7 @@ from covcon import sim
 
 from .. import _schemas as S
 from .._vocab import LIVE_STATUSES
-from ..store import Store, trajectory_stride
+from ..store import DiskFull, Store, trajectory_stride
 from . import _commands as C
 from ._commands import Stepping
 from ._engine import Engine, EngineDied, EngineView, StepRecord, traj_rows
@@ -52,8 +52,11 @@ class LiveRun:
     """A run with its engine loop. All engine state is touched by the worker thread only."""
 
     def __init__(self, record: dict, scenario: sim.Scenario, store: Store,
-                 threads: int | None = None) -> None:
+                 threads: int | None = None,
+                 fork: Callable[[Engine], None] | None = None) -> None:
         self.threads = threads
+        #: a fork's way to its parent's step: given the new engine, re-simulates to it
+        self._fork = fork
         self.id: str = record["id"]
         self.record = record
         self.scenario = scenario
@@ -80,6 +83,11 @@ class LiveRun:
         self.held: frozenset[str] = frozenset()
         self._held_n: dict[str, int] = {}  # holds asked per agent, not yet in the engine
         self.engine: Engine | None = None  # the engine process (none once the run ended)
+        #: what a full disk kept from the store: batches of steps ``(epoch, metrics,
+        #: trajectory, t, steps, snapshot)`` and events ``(source, kind, body, t, epoch,
+        #: step)``, stored first when the run is resumed (:meth:`flush_pending`)
+        self._pending_steps: list[tuple[int, list, list, float, int, dict | None]] = []
+        self._pending_events: list[tuple[str, str, dict, float, int, int]] = []
         self.commands.on_queue = self._interrupt
         self._build()
         #: the newest published state (the one wire model); ``version`` counts them
@@ -100,6 +108,9 @@ class LiveRun:
         seed = self.record["seed"]
         if self.engine is None:
             self.engine = Engine(self.scenario, seed, self.threads)
+            fork, self._fork = self._fork, None
+            if fork is not None:
+                fork(self.engine)
         else:
             self.engine.call("build", self.scenario.model_dump(mode="json", by_alias=True),
                              seed)
@@ -184,16 +195,27 @@ class LiveRun:
 
     # --- called from other threads -----------------------------------------------------
     def start_thread(self) -> None:
-        self._store_initial()
+        try:
+            self._store_initial()
+        except DiskFull:  # (step 0 waits in memory: a start stores it first, or is 507)
+            pass
         self.thread.start()
 
     def _store_initial(self) -> None:
-        """Step 0 of an epoch: stored before anyone can read it."""
-        obs = self.obs
-        self.store.append_steps(
-            self.id, self.epoch, [(0, obs.t, self.metrics)],
-            [(0, obs.t, self.state.ids, traj_rows(self.state, obs))], t=obs.t, steps=0,
-            snapshot=self.snapshot)
+        """Step 0 of an epoch (a fork's step): stored before anyone can read it (a full
+        database: kept for :meth:`flush_pending`, and DiskFull raised)."""
+        obs, k = self.obs, int(self.state.k)
+        batch = (self.epoch, [(k, obs.t, self.metrics)],
+                 [(k, obs.t, self.state.ids, traj_rows(self.state, obs))], float(obs.t), k,
+                 self.snapshot)
+        try:
+            if self._pending_steps:
+                raise DiskFull("earlier steps are still waiting to be stored")
+            self.store.append_steps(self.id, batch[0], batch[1], batch[2], t=batch[3],
+                                    steps=k, snapshot=batch[5])
+        except DiskFull:
+            self._pending_steps.append(batch)
+            raise
 
     def submit(self, fn: Callable[[], Any], timeout: float | None = None,
                quick: bool = False) -> Any:
@@ -225,6 +247,8 @@ class LiveRun:
             while not self._closing and self.status in LIVE_STATUSES:
                 try:
                     self._run_loop()
+                except DiskFull as exc:  # the run pauses; nothing stored is lost
+                    self._disk_full(exc)
                 except Exception as exc:  # an engine failure ends this run, not the server
                     self._fail(exc)
         finally:
@@ -244,6 +268,41 @@ class LiveRun:
         except Exception:  # the store itself failed: fail in memory, the bridge holds
             self.status = "failed"
             self._publish(self.state_out.model_copy(update={"status": "failed"}))
+
+    def _disk_full(self, exc: DiskFull) -> None:
+        """A write found the database full: the run is ``paused`` (not failed), with an
+        event naming the cause; what could not be stored waits in memory for
+        :meth:`flush_pending` (a start, step, stop or reset stores it first)."""
+        self._end_stepping()
+        unstored = sum(len(p[1]) for p in self._pending_steps)
+        self._pending_events.append(("store", "disk_full", {
+            "cause": exc.cause, "unstored_steps": unstored,
+            "detail": "paused: free disk space (or covcon db prune) and start the run again"},
+            float(self.state.t), self.epoch, int(self.state.k)))
+        self.status = "paused"
+        self._publish(self.state_out.model_copy(
+            update={"status": "paused", **self._pace_fields()}))
+        try:  # (a small write may still fit: it says so at once)
+            self._flush_events()
+            self.store.update_run(self.id, status="paused")
+        except DiskFull:
+            pass
+
+    def _flush_events(self) -> None:
+        while self._pending_events:
+            source, kind, body, t, epoch, step = self._pending_events[0]
+            self.store.add_event(self.id, t, source, kind, body, epoch=epoch, step=step)
+            self._pending_events.pop(0)
+
+    def flush_pending(self) -> None:
+        """Store what a full disk held back (in order); :class:`DiskFull` (HTTP 507) when it
+        still does not fit: the run stays paused."""
+        while self._pending_steps:
+            epoch, metrics, traj, t, steps, snapshot = self._pending_steps[0]
+            self.store.append_steps(self.id, epoch, metrics, traj, t=t, steps=steps,
+                                    snapshot=snapshot)
+            self._pending_steps.pop(0)
+        self._flush_events()
 
     def _end(self) -> None:
         """The worker leaves: later commands run on their caller's thread, queued ones now;
@@ -305,7 +364,13 @@ class LiveRun:
         self._adopt(engine.view)
         for st in steps:
             for label, t in st.events:
-                self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t)
+                try:
+                    self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t,
+                                step=st.k - 1)
+                except DiskFull:  # (the batch's commit pauses the run)
+                    self._pending_events.append(("schedule", "scheduled",
+                                                 {"label": label, "t": t}, st.t, self.epoch,
+                                                 st.k - 1))
         self.last_step_mono = time.monotonic()
         self.pace.next_tick += period * len(steps)
         if paced:
@@ -369,8 +434,19 @@ class LiveRun:
         if last.k % self.stride != 0:  # the newest state is always stored: it gets published
             traj.append((last.k, last.t, ids, last.rows))
         out = self._snapshot(self.obs)  # stored before it is published: never ahead
-        self.store.append_steps(self.id, self.epoch, metrics, traj, t=out.t, steps=out.step,
-                                snapshot=out.model_dump(mode="json") if last.done else None)
+        # the run's stored state (what a restart shows) follows the steps whenever the run
+        # is not running on: it ended, it takes POST /step's steps, or a pause or stop came
+        # while this batch's step was in flight (the state stored with the pause lacks it)
+        keep = last.done or self.status != "running"
+        snapshot = out.model_dump(mode="json") if keep else None
+        try:
+            if self._pending_steps:  # (what a full disk held back goes first)
+                raise DiskFull("earlier steps are still waiting to be stored")
+            self.store.append_steps(self.id, self.epoch, metrics, traj, t=out.t,
+                                    steps=out.step, snapshot=snapshot)
+        except DiskFull:  # kept in memory, in order, for flush_pending; the run pauses
+            self._pending_steps.append((self.epoch, metrics, traj, out.t, out.step, snapshot))
+            raise
         self._publish(out)
         if last.done and self.status in LIVE_STATUSES:
             self._set_status("finished")
@@ -410,8 +486,12 @@ class LiveRun:
             update={"status": status, **self._pace_fields()}))
         self.store.update_run(self.id, status=status, snapshot=self.snapshot)
 
-    def _event(self, source: str, kind: str, body: dict, t: float | None = None) -> None:
-        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body)
+    def _event(self, source: str, kind: str, body: dict, t: float | None = None,
+               step: int | None = None) -> None:
+        """Record an event at the engine's step now (``t``, ``step``: another instant's),
+        with the epoch: a replay re-applies an edit at that step."""
+        self.store.add_event(self.id, self.state.t if t is None else t, source, kind, body,
+                             epoch=self.epoch, step=int(self.state.k) if step is None else step)
 
     # --- snapshot ------------------------------------------------------------------------
     def priority_density(self) -> tuple[int, sim.Density]:

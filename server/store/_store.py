@@ -9,6 +9,10 @@ has a single connection, so it reads through the writer's. Exports come in pages
 holds ``<db>.lock``. The schema is versioned in ``schema_version``;
 ``_MIGRATIONS[k]`` upgrades version k to k + 1, so an old file opens on a new server.
 
+Each event keeps the run's epoch and the engine's step when it happened (schema 2), so
+that a replay (``server.replay``) re-applies an edit where it was applied live; a forked
+run keeps its ``parent``, ``parent_epoch`` and ``parent_step``.
+
 Trajectories are stored at most every ``trajectory_every`` steps (decimation, default
 every step up to 20 Hz, see :func:`trajectory_stride`); metrics are stored every step.
 """
@@ -16,6 +20,7 @@ every step up to 20 Hz, see :func:`trajectory_stride`); metrics are stored every
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import math
@@ -24,7 +29,7 @@ import queue
 import sqlite3
 import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -32,13 +37,14 @@ import numpy as np
 
 from .._vocab import LIVE_STATUSES
 
-__all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock", "Page",
-           "Store", "trajectory_stride"]
+__all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock", "DiskFull",
+           "Page", "Store", "trajectory_stride"]
 
 PAGE_ROWS = 100_000  #: rows of an export page unless the client asks (``?limit=``)
 MAX_PAGE_ROWS = 1_000_000  #: the most rows one page may have
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+WAL_LIMIT_BYTES = 16_000_000  #: the WAL is cut back to this when it starts over
 
 _MIGRATIONS: dict[int, str] = {
     0: """
@@ -66,10 +72,20 @@ _MIGRATIONS: dict[int, str] = {
         done INTEGER NOT NULL DEFAULT 0, results TEXT NOT NULL DEFAULT '[]',
         mean TEXT, error TEXT);
     """,
+    # replay and fork (issue 30): each event's (epoch, step) of the engine when it was
+    # recorded (null in older files: replay infers them from t and the resets), and a
+    # forked run's parent run, epoch and step
+    1: """
+    ALTER TABLE events ADD COLUMN epoch INTEGER;
+    ALTER TABLE events ADD COLUMN step INTEGER;
+    ALTER TABLE runs ADD COLUMN parent TEXT;
+    ALTER TABLE runs ADD COLUMN parent_epoch INTEGER;
+    ALTER TABLE runs ADD COLUMN parent_step INTEGER;
+    """,
 }
 
 _RUN_SUMMARY = ("id, name, preset, scenario_id, seed, fleet, speed, status, epoch, t, steps, "
-                "created, updated")
+                "created, updated, parent, parent_epoch, parent_step")
 TRAJ_FIELDS = ("x", "y", "z", "yaw", "vx", "vy")
 
 
@@ -117,6 +133,34 @@ def _dicts(cur: sqlite3.Cursor) -> list[dict]:
 
 class DatabaseInUse(OSError):
     """Another process holds the database's lock file (another ``covcon serve``)."""
+
+
+class DiskFull(OSError):
+    """A write the database could not take: the disk is full (``SQLITE_FULL``, ``ENOSPC``)
+    or the file reached its size cap (``max_page_count``). The transaction was rolled back;
+    everything committed before it is kept. HTTP 507."""
+
+    def __init__(self, cause: str) -> None:
+        super().__init__(errno.ENOSPC, f"the database is full ({cause}); nothing stored was "
+                                       f"lost: free disk space (or prune: covcon db prune) "
+                                       f"and resume")
+        self.cause = cause
+
+
+_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def _full_cause(exc: BaseException) -> str | None:
+    """What made a write fail for want of space (None: something else)."""
+    if isinstance(exc, DiskFull):
+        return exc.cause
+    if isinstance(exc, sqlite3.OperationalError) and (
+            getattr(exc, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL
+            or "database or disk is full" in str(exc)):
+        return f"SQLITE_FULL: {exc}"
+    if isinstance(exc, OSError) and exc.errno in _FULL_ERRNOS:
+        return f"{errno.errorcode.get(exc.errno or 0, 'OSError')}: {exc.strerror}"
+    return None
 
 
 class DbLock:
@@ -181,6 +225,9 @@ class Store:
         self._all_readers: list[sqlite3.Connection] = []
         self._readers_lock = threading.Lock()
         self._closed = False
+        #: called (on the writer's thread) when a write finds the database full
+        self.on_full: Callable[[], None] | None = None
+        self._checkpointer: sqlite3.Connection | None = None
 
     # --- schema ----------------------------------------------------------------------------
     def _migrate(self) -> None:
@@ -210,18 +257,27 @@ class Store:
             self._closed = True
             for conn in self._all_readers:
                 conn.close()
+            if self._checkpointer is not None:
+                self._checkpointer.close()
         with self._lock:
             self._db.close()
 
     def _tx(self, statements: Iterable[tuple[str, Sequence[Any]]]) -> None:
+        """One transaction; :class:`DiskFull` (rolled back) when the file cannot grow."""
         with self._lock:
             self._db.execute("BEGIN")
             try:
                 for sql, args in statements:
                     self._db.execute(sql, args)
                 self._db.execute("COMMIT")
-            except BaseException:
-                self._db.execute("ROLLBACK")
+            except BaseException as exc:
+                if self._db.in_transaction:
+                    self._db.execute("ROLLBACK")
+                cause = _full_cause(exc)
+                if cause is not None and self.on_full is not None:
+                    self.on_full()
+                if cause is not None and not isinstance(exc, DiskFull):
+                    raise DiskFull(cause) from exc
                 raise
 
     def _rows(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
@@ -295,10 +351,12 @@ class Store:
     def add_run(self, run: dict) -> None:
         now = time.time()
         self._tx([("INSERT INTO runs (id, name, preset, scenario_id, scenario, seed, fleet, "
-                   "speed, status, created, updated) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                   "speed, status, created, updated, parent, parent_epoch, parent_step) "
+                   "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                    (run["id"], run["name"], run.get("preset"), run.get("scenario_id"),
                     dumps(run["scenario"]), run["seed"], run["fleet"], str(run["speed"]),
-                    run["status"], now, now))])
+                    run["status"], now, now, run.get("parent"), run.get("parent_epoch"),
+                    run.get("parent_step")))])
 
     def update_run(self, rid: str, **fields: Any) -> None:
         self._update("runs", rid, {**fields, "updated": time.time()}, ("snapshot", "summary"))
@@ -412,12 +470,16 @@ class Store:
         return out
 
     # --- events ----------------------------------------------------------------------------
-    def add_event(self, rid: str, t: float, source: str, kind: str, body: dict) -> int:
+    def add_event(self, rid: str, t: float, source: str, kind: str, body: dict,
+                  epoch: int | None = None, step: int | None = None) -> int:
+        """Record an event at run time ``t`` s; ``epoch`` and ``step``: the engine's when it
+        happened (replay re-applies an edit there)."""
         with self._lock:
             seq = self._db.execute("SELECT COALESCE(MAX(seq), 0) + 1 FROM events WHERE "
                                    "run_id = ?", (rid,)).fetchone()[0]
-            self._tx([("INSERT INTO events VALUES (?, ?, ?, ?, ?, ?, ?)",
-                       (rid, seq, time.time(), t, source, kind, dumps(body)))])
+            self._tx([("INSERT INTO events (run_id, seq, wall, t, source, kind, body, epoch, "
+                       "step) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                       (rid, seq, time.time(), t, source, kind, dumps(body), epoch, step))])
             return int(seq)
 
     def events(self, rid: str) -> list[dict]:
@@ -428,7 +490,8 @@ class Store:
                     limit: int | None = PAGE_ROWS) -> Page:
         """Events with ``seq > since_seq`` (all: None), at most ``limit``, in order."""
         rows = self._read_rows(
-            "SELECT seq, wall, t, source, kind, body FROM events WHERE run_id = ? AND seq > ? "
+            "SELECT seq, wall, t, source, kind, body, epoch, step FROM events WHERE run_id = ? "
+            "AND seq > ? "
             "ORDER BY seq LIMIT ?", (rid, -1 if since_seq is None else since_seq,
                                      -1 if limit is None else limit + 1))
         for r in rows:
@@ -456,3 +519,82 @@ class Store:
         """Sweeps left running or queued by a server that died: ``interrupted``."""
         self._tx([("UPDATE sweeps SET status = 'interrupted' WHERE status IN ('running', "
                    "'queued')", ())])
+
+    # --- retention (server/store/_retention.py decides; these read and delete) --------------
+    def query(self, sql: str, args: Sequence[Any] = ()) -> list[dict]:
+        """Rows of a read-only query, through a reader connection (never the writer's
+        lock, except on a ``:memory:`` database)."""
+        return self._read_rows(sql, args)
+
+    def delete_steps(self, table: str, rid: str, epoch: int, steps: Sequence[int]) -> float:
+        """Delete the rows of ``steps`` of one run epoch from ``metrics`` or
+        ``trajectory`` in one short transaction; returns how long the writer's lock was
+        held, s."""
+        if table not in ("metrics", "trajectory"):
+            raise ValueError(f"not a per-step table: {table}")
+        marks = ", ".join("?" * len(steps))
+        with self._lock:
+            t0 = time.perf_counter()
+            self._tx([(f"DELETE FROM {table} WHERE run_id = ? AND epoch = ? AND step IN "
+                       f"({marks})", (rid, epoch, *steps))])
+            return time.perf_counter() - t0
+
+    def kept_rates(self, rid: str, epoch: int, table: str = "trajectory"
+                   ) -> list[tuple[int, int, int]]:
+        """Which stretches of a run epoch are stored at which stride: ``(first_step,
+        last_step, every)``, in step order, derived from the stored steps' gaps (``every``
+        1: every step; a trajectory stored every ``trajectory_stride`` steps says so; a
+        stretch the retention policy thinned says its coarser stride). Empty: nothing
+        stored."""
+        from ._retention import stretches
+
+        if table not in ("metrics", "trajectory"):
+            raise ValueError(f"not a per-step table: {table}")
+        rows = self._read_rows(f"SELECT step FROM {table} WHERE run_id = ? AND epoch = ? "
+                               f"ORDER BY step", (rid, epoch))
+        return stretches([r["step"] for r in rows])
+
+    def offload_checkpoints(self) -> None:
+        """The writer's commits stop copying the WAL into the file (``wal_autocheckpoint``
+        off: a commit that crossed 1,000 pages did it, holding the writer's lock for tens
+        of ms); whoever calls this calls :meth:`checkpoint` every second or so."""
+        if self.path != ":memory:":
+            with self._lock:
+                self._db.execute("PRAGMA wal_autocheckpoint = 0")
+                # a WAL that a burst of writes grew is cut back to this when it starts over
+                self._db.execute(f"PRAGMA journal_size_limit = {WAL_LIMIT_BYTES}")
+
+    def checkpoint(self) -> None:
+        """A PASSIVE checkpoint on a connection of its own: copies what readers allow of
+        the WAL into the file, never taking the writer's lock (SQLite lets it run beside
+        a writer); the writer starts the WAL over once all of it is copied."""
+        if self.path == ":memory:":
+            return
+        with self._readers_lock:
+            if self._closed:
+                return
+            if self._checkpointer is None:
+                self._checkpointer = sqlite3.connect(self.path, check_same_thread=False,
+                                                     isolation_level=None, timeout=10.0)
+            self._checkpointer.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
+
+    def size(self) -> dict[str, int]:
+        """Bytes on disk: ``file``, ``wal`` and their ``total``; ``used``, the pages that
+        hold data (the rest are free pages that later writes reuse, or VACUUM returns)."""
+        if self.path == ":memory:":
+            file = wal = 0
+        else:
+            file = _file_size(self.path)
+            wal = _file_size(self.path + "-wal")
+        with self._reading() as conn:
+            page = conn.execute("PRAGMA page_size").fetchone()[0]
+            pages = conn.execute("PRAGMA page_count").fetchone()[0]
+            free = conn.execute("PRAGMA freelist_count").fetchone()[0]
+        return {"file": file, "wal": wal, "total": file + wal, "used": (pages - free) * page}
+
+
+def _file_size(path: str) -> int:
+    try:
+        return os.stat(path).st_size
+    except FileNotFoundError:
+        return 0
