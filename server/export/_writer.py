@@ -111,8 +111,9 @@ class _Export:
         self.metrics_since: int | None = None
         self.metrics_done = False
         self.tf_spec: Any = None
-        self.density_last: np.ndarray | None = None
-        self.maps_last: np.ndarray | None = None
+        #: the newest grid sent: (its version key, values)
+        self.density_last: tuple[Any, np.ndarray] | None = None
+        self.maps_last: tuple[Any, np.ndarray] | None = None
         self.kept_every: int | None = None
 
     # --- streams that are not poses ---------------------------------------------------
@@ -187,17 +188,24 @@ class _Export:
         assert self.ch.scene is not None
         self.ch.scene.log(update, log_time=ns)
         self.summary.count(self.ch.scene.topic(), 1, ns, ns)
-        for layer, chan, attr, name in (
-                (fr.density, self.ch.density, "density_last", "phi"),
-                (getattr(fr, "maps", None), self.ch.maps, "maps_last", "p")):
-            if layer is None or chan is None:
+        st = fr.state  # a grid is read (sampled) only when its version moved
+        dkey = ("d", st.density_version)
+        mkey = ("m", st.search.version if st.search is not None else None)
+        for key, get, chan, attr, name in (
+                (dkey, lambda: fr.density, self.ch.density, "density_last", "phi"),
+                (mkey, lambda: getattr(fr, "maps", None), self.ch.maps, "maps_last", "p")):
+            last = getattr(self, attr)
+            if chan is None or (last is not None and last[0] == key):
+                continue
+            layer = get()
+            if layer is None:
                 continue
             values, extent = layer
-            last = getattr(self, attr)
-            if last is not None and last.shape == values.shape and np.array_equal(
-                    last, values, equal_nan=True):
+            if last is not None and last[1].shape == values.shape and np.array_equal(
+                    last[1], values, equal_nan=True):
+                setattr(self, attr, (key, last[1]))
                 continue
-            setattr(self, attr, np.array(values, copy=True))
+            setattr(self, attr, (key, np.array(values, copy=True)))
             chan.log(grid(values, extent, ns, name=name), log_time=ns)
             self.summary.count(chan.topic(), 1, ns, ns)
 

@@ -353,3 +353,31 @@ def test_a_stream_never_holds_more_than_its_queue():
     assert s.seek(0, 1) == 2048 + 4096
     with pytest.raises(OSError):
         s.seek(0)
+
+
+def test_the_replay_cores_frames_make_the_scene(recorded, tmp_path):
+    c, rid, frames = recorded
+    store = c.app.state.covcon.store
+    path, summary = export_path(store, rid, tmp_path / "replay.mcap", scene_hz=4)
+    every = summary.scene_every
+    assert every == 5  # dt 0.05 s, 4 Hz
+    last = store.metrics(rid, 0)[-1]["step"]
+    assert summary.messages["/covcon/scene"] == last // every + 1
+    assert summary.messages["/covcon/density"] == 2  # the PUT /density between
+    _, msgs = _read(path, "protobuf")
+    scenes = [d for _, ch, _, d in msgs if ch.topic == "/covcon/scene"]
+    at40 = {e.id: e for e in scenes[40 // every].entities}
+    from covcon.server.replay import Replay
+
+    fr = Replay(store, rid).frame(40)  # the edits made at step 40 are in its frame
+    assert "cell/a1" not in at40  # health 0 (edited at step 40): out of the partition
+    for a, ring in zip(fr.state.agents, fr.cells, strict=True):
+        e = at40[f"agent/{a.id}"]
+        assert (e.spheres[0].pose.position.x, e.spheres[0].pose.position.y) == (
+            pytest.approx(a.p))
+        if len(ring) >= 3:  # the exact boundary the replay traced, as it is
+            outline = np.array([[p.x, p.y] for p in at40[f"cell/{a.id}"].lines[0].points])
+            assert outline == pytest.approx(ring)
+    # the positions at 40 are the live run's own at 40 (its frame was taken then)
+    for a, live in zip(fr.state.agents, frames[0].state.agents, strict=True):
+        assert a.p == pytest.approx(live.p, abs=1e-9)
