@@ -4,6 +4,7 @@ ROS 2 (``--mcap FILE``), or a rosbag2 directory (``--mcap DIR/``). docs/foxglove
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ._common import positive_float
@@ -35,11 +36,12 @@ def _export(args: argparse.Namespace) -> int:
     finally:
         store.close()
     total = sum(summary.messages.values())
-    size = path.stat().st_size / 1e6
-    print(f"{path}: {total} messages on {len(summary.messages)} topics, {size:.1f} MB",
+    out = sys.stderr if str(path) == "-" else sys.stdout  # "-": the file is stdout
+    size = "" if str(path) == "-" else f", {path.stat().st_size / 1e6:.1f} MB"
+    print(f"{path}: {total} messages on {len(summary.messages)} topics{size}", file=out,
           flush=True)
     for note in summary.notes:
-        print(f"  note: {note}")
+        print(f"  note: {note}", file=out)
     return 0
 
 
@@ -47,8 +49,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="export a stored run (MCAP for Foxglove / ROS 2)")
     p.add_argument("run_id", metavar="RUN_ID", help="a run's id (GET /api/runs)")
     p.add_argument("--mcap", required=True, metavar="FILE|DIR/",
-                   help="the MCAP file to write; a directory (ending in /, or existing): a "
-                        "rosbag2 bag with metadata.yaml beside the Foxglove file")
+                   help="the MCAP file to write ('-': stdout); a directory (ending in /, or "
+                        "existing): a rosbag2 bag with metadata.yaml beside the Foxglove file")
     p.add_argument("--epoch", type=_nonneg_int, default=None, metavar="E",
                    help="the run's epoch (+1 at each reset; default: its current one)")
     p.add_argument("--scene-hz", type=positive_float, default=None, metavar="H",

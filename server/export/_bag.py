@@ -16,6 +16,8 @@ from __future__ import annotations
 import io
 import os
 import queue
+import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -28,7 +30,7 @@ from ._channels import QOS
 from ._ros2 import POSE_STAMPED
 from ._writer import DEFAULT_SCENE_HZ, Summary, _Cancelled, export_mcap
 
-__all__ = ["McapStream", "export_path", "is_bag_dir", "write_bag"]
+__all__ = ["FdWriter", "McapStream", "export_path", "is_bag_dir", "write_bag"]
 
 
 def is_bag_dir(path: str | Path) -> bool:
@@ -80,13 +82,51 @@ def _tmp(path: Path) -> Path:
     return path.with_name(f".{path.name}.part")
 
 
+class FdWriter(io.RawIOBase):
+    """A file descriptor (a pipe: ``covcon export --mcap -``'s stdout) as the MCAP writer's
+    file: written in order, never seeking back."""
+
+    def __init__(self, fd: int) -> None:
+        super().__init__()
+        self.fd = fd
+        self._pos = 0
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def tell(self) -> int:
+        return self._pos
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        if {io.SEEK_SET: offset, io.SEEK_CUR: self._pos + offset}.get(whence) != self._pos:
+            raise OSError("a pipe cannot seek")
+        return self._pos
+
+    def write(self, data: Any) -> int:
+        view = memoryview(bytes(data))
+        n = len(view)
+        while view:
+            view = view[os.write(self.fd, view):]
+        self._pos += n
+        return n
+
+    def flush(self) -> None:
+        pass
+
+
 def export_path(store: Store, run_id: str, path: str | Path, *, epoch: int | None = None,
                 scene_hz: float = DEFAULT_SCENE_HZ, frames: Any = None
                 ) -> tuple[Path, Summary]:
-    """Export to ``path``: a directory (:func:`is_bag_dir`) becomes a rosbag2 bag, anything
-    else one MCAP file (written beside as ``.<name>.part``, renamed when complete).
-    Returns the Foxglove file's path and its summary; OSError for a path that cannot be
-    written."""
+    """Export to ``path``: ``-`` is stdout; a directory (:func:`is_bag_dir`) becomes a
+    rosbag2 bag, anything else one MCAP file (written beside as ``.<name>.part``, renamed
+    when complete). Returns the Foxglove file's path and its summary; OSError for a path
+    that cannot be written."""
+    if os.fspath(path) == "-":
+        return Path("-"), export_mcap(store, run_id, FdWriter(sys.stdout.fileno()),
+                                      epoch=epoch, scene_hz=scene_hz, frames=frames)
     if is_bag_dir(path):
         return write_bag(store, run_id, path, epoch=epoch, scene_hz=scene_hz, frames=frames)
     dest = Path(path)
@@ -117,6 +157,7 @@ class McapStream(io.RawIOBase):
         self._buf = bytearray()
         self._pos = 0
         self.thread: threading.Thread | None = None
+        self.proc: subprocess.Popen[bytes] | None = None
 
     # --- the file the writer writes ---------------------------------------------------------
     def writable(self) -> bool:
@@ -158,7 +199,13 @@ class McapStream(io.RawIOBase):
 
     # --- the producer and the reader --------------------------------------------------------
     def start(self, store: Store, run_id: str, epoch: int | None, scene_hz: float) -> None:
-        """Run the export on a thread of its own."""
+        """Run the export in a process of its own (``covcon export --mcap -``: the replay's
+        engine work never holds the server's interpreter), read by a thread of this one; a
+        ``:memory:`` store, which another process cannot open, on a thread."""
+        if store.path != ":memory:":
+            self._start_process(store.path, run_id, epoch, scene_hz)
+            return
+
         def work() -> None:
             try:
                 export_mcap(store, run_id, self, epoch=epoch, scene_hz=scene_hz,
@@ -173,6 +220,37 @@ class McapStream(io.RawIOBase):
                 self._put(exc)
 
         self.thread = threading.Thread(target=work, name=f"mcap-{run_id}", daemon=True)
+        self.thread.start()
+
+    def _start_process(self, db: str, run_id: str, epoch: int | None,
+                       scene_hz: float) -> None:
+        cmd = [sys.executable, "-m", "covcon.server.cli", "export", run_id, "--mcap", "-",
+               "--db", db, "--scene-hz", repr(float(scene_hz))]
+        if epoch is not None:
+            cmd += ["--epoch", str(epoch)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                stdin=subprocess.DEVNULL)
+        self.proc = proc
+
+        def read() -> None:
+            assert proc.stdout is not None and proc.stderr is not None
+            try:
+                fd = proc.stdout.fileno()
+                while not self.cancel.is_set() and (b := os.read(fd, self.chunk)):
+                    self._put(b)
+                err = proc.stderr.read().decode(errors="replace").strip()
+                if proc.wait() != 0 and not self.cancel.is_set():
+                    self._put(RuntimeError(f"the export failed: {err.splitlines()[-1:]}"))
+                else:
+                    self._put(None)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+                proc.stdout.close()
+                proc.stderr.close()
+
+        self.thread = threading.Thread(target=read, name=f"mcap-{run_id}", daemon=True)
         self.thread.start()
 
     def next_chunk(self) -> bytes | None:
@@ -191,5 +269,8 @@ class McapStream(io.RawIOBase):
             self.stop()
 
     def stop(self) -> None:
-        """End the export early (the reader went away)."""
+        """End the export early (the reader went away): its process is killed."""
         self.cancel.set()
+        proc = self.proc
+        if proc is not None and proc.poll() is None:
+            proc.kill()
