@@ -2,17 +2,18 @@
 
 The run (36,000 steps of 0.05 s, ten agents) is taken by the server itself (``POST /step``
 at speed max, so what is stored is what a console stores), into ``--db`` (kept: a second
-run of the bench reuses it). Then, each timed ``--reps`` times (median):
+run of the bench reuses it). Then:
 
 - reference: reading the stored trajectory back (``Store.trajectory``, a dict per agent
   per step: what ``GET /trajectory`` pages serve) and the raw rows alone
-  (``Store.trajectory_steps``);
-- ``export_mcap`` to a file (poses, metrics, events, transform; the scene too when the
-  server has the replay core), ``covcon export --mcap DIR/`` (the rosbag2 bag and the
-  Foxglove file), and ``GET /export.mcap`` streamed through the app;
-- the scene encoding of one frame of the run (its cells, agents, centroids, discs, peaks
-  and density grid), times the frames at ``--scene-hz``: the encoding share of a scene
-  export (the frames' recomputation is the replay core's, ``bench.replay``).
+  (``Store.trajectory_steps``), median of ``--reps``;
+- ``export_mcap`` to a file with the scene at ``--scene-hz`` (the replay core re-simulates
+  the epoch: once), and without it (poses, metrics, events, transform; median of
+  ``--reps``); ``export_path`` to a directory (the rosbag2 bag and the Foxglove file, no
+  scene); with ``--rest``, ``GET /export.mcap`` streamed through the app (its own process);
+- the scene encoding of one frame of the run (its cells, agents, centroids, discs, peaks;
+  the density grid apart), times the frames at ``--scene-hz``: the encoding share of a
+  scene export (the frames' re-simulation is the replay core's, ``bench.replay``).
 
 Figures are printed as measured, with ratios to the trajectory read of the same session.
 Target (issue 30): the export <= 30 s, its size in MB.
@@ -105,6 +106,8 @@ def main() -> int:
     ap.add_argument("--db", type=Path, default=Path(tempfile.gettempdir()) /
                     "covcon-bench-export.sqlite", help="the database (kept; reused)")
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--rest", action="store_true", help="also GET /export.mcap (with the "
+                    "scene: another full re-simulation)")
     ap.add_argument("--scene-hz", type=float, default=None,
                     help="scene frames per run second (default: the export's)")
     args = ap.parse_args()
@@ -126,22 +129,26 @@ def main() -> int:
         read = _median_s(lambda: store.trajectory(rid, 0), args.reps)
         raw = _median_s(lambda: store.trajectory_steps(rid, 0, limit=10**9), args.reps)
         path = out / "demo.mcap"
+        t0 = time.perf_counter()  # once: the replay re-simulates the whole epoch
         summary = export_mcap(store, rid, path, scene_hz=args.scene_hz)
-        exp = _median_s(lambda: export_mcap(store, rid, path, scene_hz=args.scene_hz),
-                        args.reps)
+        exp = time.perf_counter() - t0
         mb = path.stat().st_size / 1e6
-        bag = _median_s(lambda: export_path(store, rid, f"{out}/bag/",
-                                            scene_hz=args.scene_hz), 1)
+        bare = out / "poses.mcap"
+        plain = _median_s(lambda: export_mcap(store, rid, bare, frames=[]), args.reps)
+        plain_mb = bare.stat().st_size / 1e6
+        bag = _median_s(lambda: export_path(store, rid, f"{out}/bag/", frames=[]), 1)
     finally:
         store.close()
-    s = Settings(db=args.db, viser=False, zenoh=False, default_preset=None,
-                 trusted_hosts=["testserver"])
-    with TestClient(create_app(s)) as c:
-        def rest() -> int:
-            with c.stream("GET", f"/api/runs/{rid}/export.mcap") as r:
-                return sum(len(b) for b in r.iter_bytes())
+    rest_s = float("nan")
+    if args.rest:
+        s = Settings(db=args.db, viser=False, zenoh=False, default_preset=None,
+                     trusted_hosts=["testserver"])
+        with TestClient(create_app(s)) as c:
+            def rest() -> int:
+                with c.stream("GET", f"/api/runs/{rid}/export.mcap") as r:
+                    return sum(len(b) for b in r.iter_bytes())
 
-        rest_s = _median_s(rest, 1)
+            rest_s = _median_s(rest, 1)
     frame_ms, frame_b, grid_b = _scene_frame_ms(args.db, rid)
     frames = round(STEPS * 0.05 * args.scene_hz)
     total = sum(summary.messages.values())
@@ -150,14 +157,18 @@ def main() -> int:
           f"{'; '.join(summary.notes)})")
     print(f"  trajectory read (Store.trajectory)     {read:7.2f} s   1.00x  (reference)")
     print(f"  raw rows (Store.trajectory_steps)      {raw:7.2f} s   {raw / read:.2f}x")
-    print(f"  export_mcap -> file                    {exp:7.2f} s   {exp / read:.2f}x   "
+    print(f"  export_mcap, with the scene            {exp:7.2f} s   {exp / read:.2f}x   "
           f"{mb:.1f} MB")
-    print(f"  covcon export --mcap DIR/ (bag + file) {bag:7.2f} s   {bag / read:.2f}x")
-    print(f"  GET /export.mcap streamed              {rest_s:7.2f} s   {rest_s / read:.2f}x")
+    print(f"  export_mcap, no scene (poses, metrics) {plain:7.2f} s   {plain / read:.2f}x   "
+          f"{plain_mb:.1f} MB")
+    print(f"  export_path DIR/ (bag + file, no scene) {bag:6.2f} s   {bag / read:.2f}x")
+    print(f"  GET /export.mcap streamed (--rest)     {rest_s:7.2f} s   {rest_s / read:.2f}x")
     print(f"  scene frame encoding                   {frame_ms:7.2f} ms  ({frame_b / 1e3:.1f} "
           f"kB; a density grid {grid_b / 1e3:.1f} kB); x {frames:,} frames at "
           f"{args.scene_hz:g} Hz = {frame_ms * frames / 1e3:.1f} s")
-    report([(f"export <= 30 s ({exp:.1f} s, {mb:.1f} MB)", exp <= 30.0)])
+    report([(f"export <= 30 s ({exp:.1f} s, {mb:.1f} MB)", exp <= 30.0),
+            (f"export without the scene <= 30 s ({plain:.1f} s, {plain_mb:.1f} MB)",
+             plain <= 30.0)])
     return 0 if exp <= 30.0 else 1
 
 
