@@ -10,7 +10,7 @@
 - ``_live``: the live WebSocket server fed from the live runs.
 """
 
-from ._bag import McapStream, export_path, is_bag_dir, write_bag
+from ._bag import FdWriter, McapStream, export_path, is_bag_dir, write_bag
 from ._channels import Channels, pose_topic
 from ._live import FoxgloveLive
 from ._ros2 import POSE_STAMPED, pose_stamped_batch, ros2msg_schema
@@ -19,7 +19,7 @@ from ._scene import FIELD_FRAME, SceneFrame, frame_transforms, grid, log_message
 from ._writer import DEFAULT_SCENE_HZ, Summary, export_mcap, map_poses, replay_frames
 
 __all__ = [
-    "DEFAULT_SCENE_HZ", "FIELD_FRAME", "POSE_STAMPED", "Channels", "ExportError",
+    "DEFAULT_SCENE_HZ", "FIELD_FRAME", "POSE_STAMPED", "Channels", "ExportError", "FdWriter",
     "FoxgloveLive", "McapStream", "RunEpoch", "SceneFrame", "Summary", "export_mcap",
     "export_path", "frame_transforms", "grid", "is_bag_dir", "log_message", "map_poses",
     "pose_stamped_batch", "pose_topic", "replay_frames", "ros2msg_schema", "run_epoch",
