@@ -32,7 +32,7 @@ def _export(args: argparse.Namespace) -> int:
     try:
         hz = DEFAULT_SCENE_HZ if args.scene_hz is None else args.scene_hz
         path, summary = export_path(store, args.run_id, args.mcap, epoch=args.epoch,
-                                    scene_hz=hz)
+                                    scene_hz=hz, frames=[] if args.no_scene else None)
     finally:
         store.close()
     total = sum(summary.messages.values())
@@ -55,6 +55,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the run's epoch (+1 at each reset; default: its current one)")
     p.add_argument("--scene-hz", type=positive_float, default=None, metavar="H",
                    help="scene frames per run second (default 2; the poses: every stored step)")
+    p.add_argument("--no-scene", action="store_true",
+                   help="no scene and grids (no re-simulation: seconds for a long run)")
     p.add_argument("--db", default="covcon.sqlite", help="SQLite file (default "
                    "./covcon.sqlite)")
     p.set_defaults(func=_export)

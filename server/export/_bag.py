@@ -198,18 +198,19 @@ class McapStream(io.RawIOBase):
                 continue
 
     # --- the producer and the reader --------------------------------------------------------
-    def start(self, store: Store, run_id: str, epoch: int | None, scene_hz: float) -> None:
+    def start(self, store: Store, run_id: str, epoch: int | None, scene_hz: float,
+              scene: bool = True) -> None:
         """Run the export in a process of its own (``covcon export --mcap -``: the replay's
         engine work never holds the server's interpreter), read by a thread of this one; a
         ``:memory:`` store, which another process cannot open, on a thread."""
         if store.path != ":memory:":
-            self._start_process(store.path, run_id, epoch, scene_hz)
+            self._start_process(store.path, run_id, epoch, scene_hz, scene)
             return
 
         def work() -> None:
             try:
                 export_mcap(store, run_id, self, epoch=epoch, scene_hz=scene_hz,
-                            cancel=self.cancel)
+                            frames=None if scene else [], cancel=self.cancel)
                 if self._buf:
                     self._put(bytes(self._buf))
                     self._buf.clear()
@@ -222,12 +223,14 @@ class McapStream(io.RawIOBase):
         self.thread = threading.Thread(target=work, name=f"mcap-{run_id}", daemon=True)
         self.thread.start()
 
-    def _start_process(self, db: str, run_id: str, epoch: int | None,
-                       scene_hz: float) -> None:
+    def _start_process(self, db: str, run_id: str, epoch: int | None, scene_hz: float,
+                       scene: bool) -> None:
         cmd = [sys.executable, "-m", "covcon.server.cli", "export", run_id, "--mcap", "-",
                "--db", db, "--scene-hz", repr(float(scene_hz))]
         if epoch is not None:
             cmd += ["--epoch", str(epoch)]
+        if not scene:
+            cmd.append("--no-scene")
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 stdin=subprocess.DEVNULL)
         self.proc = proc

@@ -123,7 +123,7 @@ HELP_FLAGS = {
     "presets": [],
     "run": ["PRESET_OR_FILE", "--out", "--seed", "--set", "--t-final", "--plot"],
     "sweep": ["PRESET_OR_FILE", "--out", "--seeds", "--grid", "--jobs", "--cluster", "--plot"],
-    "export": ["RUN_ID", "--mcap", "--epoch", "--scene-hz", "--db"],
+    "export": ["RUN_ID", "--mcap", "--epoch", "--scene-hz", "--no-scene", "--db"],
 }
 
 

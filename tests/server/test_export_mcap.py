@@ -295,7 +295,7 @@ def test_covcon_export_writes_the_file_and_says_what_is_wrong_in_one_line(
     c, rid, _ = recorded
     db = str(c.app.state.covcon.store.path)
     out = tmp_path / "cli.mcap"
-    assert cli(["export", rid, "--mcap", str(out), "--db", db]) == 0
+    assert cli(["export", rid, "--mcap", str(out), "--db", db, "--no-scene"]) == 0
     assert out.stat().st_size > 0 and f"{out}:" in capsys.readouterr().out
     info, msgs = _read(out)
     assert len(msgs) == len(c.app.state.covcon.store.trajectory(rid, 0))
@@ -338,6 +338,12 @@ def test_rest_streams_the_export_in_chunks(recorded, tmp_path):
     r = c.get(f"/api/runs/{rid}/export.mcap?epoch=4")
     assert r.status_code == 404 and "no epoch 4" in r.json()["detail"]
     assert c.get(f"/api/runs/{rid}/export.mcap?scene_hz=0").status_code == 422
+    bare = tmp_path / "bare.mcap"
+    bare.write_bytes(c.get(f"/api/runs/{rid}/export.mcap?scene=false").content)
+    info, _ = _read(bare)
+    assert "/covcon/scene" not in {ch.topic for ch in info.channels.values()}
+    info, _ = _read(path)
+    assert "/covcon/scene" in {ch.topic for ch in info.channels.values()}
 
 
 def test_a_stream_never_holds_more_than_its_queue():

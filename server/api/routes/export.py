@@ -28,19 +28,23 @@ MAX_SCENE_HZ = 100.0  #: scene frames per run second at most
                        404: {"description": "unknown run, or no such epoch"}})
 async def export_mcap(run_id: str, ctx: Ctx, epoch: Epoch = None,
                       scene_hz: Annotated[float, Query(gt=0, le=MAX_SCENE_HZ, description=(
-                          "scene frames per run second"))] = DEFAULT_SCENE_HZ
+                          "scene frames per run second"))] = DEFAULT_SCENE_HZ,
+                      scene: Annotated[bool, Query(description=(
+                          "false: no scene and grids (no re-simulation)"))] = True
                       ) -> StreamingResponse:
     """One run epoch as MCAP (what ``covcon export RUN_ID --mcap FILE`` writes): the
     agents' poses as ``geometry_msgs/msg/PoseStamped`` (CDR), the scene, the density and
     maps grids, the map -> field transform, the events as logs and the metrics as JSON,
-    stamped with the run's wall start plus run time. Written on a thread and sent in
-    chunks as it is written (never whole in memory); a client that goes away ends it."""
+    stamped with the run's wall start plus run time (``scene=false``: without the scene
+    and grids, which the replay core re-simulates the epoch for). Written by a process of
+    its own and sent in chunks as it is written (never whole in memory); a client that
+    goes away ends it."""
     try:
         run = await asyncio.to_thread(run_epoch, ctx.store, run_id, epoch)
     except ExportError as exc:
         raise HTTPException(404, str(exc)) from None
     stream = McapStream()
-    stream.start(ctx.store, run_id, run.epoch, scene_hz)
+    stream.start(ctx.store, run_id, run.epoch, scene_hz, scene)
 
     async def body() -> AsyncIterator[bytes]:
         try:
