@@ -86,6 +86,7 @@ class AppState:
         self.zenoh: ZenohBridge | None = None  # when enabled
         self.replay: ReplayService | None = None  # GET /frame's replays (the lifespan's)
         self.retention: Maintenance | None = None  # the retention thread, once started
+        self.foxglove: Any = None  # the live Foxglove channel (export.FoxgloveLive), if on
 
     @property
     def started(self) -> bool:
