@@ -45,6 +45,16 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_hz(text: str) -> float:
+    from ..export import MAX_SCENE_HZ, MIN_SCENE_HZ
+
+    v = positive_float(text)
+    if not MIN_SCENE_HZ <= v <= MAX_SCENE_HZ:
+        raise argparse.ArgumentTypeError(f"expected {MIN_SCENE_HZ:g} to {MAX_SCENE_HZ:g} "
+                                         f"scene frames per run second, got {text}")
+    return v
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="export a stored run (MCAP for Foxglove / ROS 2)")
     p.add_argument("run_id", metavar="RUN_ID", help="a run's id (GET /api/runs)")
@@ -53,7 +63,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "existing): a rosbag2 bag with metadata.yaml beside the Foxglove file")
     p.add_argument("--epoch", type=_nonneg_int, default=None, metavar="E",
                    help="the run's epoch (+1 at each reset; default: its current one)")
-    p.add_argument("--scene-hz", type=positive_float, default=None, metavar="H",
+    p.add_argument("--scene-hz", type=_scene_hz, default=None, metavar="H",
                    help="scene frames per run second (default 2; the poses: every stored step)")
     p.add_argument("--no-scene", action="store_true",
                    help="no scene and grids (no re-simulation: seconds for a long run)")

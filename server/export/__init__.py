@@ -16,12 +16,20 @@ from ._live import FoxgloveLive
 from ._ros2 import POSE_STAMPED, pose_stamped_batch, ros2msg_schema
 from ._run import ExportError, RunEpoch, run_epoch
 from ._scene import FIELD_FRAME, SceneFrame, frame_transforms, grid, log_message, scene_update
-from ._writer import DEFAULT_SCENE_HZ, Summary, export_mcap, map_poses, replay_frames
+from ._writer import (
+    DEFAULT_SCENE_HZ,
+    MAX_SCENE_HZ,
+    MIN_SCENE_HZ,
+    Summary,
+    export_mcap,
+    map_poses,
+    replay_frames,
+)
 
 __all__ = [
-    "DEFAULT_SCENE_HZ", "FIELD_FRAME", "POSE_STAMPED", "Channels", "ExportError", "FdWriter",
-    "FoxgloveLive", "McapStream", "RunEpoch", "SceneFrame", "Summary", "export_mcap",
-    "export_path", "frame_transforms", "grid", "is_bag_dir", "log_message", "map_poses",
-    "pose_stamped_batch", "pose_topic", "replay_frames", "ros2msg_schema", "run_epoch",
-    "scene_update", "write_bag",
+    "DEFAULT_SCENE_HZ", "MAX_SCENE_HZ", "MIN_SCENE_HZ", "FIELD_FRAME", "POSE_STAMPED", "Channels",
+    "ExportError", "FdWriter", "FoxgloveLive", "McapStream", "RunEpoch", "SceneFrame", "Summary",
+    "export_mcap", "export_path", "frame_transforms", "grid", "is_bag_dir", "log_message",
+    "map_poses", "pose_stamped_batch", "pose_topic", "replay_frames", "ros2msg_schema",
+    "run_epoch", "scene_update", "write_bag",
 ]

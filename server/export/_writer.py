@@ -33,9 +33,12 @@ from ._ros2 import pose_stamped_batch
 from ._run import RunEpoch, run_epoch
 from ._scene import frame_transforms, grid, log_message, scene_update
 
-__all__ = ["DEFAULT_SCENE_HZ", "Summary", "export_mcap", "map_poses", "replay_frames"]
+__all__ = ["DEFAULT_SCENE_HZ", "MAX_SCENE_HZ", "MIN_SCENE_HZ", "Summary",
+           "export_mcap", "map_poses", "replay_frames"]
 
 DEFAULT_SCENE_HZ = 2.0
+MIN_SCENE_HZ = 0.001  #: scene frames per run second at least (one each 1000 s)
+MAX_SCENE_HZ = 100.0  #: scene frames per run second at most
 """Scene frames per run second unless asked: a frame of the demo's ten MW cells takes about
 4 ms to draw (their arcs have hundreds of vertices), so a 30-minute run's 3,600 frames
 stay within the export's budget; the poses carry every stored step (up to 20 Hz)."""
@@ -289,8 +292,9 @@ def export_mcap(store: Store, run_id: str, dest: str | Path | BinaryIO | io.RawI
     summary = Summary()
     it: Iterator[Any] | None = None
     if not ros2_only:
-        if not (math.isfinite(scene_hz) and scene_hz > 0):
-            raise ValueError(f"scene_hz must be a number > 0, got {scene_hz}")
+        if not (math.isfinite(scene_hz) and MIN_SCENE_HZ <= scene_hz <= MAX_SCENE_HZ):
+            raise ValueError(f"scene_hz must be in [{MIN_SCENE_HZ:g}, {MAX_SCENE_HZ:g}], "
+                             f"got {scene_hz}")
         every = max(1, round(1.0 / (run.dt * scene_hz)))
         it = iter(frames) if frames is not None else replay_frames(store, run, every)
         summary.scene_every = every if it is not None else 0

@@ -100,6 +100,12 @@ class ReplayFrame:
     def cell_agents(self) -> list[str]:
         return self._traced[1]
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (for the 3D view, out of the replay's process) with its cells traced and
+        its density sampled: the sampler holds the replay and its store, which stay."""
+        _ = self.density, self._traced
+        return {**self.__dict__, "sample": None}
+
 
 def trace_cells(obs: sim.Observation, params: sim.Params, cell_pixels: int = CELL_PIXELS
                 ) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:

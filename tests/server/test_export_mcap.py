@@ -317,8 +317,9 @@ def test_covcon_export_writes_the_file_and_says_what_is_wrong_in_one_line(
             assert "cannot write in" in capsys.readouterr().err
     finally:
         ro.chmod(0o700)
-    with pytest.raises(SystemExit):
-        cli(["export", rid, "--mcap", str(out), "--scene-hz", "0", "--db", db])
+    for hz in ("0", "5e-324", "1000"):  # (5e-324: a period no float holds; fuzzed)
+        with pytest.raises(SystemExit):
+            cli(["export", rid, "--mcap", str(out), "--scene-hz", hz, "--db", db])
 
 
 def test_rest_streams_the_export_in_chunks(recorded, tmp_path):
@@ -337,7 +338,9 @@ def test_rest_streams_the_export_in_chunks(recorded, tmp_path):
     assert c.get("/api/runs/nope/export.mcap").status_code == 404
     r = c.get(f"/api/runs/{rid}/export.mcap?epoch=4")
     assert r.status_code == 404 and "no epoch 4" in r.json()["detail"]
-    assert c.get(f"/api/runs/{rid}/export.mcap?scene_hz=0").status_code == 422
+    for hz in ("0", "5e-324", "1000"):  # (5e-324 broke the stream after its headers)
+        r = c.get(f"/api/runs/{rid}/export.mcap?scene_hz={hz}")
+        assert r.status_code == 422 and "scene_hz" in r.text, (hz, r.text)
     bare = tmp_path / "bare.mcap"
     bare.write_bytes(c.get(f"/api/runs/{rid}/export.mcap?scene=false").content)
     info, _ = _read(bare)

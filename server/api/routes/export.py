@@ -10,7 +10,14 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import StreamingResponse
 
-from ...export import DEFAULT_SCENE_HZ, ExportError, McapStream, run_epoch
+from ...export import (
+    DEFAULT_SCENE_HZ,
+    MAX_SCENE_HZ,
+    MIN_SCENE_HZ,
+    ExportError,
+    McapStream,
+    run_epoch,
+)
 from .._deps import Ctx
 from .runs import Epoch
 
@@ -18,7 +25,6 @@ __all__ = ["router"]
 
 router = APIRouter()
 
-MAX_SCENE_HZ = 100.0  #: scene frames per run second at most
 
 
 @router.get("/runs/{run_id}/export.mcap", operation_id="export_run_mcap",
@@ -27,8 +33,9 @@ MAX_SCENE_HZ = 100.0  #: scene frames per run second at most
                              "description": "the MCAP file"},
                        404: {"description": "unknown run, or no such epoch"}})
 async def export_mcap(run_id: str, ctx: Ctx, epoch: Epoch = None,
-                      scene_hz: Annotated[float, Query(gt=0, le=MAX_SCENE_HZ, description=(
-                          "scene frames per run second"))] = DEFAULT_SCENE_HZ,
+                      scene_hz: Annotated[float, Query(
+                          ge=MIN_SCENE_HZ, le=MAX_SCENE_HZ,
+                          description="scene frames per run second")] = DEFAULT_SCENE_HZ,
                       scene: Annotated[bool, Query(description=(
                           "false: no scene and grids (no re-simulation)"))] = True
                       ) -> StreamingResponse:
