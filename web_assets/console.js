@@ -112,7 +112,7 @@ function select(id, again = false) {
   if (app.parent) app.parent.close();
   app.parent = null;
   setText($("run-parent"), "");
-  app.replay.select(null);
+  app.replay.select(id);
   setText($("run-title"), id);
   $("exp-metrics").href = `${API}/runs/${id}/metrics?format=csv`;
   $("exp-traj").href = `${API}/runs/${id}/trajectory?format=csv`;
@@ -121,8 +121,7 @@ function select(id, again = false) {
   api("GET", `/runs/${id}`).then((r) => {
     if (app.run !== id) return;
     if (!app.state) showStatus(r.status);
-    app.replay.select(r);
-    if (app.state) app.replay.track(app.state);
+    app.replay.info(r);
     if (r.parent) {  // a fork: its parent's curves under its own, from the fork's step
       setText($("run-parent"), `forked from ${r.parent.slice(0, 6)} at step ${r.parent_step}`);
       app.parent = new History(r.parent, drawCharts, r.parent_epoch);

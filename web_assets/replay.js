@@ -60,18 +60,29 @@ export class Replay {
   }
 
   // a new run is selected (`record`: GET /runs/{id}, or null)
-  select(record) {
+  // a new run is selected (its id, or null): nothing of the run before stays
+  select(id) {
     this.stop();
-    this.run = record ? record.id : null;
-    // a fork's first epoch starts at its parent's step
-    this.first = record && record.parent && record.epoch === 0 ? record.parent_step || 0 : 0;
-    this.last = record ? record.steps : 0;
-    this.running = record ? record.status === "running" : false;
+    this.run = id;
+    this.known = false;     // its record has come (the slider's range)
+    this.first = 0; this.last = 0; this.running = false;
     this.step = null;       // the step shown; null: the newest state (not replaying)
     this.frame = null;      // the frame shown
     this.busy = false;      // one request at a time; the newest step asked wins
     this.epoch = null;      // the epoch of the steps (a reset starts a new one)
     this.dt = null;         // s per step, from the frames
+    this.render();
+  }
+
+  // the selected run's record (GET /runs/{id}): its range and status. It may come after
+  // the operator moved the slider: a frame asked for stays.
+  info(record) {
+    if (!record || record.id !== this.run) return;
+    this.known = true;
+    // a fork's first epoch starts at its parent's step
+    this.first = record.parent && record.epoch === 0 ? record.parent_step || 0 : 0;
+    this.last = Math.max(this.last, record.steps);
+    this.running = record.status === "running";
     this.render();
   }
 
@@ -81,6 +92,7 @@ export class Replay {
   // ends the replay (the newest state is what a running run shows)
   track(s) {
     if (!s || s.run_id !== this.run) return;
+    this.known = true;
     if (s.step < this.last && this.active && !this.running) this.leave();  // a reset
     this.last = s.step;
     this.running = s.status === "running";
@@ -90,6 +102,7 @@ export class Replay {
   }
 
   seek(step) {
+    if (!this.run || !this.known) return;  // (no range yet)
     this.step = Math.max(this.first, Math.min(this.last, Math.round(step)));
     this.render();
     this.fetch();
@@ -167,7 +180,7 @@ export class Replay {
   }
 
   render() {
-    const on = !!this.run;
+    const on = !!this.run && this.known;
     this.box.hidden = !on;
     if (!on) return;
     const s = this.slider;

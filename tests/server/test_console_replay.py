@@ -58,7 +58,9 @@ def browser():
 
 
 def seek(page, step: int) -> None:
-    """Move the slider to ``step`` (as a drag does) and wait for its frame."""
+    """Move the slider to ``step`` (as a drag does, once the bar shows) and wait for its
+    frame."""
+    until(page, "() => !document.getElementById('replay').hidden", timeout=60)
     page.evaluate("""(k) => { const s = document.getElementById("replay-step");
         s.value = String(k); s.dispatchEvent(new Event("input")); }""", step)
     try:
