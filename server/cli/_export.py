@@ -7,17 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import positive_float
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
+from ._common import non_negative_int, positive_float
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -61,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mcap", required=True, metavar="FILE|DIR/",
                    help="the MCAP file to write ('-': stdout); a directory (ending in /, or "
                         "existing): a rosbag2 bag with metadata.yaml beside the Foxglove file")
-    p.add_argument("--epoch", type=_nonneg_int, default=None, metavar="E",
+    p.add_argument("--epoch", type=non_negative_int, default=None, metavar="E",
                    help="the run's epoch (+1 at each reset; default: its current one)")
     p.add_argument("--scene-hz", type=_scene_hz, default=None, metavar="H",
                    help="scene frames per run second (default 2; the poses: every stored step)")

@@ -83,6 +83,32 @@ def _stamp(store: Store, run_id: str, epoch: int) -> tuple[Any, ...]:
     return (m[0]["k"], e[0]["s"])
 
 
+def _epoch_stamp(st: Store, run_id: str, epoch: int | None) -> tuple[int, tuple[Any, ...]]:
+    """The epoch asked (None: the run's newest; UnknownRun) and what it has stored."""
+    if epoch is None:
+        epoch = st.run_epoch(run_id)
+        if epoch is None:
+            raise UnknownRun(f"unknown run {run_id!r}")
+    return epoch, _stamp(st, run_id, epoch)
+
+
+def _replay(st: Store, run_id: str, epoch: int, stamp: tuple[Any, ...]) -> Replay:
+    """The kept replay of that epoch (refreshed if the run stored more since), else a new
+    one; the newest ``KEEP_REPLAYS`` are kept (under ``_lock``)."""
+    key = (run_id, epoch)
+    held = _replays.pop(key, None)
+    if held is None:
+        rp = Replay(st, run_id, epoch)
+    else:
+        rp = held[1]
+        if held[0] != stamp:
+            rp.refresh()
+    _replays[key] = (stamp, rp)
+    while len(_replays) > KEEP_REPLAYS:
+        _replays.popitem(last=False)
+    return rp
+
+
 def serve_frame(run_id: str, epoch: int | None, step: int, density: bool, maps: bool,
                 store: Store | None = None) -> tuple[int, bytes]:
     """``(status, JSON)`` of one frame (in the worker)."""
@@ -90,26 +116,12 @@ def serve_frame(run_id: str, epoch: int | None, step: int, density: bool, maps: 
     assert st is not None
     try:
         with _lock:
-            if epoch is None:
-                epoch = st.run_epoch(run_id)
-                if epoch is None:
-                    raise UnknownRun(f"unknown run {run_id!r}")
-            key = (run_id, epoch)
-            stamp = _stamp(st, run_id, epoch)
-            done = (key, stamp, step, density, maps)
+            epoch, stamp = _epoch_stamp(st, run_id, epoch)
+            done = ((run_id, epoch), stamp, step, density, maps)
             if done in _frames:
                 _frames.move_to_end(done)
                 return 200, _frames[done]
-            held = _replays.pop(key, None)
-            if held is None:
-                rp = Replay(st, run_id, epoch)
-            else:
-                rp = held[1]
-                if held[0] != stamp:
-                    rp.refresh()
-            _replays[key] = (stamp, rp)
-            while len(_replays) > KEEP_REPLAYS:
-                _replays.popitem(last=False)
+            rp = _replay(st, run_id, epoch, stamp)
             text = json.dumps(frame_json(rp.frame(step), density, maps),
                               separators=(",", ":")).encode()
             _frames[done] = text  # (a new stamp: the old frames age out unasked)
@@ -197,22 +209,8 @@ def serve_frame_pickled(run_id: str, epoch: int | None, step: int | None,
     assert st is not None
     try:
         with _lock:
-            if epoch is None:
-                epoch = st.run_epoch(run_id)
-                if epoch is None:
-                    raise UnknownRun(f"unknown run {run_id!r}")
-            key = (run_id, epoch)
-            stamp = _stamp(st, run_id, epoch)
-            held = _replays.pop(key, None)
-            if held is None:
-                rp = Replay(st, run_id, epoch)
-            else:
-                rp = held[1]
-                if held[0] != stamp:
-                    rp.refresh()
-            _replays[key] = (stamp, rp)
-            while len(_replays) > KEEP_REPLAYS:
-                _replays.popitem(last=False)
+            epoch, stamp = _epoch_stamp(st, run_id, epoch)
+            rp = _replay(st, run_id, epoch, stamp)
             frame = rp.frame(rp.last if step is None else step)
         meta = (frame.epoch, frame.step, frame.t)
         return 200, meta, pickle.dumps(frame, protocol=pickle.HIGHEST_PROTOCOL)
