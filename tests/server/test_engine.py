@@ -162,8 +162,9 @@ def test_a_hold_takes_effect_at_once_while_a_long_step_computes(inproc):  # noqa
         first = min(t for t, c in cmds.items if t > t0 and c["mode"] == "hold")
         assert all(c["mode"] == "hold" for t, c in cmds.items if t > first)
         # after the step, the engine holds it too, with the event recorded then
-        wait_for(lambda: run.params.agents[run.params.index["a2"]].mode == "hold", timeout=30)
-        assert run.held == frozenset()
+        # (the worker clears the server's mark just after the engine's edit lands)
+        wait_for(lambda: run.params.agents[run.params.index["a2"]].mode == "hold"
+                 and run.held == frozenset(), timeout=30)
         ev = [e for e in _events(client, run.id) if e["kind"] == "hold"]
         assert len(ev) == 1 and ev[0]["body"] == {"agent": "a2"} and ev[0]["wall"] > first
         run.submit(lambda: run.engine.inject_fault("slow", 0.0))
