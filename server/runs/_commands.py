@@ -178,30 +178,33 @@ def cmd_frame(run: LiveRun, frame: dict, source: str = "rest") -> str:
 
 
 def cmd_mode(run: LiveRun, agent_id: str, mode: str, source: str = "rest") -> str:
-    """Hold an agent or resume it (mode ``track``). A hold is a quick command (submit it
-    with ``quick=mode == "hold"``): while the engine computes a step, the server holds the
-    agent at once (its vehicle's next cmds hold, the published state shows it) and the
-    engine's edit follows the step in flight, queued behind the commands before it, which
-    records the event where the engine applied it. A resume is an edit like the others."""
+    """Hold an agent or resume it (mode ``hold`` or ``track``), a quick command (submit it
+    with ``quick=True``): while the run runs, the server answers at once with the mode
+    asked (a hold also holds the vehicle: its next cmds hold), and the engine's edit
+    follows the step in flight (if any), queued behind the commands before it, which
+    records the event where the engine applied it: the step it would have been applied at
+    had the command waited. (A mode edit of a known agent cannot be refused.) A paused
+    run's engine is idle: the edit is made before the answer."""
     run._require_live()
     if agent_id not in run.params.index:
         raise NotFound(f"unknown agent {agent_id!r}")
-    if mode == "hold" and run._engine().pending:
-        run._hold_mark(agent_id, +1)
-        run.commands.post(lambda: _hold_in_engine(run, agent_id, source))
+    if run._engine().pending or run.status == "running":
+        run._mode_mark(agent_id, mode)
+        run.commands.post(lambda: _mode_in_engine(run, agent_id, mode, source))
         return run.refresh_snapshot()
     return run.apply(run.params.with_agent(agent_id, mode=mode), source, mode,
                      {"agent": agent_id})
 
 
-def _hold_in_engine(run: LiveRun, agent_id: str, source: str) -> None:
-    """The engine's side of a hold answered mid-step (on the worker, after the step)."""
+def _mode_in_engine(run: LiveRun, agent_id: str, mode: str, source: str) -> None:
+    """The engine's side of a mode answered mid-step (on the worker, after the step)."""
     try:
-        if run.status in LIVE_STATUSES and run.engine is not None:
-            run.apply(run.params.with_agent(agent_id, mode="hold"), source, "hold",
+        if (run.status in LIVE_STATUSES and run.engine is not None
+                and agent_id in run.params.index):
+            run.apply(run.params.with_agent(agent_id, mode=mode), source, mode,
                       {"agent": agent_id})
     finally:
-        run._hold_mark(agent_id, -1)
+        run._mode_mark(agent_id, None)
 
 
 def cmd_link(run: LiveRun, src: str, dst: str, delay: float | None,

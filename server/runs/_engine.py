@@ -24,8 +24,10 @@ with the server) dies.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import signal
 import time
+from multiprocessing.connection import wait as wait_any
 from typing import Any
 
 from covcon import sim
@@ -71,6 +73,10 @@ class Engine:
         #: numba compilations in progress in the engine (written there, read here)
         self.compiling = ctx.Value("i", 0, lock=False)
         self._conn, child = ctx.Pipe()
+        # a byte here wakes the worker's wait for a reply (a command queued: served at once,
+        # not at the next look); the write end is any thread's (:meth:`wake`)
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_w, False)
         self.process = ctx.Process(
             target=_serve, name="covcon-engine", daemon=True,
             args=(child, self.interrupt, scenario.model_dump(mode="json", by_alias=True),
@@ -102,9 +108,19 @@ class Engine:
         took longer than the watchdog allows (the process is then killed)."""
         return self._stashed is not None or self._wait(timeout)
 
+    def wake(self) -> None:
+        """End the worker's wait for a reply now (any thread): :meth:`ready` returns."""
+        try:
+            os.write(self._wake_w, b"w")
+        except (BlockingIOError, OSError):  # (full: a wake is pending; closed: ended)
+            pass
+
     def _wait(self, timeout: float) -> bool:
         try:
-            if self._conn.poll(timeout):
+            ready = wait_any([self._conn, self._wake_r], timeout)
+            if self._wake_r in ready:
+                os.read(self._wake_r, 4096)
+            if self._conn in ready:
                 return True
         except (EOFError, OSError):
             raise self._died() from None
@@ -199,6 +215,11 @@ class Engine:
             self.process.join(timeout=2.0)
         self.kill()
         self._conn.close()
+        for fd in (self._wake_r, self._wake_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
 
 
 class RemoteError(RuntimeError):

@@ -79,15 +79,15 @@ class LiveRun:
         #: the run's priority as drawn, its version counting its changes over the run's
         #: life (resets included); tracked on the worker by _snapshot
         self.priority = Priority()
-        #: agents the server holds while their engine edit waits for the step in flight
-        #: (any thread reads it: the bridge sends them hold; cmd_mode)
+        #: modes asked whose engine edit waits for the step in flight, and the holds among
+        self.modes: dict[str, str] = {}  # them (any thread reads: the bridge holds those)
         self.held: frozenset[str] = frozenset()
-        self._held_n: dict[str, int] = {}  # holds asked per agent, not yet in the engine
+        self._mode_n: dict[str, tuple[str, int]] = {}  # (newest asked, edits not applied)
         self.engine: Engine | None = None  # the engine process (none once the run ended)
         #: what a full disk kept from the store: batches of steps ``(epoch, metrics,
         #: trajectory, t, steps, snapshot)`` and events ``(source, kind, body, t, epoch,
         #: step)``, stored first when the run is resumed (:meth:`flush_pending`)
-        self._pending_steps: list[tuple[int, list, list, float, int, dict | None]] = []
+        self._pending_steps: list[tuple[int, list, list, float, int, dict | str | None]] = []
         self._pending_events: list[tuple[str, str, dict, float, int, int]] = []
         self.commands.on_queue = self._interrupt
         self._build()
@@ -131,10 +131,12 @@ class LiveRun:
         self.pace = Pace(float(self.state.t))
 
     def _interrupt(self) -> None:
-        """A command is queued: the engine ends its batch after the step in flight."""
+        """A command is queued: the engine ends its batch after the step in flight (and a
+        quick one is served at once: the worker's wait ends)."""
         engine = self.engine
         if engine is not None:
             engine.interrupt.set()
+            engine.wake()
 
     def link_of(self, agent_id: str) -> LinkStats:
         """The counters of an agent's link (made on first use; any thread)."""
@@ -366,7 +368,7 @@ class LiveRun:
     snapshot = property(N.snapshot_dict)
     _publish = N.publish
     _snapshot = N.snapshot_of
-    _hold_mark = N.hold_mark
+    _mode_mark = N.mode_mark
 
     # --- the store (``_persist.py``; on the worker) -----------------------------------
     _store_initial = P.store_initial

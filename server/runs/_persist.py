@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from .._vocab import LIVE_STATUSES
-from ..store import DiskFull
+from ..store import DiskFull, Json
 from ._engine import StepRecord, traj_rows
 
 if TYPE_CHECKING:
@@ -89,7 +89,7 @@ def commit(run: LiveRun, batch: list[StepRecord]) -> None:
     # is not running on: it ended, it takes POST /step's steps, or a pause or stop came
     # while this batch's step was in flight (the state stored with the pause lacks it)
     keep = last.done or run.status != "running"
-    snapshot = out.model_dump(mode="json") if keep else None
+    snapshot = Json(out.model_dump_json()) if keep else None
     try:
         if run._pending_steps:  # (what a full disk held back goes first)
             raise DiskFull("earlier steps are still waiting to be stored")
@@ -107,7 +107,7 @@ def set_status(run: LiveRun, status: str) -> None:
     """The run's new status, stored before anyone sees it (a status the server showed
     survives a kill of the server)."""
     out = run.state_out.model_copy(update={"status": status, **run._pace_fields(status)})
-    run.store.update_run(run.id, status=status, snapshot=out.model_dump(mode="json"))
+    run.store.update_run(run.id, status=status, snapshot=Json(out.model_dump_json()))
     run.status = status
     run._publish(out)
 

@@ -22,7 +22,7 @@ from ._links import links_out
 if TYPE_CHECKING:
     from ._live import LiveRun
 
-__all__ = ["encoded", "finite", "hold_mark", "publish", "search_out", "snapshot_bytes",
+__all__ = ["encoded", "finite", "mode_mark", "publish", "search_out", "snapshot_bytes",
            "snapshot_dict", "snapshot_of", "snapshot_text", "state_out"]
 
 
@@ -52,11 +52,12 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
               peaks: bool, search: S.SearchOut | None, pace: Mapping[str, Any],
               links: Mapping[str, Mapping[str, Any]] | None = None,
               frame: sim.FrameSpec | None = None, density_version: int = 0,
-              held: frozenset[str] = frozenset()) -> S.StateOut:
+              modes: Mapping[str, str] | None = None) -> S.StateOut:
     """The state of a run observed as ``obs`` (positions ``(N, 2)`` m, centroids ``(N, 2)``
     m, masses ``(N,)``, commands ``(N, 2)``) under ``params``; ``peaks``: list the density's
-    Gaussian peaks (not for a mission, whose priority comes from its maps); ``held``: agents
-    held by the server whose engine edit is still to come (shown in mode ``hold``)."""
+    Gaussian peaks (not for a mission, whose priority comes from its maps); ``modes``: the
+    mode asked of agents whose engine edit is still to come (shown instead of the engine's)."""
+    modes = modes or {}
     n = len(params.agents)
     z, yaw, v = state.altitudes, state.headings, state.velocities
     # the radius most agents hold for each agent (0 for fresh ones, v_max * age for stale)
@@ -70,7 +71,7 @@ def state_out(*, run_id: str, status: str, params: sim.Params, state: sim.SimSta
             "centroid": obs.centroid[i].tolist(), "mass": float(obs.mass[i]),
             "alpha": a.alpha, "health": a.health, "delay": a.delay, "faulty": a.faulty,
             "source": "external" if a.external else "simulated",
-            "mode": "hold" if a.id in held else a.mode,
+            "mode": modes.get(a.id, a.mode),
             "last_seen": last_seen.get(a.id), "body_radius": a.body_radius,
             "uncertainty": float(unc[i]), "command": obs.command[i].tolist(),
             "gains": {"k1": g.k1, "k2": g.k2, "kv": g.kv, "kw": g.kw, "nav": g.nav},
@@ -140,14 +141,17 @@ def snapshot_of(run: LiveRun, obs: sim.Observation) -> S.StateOut:
                      last_seen=run.last_seen, peaks=not run.is_mission,
                      links=links_out(run.params, run.ros2, run.link_stats), frame=run.frame,
                      search=None if ended else search_out(run._search),
-                     pace=run._pace_fields(), held=run.held)
+                     pace=run._pace_fields(), modes=run.modes)
 
 
-def hold_mark(run: LiveRun, agent_id: str, change: int) -> None:
-    """Count a hold asked (+1) or applied by the engine (-1) (on the worker)."""
-    n = run._held_n.get(agent_id, 0) + change
+def mode_mark(run: LiveRun, agent_id: str, mode: str | None) -> None:
+    """Count a mode asked (``mode``) or a mode edit applied by the engine (None), on the
+    worker: the newest mode asked shows until the engine has applied every one asked."""
+    asked, n = run._mode_n.get(agent_id, ("", 0))
+    n += 1 if mode is not None else -1
     if n > 0:
-        run._held_n[agent_id] = n
+        run._mode_n[agent_id] = (mode or asked, n)
     else:
-        run._held_n.pop(agent_id, None)
-    run.held = frozenset(run._held_n)
+        run._mode_n.pop(agent_id, None)
+    run.modes = {aid: m for aid, (m, _) in run._mode_n.items()}
+    run.held = frozenset(aid for aid, m in run.modes.items() if m == "hold")

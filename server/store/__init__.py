@@ -9,6 +9,7 @@ from ._store import (
     DatabaseInUse,
     DbLock,
     DiskFull,
+    Json,
     Page,
     Store,
     dumps,
@@ -16,5 +17,5 @@ from ._store import (
 )
 
 __all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock",
-           "DiskFull", "Maintenance", "Page", "Policy", "PruneReport", "Store", "dumps", "prune",
-           "trajectory_stride"]
+           "DiskFull", "Json", "Maintenance", "Page", "Policy", "PruneReport", "Store", "dumps",
+           "prune", "trajectory_stride"]

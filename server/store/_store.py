@@ -38,7 +38,7 @@ import numpy as np
 from .._vocab import LIVE_STATUSES
 
 __all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbLock", "DiskFull",
-           "Page", "Store", "trajectory_stride"]
+           "Json", "Page", "Store", "trajectory_stride"]
 
 PAGE_ROWS = 100_000  #: rows of an export page unless the client asks (``?limit=``)
 MAX_PAGE_ROWS = 1_000_000  #: the most rows one page may have
@@ -104,8 +104,16 @@ def _clean(value: Any) -> Any:
     return value
 
 
+class Json(str):
+    """JSON text encoded already, NaN and infinity as null (a wire model's
+    ``model_dump_json()``): stored as it is (a 100-agent state walked by :func:`_clean`
+    took 2 ms, a third of a pause's own time)."""
+
+
 def dumps(value: Any) -> str:
-    """JSON without NaN / infinity (written as null)."""
+    """JSON without NaN / infinity (written as null); :class:`Json` as it is."""
+    if isinstance(value, Json):
+        return value
     return json.dumps(_clean(value), separators=(",", ":"))
 
 
@@ -390,7 +398,7 @@ class Store:
     # --- per-step data ---------------------------------------------------------------------
     def append_steps(self, rid: str, epoch: int, metrics: Sequence[tuple[int, float, dict]],
                      trajectory: Sequence[tuple[int, float, Sequence[str], np.ndarray]],
-                     t: float, steps: int, snapshot: dict | None = None) -> None:
+                     t: float, steps: int, snapshot: dict | Json | None = None) -> None:
         """One transaction: metrics rows, trajectory rows and the run's progress."""
         stmts: list[tuple[str, Sequence[Any]]] = [
             ("INSERT OR REPLACE INTO metrics VALUES (?, ?, ?, ?, ?)",

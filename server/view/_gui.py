@@ -272,7 +272,7 @@ class Panel:
             aid = g["agent"].value
             a = self._agent(aid)
             mode = "track" if a is not None and a["mode"] == "hold" else "hold"
-            self._edit(lambda r: r.cmd_mode(aid, mode, source="viser"), quick=mode == "hold")
+            self._edit(lambda r: r.cmd_mode(aid, mode, source="viser"), quick=True)
         on("hold", hold)
         on("agent", lambda: self._sync_agent(force=True))
         on("peak", lambda: self._sync_peak(force=True))

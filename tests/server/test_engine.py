@@ -138,7 +138,7 @@ def test_a_paused_runs_engine_that_dies_fails_the_run_without_a_command(client, 
 def test_a_hold_takes_effect_at_once_while_a_long_step_computes(inproc):  # noqa: F811
     """Mid-step, POST /hold answers before the step in flight ends, the vehicle's cmds
     hold from then on and the state shows the hold; the engine's edit (and its event)
-    follows the step."""
+    follows the step. A resume answers mid-step the same way."""
     client, s = inproc
     cmds = Collector(s, "covcon/slowhold/agents/a2/cmd")
     stop = threading.Event()
@@ -167,9 +167,33 @@ def test_a_hold_takes_effect_at_once_while_a_long_step_computes(inproc):  # noqa
                  and run.held == frozenset(), timeout=30)
         ev = [e for e in _events(client, run.id) if e["kind"] == "hold"]
         assert len(ev) == 1 and ev[0]["body"] == {"agent": "a2"} and ev[0]["wall"] > first
-        run.submit(lambda: run.engine.inject_fault("slow", 0.0))
+        # a resume mid-step answers at once too; the vehicle holds until the engine tracks
+        k = run.state.k
+        wait_for(lambda: run.state.k > k, timeout=30)
+        time.sleep(0.3)
+        assert run.engine.pending
+        t0 = time.time()
+        r = client.post(f"/api/runs/{run.id}/agents/a2/resume")
+        assert time.time() - t0 < 2.0 and r.status_code == 200, r.text
+        assert {a["id"]: a["mode"] for a in r.json()["agents"]}["a2"] == "track"
+        assert run.params.agents[run.params.index["a2"]].mode == "hold"  # engine: not yet
+        wait_for(lambda: run.params.agents[run.params.index["a2"]].mode == "track"
+                 and run.modes == {}, timeout=30)
+        ev = [e for e in _events(client, run.id) if e["kind"] == "track"]
+        assert len(ev) == 1 and ev[0]["wall"] > t0
+        assert not any(c["mode"] == "track" for t, c in cmds.items if first < t < t0)
+        # hold then resume within one step: shown as the newest asked, applied in order
+        k = run.state.k
+        wait_for(lambda: run.state.k > k, timeout=30)
+        assert client.post(f"/api/runs/{run.id}/agents/a2/hold").status_code == 200
         r = client.post(f"/api/runs/{run.id}/agents/a2/resume")
         assert {a["id"]: a["mode"] for a in r.json()["agents"]}["a2"] == "track"
+        assert run.held == frozenset()  # (the vehicle is not held for the newest ask)
+        wait_for(lambda: run.modes == {}, timeout=30)  # (each edit slow too: 2 x 3 s)
+        assert run.params.agents[run.params.index["a2"]].mode == "track"
+        run.submit(lambda: run.engine.inject_fault("slow", 0.0))
+        kinds = [e["kind"] for e in _events(client, run.id) if e["kind"] in ("hold", "track")]
+        assert kinds == ["hold", "track", "hold", "track"]
     finally:
         stop.set()
 

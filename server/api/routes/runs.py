@@ -312,8 +312,8 @@ async def resume_agent(run_id: str, agent_id: str, ctx: Ctx) -> Response:
 
 async def _set_mode(ctx: AppState, run_id: str, agent_id: str, mode: str) -> Response:
     run = live_run(ctx, run_id)
-    # a hold is quick: answered (and sent to the vehicle) even while the engine computes
-    return _json(await submit(run, lambda: run.cmd_mode(agent_id, mode), quick=mode == "hold"))
+    # quick: answered (a hold also sent to the vehicle) even while the engine computes
+    return _json(await submit(run, lambda: run.cmd_mode(agent_id, mode), quick=True))
 
 
 @router.put("/runs/{run_id}/links/{source}/{target}", response_model=S.StateOut,
