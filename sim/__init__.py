@@ -63,6 +63,7 @@ from ._engine import (
     remove_agent,
     step,
     warm_up,
+    with_poses,
 )
 from ._field import Field
 from ._gauss import gaussian_polygon_moments, polygon_moments_quadrature
@@ -303,6 +304,7 @@ __all__ = [
     "simulate",
     "step",
     "warm_up",
+    "with_poses",
     "sweep",
     "unicycle_law",
     "usable_cores",

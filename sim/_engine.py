@@ -76,6 +76,7 @@ __all__ = [
     "remove_agent",
     "step",
     "warm_up",
+    "with_poses",
 ]
 
 
@@ -545,6 +546,35 @@ def _set_poses(batch: veh.AgentBatch, rows: list[tuple[int, Pose]]) -> veh.Agent
     if z is not None:
         changes["z"] = z
     return replace(batch, **changes)
+
+
+def with_poses(state: SimState, p: np.ndarray, z: np.ndarray | None = None,
+               yaw: np.ndarray | None = None, v: np.ndarray | None = None, *, t: float,
+               k: int) -> SimState:
+    """``state`` (the same team: its models, set-points and ids) with every agent's pose
+    replaced, standing at time ``t`` s, step ``k``: planar positions ``p (N, 2)`` m,
+    altitudes ``z (N,)`` m, headings ``yaw (N,)`` rad and planar velocities ``v (N, 2)``
+    m/s (None: kept), as a run recorded them. Its history starts again at ``p`` and it has
+    heard nothing (no delays: the state a replay of stored poses observes). The poses are
+    not checked against the field (a recorded pose may sit on its edge, rounded); NaN and
+    infinity are refused."""
+    p = np.asarray(p, dtype=np.float64)
+    n = len(state.ids)
+    if p.shape != (n, 2):
+        raise ValueError(f"positions must have shape ({n}, 2), got {p.shape}")
+    cols = [np.asarray(c, dtype=np.float64) for c in (p, z, yaw, v) if c is not None]
+    if not all(np.all(np.isfinite(c)) for c in cols):
+        raise ValueError("poses contain NaN or infinity")
+    groups = []
+    for g in state.groups:
+        rows = [(r, Pose(p=(float(p[i, 0]), float(p[i, 1])),
+                         yaw=None if yaw is None else float(yaw[i]),
+                         v=None if v is None else (float(v[i, 0]), float(v[i, 1])),
+                         z=None if z is None else float(z[i])))
+                for r, i in enumerate(g.index.tolist())]
+        groups.append(replace(g, state=_set_poses(g.state, rows)))
+    return replace(state, t=float(t), k=int(k), groups=tuple(groups), history=p[None].copy(),
+                   last=None, heard=None, heard_k=None)
 
 
 def _ages(params: Params, inputs: Inputs | None) -> np.ndarray | None:

@@ -296,6 +296,28 @@ class CoverageRunner(Runner):
     def _engine_for(self, params: Params) -> Params:
         return params
 
+    def stand(self, state: SimState) -> None:
+        """Stand at ``state`` (this run's team at a later instant, a recorded one:
+        :func:`sim.with_poses`) without stepping: the scheduled events that the steps to it
+        applied (those due by the start of its step) are applied now. The operator's edits
+        are the caller's (:meth:`edit`)."""
+        if state.ids != self._state.ids:
+            raise ValueError("stand needs the run's own team")
+        if state.k < self._state.k:
+            raise ValueError(f"stand goes forward only (at step {self._state.k}, asked "
+                             f"{state.k})")
+        self._state = state
+        if state.k == 0:
+            return
+        last = state.t - self._params.dt  # when the step to it began
+        params = self._params
+        while (self._next_event < len(self._events)
+               and self._events[self._next_event].t <= last + _EVENT_SLACK_S):
+            params = apply_event(params, self._events[self._next_event])
+            self._next_event += 1
+        if params is not self._params:
+            self._set_params(params)
+
     def _set_params(self, params: Params, engine: Params | None = None) -> None:
         self._params = params
 

@@ -83,13 +83,14 @@ def map_poses(rows: np.ndarray, spec: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def replay_frames(store: Store, run: RunEpoch, every: int) -> Iterator[Any] | None:
-    """The replay core's frames of the epoch, every ``every`` steps; None where this
-    server has no replay core (``server.replay``), so the file has no scene."""
+    """The replay core's scene frames of the epoch, about every ``every`` steps (from the
+    stored poses where they suffice: ``Replay.scene_frames``); None where this server has
+    no replay core (``server.replay``), so the file has no scene."""
     try:  # imported by name: the replay core may be absent (an older server)
         replay = importlib.import_module("..replay", __package__)
     except ImportError:
         return None
-    return iter(replay.Replay(store, run.run_id, epoch=run.epoch).frames(every=every))
+    return iter(replay.Replay(store, run.run_id, epoch=run.epoch).scene_frames(every))
 
 
 def _writer(dest: str | Path | BinaryIO | io.RawIOBase, ctx: foxglove.Context, profile: str,

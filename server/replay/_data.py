@@ -104,7 +104,7 @@ def edits_of(store: Store, info: RunInfo, epoch: int, upto: int | None = None) -
         if (r["epoch"] == epoch and r["kind"] in EDIT_KINDS
                 and (upto is None or r["step"] <= upto)):
             out.append(Edit(step=int(r["step"]), seq=base + int(r["seq"]), kind=r["kind"],
-                            body=r["body"]))
+                            body=r["body"], t=float(r["t"])))
     return out
 
 

@@ -222,6 +222,14 @@ class Replay:
             yield self._frame([e for e in self._events if prev < e["step"] <= k])
             prev = k
 
+    def scene_frames(self, every: int = 1) -> Iterator[ReplayFrame]:
+        """Frames to draw the epoch from, about every ``every`` steps, in one pass: from
+        the stored poses while the cells depend on the poses alone (``_stored.py``: no
+        re-simulation), else re-simulated as :meth:`frames`."""
+        from ._stored import scene_frames
+
+        return scene_frames(self, every)
+
     def _check(self, step: int) -> None:
         if not (0 <= step <= self.last):
             raise UnknownStep(f"run {self.run_id!r} epoch {self.epoch} has steps 0 to "
@@ -282,9 +290,12 @@ class Replay:
     def _frame(self, events: list[dict[str, Any]]) -> ReplayFrame:
         rs = self._resim
         assert rs is not None
-        r = rs.runner
         self.fit.apply()
-        obs = rs.observe()
+        return self.frame_of(rs.runner, rs.observe(), events)
+
+    def frame_of(self, r: sim.Runner, obs: sim.Observation, events: list[dict[str, Any]]
+                 ) -> ReplayFrame:
+        """The frame of runner ``r`` standing as observed in ``obs``."""
         params = r.params
         speed: Any = self.info.speed
         try:

@@ -34,12 +34,14 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Edit:
     """An edit of the params as the run recorded it: applied when the engine stood at
-    ``step``, in ``seq`` order, the event ``kind`` with its stored ``body``."""
+    ``step`` (run time ``t`` s; None where unknown), in ``seq`` order, the event ``kind``
+    with its stored ``body``."""
 
     step: int
     seq: int
     kind: str
     body: Mapping[str, Any]
+    t: float | None = None
 
 
 class PoseFeed:

@@ -128,3 +128,37 @@ def test_the_search_side_shows_plans_once_the_search_runs():
     assert run.search_view().plans is view.plans  # one DP per search version
     assert view.targets.shape == (sc.search.targets.count, 2)
     assert view.versions.shape == (len(sc.agents),)
+
+
+def test_a_runner_standing_at_its_own_recorded_poses_observes_what_it_observed():
+    """`with_poses` of a state's own poses, then `stand`: the same observation to the bit
+    (no delays), the scheduled events that the steps to it applied (the step from t >= the
+    event's t), and refusals (backwards, another team, NaN)."""
+    sc = sim.load_preset("ch3-s1").with_overrides(
+        {"events": [{"t": 0.3, "alpha": [2.0] * 10, "label": "worn"}]})
+    live = sim.make_runner(sc, seed=3, t_final=2.0)
+    seen = {}
+    while live.step < 12:
+        live.advance()
+        seen[live.step] = (live.state, live.observe(), live.params)
+    posed = sim.make_runner(sc, seed=3, t_final=2.0)
+    for k in (4, 6, 7, 12):
+        st, obs, params = seen[k]
+        posed.stand(sim.with_poses(posed.state, st.positions, z=st.altitudes,
+                                   yaw=st.headings, v=st.velocities, t=st.t, k=k))
+        assert posed.params.agents == params.agents, k  # (alpha 2 from step 7 on)
+        got = posed.observe()
+        for name in ("positions", "centroid", "mass", "command"):
+            assert np.array_equal(getattr(got, name), getattr(obs, name)), (k, name)
+        assert got.metrics == obs.metrics
+    assert posed.params.agents[0].alpha == 2.0 and seen[6][2].agents[0].alpha != 2.0
+    st = seen[4][0]
+    with pytest.raises(ValueError, match="forward"):
+        posed.stand(sim.with_poses(posed.state, st.positions, t=st.t, k=4))
+    other = sim.make_runner(sim.load_preset("ch4-s1"), seed=3)
+    with pytest.raises(ValueError, match="team"):
+        posed.stand(other.state)
+    bad = st.positions.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        sim.with_poses(st, bad, t=1.0, k=20)
