@@ -54,6 +54,7 @@ LEASE_MS = 1000  #: link lease: a dead peer's liveliness tokens go within about 
 SKEW_TOLERANCE = 0.05  #: s; a sender timestamp further ahead of our clock is flagged
 HOLD_BURST = 5  #: hold cmds at least, to each agent whose commands end
 HOLD_BURST_S = 0.25  #: s the final hold burst spans at least
+LOG_FLUSH_S = 1.0  #: s between two stores of the commands sent
 REJECT_REASONS = ("malformed", "non_finite", "unknown_fleet", "unknown_id", "not_external",
                   "outside_field", "stale_seq", "wrong_link", "frame_id", "type_hash")
 
@@ -182,6 +183,10 @@ class _RunLink:
     version: int = -1
     next_world: float = 0.0
     map_version: Any = None
+    #: the commands sent, per tick ``(epoch, step, run t, wall, {agent: cmd})``, stored
+    #: every ``LOG_FLUSH_S`` (and when the link goes)
+    sent: list[tuple[int, int, float, float, dict[str, Any]]] = field(default_factory=list)
+    flushed: float = 0.0
 
 
 def _box(f: sim.Field) -> tuple[float, float, float, float] | None:
@@ -354,7 +359,8 @@ class ZenohBridge:
             rl.bursts.setdefault(aid, _Burst())
 
     def _drop(self, rl: _RunLink) -> None:
-        """Forget an ended run once its final holds are out."""
+        """Forget an ended run once its final holds are out (and stored)."""
+        self._store_sent(rl, time.time())
         self._links.pop(rl.run.id, None)
         for out in (*rl.cmd_pubs.values(), *(o for _, o, _ in rl.leaving)):
             out.close()
@@ -533,6 +539,19 @@ class ZenohBridge:
             self._send_cmds(rl)
             if rl.retired and not rl.bursts and not rl.leaving:
                 self._drop(rl)
+            elif now - rl.flushed >= LOG_FLUSH_S:
+                self._store_sent(rl, now)
+
+    def _store_sent(self, rl: _RunLink, now: float) -> None:
+        """Store the commands sent since the last time (one transaction), for replay and
+        the export; a store that refuses (a full disk) loses them, never a command."""
+        rl.flushed = now
+        rows, rl.sent = rl.sent, []
+        try:
+            rl.run.store.add_commands(rl.run.id, rows)
+        except Exception as exc:  # (the vehicles get their commands regardless)
+            self._count("errors")
+            self._last_error = f"run {rl.run.id}: commands not stored: {exc}"
 
     def _send_cmds(self, rl: _RunLink) -> None:
         """A cmd to each external agent: its mode while the run runs with a working worker,
@@ -571,6 +590,7 @@ class ZenohBridge:
                           u=[float(x) for x in obs.command[i]], u_kind=a.model.command,
                           v_max=a.v_max)
 
+        sent: dict[str, Any] = {}
         for aid in external | rl.bursts.keys():
             i = params.index[aid]
             burst = rl.bursts.get(aid)
@@ -589,7 +609,8 @@ class ZenohBridge:
             last = burst is not None and burst.left <= 1
             mode = "hold" if aid in run.held else params.agents[i].mode
             c = cmd(i, aid, mode if track and burst is None else "hold")
-            self._put(rl, aid, pub, c, mail.get(aid), params.agents[i], last, stalled)
+            if self._put(rl, aid, pub, c, mail.get(aid), params.agents[i], last, stalled):
+                sent[aid] = c
             if burst is not None and self._burst_done(burst):
                 del rl.bursts[aid]
                 if aid not in external:
@@ -601,25 +622,32 @@ class ZenohBridge:
                 pub.close()
                 rl.leaving.remove(entry)
                 continue
-            self._put(rl, aid, pub, cmd(j, aid, "hold"), mail.get(aid), params.agents[j],
-                      burst.left <= 1, stalled)
+            c = cmd(j, aid, "hold")
+            if self._put(rl, aid, pub, c, mail.get(aid), params.agents[j], burst.left <= 1,
+                         stalled):
+                sent[aid] = c
             if self._burst_done(burst):
                 pub.close()
                 rl.leaving.remove(entry)
+        if sent:
+            rl.sent.append((epoch, out.step, out.t, time.time(),
+                            {aid: c.model_dump(mode="json") for aid, c in sent.items()}))
 
     def _put(self, rl: _RunLink, aid: str, pub: Outlet, cmd: S.ZCmd, pose: _Link | None,
-             agent: sim.AgentParams, last: bool, stalled: bool) -> None:
+             agent: sim.AgentParams, last: bool, stalled: bool) -> int:
+        """Send one cmd; returns the messages it went out as (0: none)."""
         try:
             n = pub.send(cmd, pose, agent, rl.run, last)
         except Exception as exc:  # one agent's outlet must not stop the others' commands
             self._count("errors")
             self._last_error = f"run {rl.run.id} agent {aid}: {type(exc).__name__}: {exc}"
-            return
+            return 0
         if n:
             self._count("cmds", n)
             rl.run.link_of(aid).sent += n
             if stalled:
                 self._count("worker_holds", n)
+        return n
 
     @staticmethod
     def _burst_done(burst: _Burst) -> bool:

@@ -14,7 +14,7 @@ from typing import Any
 
 from ._common import add_retention_args, retention_overrides
 
-_TABLES = ("runs", "events", "metrics", "trajectory", "scenarios", "sweeps")
+_TABLES = ("runs", "events", "metrics", "trajectory", "commands", "scenarios", "sweeps")
 
 
 def _db_path(args: argparse.Namespace) -> Path:
@@ -190,8 +190,9 @@ def _prune(args: argparse.Namespace) -> int:
         return 0
     verb = "would delete" if args.dry_run else "deleted"
     print(f"policy: {policy.describe()}")
-    print(f"{verb} {report.deleted['metrics']} metrics rows and "
-          f"{report.deleted['trajectory']} trajectory rows (events and each epoch's first "
+    print(f"{verb} {report.deleted['metrics']} metrics rows, "
+          f"{report.deleted['trajectory']} trajectory rows and {report.deleted['commands']} "
+          f"command rows (events and each epoch's first "
           f"and last step are kept); data {_mb(report.used_before)} -> "
           f"{'about ' if args.dry_run else ''}{_mb(report.used_after)}")
     if not args.dry_run:

@@ -7,7 +7,9 @@ Topics (docs/foxglove.md):
 - ``/covcon/scene``: ``foxglove.SceneUpdate``; ``/covcon/density`` and ``/covcon/maps``:
   ``foxglove.Grid``; ``/covcon/tf``: ``foxglove.FrameTransforms``; ``/covcon/log``:
   ``foxglove.Log`` (protobuf);
-- ``/covcon/metrics``: JSON with a JSON schema.
+- ``/covcon/metrics``: JSON with a JSON schema;
+- ``/<fleet>/<id>/cmd``: the commands the console sent an external agent (the Zenoh wire
+  model ``ZCmd`` as JSON, schema ``covcon.Cmd``), one channel per agent.
 
 Channels are made on the context given (never the SDK's global one), so an export and the
 live server never see each other's messages.
@@ -22,9 +24,10 @@ import foxglove
 from foxglove import channels as FC
 from foxglove._foxglove_py import BaseChannel
 
+from .. import _schemas as S
 from ._ros2 import POSE_STAMPED, ros2msg_schema
 
-__all__ = ["METRICS_SCHEMA", "Channels", "pose_topic"]
+__all__ = ["CMD_SCHEMA", "METRICS_SCHEMA", "Channels", "cmd_topic", "pose_topic"]
 
 SCENE, DENSITY, MAPS, TF, LOG, METRICS = ("/covcon/scene", "/covcon/density", "/covcon/maps",
                                           "/covcon/tf", "/covcon/log", "/covcon/metrics")
@@ -40,6 +43,15 @@ QOS = ("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n  deadline:
 def pose_topic(fleet: str, agent: str) -> str:
     """The ROS 2 topic of an agent's pose."""
     return f"/{fleet}/{agent}/pose"
+
+
+def cmd_topic(fleet: str, agent: str) -> str:
+    """The topic of the commands sent to an external agent."""
+    return f"/{fleet}/{agent}/cmd"
+
+
+#: the JSON schema of a command: the wire model the bridge sent (``server._schemas.ZCmd``)
+CMD_SCHEMA = json.dumps({**S.ZCmd.model_json_schema(), "title": "covcon.Cmd"}).encode()
 
 
 def METRICS_SCHEMA(names: Iterable[str]) -> bytes:  # noqa: N802 - a schema, named as one
@@ -58,6 +70,7 @@ class Channels:
         self.ctx = ctx
         self.ros2_only = ros2_only
         self.poses: dict[str, BaseChannel] = {}
+        self.cmds: dict[str, BaseChannel] = {}
         self._pose_schema = foxglove.Schema(name=POSE_STAMPED, encoding="ros2msg",
                                             data=ros2msg_schema(POSE_STAMPED))
         self.scene = self.density = self.maps = self.tf = self.log = None
@@ -78,6 +91,16 @@ class Channels:
                 metadata={"offered_qos_profiles": QOS})
         return ch
 
+    def cmd(self, topic: str) -> BaseChannel:
+        """The command channel of ``topic`` (made on first use)."""
+        ch = self.cmds.get(topic)
+        if ch is None:
+            ch = self.cmds[topic] = self.ctx._create_channel(
+                topic, message_encoding="json",
+                schema=foxglove.Schema(name="covcon.Cmd", encoding="jsonschema",
+                                       data=CMD_SCHEMA))
+        return ch
+
     def metrics_channel(self, names: Iterable[str]) -> BaseChannel | None:
         """``/covcon/metrics`` (made on first use, its schema from the metric names)."""
         if self.metrics is None and not self.ros2_only:
@@ -88,7 +111,7 @@ class Channels:
         return self.metrics
 
     def close(self) -> None:
-        for ch in [*self.poses.values(), self.scene, self.density, self.maps, self.tf,
-                   self.log, self.metrics]:
+        for ch in [*self.poses.values(), *self.cmds.values(), self.scene, self.density,
+                   self.maps, self.tf, self.log, self.metrics]:
             if ch is not None:
                 ch.close()

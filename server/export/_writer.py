@@ -28,7 +28,7 @@ from foxglove import messages as M
 from foxglove.mcap import MCAPWriteOptions
 
 from ..store import Store
-from ._channels import Channels, pose_topic
+from ._channels import Channels, cmd_topic, pose_topic
 from ._ros2 import pose_stamped_batch
 from ._run import RunEpoch, run_epoch
 from ._scene import frame_transforms, grid, log_message, scene_update
@@ -119,6 +119,9 @@ class _Export:
         self.density_last: tuple[Any, np.ndarray] | None = None
         self.maps_last: tuple[Any, np.ndarray] | None = None
         self.kept_every: int | None = None
+        self.cmd_rows: list[dict[str, Any]] = []  # a page of stored commands, newest first
+        self.cmds_since: int | None = None
+        self.cmds_done = False
 
     # --- streams that are not poses ---------------------------------------------------
     def _tf(self, spec: Any, ns: int) -> None:
@@ -246,6 +249,7 @@ class _Export:
             self._metrics_until(step)
             self._events_until(t)
             self._frames_until(step)
+            self._cmds_until(step)
             for m in range(k, k + n):
                 ns = int(stamps[m])
                 self.ch.pose(topics[m]).log(msgs[m], log_time=ns)
@@ -267,6 +271,31 @@ class _Export:
         self._metrics_until(2**62)
         self._events_until(math.inf)
         self._frames_until(2**62)
+        self._cmds_until(2**62)
+
+    def _cmds_until(self, step: int) -> None:
+        """The commands sent to external agents at steps <= ``step`` (JSON, per agent)."""
+        if self.ch.ros2_only:
+            return
+        while True:
+            if not self.cmd_rows:
+                if self.cmds_done:
+                    return
+                self.cmd_rows = self.store.commands(self.run.run_id, self.run.epoch,
+                                                    self.cmds_since, _BLOCK)[::-1]
+                if not self.cmd_rows:
+                    self.cmds_done = True
+                    return
+                self.cmds_since = self.cmd_rows[0]["step"]
+            if self.cmd_rows[-1]["step"] > step:
+                return
+            row = self.cmd_rows.pop()
+            ns = self.run.stamp(float(row["t"]))
+            for aid, cmd in sorted(row["agents"].items()):
+                topic = cmd_topic(self.run.fleet, aid)
+                self.ch.cmd(topic).log(json.dumps(cmd, separators=(",", ":")).encode(),
+                                       log_time=ns)
+                self.summary.count(topic, 1, ns, ns)
 
 
 class _Cancelled(Exception):
@@ -301,7 +330,6 @@ def export_mcap(store: Store, run_id: str, dest: str | Path | BinaryIO | io.RawI
         summary.scene_every = every if it is not None else 0
         if it is None:
             summary.notes.append("no scene: this server has no replay core")
-    summary.notes.append("commands sent to external agents are not stored: not exported")
     ctx = foxglove.Context()
     stream = not isinstance(dest, str | Path)
     writer = _writer(dest, ctx, "ros2" if ros2_only else "", stream)

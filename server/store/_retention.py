@@ -1,10 +1,12 @@
-"""The retention policy: what of the per-step tables (``metrics``, ``trajectory``) a long
-session keeps, so that a console left running for a day does not fill its disk.
+"""The retention policy: what of the per-step tables (``metrics``, ``trajectory``,
+``commands``) a long session keeps, so that a console left running for a day does not fill
+its disk.
 
 - The newest ``full_runs`` runs are kept at the rate they were stored at.
 - Every other run keeps its last ``tail_s`` s of run time (per epoch) as stored, and the
   rest thinned to ``rate_hz`` (metrics and trajectory alike: the steps kept are the
-  multiples of one stride, a multiple of the trajectory's own stride).
+  multiples of one stride, a multiple of the trajectory's own stride; the commands, stored
+  at the steps the bridge sent at, keep the first stored step of each stride).
 - A run over ``run_cap_bytes`` is thinned further, level by level (:data:`LEVELS`): its
   early part 4, 16, 64, 256 times coarser, then its tail kept as stored shortened (a half,
   a quarter, a tenth, none of ``tail_s``), then down to its first and last step. The
@@ -50,7 +52,7 @@ MB = 1_000_000
 LEVELS: tuple[tuple[int | None, float], ...] = (
     (1, 1.0), (4, 1.0), (16, 1.0), (64, 1.0), (256, 1.0), (256, 0.5), (256, 0.25),
     (256, 0.1), (256, 0.0), (None, 0.0))
-_TABLES = ("metrics", "trajectory")
+_TABLES = ("metrics", "trajectory", "commands")
 _ROW_OVERHEAD = 40  #: bytes a row takes beside its body / blob (key, record header, cell)
 _START, _TARGET = 0.9, 0.8  #: of a cap: pruning starts over the first, stops under the second
 CHECKPOINT_S = 1.0  #: s between two WAL checkpoints of the server's maintenance
@@ -191,7 +193,8 @@ def _epochs(store: Store) -> dict[str, list[_Epoch]]:
         rows = {t: int(c[t]["n"]) if t in c else 0 for t in _TABLES}
         row_bytes = {}
         for t, col in (("metrics", "LENGTH(body)"), ("trajectory", "LENGTH(data) + "
-                                                                   "LENGTH(ids)")):
+                                                                   "LENGTH(ids)"),
+                       ("commands", "LENGTH(body)")):
             avg = store.query(f"SELECT AVG(b) AS b FROM (SELECT {col} AS b FROM {t} WHERE "
                               f"run_id = ? AND epoch = ? ORDER BY step DESC LIMIT 16)",
                               (rid, epoch))
@@ -236,9 +239,17 @@ def _thin(store: Store, ep: _Epoch, policy: Policy, level: int, state: _State,
         since = done_hi if done_level >= level else lo
         if since >= hi - 1:
             continue
-        steps = [r["step"] for r in store.query(
-            f"SELECT step FROM {table} WHERE run_id = ? AND epoch = ? AND step > ? AND "
-            f"step < ? AND step % ? != 0 ORDER BY step", (ep.rid, ep.epoch, since, hi, every))]
+        if table == "commands":  # (at any step: the first of each stride stays)
+            steps = [r["step"] for r in store.query(
+                "SELECT step FROM commands WHERE run_id = ?1 AND epoch = ?2 AND step > ?3 AND "
+                "step < ?4 AND step NOT IN (SELECT MIN(step) FROM commands WHERE run_id = ?1 "
+                "AND epoch = ?2 AND step > ?3 AND step < ?4 GROUP BY step / ?5) ORDER BY step",
+                (ep.rid, ep.epoch, since, hi, every))]
+        else:
+            steps = [r["step"] for r in store.query(
+                f"SELECT step FROM {table} WHERE run_id = ? AND epoch = ? AND step > ? AND "
+                f"step < ? AND step % ? != 0 ORDER BY step",
+                (ep.rid, ep.epoch, since, hi, every))]
         if report.dry_run:
             seen = gone.setdefault(key, set())
             steps = [k for k in steps if k not in seen]

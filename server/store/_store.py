@@ -43,7 +43,7 @@ __all__ = ["MAX_PAGE_ROWS", "PAGE_ROWS", "SCHEMA_VERSION", "DatabaseInUse", "DbL
 PAGE_ROWS = 100_000  #: rows of an export page unless the client asks (``?limit=``)
 MAX_PAGE_ROWS = 1_000_000  #: the most rows one page may have
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 WAL_LIMIT_BYTES = 16_000_000  #: the WAL is cut back to this when it starts over
 
 _MIGRATIONS: dict[int, str] = {
@@ -81,6 +81,13 @@ _MIGRATIONS: dict[int, str] = {
     ALTER TABLE runs ADD COLUMN parent TEXT;
     ALTER TABLE runs ADD COLUMN parent_epoch INTEGER;
     ALTER TABLE runs ADD COLUMN parent_step INTEGER;
+    """,
+    # the commands sent to external agents (issue 30): per run epoch and engine step (the
+    # step a command was computed from), what the bridge sent its vehicles then, by agent
+    2: """
+    CREATE TABLE commands (
+        run_id TEXT NOT NULL, epoch INTEGER NOT NULL, step INTEGER NOT NULL, t REAL NOT NULL,
+        wall REAL NOT NULL, body TEXT NOT NULL, PRIMARY KEY (run_id, epoch, step));
     """,
 }
 
@@ -415,6 +422,41 @@ class Store:
         stmts.append((upd + " WHERE id = ?", (*args, rid)))
         self._tx(stmts)
 
+    def add_commands(self, rid: str, rows: Sequence[tuple[int, int, float, float, dict]]
+                     ) -> None:
+        """The commands sent to external agents, one transaction: rows ``(epoch, step, t,
+        wall, body)``, ``body`` the commands of that step by agent id (the wire model
+        ``ZCmd``'s JSON). A step already stored takes in the agents sent again (the
+        newest command of an agent wins)."""
+        if not rows:
+            return
+        merged: dict[tuple[int, int], tuple[float, float, dict]] = {}
+        for epoch, k, tk, wall, body in rows:
+            old = merged.get((epoch, k))
+            merged[(epoch, k)] = (tk, wall, body if old is None else {**old[2], **body})
+        with self._lock:
+            have = {}
+            for (epoch, k) in merged:
+                row = self._db.execute("SELECT body FROM commands WHERE run_id = ? AND "
+                                       "epoch = ? AND step = ?", (rid, epoch, k)).fetchone()
+                if row is not None:
+                    have[(epoch, k)] = json.loads(row[0])
+            self._tx([("INSERT OR REPLACE INTO commands VALUES (?, ?, ?, ?, ?, ?)",
+                       (rid, epoch, k, tk, wall, dumps({**have.get((epoch, k), {}), **body})))
+                      for (epoch, k), (tk, wall, body) in merged.items()])
+
+    def commands(self, rid: str, epoch: int, since_step: int | None = None,
+                 limit: int | None = None) -> list[dict]:
+        """The stored commands of the epoch with ``step > since_step``, in step order:
+        ``{"step", "t", "wall", "agents": {id: cmd}}``."""
+        rows = self._read_rows(
+            "SELECT step, t, wall, body FROM commands WHERE run_id = ? AND epoch = ? AND "
+            "step > ? ORDER BY step LIMIT ?",
+            (rid, epoch, -1 if since_step is None else since_step, -1 if limit is None
+             else limit))
+        return [{"step": r["step"], "t": r["t"], "wall": r["wall"],
+                 "agents": json.loads(r["body"])} for r in rows]
+
     def metrics(self, rid: str, epoch: int) -> list[dict]:
         """Every metrics row of the epoch (see :meth:`metrics_page` for pages)."""
         return self.metrics_page(rid, epoch, limit=None).rows
@@ -535,10 +577,10 @@ class Store:
         return self._read_rows(sql, args)
 
     def delete_steps(self, table: str, rid: str, epoch: int, steps: Sequence[int]) -> float:
-        """Delete the rows of ``steps`` of one run epoch from ``metrics`` or
-        ``trajectory`` in one short transaction; returns how long the writer's lock was
+        """Delete the rows of ``steps`` of one run epoch from ``metrics``, ``trajectory``
+        or ``commands`` in one short transaction; returns how long the writer's lock was
         held, s."""
-        if table not in ("metrics", "trajectory"):
+        if table not in ("metrics", "trajectory", "commands"):
             raise ValueError(f"not a per-step table: {table}")
         marks = ", ".join("?" * len(steps))
         with self._lock:

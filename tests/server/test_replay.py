@@ -151,8 +151,8 @@ def test_a_stored_only_run_replays_after_a_restart_and_after_a_reset(tmp_path, s
 
 
 def test_a_schema_1_file_opens_and_its_runs_replay(tmp_path, small):
-    """An old file (no event epoch / step, no parent columns) migrates to schema 2; replay
-    infers each edit's epoch from the resets and its step from t."""
+    """An old file (no event epoch / step, no parent columns, no commands) migrates to the
+    newest schema; replay infers each edit's epoch from the resets and its step from t."""
     db = tmp_path / "covcon.sqlite"
     with TestClient(create_app(settings(tmp_path))) as c:
         rid = c.post("/api/runs", json={"scenario": small, "speed": "max"}).json()["id"]
@@ -162,8 +162,9 @@ def test_a_schema_1_file_opens_and_its_runs_replay(tmp_path, small):
     store = Store(db)
     want = _stored_xy(store, rid)
     store.close()
-    # make it a schema 1 file: the columns schema 2 added gone
+    # make it a schema 1 file: the columns schema 2 added gone, and schema 3's table
     con = sqlite3.connect(db)
+    con.execute("DROP TABLE commands")
     for table, col in (("events", "epoch"), ("events", "step"), ("runs", "parent"),
                        ("runs", "parent_epoch"), ("runs", "parent_step")):
         con.execute(f"ALTER TABLE {table} DROP COLUMN {col}")
@@ -172,7 +173,8 @@ def test_a_schema_1_file_opens_and_its_runs_replay(tmp_path, small):
     con.close()
     store = Store(db)
     try:
-        assert store.schema_version() == SCHEMA_VERSION == 2
+        assert store.schema_version() == SCHEMA_VERSION == 3
+        assert store.commands(rid, 0) == []
         assert store.run_summary(rid)["parent"] is None
         assert {e["step"] for e in store.events(rid)} == {None}
         f = Replay(store, rid).frame(10)

@@ -83,7 +83,7 @@ def test_thinning_keeps_the_newest_runs_tails_first_last_steps_and_events(store)
     assert report.deleted["metrics"] == 2 * (12_000 - 2519)
     assert report.longest_hold_s > 0 and report.transactions >= 2
     again = prune(store, policy)  # a second pass finds nothing to do
-    assert again.deleted == {"metrics": 0, "trajectory": 0}
+    assert again.deleted == {"metrics": 0, "trajectory": 0, "commands": 0}
 
 
 def test_dry_run_changes_nothing_and_says_what_the_real_pass_does(store):
@@ -289,3 +289,28 @@ def test_enospc_quota_and_file_size_limits_read_as_a_full_disk():
     assert _full_cause(sqlite3.OperationalError("database or disk is full"))
     assert _full_cause(OSError(errno.EACCES, "Permission denied")) is None
     assert _full_cause(sqlite3.OperationalError("no such table: x")) is None
+
+
+def test_commands_are_thinned_to_the_first_of_each_stride(store):
+    """Commands sit at the steps the bridge sent at (not multiples of anything): thinned,
+    the first stored step of each stride stays, the tail stays as stored; a step stored
+    twice keeps both agents (the newest command of each)."""
+    fill(store, "c", 12_000)
+    sent = [(0, k, DT * k, 1000.0 + k, {"a0": {"seq": k, "mode": "track"}})
+            for k in range(3, 12_000, 7)]
+    store.add_commands("c", sent)
+    store.add_commands("c", [(0, 10, DT * 10, 1010.5, {"a1": {"seq": 1, "mode": "hold"}}),
+                             (0, 10, DT * 10, 1010.6, {"a0": {"seq": 99, "mode": "hold"}})])
+    row = store.commands("c", 0, since_step=9, limit=1)[0]
+    assert row["step"] == 10 and row["agents"] == {"a0": {"seq": 99, "mode": "hold"},
+                                                    "a1": {"seq": 1, "mode": "hold"}}
+    fill(store, "newer", 100)
+    policy = Policy(full_runs=1, tail_s=100.0, rate_hz=1.0, run_cap_bytes=None,
+                    file_cap_bytes=None)
+    report = prune(store, policy)
+    kept = steps_of(store, "c", "commands")
+    early = [k for k in kept if k < 9980]
+    assert early == [min(k for k in range(3, 9980, 7) if k // 20 == w)
+                     for w in sorted({k // 20 for k in range(3, 9980, 7)})]
+    assert [k for k in kept if k >= 9980] == [k for k in range(3, 12_000, 7) if k >= 9980]
+    assert report.deleted["commands"] == len(sent) - len(kept)  # (step 10 is one of them)

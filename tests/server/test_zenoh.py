@@ -452,6 +452,39 @@ def test_stop_and_finish_end_the_cmd_stream_with_a_hold_burst(server, zs, small)
     assert final[-1]["run_t"] == pytest.approx(1.0) and final[-1]["step"] == 20
 
 
+def test_the_commands_sent_are_stored_and_exported(server, zs, small):
+    """Per step, the newest command sent to each external agent is stored (schema 3) and
+    exported on ``/<fleet>/<id>/cmd`` as the wire model's JSON: equal to what the vehicle
+    got, the final hold included."""
+    import io
+
+    from mcap.reader import make_reader
+
+    base, _ = server
+    got = Collector(zs, "covcon/bcmd/agents/a2/cmd")
+    time.sleep(0.2)
+    rid = make_run(base, "bcmd")
+    wait_for(lambda: sum(c["mode"] == "track" for _, c in got.items) >= 10, timeout=30)
+    http.post(f"{base}/api/runs/{rid}/stop")
+    _ended(got)
+    newest: dict[int, dict] = {}
+    for _, c in got.items:
+        if c["step"] not in newest or c["seq"] > newest[c["step"]]["seq"]:
+            newest[c["step"]] = c
+    r = http.get(f"{base}/api/runs/{rid}/export.mcap", params={"scene": "false"}, timeout=60)
+    assert r.status_code == 200, r.text
+    reader = make_reader(io.BytesIO(r.content))
+    out = [(ch.topic, sc.name, json.loads(m.data), m.log_time)
+           for sc, ch, m in reader.iter_messages(topics=["/bcmd/a2/cmd"])]
+    assert out and {name for _, name, _, _ in out} == {"covcon.Cmd"}
+    sent = [c for _, _, c, _ in out]
+    assert {c["step"]: c for c in sent} == newest
+    assert [c["step"] for c in sent] == sorted(newest)
+    assert sent[-1]["mode"] == "hold" and any(c["mode"] == "track" for c in sent)
+    times = [t for _, _, _, t in out]
+    assert times == sorted(times)
+
+
 def test_a_reset_holds_before_an_agent_loses_its_commands(server, zs):
     """a1 made external by PATCH is simulated again after a reset: its stream ends with the
     burst, in the new epoch; a2 (external in the scenario) goes on with hold."""
