@@ -27,37 +27,23 @@ from typing import Any
 
 import foxglove
 import numpy as np
-import shapely
 
 from covcon import sim
 
 from .. import _schemas as S
+from .._grids import sample_density
 from .._settings import is_loopback
 from ._channels import Channels, pose_topic
 from ._ros2 import pose_stamped_batch
 from ._scene import frame_transforms, grid, log_message, scene_update
 from ._writer import map_poses
 
-__all__ = ["DEFAULT_PORT", "FoxgloveLive", "live_cells", "sample_density"]
+__all__ = ["DEFAULT_PORT", "FoxgloveLive", "live_cells"]
 
 log = logging.getLogger("covcon.foxglove")
 
 DEFAULT_PORT = 8765  #: Foxglove's own default
 DENSITY_PIXELS = 128  #: the density grid's longer side, pixels (as the console draws it)
-
-
-def sample_density(dens: sim.Density, fld: sim.Field, pixels: int = DENSITY_PIXELS
-                   ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
-    """The priority at the pixel centres of a grid over the field's bounding box (square
-    pixels, the longer side ``pixels``; NaN outside the field), as ``GET /density``."""
-    x0, y0, x1, y1 = (float(v) for v in fld.bounds)
-    w, h = x1 - x0, y1 - y0
-    d = max(w, h) / pixels
-    nx, ny = max(1, round(w / d)), max(1, round(h / d))
-    X, Y = np.meshgrid(x0 + (np.arange(nx) + 0.5) * w / nx, y0 + (np.arange(ny) + 0.5) * h / ny)
-    v = np.asarray(dens(np.column_stack([X.ravel(), Y.ravel()])), dtype=float).reshape(ny, nx)
-    v[~shapely.contains_xy(fld.shape, X, Y)] = np.nan
-    return v, (x0, y0, x1, y1)
 
 
 def live_cells(cells: sim.Cells | None, params: sim.Params) -> list[np.ndarray]:
@@ -264,7 +250,7 @@ class FoxgloveLive:
         assert self.ch.density is not None and self.ch.maps is not None
         if st.density_version != seen.density_version or seen.density is None:
             version, dens = run.priority_density()
-            values, extent = seen.density = sample_density(dens, run.params.field)
+            values, extent = seen.density = sample_density(dens, run.params.field, DENSITY_PIXELS)
             seen.density_version = st.density_version
             self.ch.density.log(grid(values, extent, ns, name="phi"), log_time=ns)
         layer = run.map_layer()

@@ -23,6 +23,7 @@ import numpy as np
 from covcon import sim
 
 from .. import _schemas as S
+from .._grids import Grid, sample_density
 from ..runs._links import links_out
 from ..runs._snapshot import search_out, state_out
 from ..store import Store
@@ -45,7 +46,6 @@ CHECKPOINT_EVERY = 8  #: steps between two checkpoints, until the steps are time
 CHECKPOINT_STEPS_S = 0.02  #: s of steps from a checkpoint to a frame, at most (spacing)
 CHECKPOINT_BYTES = 96 * 2**20  #: the checkpoints' memory budget per replay
 
-Grid = tuple[np.ndarray, tuple[float, float, float, float]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -346,23 +346,3 @@ class Replay:
         if not same or cached is None:
             cached = self._density = (key, sample_density(dens, f, self.density_pixels))
         return cached[1]
-
-
-def sample_density(dens: sim.Density, field: sim.Field, pixels: int) -> Grid:
-    """``dens`` at the pixel centres of a grid over the field's bounding box (square
-    pixels, ``pixels`` along the longer side; NaN outside the free area), with its extent:
-    the grid of ``GET /density``."""
-    import shapely
-
-    x0, y0, x1, y1 = field.bounds
-    w, h = x1 - x0, y1 - y0
-    d = max(w, h) / pixels
-    nx, ny = max(1, round(w / d)), max(1, round(h / d))
-    xs = x0 + (np.arange(nx) + 0.5) * w / nx
-    ys = y0 + (np.arange(ny) + 0.5) * h / ny
-    X, Y = np.meshgrid(xs, ys)
-    v = np.asarray(dens(np.column_stack([X.ravel(), Y.ravel()])), dtype=float).reshape(ny, nx)
-    inside = shapely.contains_xy(field.shape, X, Y) & np.isfinite(v)
-    v = np.where(inside, v, np.nan)
-    v.setflags(write=False)
-    return v, (float(x0), float(y0), float(x1), float(y1))

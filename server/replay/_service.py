@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .._grids import grid_json
 from ..store import Store
 from ._data import ReplayError, UnknownRun
 from ._replay import CELL_PIXELS, Replay, ReplayFrame
@@ -39,15 +40,6 @@ _lock = threading.Lock()
 def _init(db: str) -> None:
     global _store
     _store = Store(db)
-
-
-def _grid(values: np.ndarray, extent: Any, digits: int) -> dict[str, Any]:
-    """A grid as ``GET /density`` (``GET /maps``) writes it: rounded, NaN as null."""
-    finite = np.isfinite(values)
-    rows = np.round(values, digits).tolist()
-    return {"extent": [float(x) for x in extent], "shape": list(values.shape),
-            "values": [[None if x != x else x for x in row] for row in rows],
-            "max": max(float(values[finite].max()), 0.0) if finite.any() else 0.0}
 
 
 def frame_json(f: ReplayFrame, density: bool = False, maps: bool = False,
@@ -69,9 +61,9 @@ def frame_json(f: ReplayFrame, density: bool = False, maps: bool = False,
                cells={"kind": f.state.partition.kind, "agents": f.cell_agents,
                       "boundaries": rings})
     if density:
-        out["density"] = None if f.density is None else _grid(*f.density, 12)
+        out["density"] = None if f.density is None else grid_json(*f.density, 12)
     if maps:
-        out["maps"] = None if f.maps is None else _grid(*f.maps, 9)
+        out["maps"] = None if f.maps is None else grid_json(*f.maps, 9)
     return out
 
 

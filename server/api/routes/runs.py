@@ -18,6 +18,7 @@ from starlette.websockets import WebSocketDisconnect
 from covcon import sim
 
 from ... import _schemas as S
+from ..._grids import grid_json, sample_density
 from ...runs import Conflict, NotFound
 from ...store import MAX_PAGE_ROWS, PAGE_ROWS, Page
 from .._deps import WS_PROTOCOL, AppState, Auth, Ctx, OffLoop, live_run, load_preset, submit
@@ -240,7 +241,7 @@ async def density(run_id: str, ctx: Ctx,
     key = (version, pixels)
     if key not in done:
         field = run.params.field
-        out = await asyncio.to_thread(_sample, dens, field, pixels)
+        out = await asyncio.to_thread(lambda: grid_json(*sample_density(dens, field, pixels), 12))
         done.clear()  # only the newest version is asked for again
         done[key] = {"run_id": run_id, "version": version, "kind": type(dens).__name__, **out}
     return done[key]
@@ -249,26 +250,6 @@ async def density(run_id: str, ctx: Ctx,
 # each version's grid once per resolution, however many consoles ask
 _DENSITY: weakref.WeakKeyDictionary[Any, dict[tuple[int, int], dict[str, Any]]] = (
     weakref.WeakKeyDictionary())
-
-
-def _sample(dens: sim.Density, field: sim.Field, pixels: int) -> dict[str, Any]:
-    import numpy as np
-    import shapely
-
-    x0, y0, x1, y1 = field.bounds
-    w, h = x1 - x0, y1 - y0
-    d = max(w, h) / pixels
-    nx, ny = max(1, round(w / d)), max(1, round(h / d))
-    xs = x0 + (np.arange(nx) + 0.5) * w / nx
-    ys = y0 + (np.arange(ny) + 0.5) * h / ny
-    X, Y = np.meshgrid(xs, ys)
-    v = np.asarray(dens(np.column_stack([X.ravel(), Y.ravel()])), dtype=float).reshape(ny, nx)
-    inside = shapely.contains_xy(field.shape, X, Y) & np.isfinite(v)
-    top = float(v[inside].max()) if inside.any() else 0.0
-    rows = np.where(inside, np.round(v, 12), np.nan).tolist()
-    values = [[None if x != x else x for x in row] for row in rows]  # NaN -> null
-    return {"extent": [x0, y0, x1, y1], "shape": [ny, nx], "values": values,
-            "max": max(top, 0.0)}
 
 
 @router.get("/runs/{run_id}/maps", response_model=S.MapsOut, operation_id="get_run_maps",
