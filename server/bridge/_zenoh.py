@@ -630,8 +630,9 @@ class ZenohBridge:
                 pub.close()
                 rl.leaving.remove(entry)
         if sent:
-            rl.sent.append((epoch, out.step, out.t, time.time(),
-                            {aid: c.model_dump(mode="json") for aid, c in sent.items()}))
+            body = {aid: c.model_dump(mode="json") for aid, c in sent.items()}
+            rl.sent.append((epoch, out.step, out.t, time.time(), body))
+            run.sent_cmds = {**run.sent_cmds, **body}  # (replaced whole: any thread reads)
 
     def _put(self, rl: _RunLink, aid: str, pub: Outlet, cmd: S.ZCmd, pose: _Link | None,
              agent: sim.AgentParams, last: bool, stalled: bool) -> int:

@@ -33,7 +33,7 @@ from covcon import sim
 from .. import _schemas as S
 from .._grids import sample_density
 from .._settings import is_loopback
-from ._channels import Channels, pose_topic
+from ._channels import Channels, cmd_topic, pose_topic
 from ._ros2 import pose_stamped_batch
 from ._scene import frame_transforms, grid, log_message, scene_update
 from ._writer import map_poses
@@ -96,6 +96,7 @@ class _Seen:
     frame: Any = None
     since_seq: int | None = None
     repeated: float = 0.0
+    cmd_seq: dict[str, tuple[int, int]] = field(default_factory=dict)  # per agent (epoch, seq)
 
 
 class FoxgloveLive:
@@ -184,6 +185,7 @@ class FoxgloveLive:
         now = time.monotonic()
         for rid, run in live.items():
             seen = self._seen.setdefault(rid, _Seen())
+            self._cmds(run, seen, str(run.record.get("fleet") or rid))
             version = run.version
             repeat = now - seen.repeated >= self.repeat_s
             if version == seen.version and not repeat:
@@ -209,6 +211,17 @@ class FoxgloveLive:
             self.ch.scene.log(M.SceneUpdate(deletions=[
                 M.SceneEntityDeletion(timestamp=ts, type=M.SceneEntityDeletionType.MatchingId,
                                       id=i) for i in sorted(seen.ids)]), log_time=ns)
+
+    def _cmds(self, run: Any, seen: _Seen, fleet: str) -> None:
+        """The commands the bridge sent since the last look, each once (a hold while the
+        run is paused too), stamped when sent."""
+        for aid, cmd in getattr(run, "sent_cmds", {}).items():
+            if seen.cmd_seq.get(aid) == (cmd["epoch"], cmd["seq"]):
+                continue
+            seen.cmd_seq[aid] = (cmd["epoch"], cmd["seq"])
+            ns = round(float(cmd["t"]) * 1e9)
+            self.ch.cmd(cmd_topic(fleet, aid)).log(
+                json.dumps(cmd, separators=(",", ":")).encode(), log_time=ns)
 
     def _events(self, run: Any, seen: _Seen, ns: int, fleet: str) -> None:
         if seen.since_seq is None:  # a run first seen: its history is not news

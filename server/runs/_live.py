@@ -1,11 +1,9 @@
 """Live runs: one worker thread per run in the server, its engine in a process of its own
-(``_engine.py``).
-
-The worker serves every queued command (``_queue.py``; the commands are ``_commands.py``)
-before each batch of steps, whatever the pace (``_pace.py``) and however far behind the run
-is (a batch is at most ``CHUNK_S`` of engine work, or one step when a step is slower), and
-while the engine computes: an operator's pause or stop is answered at once (the step in
-flight is then stored, and the run stays paused or ends), an edit waits for at most one
+(``_engine.py``). The worker serves every queued command (``_queue.py``; the commands are
+``_commands.py``) before each batch of steps, whatever the pace (``_pace.py``) and however
+far behind the run is (a batch is at most ``CHUNK_S`` of engine work, or one step when a
+step is slower), and while the engine computes: a pause, stop, hold or resume is answered
+at once (the step in flight is then stored and applied), an edit waits for at most one
 step. Each step is stored (metrics every step, trajectory decimated) before it is
 published; readers get the latest snapshot and never wait for the engine. A run that ends
 (finished, stopped, failed) ends its engine process; a reset starts a new one.
@@ -40,9 +38,7 @@ __all__ = ["CHUNK_S", "IDLE_REFRESH_S", "LinkStats", "LiveRun", "new_id"]
 
 CHUNK_S = 0.02  #: s of engine work between two looks at the command queue
 IDLE_REFRESH_S = 0.5  #: s between two looks at the vehicles of a run that is not stepping
-
-
-POLL_S = 0.005  #: s between two looks at the command queue while the engine computes
+POLL_S = 0.005  #: s between two looks at the engine's process while it computes
 
 
 def new_id() -> str:
@@ -81,6 +77,7 @@ class LiveRun:
         self.priority = Priority()
         #: modes asked whose engine edit waits for the step in flight, and the holds among
         self.modes: dict[str, str] = {}  # them (any thread reads: the bridge holds those)
+        self.sent_cmds: dict[str, dict[str, Any]] = {}  # per agent the bridge's newest ZCmd
         self.held: frozenset[str] = frozenset()
         self._mode_n: dict[str, tuple[str, int]] = {}  # (newest asked, edits not applied)
         self.engine: Engine | None = None  # the engine process (none once the run ended)

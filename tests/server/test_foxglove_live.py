@@ -162,3 +162,35 @@ def test_each_look_sends_the_newest_state_once_and_an_ended_run_leaves_the_scene
         assert rid not in fox._seen
     finally:
         fox.close()
+
+
+def test_the_commands_sent_are_served_live_each_once(live):
+    """What the bridge sent an external agent (``LiveRun.sent_cmds``) goes out on
+    ``/<fleet>/<id>/cmd`` as the wire model's JSON, each command once, in order."""
+    import threading
+    import time
+
+    c, fox, rid = live
+    run = c.app.state.covcon.runs.live[rid]
+    stop = threading.Event()
+
+    def bridge() -> None:  # (as the bridge's cmd loop sets it, 20 Hz)
+        seq = 0
+        while not stop.is_set():
+            run.sent_cmds = {"a2": {"seq": seq, "t": time.time(), "step": seq, "run_t": 0.0,
+                                    "epoch": 0, "mode": "hold", "target": [1.0, 2.0, 0.0],
+                                    "u": [0.0, 0.0], "u_kind": "velocity", "v_max": 1.0}}
+            seq += 1
+            stop.wait(0.05)
+
+    th = threading.Thread(target=bridge, daemon=True)
+    th.start()
+    wait_for(lambda: fox._seen.get(rid) is not None and "a2" in fox._seen[rid].cmd_seq)
+    try:
+        _, got = asyncio.run(_receive(f"ws://127.0.0.1:{fox.port}", ["/lab/a2/cmd"], n=5))
+    finally:
+        stop.set()
+        th.join()
+    seqs = [m["seq"] for m in got["/lab/a2/cmd"]]
+    assert seqs == sorted(set(seqs)) and len(seqs) >= 5
+    assert got["/lab/a2/cmd"][0]["mode"] == "hold"
