@@ -91,6 +91,12 @@ class Scene:
         x0, y0, x1, y1 = field.bounds
         self.size = max(x1 - x0, y1 - y0)  # every size in the scene scales with the field
         self.z_eps = 0.002 * self.size  # layers stack this far apart
+        # two vertices no face uses, at the field's corners a layer up, end each cell fill:
+        # three.js draws translucent meshes far to near by their geometry's bounding
+        # sphere, and a fill far from the camera was drawn before the density (centred on
+        # the field) and hid it where it wrote its depth first; with these, every fill's
+        # sphere is centred a layer above the density's, so the density goes first
+        self.fill_anchors = np.array([[x0, y0, self.z_eps], [x1, y1, self.z_eps]])
         self.camera: geo.Camera | None = None  # the camera that frames it (draw_field)
 
     def clear_trails(self) -> None:
@@ -197,6 +203,25 @@ class Scene:
             setattr(h, k, v)
         return h
 
+    def _fill(self, name: str, v: np.ndarray, f: np.ndarray, col: Any) -> None:
+        """A translucent cell fill of vertices ``v (K, 3)`` m and faces ``f (T, 3)`` (and
+        the :attr:`fill_anchors` after them); a fill there is only updated."""
+        verts = np.vstack([v, self.fill_anchors]).astype(np.float32)
+        h = self.nodes.get(name)
+        if h is None:
+            self.nodes[name] = self.server.scene.add_mesh_simple(
+                f"/{name}", verts, f, color=col, opacity=0.45, side="double",
+                # (flat fills shadowing themselves turn grey: shadow acne of Viser's
+                # default lights on a field about the origin)
+                material="toon3", cast_shadow=False, receive_shadow=False)
+            return
+        # only what changed: each assignment is a message to every client
+        if len(h.vertices) != len(verts):
+            h.faces = f.astype(np.uint32)
+        h.vertices = verts
+        if h.color != col:
+            h.color = col
+
     def _drop(self, name: str) -> None:
         h = self.nodes.pop(name, None)
         if h is not None:
@@ -274,19 +299,7 @@ class Scene:
                 self._drop(name)
                 continue
             count = i + 1
-            v, f = geo.triangulate(ring, z)
-            col = geo.colour(i)
-            h = self.nodes.get(name)
-            if h is None:
-                self.nodes[name] = self.server.scene.add_mesh_simple(
-                    f"/{name}", v, f, color=col, opacity=0.45, side="double",
-                    material="toon3", cast_shadow=False, receive_shadow=False)
-                continue
-            if len(h.vertices) != len(v):
-                h.faces = f.astype(np.uint32)
-            h.vertices = v.astype(np.float32)
-            if h.color != col:
-                h.color = col
+            self._fill(name, *geo.triangulate(ring, z), geo.colour(i))
         for k in range(count, max(self._cell_count, n)):
             self._drop(f"cells/{k}")
         self._cell_count = count
@@ -313,22 +326,7 @@ class Scene:
                 if len(poly) < 3:
                     self._drop(name)
                     continue
-                v, f = geo.fan(poly, z)
-                col = geo.colour(active[k])
-                h = self.nodes.get(name)
-                if h is None:
-                    self.nodes[name] = self.server.scene.add_mesh_simple(
-                        f"/{name}", v, f, color=col, opacity=0.45, side="double",
-                        # (flat fills shadowing themselves turn grey: shadow acne of Viser's
-                        # default lights on a field about the origin)
-                        material="toon3", cast_shadow=False, receive_shadow=False)
-                    continue
-                # only what changed: each assignment is a message to every client
-                if len(h.vertices) != len(v):
-                    h.faces = f.astype(np.uint32)
-                h.vertices = v.astype(np.float32)
-                if h.color != col:
-                    h.color = col
+                self._fill(name, *geo.fan(poly, z), geo.colour(active[k]))
             for k in range(len(c.polygons), self._cell_count):
                 self._drop(f"cells/{k}")
             self._cell_count = len(c.polygons)

@@ -154,3 +154,58 @@ def _colour_at(shot: np.ndarray, uv: np.ndarray) -> np.ndarray:
 def _background(shot: np.ndarray) -> np.ndarray:
     """The scene's clear colour: the screen's top-left corner, far from the field."""
     return np.median(shot[5:25, 5:25].reshape(-1, 3), axis=0).astype(float)
+
+
+def test_the_density_shows_through_every_replayed_cell_fill(view, page, tmp_path):
+    """A replayed frame's cells are translucent meshes: wherever the density is dark, it
+    shows through each of them, not only through the fills that happen to be nearer the
+    camera than the density's centre (three.js draws translucent meshes far to near)."""
+    import shapely
+
+    from .test_view_replay import frame_drawn
+
+    client, v = view
+    rid = client.post("/api/runs", json={"scenario": SCENARIO, "speed": "max"}).json()["id"]
+    client.post(f"/api/runs/{rid}/step", json={"steps": 20}).raise_for_status()
+    page.goto(v.url + "/")
+    page.locator("canvas").first.wait_for(state="attached", timeout=30000)
+    wait_for(lambda: v.server.get_clients(), timeout=30)
+    _dismiss(page)
+    for cl in v.server.get_clients().values():  # from +z, a little from -y (as above)
+        cl.camera.position = (5.0, 2.0, 15.0)
+        cl.camera.look_at = (5.0, 5.0, 0.0)
+    for (x, y), rgb in MARKERS.items():
+        v.server.scene.add_image(f"/test/marker_{x}_{y}", np.full((4, 4, 3), rgb, np.uint8),
+                                 0.5, 0.5, format="png", position=(x, y, 0.1))
+    assert client.put("/api/view", json={"run_id": rid, "step": 10}).status_code == 200
+    frame_drawn(v, 10, rid)
+    fills = [k for k in v.nodes if k.startswith("cells/") and k[6:].isdigit()]
+
+    def only(names, file):
+        for name, h in v.nodes.items():
+            h.visible = name in names
+        page.wait_for_timeout(2500)
+        page.screenshot(path=str(tmp_path / file))
+        keep_shot(tmp_path / file)
+        return np.asarray(Image.open(tmp_path / file).convert("RGB")).astype(float)
+
+    dens = only({"density"}, "replay-density.png")
+    cells = only(set(fills), "replay-fills.png")
+    both = only({"density", *fills}, "replay-density-fills.png")
+    to_screen = _homography(dens)
+    bg = _background(dens)
+    checked = 0
+    for i, ring in enumerate(v._frame.cells):
+        if len(ring) < 3:
+            continue
+        poly = shapely.Polygon(ring)
+        for p in (poly.representative_point(), poly.centroid):
+            if not poly.buffer(-0.3).contains(p):
+                continue
+            uv = to_screen((p.x, p.y))
+            d, c, b = (_colour_at(s, uv) for s in (dens, cells, both))
+            if np.linalg.norm(d - bg) < 60:  # the density is pale here: nothing to see
+                continue
+            assert np.linalg.norm(b - c) > 0.3 * np.linalg.norm(d - bg), (i, d, c, b)
+            checked += 1
+    assert checked >= 3  # (the peak's cells and their neighbours)

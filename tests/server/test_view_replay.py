@@ -242,7 +242,7 @@ def test_curved_cells_of_a_frame_and_the_newest_request_wins(tmp_path, small):
             exact = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
             assert abs(area - exact) < 1e-3 * exact, (i, area, exact)  # the ring, filled
         # (a non-convex ring is triangulated, not fanned from its first vertex)
-        assert any(len(view.nodes[f"cells/{i}"].vertices) != len(ring)
+        assert any(len(view.nodes[f"cells/{i}"].vertices) - 2 != len(ring)  # (2: anchors)
                    for i, ring in enumerate(frame.cells))
         assert "cells/raster" not in view.nodes and view.boundaries is frame.boundaries
         assert len(view.nodes["cells/boundary"].points) > 20  # curved: many chords
