@@ -11,6 +11,7 @@ and edits stored since.
 
 from __future__ import annotations
 
+import bisect
 import pickle
 import time
 from collections.abc import Callable, Iterator
@@ -107,6 +108,33 @@ class ReplayFrame:
         return {**self.__dict__, "sample": None}
 
 
+def _lab_changes(scenario: sim.Scenario, ros2: dict[str, sim.Ros2LinkSpec],
+                 events: list[dict[str, Any]]
+                 ) -> list[tuple[int, dict[str, sim.Ros2LinkSpec], sim.FrameSpec]]:
+    """``(step, ROS 2 links, map frame)`` in force from each step on: the scenario's, then
+    after each ``frame`` edit and each agent edit that linked or unlinked a vehicle (as
+    ``cmd_frame`` and ``cmd_agent`` change them live)."""
+    links, frame = dict(ros2), scenario.frame
+    out = [(-1, dict(links), frame)]
+    for ev in events:
+        body = ev["body"]
+        try:
+            if ev["kind"] == "frame":
+                frame = sim.FrameSpec.model_validate(body)
+            elif ev["kind"] == "agent" and isinstance(body.get("agent"), str):
+                aid = body["agent"]
+                if body.get("ros2") is not None:
+                    links[aid] = sim.Ros2LinkSpec.model_validate(body["ros2"])
+                if body.get("clear_ros2") or body.get("source") not in (None, "external"):
+                    links.pop(aid, None)
+            else:
+                continue
+        except ValueError:  # (a body this server cannot read: the lab as it was)
+            continue
+        out.append((int(ev["step"]), dict(links), frame))
+    return out
+
+
 def trace_cells(obs: sim.Observation, params: sim.Params, cell_pixels: int = CELL_PIXELS
                 ) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:
     """``(boundaries, owners' ids, per agent its outer ring)`` of an observation's cells,
@@ -172,6 +200,7 @@ class Replay:
         self.edits: list[Edit] = edits_of(self.store, self.info, self.epoch)
         self.feed = pose_feed(self.store, self.info, self.epoch, self.edits)
         self._events = events_of(self.store, self.run_id, self.epoch)
+        self._lab = _lab_changes(self.scenario, self._ros2, self._events)
 
     def refresh(self) -> None:
         """Take in what a live run stored since (steps, edits, poses): checkpoints at or
@@ -303,12 +332,14 @@ class Replay:
         except ValueError:
             speed = "max"
         key, dens = self._priority(r)
+        k = int(r.state.k)
+        ros2, map_frame = self._lab[bisect.bisect_right([s for s, _, _ in self._lab], k) - 1][1:]
         state = state_out(
             run_id=self.run_id, status=self.info.status, params=params, state=r.state,
             obs=obs, metrics=r.metrics, last_seen={}, peaks=not r.is_mission,
             search=search_out(r.search_view()),
             pace={"speed": speed, "achieved_speed": None, "lag_s": 0.0, "stepping": 0},
-            links=links_out(params, self._ros2, {}), frame=self.scenario.frame,
+            links=links_out(params, ros2, {}), frame=map_frame,
             density_version=self._version(key))
         return ReplayFrame(step=int(r.state.k), t=float(obs.t), epoch=self.epoch, state=state,
                            sample=partial(self._sampled, key, dens, params.field),

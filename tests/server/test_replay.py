@@ -289,3 +289,26 @@ def test_a_paced_run_edited_while_it_runs_replays_exactly(tmp_path, small):
         assert n == 31
     finally:
         store.close()
+
+
+def test_a_frame_shows_the_map_frame_and_ros2_links_in_force_then(tmp_path, small):
+    """PUT /frame and an agent's ROS 2 link are edits of the lab, not of the engine: a
+    replayed frame shows those in force at its step (before: the scenario's)."""
+    link = {"namespace": "/tb1", "profile": "twist_stamped", "dialect": "ros2dds"}
+    with TestClient(create_app(settings(tmp_path))) as c:
+        rid = c.post("/api/runs", json={"scenario": small, "speed": "max"}).json()["id"]
+        _step(c, rid, 4)
+        c.put(f"/api/runs/{rid}/frame", json={"x": 12.0, "yaw": 0.5, "frame_id": "lab"}
+              ).raise_for_status()
+        _step(c, rid, 3)
+        c.patch(f"/api/runs/{rid}/agents/a1", json={"ros2": link}).raise_for_status()
+        _step(c, rid, 3)
+        frames = {k: c.get(f"/api/runs/{rid}/frame", params={"step": k}).json()
+                  for k in (3, 4, 6, 7, 10)}
+    for k, f in frames.items():
+        assert (f["frame"]["frame_id"], f["frame"]["x"]) == (("map", 0.0) if k < 4 else
+                                                             ("lab", 12.0)), k
+        a1 = next(a for a in f["agents"] if a["id"] == "a1")
+        assert a1["link"]["kind"] == ("ros2" if k >= 7 else "simulated"), k
+        assert a1["source"] == ("external" if k >= 7 else "simulated"), k
+    assert frames[10]["agents"][1]["link"]["namespace"] == "/tb1"
