@@ -67,6 +67,14 @@ def _compare(a, b, exact: bool) -> None:
     assert [e.seq for e in a.events] == [e.seq for e in b.events]
 
 
+def _both(store: Store, rid: str, every: int) -> tuple[list, dict]:
+    """The scene frames and the re-simulated frames of the same steps."""
+    stored = list(Replay(store, rid).scene_frames(every))
+    resim = {f.step: f for f in Replay(store, rid).frames(every=every)}
+    assert [f.step for f in stored] == list(range(0, 31, every))
+    return stored, resim
+
+
 def test_stored_frames_equal_the_resimulated_ones_with_edits_and_scheduled_events(
         tmp_path, small):
     # a scheduled health change (applied by the step that starts at t >= 0.6 s) between
@@ -77,17 +85,15 @@ def test_stored_frames_equal_the_resimulated_ones_with_edits_and_scheduled_event
         rid = _record(c, scenario)
     store = Store(tmp_path / "covcon.sqlite")
     try:
-        stored = list(Replay(store, rid).scene_frames(3))
-        resim = {f.step: f for f in Replay(store, rid).frames(every=3)}
-        assert [f.step for f in stored] == list(range(0, 31, 3))
+        stored, resim = _both(store, rid, 3)
         for f in stored:
             _compare(f, resim[f.step], exact=False)
         # the edits and the scheduled event show where the engine made them
         h = {f.step: _arrays(f)["health"] for f in stored}
         assert h[6][1] == 1.0 and h[9][1] == 0.4
         assert h[9][2] == 1.0 and h[15][2] == 0.5
-        assert {f.step: f.state.density_version for f in stored}[12] < \
-            {f.step: f.state.density_version for f in stored}[15]
+        version = {f.step: f.state.density_version for f in stored}
+        assert version[12] < version[15]
         assert _arrays(stored[-1])["hold"][3]
     finally:
         store.close()
@@ -100,9 +106,7 @@ def test_a_delay_edited_in_makes_the_frames_resimulated_from_there(tmp_path, sma
         rid = _record(c, small, delay_at=20)
     store = Store(tmp_path / "covcon.sqlite")
     try:
-        stored = list(Replay(store, rid).scene_frames(2))
-        resim = {f.step: f for f in Replay(store, rid).frames(every=2)}
-        assert [f.step for f in stored] == list(range(0, 31, 2))
+        stored, resim = _both(store, rid, 2)
         for f in stored:
             _compare(f, resim[f.step], exact=f.step >= 20)
         assert any(not np.array_equal(_arrays(f)["p"], _arrays(resim[f.step])["p"])
