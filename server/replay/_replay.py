@@ -199,8 +199,10 @@ class Replay:
         self.first, self.last, self.kept = stored_steps(self.store, self.run_id, self.epoch)
         self.edits: list[Edit] = edits_of(self.store, self.info, self.epoch)
         self.feed = pose_feed(self.store, self.info, self.epoch, self.edits)
-        self._events = events_of(self.store, self.run_id, self.epoch)
+        self._events = sorted(events_of(self.store, self.run_id, self.epoch),
+                              key=lambda e: (e["step"], e["seq"]))
         self._lab = _lab_changes(self.scenario, self._ros2, self._events)
+        self._event_steps = [int(e["step"]) for e in self._events]
 
     def refresh(self) -> None:
         """Take in what a live run stored since (steps, edits, poses): checkpoints at or
@@ -235,7 +237,7 @@ class Replay:
         """The frame of stored step ``step`` (UnknownStep beyond the stored steps)."""
         self._check(step)
         self._goto(step)
-        return self._frame([e for e in self._events if e["step"] == step])
+        return self._frame(self.events_in(step - 1, step))
 
     def frames(self, every: int = 1, start: int = 0, stop: int | None = None
                ) -> Iterator[ReplayFrame]:
@@ -248,7 +250,7 @@ class Replay:
         prev = -1
         for k in range(max(0, start), stop + 1, every):
             self._goto(k)
-            yield self._frame([e for e in self._events if prev < e["step"] <= k])
+            yield self._frame(self.events_in(prev, k))
             prev = k
 
     def scene_frames(self, every: int = 1) -> Iterator[ReplayFrame]:
@@ -258,6 +260,11 @@ class Replay:
         from ._stored import scene_frames
 
         return scene_frames(self, every)
+
+    def events_in(self, after: int, upto: int) -> list[dict[str, Any]]:
+        """The epoch's events recorded at steps ``after < step <= upto``."""
+        s = self._event_steps
+        return self._events[bisect.bisect_right(s, after):bisect.bisect_right(s, upto)]
 
     def _check(self, step: int) -> None:
         if not (0 <= step <= self.last):

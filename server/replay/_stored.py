@@ -83,7 +83,6 @@ def frames_at(replay: Replay, steps: Sequence[int], prev: int = -1
     r = sim.make_runner(replay.scenario, replay.info.seed)
     r.observe(None)  # (as the engine's first view)
     edits = sorted(replay.edits, key=lambda e: (e.step, e.seq))
-    events = replay._events
     ei, todo = 0, list(steps)
     if not todo:
         return
@@ -116,15 +115,14 @@ def frames_at(replay: Replay, steps: Sequence[int], prev: int = -1
                 return
             r.stand(_posed(r.state, ids, rows, t, k))
             replay.fit.apply()  # (numba's threads fitted to the load, as the engine's)
-            yield replay.frame_of(r, r.observe(None),
-                                  [ev for ev in events if prev < ev["step"] <= k])
+            yield replay.frame_of(r, r.observe(None), replay.events_in(prev, k))
             prev = k
 
 
 def _resimulated(replay: Replay, steps: Sequence[int], prev: int) -> Iterator[ReplayFrame]:
     for k in steps:
         replay._goto(k)
-        yield replay._frame([ev for ev in replay._events if prev < ev["step"] <= k])
+        yield replay._frame(replay.events_in(prev, k))
         prev = k
 
 
