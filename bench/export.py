@@ -7,13 +7,14 @@ run of the bench reuses it). Then:
 - reference: reading the stored trajectory back (``Store.trajectory``, a dict per agent
   per step: what ``GET /trajectory`` pages serve) and the raw rows alone
   (``Store.trajectory_steps``), median of ``--reps``;
-- ``export_mcap`` to a file with the scene at ``--scene-hz`` (the replay core re-simulates
-  the epoch: once), and without it (poses, metrics, events, transform; median of
-  ``--reps``); ``export_path`` to a directory (the rosbag2 bag and the Foxglove file, no
-  scene); with ``--rest``, ``GET /export.mcap`` streamed through the app (its own process);
+- ``export_mcap`` to a file with the scene at ``--scene-hz`` (the replay core's frames from
+  the stored poses, in worker processes: ``server/replay/_stored.py``; once), and without
+  it (poses, metrics, events, transform; median of ``--reps``); ``export_path`` to a
+  directory (the rosbag2 bag and the Foxglove file, no scene); with ``--rest``, ``GET
+  /export.mcap`` streamed through the app (its own process);
 - the scene encoding of one frame of the run (its cells, agents, centroids, discs, peaks;
   the density grid apart), times the frames at ``--scene-hz``: the encoding share of a
-  scene export (the frames' re-simulation is the replay core's, ``bench.replay``).
+  scene export (the frames' partitions are the replay core's).
 
 Figures are printed as measured, with ratios to the trajectory read of the same session.
 Target (issue 30): the export <= 30 s, its size in MB.
@@ -75,10 +76,11 @@ def _scene_frame_ms(db: Path, rid: str, reps: int = 200) -> tuple[float, int, in
     grid's in bytes."""
     from fastapi.testclient import TestClient
 
+    from covcon.server._grids import sample_density
     from covcon.server._settings import Settings
     from covcon.server.api import create_app
     from covcon.server.export import grid, scene_update
-    from covcon.server.export._live import _Frame, live_cells, sample_density
+    from covcon.server.export._live import DENSITY_PIXELS, _Frame, live_cells
 
     s = Settings(db=db.with_name("scene.sqlite"), viser=False, zenoh=False,
                  default_preset=None, trusted_hosts=["testserver"])
@@ -90,7 +92,7 @@ def _scene_frame_ms(db: Path, rid: str, reps: int = 200) -> tuple[float, int, in
             time.sleep(0.05)
         st = run.state_out
         frame = _Frame(t=st.t, state=st, cells=live_cells(run.obs.cells, run.obs_params))
-        dens = sample_density(run.priority_density()[1], run.params.field)
+        dens = sample_density(run.priority_density()[1], run.params.field, DENSITY_PIXELS)
 
         def one() -> int:
             upd, _ = scene_update(frame, 0)
@@ -107,7 +109,7 @@ def main() -> int:
                     "covcon-bench-export.sqlite", help="the database (kept; reused)")
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--rest", action="store_true", help="also GET /export.mcap (with the "
-                    "scene: another full re-simulation)")
+                    "scene: the frames once more)")
     ap.add_argument("--scene-hz", type=float, default=None,
                     help="scene frames per run second (default: the export's)")
     args = ap.parse_args()
@@ -129,7 +131,7 @@ def main() -> int:
         read = _median_s(lambda: store.trajectory(rid, 0), args.reps)
         raw = _median_s(lambda: store.trajectory_steps(rid, 0, limit=10**9), args.reps)
         path = out / "demo.mcap"
-        t0 = time.perf_counter()  # once: the replay re-simulates the whole epoch
+        t0 = time.perf_counter()  # once: the scene's frames are a partition each
         summary = export_mcap(store, rid, path, scene_hz=args.scene_hz)
         exp = time.perf_counter() - t0
         mb = path.stat().st_size / 1e6

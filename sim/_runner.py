@@ -241,6 +241,13 @@ class Runner(ABC):
         self._seen = _Seen(self.state, engine, inputs, obs, metrics)
         return obs
 
+    def adopt(self, params: Params) -> None:
+        """Swap in params that the engine accepted before (a recorded edit, replayed),
+        without observing under them first as :meth:`edit` does; the next
+        :meth:`observe` is under them."""
+        self._set_params(params, self._engine_for(params))
+        self._seen = None
+
     # --- what the two kinds of run do differently --------------------------------------------
     @abstractmethod
     def _engine_for(self, params: Params) -> Params:

@@ -103,9 +103,23 @@ def triangles(ring: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if len(tris) == 0:
         return none
     xy = shapely.get_coordinates(shapely.get_exterior_ring(tris)).reshape(len(tris), 4, 2)
-    index: dict[tuple[float, float], int] = {}
-    idx = [index.setdefault((x, y), len(index)) for x, y in xy[:, :3].reshape(-1, 2).tolist()]
-    return np.array(list(index), dtype=float), np.array(idx, dtype=np.int64).reshape(-1, 3)
+    pts, idx = np.unique(xy[:, :3].reshape(-1, 2), axis=0, return_inverse=True)
+    return pts, idx.reshape(-1, 3).astype(np.int64)
+
+
+def _simplified(ring: np.ndarray) -> np.ndarray:
+    """``ring`` ``(K, 2)`` with the vertices that lie within ``FILL_TOLERANCE`` of its size
+    of the outline through the others left out (Douglas-Peucker: the rest are its own exact
+    vertices); a ring that would not stay simple is kept whole."""
+    if len(ring) <= 8:
+        return ring
+    size = float(np.ptp(ring, axis=0).max())
+    simple = shapely.simplify(shapely.Polygon(ring), FILL_TOLERANCE * size,
+                              preserve_topology=True)
+    if simple.is_empty or simple.geom_type != "Polygon":
+        return ring
+    out = shapely.get_coordinates(simple.exterior)[:-1]
+    return out if len(out) >= 3 else ring
 
 
 class _Entities(list[M.SceneEntity]):
@@ -163,6 +177,7 @@ def scene_update(frame: SceneFrame, stamp_ns: int, prefix: str = "",
 def _cell(ents: _Entities, prefix: str, i: int, a: S.AgentOut, ring: np.ndarray) -> None:
     if len(ring) < 3:
         return
+    ring = _simplified(ring)
     outline = _points(ring, 0.01)
     fill_xy, tris = triangles(ring)
     fill = outline if fill_xy is ring else _points(fill_xy, 0.01)

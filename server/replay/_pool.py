@@ -1,23 +1,23 @@
 """An export's scene frames from the stored poses, computed by worker processes.
 
-A frame from the stored poses costs one partition and one tracing of the cells (about 7 ms
-for the demo's ten MW cells on a 512^2 raster): the 3,600 frames of a 30-minute run are
-half a minute on one core. The frames do not depend on each other (``_stored.py``), so
-the stored steps are cut into chunks that workers compute at once, the parent taking them
-in order and drawing them. A worker sends what a scene needs (:class:`ScenePiece`), not
-the observation (a raster's labels are a megabyte a frame).
+A frame from the stored poses costs one partition and one tracing of the cells (about 11 ms
+on one core for the demo's ten MW cells on a 512^2 raster): the 3,600 frames of a 30-minute
+run are 40 s of one core. The frames do not depend on each other (``_stored.py``), so each
+of ``W`` workers takes every ``W``-th of the frames and sends each through its own pipe
+as it is made; the parent takes them in turn and draws them, so it starts at once and no
+worker waits for another (a pipe's buffer holds a frame or so: a worker ahead waits for
+the parent). A worker sends what a scene needs (:class:`ScenePiece`), not the observation
+(a raster's labels are a megabyte a frame).
 
-The density's version is the parent's: a worker numbers the densities it meets from its
-own first chunk, so each piece carries its grid where the worker's density changed (and
-at the head of each chunk), and the parent counts a new version whenever that grid
-differs from the previous one.
+The density's version is the parent's: each piece carries its grid where its worker's
+density changed since that worker's previous piece (and in its first), and the parent
+counts a new version whenever the grid in force differs from the previous piece's.
 """
 
 from __future__ import annotations
 
 import hashlib
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,7 +35,6 @@ __all__ = ["MIN_FRAMES", "ScenePiece", "parallel_frames"]
 MIN_FRAMES = 400  #: fewer frames are computed in the caller's process (a worker's start
 #: costs a second or two)
 MAX_WORKERS = 4
-CHUNKS_PER_WORKER = 4  #: each chunk replays the edits before it: a few chunks, not many
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,46 +68,73 @@ def parallel_frames(replay: Replay, steps: Sequence[int]) -> Iterator[ScenePiece
 def _pieces(replay: Replay, db: str, steps: list[int], workers: int) -> Iterator[ScenePiece]:
     from ..runs._engine import _context
 
-    chunks = [c.tolist() for c in np.array_split(np.asarray(steps), workers * CHUNKS_PER_WORKER)
-              if len(c)]
-    prevs = [-1] + [c[-1] for c in chunks[:-1]]
-    pool = ProcessPoolExecutor(workers, mp_context=_context(), initializer=sim.init_worker,
-                               initargs=(1,))
+    ctx = _context()
+    procs, conns = [], []
+    for w in range(workers):
+        recv, send = ctx.Pipe(duplex=False)
+        p = ctx.Process(target=_worker, name="covcon-scene", daemon=True,
+                        args=(send, db, replay.run_id, replay.epoch, steps, w, workers,
+                              replay.cell_pixels, replay.density_pixels))
+        p.start()
+        send.close()
+        procs.append(p)
+        conns.append(recv)
     try:
-        futures = [pool.submit(_chunk, db, replay.run_id, replay.epoch, c, p,
-                               replay.cell_pixels, replay.density_pixels)
-                   for c, p in zip(chunks, prevs, strict=True)]
-        version, mark, grid = -1, b"", None
-        for fut in futures:
-            for step, t, state, cells, events, kept, own in fut.result():
-                if own is not None:
-                    m = hashlib.blake2b(own[0].tobytes() + repr(own[1]).encode()).digest()
-                    if m != mark:
-                        version, mark, grid = version + 1, m, own
-                state = state.model_copy(update={"density_version": max(version, 0)})
-                yield ScenePiece(step=step, t=t, epoch=replay.epoch, state=state,
-                                 cells=cells, events=events, kept_every=kept, density=grid)
+        version, mark = -1, b""
+        held: list[Grid | None] = [None] * workers
+        for i in range(len(steps)):
+            w = i % workers
+            try:
+                msg = conns[w].recv()
+            except EOFError:
+                raise RuntimeError(f"scene worker {w} ended early (exit code "
+                                   f"{procs[w].exitcode})") from None
+            if isinstance(msg, BaseException):
+                raise msg
+            step, t, state, cells, events, kept, own = msg
+            if own is not None:
+                held[w] = own
+            grid = held[w]
+            if grid is not None:
+                m = hashlib.blake2b(grid[0].tobytes() + repr(grid[1]).encode()).digest()
+                if m != mark:
+                    version, mark = version + 1, m
+            state = state.model_copy(update={"density_version": max(version, 0)})
+            yield ScenePiece(step=step, t=t, epoch=replay.epoch, state=state, cells=cells,
+                             events=events, kept_every=kept, density=grid)
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        for c in conns:
+            c.close()
+        for p in procs:
+            p.join(timeout=2.0)
+            if p.is_alive():
+                p.kill()
+                p.join()
 
 
-_replays: dict[tuple[str, str, int], Replay] = {}
-
-
-def _chunk(db: str, run_id: str, epoch: int, steps: list[int], prev: int, cell_pixels: int,
-           density_pixels: int) -> list[tuple[Any, ...]]:
-    """(In a worker) the pieces of ``steps``: ``(step, t, state, cells, events,
-    kept_every, grid or None)``, the grid where this worker's density changed."""
-    key = (db, run_id, epoch)
-    replay = _replays.get(key)
-    if replay is None:
-        replay = _replays[key] = Replay(Store(db), run_id, epoch, cell_pixels=cell_pixels,
-                                        density_pixels=density_pixels)
-    out: list[tuple[Any, ...]] = []
-    seen: int | None = None
-    for f in frames_at(replay, steps, prev):
-        v = f.state.density_version
-        own = f.density if v != seen else None
-        seen = v
-        out.append((f.step, f.t, f.state, f.cells, f.events, f.kept_every, own))
-    return out
+def _worker(conn: Any, db: str, run_id: str, epoch: int, steps: list[int], w: int,
+            workers: int, cell_pixels: int, density_pixels: int) -> None:
+    """(A worker process) the pieces of ``steps[w::workers]``, each sent as it is made:
+    ``(step, t, state, cells, events, kept_every, grid or None)``, the grid where this
+    worker's density changed; an exception is sent as it is."""
+    sim.init_worker(1)
+    try:
+        replay = Replay(Store(db), run_id, epoch, cell_pixels=cell_pixels,
+                        density_pixels=density_pixels)
+        mine = steps[w::workers]
+        before = {k: (steps[i - 1] if i else -1) for i, k in enumerate(steps)}
+        seen: int | None = None
+        for f in frames_at(replay, mine, events_after=before):
+            v = f.state.density_version
+            own = f.density if v != seen else None
+            seen = v
+            conn.send((f.step, f.t, f.state, f.cells, f.events, f.kept_every, own))
+    except (BrokenPipeError, EOFError, OSError):  # the parent stopped reading: done
+        return
+    except BaseException as exc:  # (the parent raises it)
+        try:
+            conn.send(exc)
+        except (BrokenPipeError, OSError):
+            pass
+    finally:
+        conn.close()

@@ -18,7 +18,7 @@ frames go on from the re-simulation.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -76,10 +76,11 @@ def scene_frames(replay: Replay, every: int) -> Iterator[Any]:
     return parallel_frames(replay, steps) or frames_at(replay, steps)
 
 
-def frames_at(replay: Replay, steps: Sequence[int], prev: int = -1
-              ) -> Iterator[ReplayFrame]:
-    """The frames of stored ``steps`` (ascending), the first with the events after step
-    ``prev``."""
+def frames_at(replay: Replay, steps: Sequence[int], prev: int = -1,
+              events_after: Mapping[int, int] | None = None) -> Iterator[ReplayFrame]:
+    """The frames of stored ``steps`` (ascending), each with the events since the one
+    before (the first: after step ``prev``); ``events_after``: per step, the step whose
+    events a frame's follow instead (a worker's share of a scene's frames)."""
     r = sim.make_runner(replay.scenario, replay.info.seed)
     r.observe(None)  # (as the engine's first view)
     edits = sorted(replay.edits, key=lambda e: (e.step, e.seq))
@@ -106,23 +107,26 @@ def frames_at(replay: Replay, steps: Sequence[int], prev: int = -1
                     r.stand(sim.with_poses(r.state, r.state.positions, t=et, k=e.step))
                 try:
                     params = apply_edit(r.params, e.kind, dict(e.body))
-                    if params is not None:
-                        r.edit(params)
                 except (ValueError, KeyError):  # (skipped, as the re-simulation skips it)
                     continue
+                if params is not None:
+                    r.adopt(params)  # (accepted live: no observation needed)
             if not posed_ok(r.params):  # a delay edited in: re-simulated from here
-                yield from _resimulated(replay, todo[i - 1:], prev)
+                yield from _resimulated(replay, todo[i - 1:], prev, events_after)
                 return
             r.stand(_posed(r.state, ids, rows, t, k))
             replay.fit.apply()  # (numba's threads fitted to the load, as the engine's)
-            yield replay.frame_of(r, r.observe(None), replay.events_in(prev, k))
+            after = prev if events_after is None else events_after[k]
+            yield replay.frame_of(r, r.observe(None), replay.events_in(after, k))
             prev = k
 
 
-def _resimulated(replay: Replay, steps: Sequence[int], prev: int) -> Iterator[ReplayFrame]:
+def _resimulated(replay: Replay, steps: Sequence[int], prev: int,
+                 events_after: Mapping[int, int] | None) -> Iterator[ReplayFrame]:
     for k in steps:
         replay._goto(k)
-        yield replay._frame(replay.events_in(prev, k))
+        after = prev if events_after is None else events_after[k]
+        yield replay._frame(replay.events_in(after, k))
         prev = k
 
 
