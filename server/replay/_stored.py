@@ -81,12 +81,15 @@ def frames_at(replay: Replay, steps: Sequence[int], prev: int = -1,
     """The frames of stored ``steps`` (ascending), each with the events since the one
     before (the first: after step ``prev``); ``events_after``: per step, the step whose
     events a frame's follow instead (a worker's share of a scene's frames)."""
-    r = sim.make_runner(replay.scenario, replay.info.seed)
-    r.observe(None)  # (as the engine's first view)
-    edits = sorted(replay.edits, key=lambda e: (e.step, e.seq))
     ei, todo = 0, list(steps)
     if not todo:
         return
+    r = sim.make_runner(replay.scenario, replay.info.seed)
+    if not isinstance(r, sim.CoverageRunner):  # (a mission: its maps need the steps)
+        yield from _resimulated(replay, todo, prev, events_after)
+        return
+    r.observe(None)  # (as the engine's first view)
+    edits = sorted(replay.edits, key=lambda e: (e.step, e.seq))
     since = todo[0] - 1
     store, rid, epoch = replay.store, replay.run_id, replay.epoch
     i = 0

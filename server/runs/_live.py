@@ -23,7 +23,7 @@ from covcon import sim
 
 from .. import _schemas as S
 from .._vocab import LIVE_STATUSES
-from ..store import DiskFull, Store, trajectory_stride
+from ..store import DiskFull, Json, Store, trajectory_stride
 from . import _commands as C
 from . import _persist as P
 from . import _snapshot as N
@@ -84,7 +84,7 @@ class LiveRun:
         #: what a full disk kept from the store: batches of steps ``(epoch, metrics,
         #: trajectory, t, steps, snapshot)`` and events ``(source, kind, body, t, epoch,
         #: step)``, stored first when the run is resumed (:meth:`flush_pending`)
-        self._pending_steps: list[tuple[int, list, list, float, int, dict | str | None]] = []
+        self._pending_steps: list[tuple[int, list, list, float, int, dict | Json | None]] = []
         self._pending_events: list[tuple[str, str, dict, float, int, int]] = []
         self.commands.on_queue = self._interrupt
         self._build()
