@@ -140,8 +140,24 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
 
 def _warm_up() -> None:
     t0 = time.monotonic()
+    _start_fork_server()
     sim.warm_up()
     settle()
     if time.monotonic() - t0 > 5.0:  # a cold cache: say where the first minute went
         print(f"CovCon: compiled the engine's kernels in {time.monotonic() - t0:.0f} s "
               f"(cached for later starts)", flush=True)
+
+
+def _start_fork_server() -> None:
+    """The engines' fork server, started now: it imports the engine once (seconds beside
+    other busy processes), so the first run's engine starts as fast as the next (a first
+    ``POST /runs`` under two CPU hogs waited over 5 s for it)."""
+    import multiprocessing.forkserver as forkserver
+
+    from ..runs._engine import _context
+
+    _context()  # (sets what the fork server imports)
+    try:
+        forkserver.ensure_running()
+    except OSError:  # (the first run's engine starts it then)
+        pass
