@@ -23,6 +23,7 @@ from collections.abc import Iterable
 import foxglove
 from foxglove import channels as FC
 from foxglove._foxglove_py import BaseChannel
+from foxglove.messages import SceneUpdate
 
 from .. import _schemas as S
 from ._ros2 import POSE_STAMPED, ros2msg_schema
@@ -73,10 +74,13 @@ class Channels:
         self.cmds: dict[str, BaseChannel] = {}
         self._pose_schema = foxglove.Schema(name=POSE_STAMPED, encoding="ros2msg",
                                             data=ros2msg_schema(POSE_STAMPED))
-        self.scene = self.density = self.maps = self.tf = self.log = None
+        self.scene: BaseChannel | None = None
+        self.density = self.maps = self.tf = self.log = None
         self.metrics: BaseChannel | None = None
         if not ros2_only:
-            self.scene = FC.SceneUpdateChannel(SCENE, context=ctx)
+            # bytes: a scene is encoded where its frame is made (an export's workers)
+            self.scene = ctx._create_channel(SCENE, message_encoding="protobuf",
+                                             schema=SceneUpdate.get_schema())
             self.density = FC.GridChannel(DENSITY, context=ctx)
             self.maps = FC.GridChannel(MAPS, context=ctx)
             self.tf = FC.FrameTransformsChannel(TF, context=ctx)

@@ -210,7 +210,7 @@ class FoxgloveLive:
             ts = M.Timestamp(ns // 10**9, ns % 10**9)
             self.ch.scene.log(M.SceneUpdate(deletions=[
                 M.SceneEntityDeletion(timestamp=ts, type=M.SceneEntityDeletionType.MatchingId,
-                                      id=i) for i in sorted(seen.ids)]), log_time=ns)
+                                      id=i) for i in sorted(seen.ids)]).encode(), log_time=ns)
 
     def _cmds(self, run: Any, seen: _Seen, fleet: str) -> None:
         """The commands the bridge sent since the last look, each once (a hold while the
@@ -255,7 +255,7 @@ class FoxgloveLive:
                                separators=(",", ":")).encode(), log_time=ns)
         frame = _Frame(t=st.t, state=st, cells=live_cells(run.obs.cells, run.obs_params))
         update, seen.ids = scene_update(frame, ns, prefix=f"{fleet}/", previous=seen.ids)
-        self.ch.scene.log(update, log_time=ns)
+        self.ch.scene.log(update.encode(), log_time=ns)
         self.sent += 1
         self._grids(run, st, seen, ns)
 

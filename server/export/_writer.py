@@ -90,7 +90,8 @@ def replay_frames(store: Store, run: RunEpoch, every: int) -> Iterator[Any] | No
         replay = importlib.import_module("..replay", __package__)
     except ImportError:
         return None
-    return iter(replay.Replay(store, run.run_id, epoch=run.epoch).scene_frames(every))
+    return iter(replay.Replay(store, run.run_id, epoch=run.epoch).scene_frames(
+        every, stamp0_ns=run.wall0_ns))
 
 
 def _writer(dest: str | Path | BinaryIO | io.RawIOBase, ctx: foxglove.Context, profile: str,
@@ -191,9 +192,9 @@ class _Export:
                                   message=f"trajectory kept every {kept} steps from here"),
                             log_time=ns)
             self.summary.count(self.ch.log.topic(), 1, ns, ns)
-        update, _ = scene_update(fr, ns)
-        assert self.ch.scene is not None
-        self.ch.scene.log(update, log_time=ns)
+        assert self.ch.scene is not None  # (a worker's frame comes encoded)
+        data = getattr(fr, "scene", None) or scene_update(fr, ns)[0].encode()
+        self.ch.scene.log(data, log_time=ns)
         self.summary.count(self.ch.scene.topic(), 1, ns, ns)
         st = fr.state  # a grid is read (sampled) only when its version moved
         dkey = ("d", st.density_version)

@@ -253,13 +253,16 @@ class Replay:
             yield self._frame(self.events_in(prev, k))
             prev = k
 
-    def scene_frames(self, every: int = 1) -> Iterator[ReplayFrame]:
+    def scene_frames(self, every: int = 1, stamp0_ns: int | None = None
+                     ) -> Iterator[ReplayFrame]:
         """Frames to draw the epoch from, about every ``every`` steps, in one pass: from
         the stored poses while the cells depend on the poses alone (``_stored.py``: no
-        re-simulation), else re-simulated as :meth:`frames`."""
+        re-simulation), else re-simulated as :meth:`frames`. ``stamp0_ns``: an export's
+        ns at run time 0; frames made by worker processes then come with their scene
+        encoded (``ScenePiece.scene``)."""
         from ._stored import scene_frames
 
-        return scene_frames(self, every)
+        return scene_frames(self, every, stamp0_ns)
 
     def events_in(self, after: int, upto: int) -> list[dict[str, Any]]:
         """The epoch's events recorded at steps ``after < step <= upto``."""

@@ -63,9 +63,11 @@ def qualifies(replay: Replay) -> bool:
     return posed_ok(sim.make_runner(replay.scenario, replay.info.seed).params)
 
 
-def scene_frames(replay: Replay, every: int) -> Iterator[Any]:
+def scene_frames(replay: Replay, every: int, stamp0_ns: int | None = None
+                 ) -> Iterator[Any]:
     """The frames of :func:`pick_steps`, each with the events since the previous one: from
-    the stored poses (in worker processes when there are many), else re-simulated."""
+    the stored poses (in worker processes when there are many, with their scene encoded
+    for an export stamped from ``stamp0_ns``), else re-simulated."""
     if every < 1:
         raise ValueError("every must be >= 1")
     if not qualifies(replay):
@@ -73,7 +75,7 @@ def scene_frames(replay: Replay, every: int) -> Iterator[Any]:
     steps = pick_steps(replay.kept, every)
     from ._pool import parallel_frames
 
-    return parallel_frames(replay, steps) or frames_at(replay, steps)
+    return parallel_frames(replay, steps, stamp0_ns) or frames_at(replay, steps)
 
 
 def frames_at(replay: Replay, steps: Sequence[int], prev: int = -1,

@@ -1,10 +1,11 @@
-"""Live runs: one worker thread per run in the server, its engine in a process of its own
-(``_engine.py``). The worker serves every queued command (``_queue.py``; the commands are
-``_commands.py``) before each batch of steps, whatever the pace (``_pace.py``) and however
-far behind the run is (a batch is at most ``CHUNK_S`` of engine work, or one step when a
-step is slower), and while the engine computes: a pause, stop, hold or resume is answered
-at once (the step in flight is then stored and applied), an edit waits for at most one
-step. Each step is stored (metrics every step, trajectory decimated) before it is
+"""Live runs: one worker thread per run in the server (``_worker.py``), its engine in a
+process of its own (``_engine.py``). The worker serves every queued command (``_queue.py``;
+the commands are ``_commands.py``) before each batch of steps, whatever the pace
+(``_pace.py``) and however far behind the run is (a batch is at most ``CHUNK_S`` of engine
+work, or one step when a step is slower), and while the engine computes: a pause, stop,
+hold or resume is answered at once (the step in flight is then stored and applied), an
+edit waits for at most one step (the batch it ended is stored while the engine computes
+the edit). Each step is stored (metrics every step, trajectory decimated) before it is
 published; readers get the latest snapshot and never wait for the engine. A run that ends
 (finished, stopped, failed) ends its engine process; a reset starts a new one.
 """
@@ -27,18 +28,16 @@ from ..store import DiskFull, Json, Store, trajectory_stride
 from . import _commands as C
 from . import _persist as P
 from . import _snapshot as N
+from . import _worker as W
 from ._commands import Stepping
-from ._engine import Engine, EngineDied, EngineView, StepRecord
+from ._engine import Engine, EngineView, StepRecord
 from ._links import LinkStats
 from ._pace import Pace
 from ._priority import Priority
 from ._queue import CommandQueue
+from ._worker import CHUNK_S, IDLE_REFRESH_S, POLL_S
 
 __all__ = ["CHUNK_S", "IDLE_REFRESH_S", "LinkStats", "LiveRun", "new_id"]
-
-CHUNK_S = 0.02  #: s of engine work between two looks at the command queue
-IDLE_REFRESH_S = 0.5  #: s between two looks at the vehicles of a run that is not stepping
-POLL_S = 0.005  #: s between two looks at the engine's process while it computes
 
 
 def new_id() -> str:
@@ -86,6 +85,9 @@ class LiveRun:
         #: step)``, stored first when the run is resumed (:meth:`flush_pending`)
         self._pending_steps: list[tuple[int, list, list, float, int, dict | Json | None]] = []
         self._pending_events: list[tuple[str, str, dict, float, int, int]] = []
+        #: a batch stored while the engine computes the edit that ended it (``_worker``)
+        self._unstored: list[StepRecord] | None = None
+        self._unstored_full: DiskFull | None = None
         self.commands.on_queue = self._interrupt
         self._build()
         #: the newest published state (the one wire model); ``version`` counts them
@@ -103,6 +105,7 @@ class LiveRun:
         started for the first epoch or after the run ended (for a chapter 6 mission the
         operator edits the service vehicles' params; the runner steps them with the maps'
         priorities)."""
+        W.store_unstored(self)  # (in the epoch it belongs to)
         seed = self.record["seed"]
         if self.engine is None:
             self.engine = Engine(self.scenario, seed, self.threads)
@@ -180,6 +183,7 @@ class LiveRun:
             engine.call(*msg)
             return engine.view
         engine.send(*msg)
+        W.store_unstored(self, defer_full=True)  # (the batch before: stored meanwhile)
         while not engine.ready(POLL_S):
             self._serve(quick_only=True)
         engine.take()
@@ -226,108 +230,14 @@ class LiveRun:
             self.thread.join(timeout=10.0)
 
     # --- worker --------------------------------------------------------------------------
-    def _loop(self) -> None:
-        try:
-            while not self._closing and self.status in LIVE_STATUSES:
-                try:
-                    self._run_loop()
-                except DiskFull as exc:  # the run pauses; nothing stored is lost
-                    self._disk_full(exc)
-                except Exception as exc:  # an engine failure ends this run, not the server
-                    self._fail(exc)
-        finally:
-            self._end()
-
-    def _fail(self, exc: Exception) -> None:
-        """The engine raised, died or hung past the watchdog: the run is ``failed``, with
-        an event that says why (what was stored so far stays)."""
-        self._end_stepping()
-        if isinstance(exc, EngineDied):
-            kind, body = "died", {"cause": exc.cause}
-        else:
-            kind, body = "error", {"error": f"{type(exc).__name__}: {exc}"}
-        try:
-            self._event("engine", kind, body)
-            self._set_status("failed")
-        except Exception:  # the store itself failed: fail in memory, the bridge holds
-            self.status = "failed"
-            self._publish(self.state_out.model_copy(update={"status": "failed"}))
-
-    def _end(self) -> None:
-        """The worker leaves: later commands run on their caller's thread, queued ones now;
-        the engine process ends (the last observation stays for drawing)."""
-        with self.commands.ending():
-            self._serve()
-            self._end_stepping()
-            engine, self.engine = self.engine, None
-            if engine is not None:
-                engine.close()
-
-    def _restart_worker(self) -> None:
-        """After a reset of an ended run: a new worker for the new epoch."""
-        if not self.commands.ended or self._closing:
-            return
-        self.thread = self._new_thread()
-        self.commands.reopen()
-        self.thread.start()
-
-    def _run_loop(self) -> None:
-        while not self._closing and self.status in LIVE_STATUSES:
-            self._serve()  # commands first, whatever the pace
-            if self._closing or self.status not in LIVE_STATUSES:
-                return
-            self._engine().check()  # (a paused run's engine may die too)
-            if self.status == "running":
-                if self.speed != "max" and time.monotonic() < self.pace.next_tick:
-                    self._serve(until=self.pace.next_tick)
-                    continue
-                self._commit(self._batch(paced=self.speed != "max"))
-            elif self._stepping is not None:
-                self._step_chunk()
-            else:
-                self._serve(until=time.monotonic() + IDLE_REFRESH_S)
-                self._refresh_idle()
-
-    def _batch(self, paced: bool, limit: int | None = None) -> list[StepRecord]:
-        """Steps for at most ``CHUNK_S`` of engine work (at least one step; paced: only the
-        steps due by now; at most ``limit``), ending early at t_final or when a command is
-        queued. Commands are served while the engine computes; one that needs the engine
-        takes the batch's reply first (:meth:`Engine.call`)."""
-        period = self.params.dt / float(self.speed) if paced else 0.0
-        if paced:  # the steps due by now
-            due = 1 + int(max(0.0, time.monotonic() - self.pace.next_tick) / period)
-            limit = due if limit is None else min(limit, due)
-        hook = self.tick_hook
-        if hook is not None:
-            hook(self)  # the newest external poses, for these steps
-        engine = self._engine()
-        engine.interrupt.clear()
-        if not self.commands.empty():
-            engine.interrupt.set()
-        engine.send("batch", self._inputs(), limit or 1 << 30, CHUNK_S)
-        while not engine.ready(POLL_S):
-            self._serve(quick_only=True)  # (the operator's pause or stop answered at once)
-            if self._closing:
-                break
-        steps, _ = engine.take()
-        self._adopt(engine.view)
-        for st in steps:
-            for label, t in st.events:
-                try:
-                    self._event("schedule", "scheduled", {"label": label, "t": t}, t=st.t,
-                                step=st.k - 1)
-                except DiskFull:  # (the batch's commit pauses the run)
-                    self._pending_events.append(("schedule", "scheduled",
-                                                 {"label": label, "t": t}, st.t, self.epoch,
-                                                 st.k - 1))
-        self.last_step_mono = time.monotonic()
-        self.pace.next_tick += period * len(steps)
-        if paced:
-            self.pace.no_burst(time.monotonic())
-        return steps
-
-    def _serve(self, until: float | None = None, quick_only: bool = False) -> None:
-        self.commands.serve(until, stop=lambda: self._closing, quick_only=quick_only)
+    # --- the worker (``_worker.py``) ------------------------------------------------------
+    _loop = W.loop
+    _fail = W.fail
+    _end = W.end
+    _restart_worker = W.restart_worker
+    _run_loop = W.run_loop
+    _batch = W.batch
+    _serve = W.serve
 
     def _restart_pace(self) -> None:
         self.pace.restart(float(self.state.t))

@@ -107,12 +107,17 @@ class CommandQueue:
     def empty(self) -> bool:
         return not self._q
 
-    def serve(self, until: float | None = None,
-              stop: Callable[[], bool] = lambda: False, quick_only: bool = False) -> None:
+    def head_needs_engine(self) -> bool:
+        """The next command to serve is one that needs the engine (not a quick one)."""
+        with self._lock:
+            return bool(self._q) and not self._q[0][2]
+
+    def serve(self, until: float | None = None, stop: Callable[[], bool] = lambda: False,
+              quick_only: bool = False, once: bool = False) -> None:
         """Run every queued command (``quick_only``: only the quick ones, the engine being
-        busy); with ``until`` (monotonic s), first wait for one until then (returning after
-        it, so the loop acts on what it changed at once). Returns early once ``stop()`` is
-        true after a command."""
+        busy; ``once``: only the next one); with ``until`` (monotonic s), first wait for one
+        until then (returning after it, so the loop acts on what it changed at once).
+        Returns early once ``stop()`` is true after a command."""
         while True:
             item = self._next(until, quick_only)
             if item is None:
@@ -123,7 +128,7 @@ class CommandQueue:
                     fut.set_result(fn())
                 except BaseException as exc:  # the caller gets the error; the run goes on
                     fut.set_exception(exc)
-            if stop():
+            if once or stop():
                 return
             if until is not None and not self._q:
                 return

@@ -61,6 +61,9 @@ def test_run_lifecycle_step_pause_stop_reset(client):
     assert client.post(f"/api/runs/{rid}/start").status_code == 409
     wait_for(lambda: client.get(f"/api/runs/{rid}").json()["steps"] > 30)
     assert client.post(f"/api/runs/{rid}/pause").json()["status"] == "paused"
+    # (a step in flight when the pause was answered is stored after the answer)
+    wait_for(lambda: client.get(f"/api/runs/{rid}/metrics").json()[-1]["step"]
+             == client.get(f"/api/runs/{rid}").json()["steps"])
     steps = client.get(f"/api/runs/{rid}").json()["steps"]
     metrics = client.get(f"/api/runs/{rid}/metrics").json()
     assert [m["step"] for m in metrics] == list(range(steps + 1))  # every step stored

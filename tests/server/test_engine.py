@@ -230,3 +230,52 @@ def test_the_engines_numba_listener_counts_compilations():
     finally:
         event.unregister("numba:compile", listener)
     assert seen and max(seen) >= 1 and depth.value == 0
+
+
+@pytest.mark.parametrize("full", [False, True])
+def test_an_edit_that_ends_a_batch_goes_to_the_engine_before_the_batch_is_stored(
+        client, small, monkeypatch, full):
+    """A PATCH queued mid-step: the engine gets the edit first and the batch the step ended
+    is stored while it computes; stored before the reply, the edit's event at its last step,
+    published in order. A full disk there pauses the run (the edit answered, no step lost)."""
+    from covcon.server.store import DiskFull
+
+    run = _run(client, small, start=True, speed="max")
+    wait_for(lambda: run.state.k > 3, timeout=30)
+    run.submit(lambda: run.engine.inject_fault("slow", 0.3))
+    seen, real_send, real_append = {}, engine_mod.Engine.send, run.store.append_steps
+
+    def send(engine, *msg):
+        if msg[0] == "edit" and not seen:
+            stored = client.app.state.covcon.store.metrics(run.id, 0)
+            seen.update(k=int(run.state.k), stored=stored[-1]["step"], version=run.version)
+        real_send(engine, *msg)
+
+    def append(*a, **kw):
+        if full and seen:
+            raise DiskFull("a test's")
+        return real_append(*a, **kw)
+
+    monkeypatch.setattr(engine_mod.Engine, "send", send)
+    monkeypatch.setattr(run.store, "append_steps", append)
+    wait_for(lambda: run.engine.pending and time.monotonic() - run.engine._sent < 0.1,
+             timeout=30, interval=0.002)
+    r = client.patch(f"/api/runs/{run.id}/agents/a1", json={"health": 0.5})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert {a["id"]: a["health"] for a in body["agents"]}["a1"] == 0.5
+    assert seen and seen["stored"] < seen["k"] == body["step"]  # sent before it was stored
+    # the batch's state, then the edit's (a batch a full disk kept is not published)
+    assert body["revision"] == seen["version"] + (1 if full else 2)
+    ev = [e for e in _events(client, run.id) if e["kind"] == "agent"]
+    assert [e["step"] for e in ev] == [body["step"]]
+    if full:
+        wait_for(lambda: run.status == "paused", timeout=30)
+        assert _events(client, run.id)[-1]["kind"] == "disk_full"
+        monkeypatch.setattr(run.store, "append_steps", real_append)
+        assert client.post(f"/api/runs/{run.id}/start").status_code == 200
+        wait_for(lambda: run.state.k > body["step"] + 1, timeout=30)
+    run.submit(lambda: run.engine.inject_fault("slow", 0.0))
+    client.post(f"/api/runs/{run.id}/pause")
+    steps = [m["step"] for m in client.get(f"/api/runs/{run.id}/metrics").json()]
+    assert steps == list(range(len(steps))) and steps[-1] >= body["step"]
