@@ -16,6 +16,11 @@ run of the bench reuses it). Then:
   the density grid apart), times the frames at ``--scene-hz``: the encoding share of a
   scene export (the frames' partitions are the replay core's).
 
+The demo's team comes to rest within seconds and stays (the frames then show it at the
+poses of the frame before: their partition and cells are the cached ones), so the bench
+also records ``demo-moving`` (the demo with its operating costs swapped every 2 s: the team
+in motion all along; recorded once, kept in ``--db``) and exports it with the scene.
+
 Figures are printed as measured, with ratios to the trajectory read of the same session.
 Target (issue 30): the export <= 30 s, its size in MB.
 """
@@ -27,15 +32,34 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from bench._util import machine_header, report, run_main
 
 STEPS = 36_000
 
 
-def _record(db: Path) -> str:
-    """The id of the demo run in ``db`` that has taken its 36,000 steps (taken now when
-    the database has none)."""
+MOVING_EVERY_S = 2.0  #: s between two swaps of the moving run's operating costs
+
+
+def _moving() -> dict:
+    """The demo with its operating costs swapped end for end every ``MOVING_EVERY_S``
+    (scheduled events): its cells change with them, so the team is in motion all along
+    (the demo's own team comes to rest within seconds, and stays)."""
+    from covcon import sim
+
+    sc = sim.load_preset("demo")
+    alpha = [a.alpha for a in sc.agents]
+    n = int(sc.t_final / MOVING_EVERY_S)
+    events = [{"t": k * MOVING_EVERY_S, "alpha": alpha[::-1] if k % 2 else alpha,
+               "label": f"swap {k}"} for k in range(1, n)]
+    body = sc.model_dump(mode="json", by_alias=True, exclude_none=True)
+    return {**body, "name": "demo-moving", "events": events}
+
+
+def _record(db: Path, name: str = "demo") -> str:
+    """The id of run ``name`` ("demo", or "demo-moving": :func:`_moving`) in ``db`` that
+    has taken its 36,000 steps (taken now when the database has none)."""
     from fastapi.testclient import TestClient
 
     from covcon.server._settings import Settings
@@ -46,7 +70,7 @@ def _record(db: Path) -> str:
         store = Store(db)
         try:
             for row in store.runs():
-                if row["preset"] == "demo" and row["steps"] >= STEPS:
+                if row["name"] == name and row["steps"] >= STEPS:
                     return str(row["id"])
         finally:
             store.close()
@@ -54,11 +78,15 @@ def _record(db: Path) -> str:
                  trusted_hosts=["testserver"])
     t0 = time.perf_counter()
     with TestClient(create_app(s)) as c:
-        rid = c.post("/api/runs", json={"preset": "demo", "speed": "max"}).json()["id"]
+        body = {"preset": "demo"} if name == "demo" else {"scenario": _moving()}
+        r = c.post("/api/runs", json={**body, "speed": "max"})
+        assert r.status_code == 201, r.text
+        rid = r.json()["id"]
         assert c.post(f"/api/runs/{rid}/step", json={"steps": STEPS}).status_code == 200
         while c.get(f"/api/runs/{rid}").json()["steps"] < STEPS:
             time.sleep(0.5)
-    print(f"recorded the demo run {rid} ({STEPS} steps) in {time.perf_counter() - t0:.0f} s")
+    print(f"recorded the {name} run {rid} ({STEPS} steps) in "
+          f"{time.perf_counter() - t0:.0f} s")
     return rid
 
 
@@ -103,6 +131,21 @@ def _scene_frame_ms(db: Path, rid: str, reps: int = 200) -> tuple[float, int, in
         return _median_s(one, reps) * 1e3, size, grid_b
 
 
+def _at_rest(store: Any, rid: str, frames: int) -> int:
+    """How many of an export's ``frames`` (one every 10 stored steps, 2 Hz) show the team
+    at the very poses of the frame before (a team at rest: no partition to make)."""
+    import numpy as np
+
+    prev, same, since = None, 0, None
+    while page := store.trajectory_steps(rid, 0, since_step=since, limit=5000):
+        for k, _, _, rows in page:
+            if k % 10 == 0:
+                same += prev is not None and np.array_equal(rows[:, :2], prev)
+                prev = np.asarray(rows[:, :2])
+        since = page[-1][0]
+    return min(same, frames)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--db", type=Path, default=Path(tempfile.gettempdir()) /
@@ -139,6 +182,16 @@ def main() -> int:
         plain = _median_s(lambda: export_mcap(store, rid, bare, frames=[]), args.reps)
         plain_mb = bare.stat().st_size / 1e6
         bag = _median_s(lambda: export_path(store, rid, f"{out}/bag/", frames=[]), 1)
+        rest_frames = _at_rest(store, rid, summary.messages.get("/covcon/scene", 0))
+        store.close()
+        mid = _record(args.db, "demo-moving")
+        store = Store(args.db)
+        moving_path = out / "moving.mcap"
+        t0 = time.perf_counter()
+        moving = export_mcap(store, mid, moving_path, scene_hz=args.scene_hz)
+        moving_s = time.perf_counter() - t0
+        moving_mb = moving_path.stat().st_size / 1e6
+        moving_rest = _at_rest(store, mid, moving.messages.get("/covcon/scene", 0))
     finally:
         store.close()
     rest_s = float("nan")
@@ -161,8 +214,14 @@ def main() -> int:
     print(f"  raw rows (Store.trajectory_steps)      {raw:7.2f} s   {raw / read:.2f}x")
     print(f"  export_mcap, with the scene            {exp:7.2f} s   {exp / read:.2f}x   "
           f"{mb:.1f} MB")
+    print(f"    of its frames, {rest_frames:,} show the team at the poses of the frame before "
+          f"(at rest: the partition and cells of that frame serve)")
     print(f"  export_mcap, no scene (poses, metrics) {plain:7.2f} s   {plain / read:.2f}x   "
           f"{plain_mb:.1f} MB")
+    print(f"  the same with the team moving (demo-moving: costs swapped every "
+          f"{MOVING_EVERY_S:g} s), with the scene {moving_s:6.2f} s   {moving_s / read:.2f}x   "
+          f"{moving_mb:.1f} MB; {moving_rest:,} of "
+          f"{moving.messages.get('/covcon/scene', 0):,} frames at rest")
     print(f"  export_path DIR/ (bag + file, no scene) {bag:6.2f} s   {bag / read:.2f}x")
     print(f"  GET /export.mcap streamed (--rest)     {rest_s:7.2f} s   {rest_s / read:.2f}x")
     print(f"  scene frame encoding                   {frame_ms:7.2f} ms  ({frame_b / 1e3:.1f} "

@@ -21,7 +21,7 @@ it).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -132,19 +132,23 @@ class StepCache:
     - the delay plan (``_DelayPlan``) of the latest history depth: the depth only grows
       while the history fills, then stays;
     - the lone delayed views' moves (``_ViewMoves``) of the latest (history depth, lone
-      views): the lone views change only with the staleness of external poses.
+      views): the lone views change only with the staleness of external poses;
+    - the latest :class:`Views` with their inputs (positions, history, ages, 'heard'
+      table): a team at rest (the same inputs to the bit, as a converged team's recorded
+      float32 poses are, or a paused run observed again) gets them without a partition.
     """
 
-    __slots__ = ("_moves", "_params", "_plan")
+    __slots__ = ("_moves", "_params", "_plan", "_views")
 
     def __init__(self) -> None:
         self._params: object = None  # held, so that identity cannot be reused
         self._plan: tuple[int, _DelayPlan] | None = None
         self._moves: tuple[tuple[int, bytes], _ViewMoves] | None = None
+        self._views: tuple[tuple[Any, ...], Views] | None = None
 
     def _bind(self, params: object) -> None:
         if params is not self._params:  # an entry never serves other params
-            self._params, self._plan, self._moves = params, None, None
+            self._params, self._plan, self._moves, self._views = params, None, None, None
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,8 +223,20 @@ def cells_for_views(params: ViewParams, p: np.ndarray, history: np.ndarray,
         return Views(p.copy(), np.zeros(len(p)), np.zeros(len(p)), None, None, 0.0)
     cache = StepCache() if cache is None else cache
     cache._bind(params)
+    # (the views are a function of these and the params alone)
+    key = (per_view, p.shape, history.shape, p.tobytes(), history.tobytes(),
+           None if ages is None else ages.tobytes(),
+           None if heard is None else (heard[0].tobytes(), heard[1].tobytes()))
+    if cache._views is not None and cache._views[0] == key:
+        return cache._views[1]
     plan = _plan_views(params, p, len(history), active, ages, heard, cache)
-    return _solve_views(params, plan, _group_views(params, plan), p, history, per_view, cache)
+    views = _solve_views(params, plan, _group_views(params, plan), p, history, per_view,
+                         cache)
+    for a in (views.centroid, views.mass, views.second, views.radius):
+        if a is not None:  # (shared by every observation of the same inputs)
+            a.flags.writeable = False
+    cache._views = (key, views)
+    return views
 
 
 def _plan_views(params: ViewParams, p: np.ndarray, depth: int, active: np.ndarray,

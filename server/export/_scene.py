@@ -17,6 +17,7 @@ import math
 from collections.abc import Sequence
 from typing import Any, Protocol
 
+import mapbox_earcut as earcut
 import numpy as np
 import shapely
 from foxglove import messages as M
@@ -73,53 +74,47 @@ def _points(xy: np.ndarray, z: float = CELL_Z) -> list[M.Point3]:
     return [M.Point3(x=float(x), y=float(y), z=z) for x, y in xy.tolist()]
 
 
-def _is_convex(ring: np.ndarray) -> bool:
-    d = np.diff(np.vstack([ring, ring[:2]]), axis=0)
-    cross = d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]
-    return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
-
-
 FILL_TOLERANCE = 1e-3  #: a fill's ring is simplified to within this share of its size
 
 
 def triangles(ring: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Triangles filling the simple polygon ``ring`` ``(K, 2)``: ``(points (P, 2), indices
-    (T, 3))``. A convex ring: a fan over its own vertices. Otherwise a constrained Delaunay
-    triangulation (shapely) of the ring simplified to within ``FILL_TOLERANCE`` of its size
-    (an MW cell's arcs have hundreds of vertices; the fill's edge then stays within a
-    millimetre of the exact outline of a 1 m cell, drawn beside it)."""
-    k = len(ring)
+    """Triangles filling the simple polygon ``ring`` ``(K, 2)`` (a cell's outline as
+    :func:`_simplified` leaves it): ``(points (P, 2), indices (T, 3))``, the points being
+    ``ring`` itself (ear clipping, mapbox's earcut) where it is a valid polygon, otherwise
+    the corners of a constrained Delaunay triangulation (shapely) of it made valid."""
     none = (np.zeros((0, 2)), np.zeros((0, 3), dtype=np.int64))
-    if k < 3:
+    if len(ring) < 3:
         return none
-    if _is_convex(ring):
-        return ring, np.column_stack([np.zeros(k - 2, dtype=np.int64), np.arange(1, k - 1),
-                                      np.arange(2, k)])
     poly = shapely.Polygon(ring)
-    size = float(np.ptp(ring, axis=0).max())
-    simple = shapely.simplify(poly, FILL_TOLERANCE * size, preserve_topology=False)
-    poly = simple if simple.is_valid and not simple.is_empty else shapely.make_valid(poly)
-    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
+    if poly.is_valid:
+        xy = np.require(ring, dtype=np.float64, requirements=["C", "W"])  # (earcut's)
+        idx = earcut.triangulate_float64(xy, np.array([len(xy)], dtype=np.uint32))
+        return xy, idx.astype(np.int64).reshape(-1, 3)
+    tris = shapely.get_parts(shapely.constrained_delaunay_triangles(shapely.make_valid(poly)))
     if len(tris) == 0:
         return none
     xy = shapely.get_coordinates(shapely.get_exterior_ring(tris)).reshape(len(tris), 4, 2)
-    pts, idx = np.unique(xy[:, :3].reshape(-1, 2), axis=0, return_inverse=True)
-    return pts, idx.reshape(-1, 3).astype(np.int64)
+    pts, inv = np.unique(xy[:, :3].reshape(-1, 2), axis=0, return_inverse=True)
+    return pts, inv.reshape(-1, 3).astype(np.int64)
 
 
 def _simplified(ring: np.ndarray) -> np.ndarray:
     """``ring`` ``(K, 2)`` with the vertices that lie within ``FILL_TOLERANCE`` of its size
     of the outline through the others left out (Douglas-Peucker: the rest are its own exact
-    vertices); a ring that would not stay simple is kept whole."""
+    vertices; where that would not leave a simple ring, shapely's topology-preserving
+    variant, and where that fails too the ring whole)."""
     if len(ring) <= 8:
         return ring
-    size = float(np.ptp(ring, axis=0).max())
-    simple = shapely.simplify(shapely.Polygon(ring), FILL_TOLERANCE * size,
-                              preserve_topology=True)
-    if simple.is_empty or simple.geom_type != "Polygon":
-        return ring
-    out = shapely.get_coordinates(simple.exterior)[:-1]
-    return out if len(out) >= 3 else ring
+    tol = FILL_TOLERANCE * float(np.ptp(ring, axis=0).max())
+    poly = shapely.Polygon(ring)
+    for keep in (False, True):
+        simple = shapely.simplify(poly, tol, preserve_topology=keep)
+        if (not simple.is_empty and simple.geom_type == "Polygon"
+                and (keep or simple.is_valid)):
+            out = shapely.get_coordinates(simple.exterior)[:-1]
+            if len(out) >= 3:
+                return out
+    return ring
 
 
 class _Entities(list[M.SceneEntity]):
@@ -177,7 +172,7 @@ def scene_update(frame: SceneFrame, stamp_ns: int, prefix: str = "",
 def _cell(ents: _Entities, prefix: str, i: int, a: S.AgentOut, ring: np.ndarray) -> None:
     if len(ring) < 3:
         return
-    ring = _simplified(ring)
+    ring = np.require(_simplified(ring), dtype=np.float64, requirements=["C", "W"])
     outline = _points(ring, 0.01)
     fill_xy, tris = triangles(ring)
     fill = outline if fill_xy is ring else _points(fill_xy, 0.01)

@@ -135,11 +135,32 @@ def _lab_changes(scenario: sim.Scenario, ros2: dict[str, sim.Ros2LinkSpec],
     return out
 
 
+#: the newest tracing: ``(cells, params, cell_pixels, its result)``; frames of a team at
+#: rest share one ``Cells`` (``sim.StepCache``), so they share its tracing too
+_last_trace: tuple[Any, Any, int, tuple[Any, list[str], list[np.ndarray]]] | None = None
+
+
 def trace_cells(obs: sim.Observation, params: sim.Params, cell_pixels: int = CELL_PIXELS
                 ) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:
     """``(boundaries, owners' ids, per agent its outer ring)`` of an observation's cells,
     traced as ``GET /cells`` traces them (raster cells on ``max(128, cell_pixels)``
     lattice points along the longer side)."""
+    global _last_trace
+    last = _last_trace  # (one read: another thread may replace it)
+    if (last is not None and obs.cells is not None and last[0] is obs.cells
+            and last[1] is params and last[2] == cell_pixels):
+        b, ids, cells = last[3]
+        return b, list(ids), list(cells)
+    out = _trace(obs, params, cell_pixels)
+    if obs.cells is not None:
+        for ring in out[2]:
+            ring.flags.writeable = False  # (shared with the frames of the same cells)
+        _last_trace = (obs.cells, params, cell_pixels, out)
+    return out[0], list(out[1]), list(out[2])
+
+
+def _trace(obs: sim.Observation, params: sim.Params, cell_pixels: int
+           ) -> tuple[sim.Boundaries | None, list[str], list[np.ndarray]]:
     c = obs.cells
     ids = [a.id for a in params.agents]
     empty = [np.zeros((0, 2)) for _ in ids]

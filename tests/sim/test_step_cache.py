@@ -77,3 +77,37 @@ def test_params_hold_no_cache_of_their_own():
     before = {k: vars(params)[k] for k in held}
     states(params, s, 6, sim.StepCache())
     assert all(vars(params)[k] is v for k, v in before.items())  # nothing re-filled
+
+
+def test_a_team_at_rest_is_observed_without_a_partition(monkeypatch):
+    """The same positions, history and params (a team at rest, a recorded pose seen again)
+    get the views the cache holds, to the bit and without a partition; a move of one ulp,
+    or other params, partitions again."""
+    import covcon.sim._views as views_mod
+
+    calls = []
+    real = views_mod._solve_views
+    monkeypatch.setattr(views_mod, "_solve_views", lambda *a: calls.append(1) or real(*a))
+    for params, s in (faulty_links(), heard(), team(kind="mw", seed=3)):
+        cache = sim.StepCache()
+        s = states(params, s, 4, cache)[-1]
+        calls.clear()
+        first = sim.observe(s, params, cache=cache)
+        again = sim.observe(s, params, cache=cache)
+        assert len(calls) == 1
+        fresh = sim.observe(s, params)  # (no cache)
+        for a, b in ((first, again), (first, fresh)):
+            assert np.array_equal(a.centroid, b.centroid) and np.array_equal(a.mass, b.mass)
+            assert a.metrics == b.metrics
+        with np.testing.assert_raises(ValueError):  # shared: nobody may change it in place
+            again.centroid[0, 0] = 0.0
+        p = s.positions.copy()
+        p[0, 0] = np.nextafter(p[0, 0], np.inf)
+        calls.clear()
+        moved = sim.observe(sim.with_poses(s, p, t=s.t, k=s.k), params, cache=cache)
+        assert len(calls) == 1
+        assert np.array_equal(moved.centroid,
+                              sim.observe(sim.with_poses(s, p, t=s.t, k=s.k), params).centroid)
+        calls.clear()
+        sim.observe(s, params.with_agent("a1", alpha=params.agents[1].alpha), cache=cache)
+        assert len(calls) == 1
