@@ -34,7 +34,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from bench._util import covcon_server, machine_header, report, run_main
+from bench._util import covcon_server, free_port, machine_header, report, run_main
 
 SCENARIO = {
     "name": "bench-100",
@@ -159,6 +159,60 @@ print(count[0], flush=True)
 """
 
 
+BARE = """
+import sys, uvicorn
+body = b"x" * int(sys.argv[2])
+async def app(scope, receive, send):
+    if scope["type"] != "http":
+        return
+    await send({"type": "http.response.start", "status": 200, "headers": [
+        (b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})
+uvicorn.run(app, host="127.0.0.1", port=int(sys.argv[1]), log_level="warning")
+"""
+
+
+def bare_floor(size: int, trials: int = 150) -> list[float]:
+    """The same load on a bare ASGI app under the same uvicorn (uvloop, httptools): 2 CPU
+    hogs and a third standing in for the run's engine process (which steps flat out at
+    speed 1000), 8 pollers of its one route, which answers ``size`` bytes; ms per GET, in
+    rounds of seven and a 50 ms pause as the commands above. What any Python server gets
+    on this machine under this load."""
+    port = free_port()
+    url = f"http://127.0.0.1:{port}/"
+    server = subprocess.Popen([sys.executable, "-c", BARE, str(port), str(size)])
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(3)]
+    pollers = None
+    out: list[float] = []
+    try:
+        end = time.monotonic() + 30
+        while True:
+            try:
+                httpx.get(url, timeout=0.5)
+                break
+            except httpx.HTTPError:
+                if time.monotonic() > end:
+                    raise RuntimeError("the bare server did not start") from None
+                time.sleep(0.1)
+        pollers = subprocess.Popen([sys.executable, "-c", POLLERS, url, "8"],
+                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        time.sleep(1.0)
+        with httpx.Client(timeout=30) as c:
+            for _ in range(trials):
+                for _ in range(7):
+                    t0 = time.perf_counter()
+                    c.get(url)
+                    out.append((time.perf_counter() - t0) * 1e3)
+                time.sleep(0.05)
+    finally:
+        if pollers is not None:
+            pollers.communicate("", timeout=60)
+        for p in [*hogs, server]:
+            p.kill()
+            p.wait()
+    return out
+
+
 def command_latency(base: str, rid: str, trials: int = 150) -> dict:
     """Over-budget run, 8 pollers, 2 CPU hogs: ms per PATCH / pause / start and a
     GET /health reference, with 5xx and lost edits counted. The pollers are another client
@@ -264,6 +318,11 @@ def main() -> int:
             checks.append((f"{k} p99 <= 50 ms under load ({p99[k]:.0f} ms)", p99[k] <= 50))
         checks.append((f"GET state p99 <= 10 ms under load ({p99['state']:.1f} ms)",
                        p99["state"] <= 10))
+        size = len(httpx.get(f"{base}/api/runs/{rid}/state").content)
+        floor = bare_floor(size)
+        print(f"the same load on a bare ASGI app answering {size / 1e3:.0f} kB (a hog for the "
+              f"engine): GET p50 {pct(floor, 50):.1f} / p99 {pct(floor, 99):.1f} ms; GET state "
+              f"p99 / bare p99 {p99['state'] / pct(floor, 99):.2f}")
         checks.append(("no 5xx, no command lost under load", load["5xx"] == 0
                        and load["lost"] == 0))
 

@@ -1,15 +1,16 @@
 """An export's scene frames from the stored poses, computed by worker processes.
 
-A frame from the stored poses costs one partition and one tracing of the cells (about 11 ms
-on one core for the demo's ten MW cells on a 512^2 raster): the 3,600 frames of a 30-minute
-run are 40 s of one core. The frames do not depend on each other (``_stored.py``), so each
-of ``W`` workers takes every ``W``-th of the frames and sends each through its own pipe
-as it is made; the parent takes them in turn and draws them, so it starts at once. A worker's frames
-queue in its process (up to ``AHEAD`` of them) for a thread that sends them, so a worker
-ahead of the others goes on computing instead of waiting for the parent. A worker sends
-what a scene needs (:class:`ScenePiece`), not the observation (a raster's labels are a
-megabyte a frame), and for an export the scene itself, encoded (``foxglove.SceneUpdate``
-protobuf: building and encoding it was a third of a frame's time, in the one parent).
+A frame from the stored poses costs one partition and one tracing of the cells (about 13 ms
+of one core with its scene built and encoded, for the demo's ten MW cells on a 512^2
+raster; a frame whose team stands where it stood the frame before reuses both,
+``sim.StepCache``). The frames do not depend on each other (``_stored.py``), so each of
+``W`` workers takes every ``W``-th of the frames and sends each through its own pipe as it
+is made; the parent takes them in turn, so it starts at once. A worker's frames queue in
+its process (up to ``AHEAD`` of them) for a thread that sends them, so a worker ahead of
+the others goes on computing instead of waiting for the parent. A worker sends what a
+scene needs (:class:`ScenePiece`), not the observation (a raster's labels are a megabyte a
+frame), and for an export the scene itself, encoded (``foxglove.SceneUpdate`` protobuf:
+building and encoding it was a third of a frame's time, in the one parent).
 
 The density's version is the parent's: each piece carries its grid where its worker's
 density changed since that worker's previous piece (and in its first), and the parent

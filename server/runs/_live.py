@@ -229,7 +229,6 @@ class LiveRun:
         if self.thread.is_alive():
             self.thread.join(timeout=10.0)
 
-    # --- worker --------------------------------------------------------------------------
     # --- the worker (``_worker.py``) ------------------------------------------------------
     _loop = W.loop
     _fail = W.fail
